@@ -1,0 +1,15 @@
+"""agreeswarm: distributed GAPS with agreement for lattice modular robots.
+
+The Python API, for notebooks::
+
+    from agreeswarm import RunConfig, simulate, load_run
+    run = simulate(RunConfig(condition="agree-all", episodes=2000, seed=1))
+    run.curve["com_displacement"], run.theta, run.summary
+"""
+__version__ = "0.1.0"
+
+from .config import CONDITIONS, ConfigError, RunConfig  # noqa: E402
+from .sim import RunResult, load_run, simulate  # noqa: E402
+
+__all__ = ["CONDITIONS", "ConfigError", "RunConfig", "RunResult", "load_run", "simulate",
+           "__version__"]

@@ -1,0 +1,78 @@
+"""GAPS: the Boltzmann table policy, action choice and the update (the paper's Alg. 1).
+
+One implementation, used by the engine's compiled loop and by each module node.
+``theta`` is a (256, 9) table; counts are ``C`` (256, 9) and ``N_o`` (256,).
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from .lattice import N_ACT, N_OBS
+
+
+@njit(cache=True)
+def policy_row(theta_row, beta, out):
+    """pi(. | o) = exp(beta (theta - max theta)) normalised, summed over a = 0..8 in order."""
+    m = theta_row[0]
+    for a in range(1, theta_row.shape[0]):
+        if theta_row[a] > m:
+            m = theta_row[a]
+    s = 0.0
+    for a in range(theta_row.shape[0]):
+        out[a] = np.exp(beta * (theta_row[a] - m))
+        s += out[a]
+    for a in range(theta_row.shape[0]):
+        out[a] /= s
+
+
+@njit(cache=True)
+def choose_action(theta_row, beta, u):
+    """The first a with u < cumsum(pi(o, .))[a]; u is one draw of the module's stream."""
+    p = np.empty(theta_row.shape[0])
+    policy_row(theta_row, beta, p)
+    c = 0.0
+    for a in range(p.shape[0]):
+        c += p[a]
+        if u < c:
+            return a
+    return p.shape[0] - 1  # u within rounding of 1: the last action
+
+
+@njit(cache=True)
+def gaps_update(theta, C, N_o, R, alpha, beta):
+    """theta(o, a) += alpha R (C(o, a) - pi(o, a) N(o)), in place.
+
+    Rows with N(o) = 0 change by exactly zero, so they are skipped. ``pi`` is that
+    of the theta and beta which generated the episode (each row is read before it
+    is written).
+    """
+    p = np.empty(theta.shape[1])
+    for o in range(theta.shape[0]):
+        n = N_o[o]
+        if n == 0.0:
+            continue
+        policy_row(theta[o], beta, p)
+        for a in range(theta.shape[1]):
+            theta[o, a] += alpha * R * (C[o, a] - p[a] * n)
+
+
+def schedule(start: float, end: float, episodes: int, e: int) -> float:
+    """Linear schedule v(e) = start + (end - start) min(e / K, 1); K <= 0 means 'at end'."""
+    frac = 1.0 if episodes <= 0 else min(e / episodes, 1.0)
+    return start + (end - start) * frac
+
+
+def init_theta(rng: np.random.Generator) -> np.ndarray:
+    """Small random numbers: uniform on [0, 0.01) (MODEL.md choice)."""
+    return rng.random((N_OBS, N_ACT)) * 0.01
+
+
+def log_likelihood(theta: np.ndarray, beta: float, observations, actions) -> float:
+    """log prod_t pi(a_t | o_t); for tests of the update against its derivative."""
+    total = 0.0
+    p = np.empty(N_ACT)
+    for o, a in zip(observations, actions):
+        policy_row(theta[o], beta, p)
+        total += float(np.log(p[a]))
+    return total

@@ -1,0 +1,205 @@
+"""The files a run writes: config.json, summary.json, curve.csv/png, policies.npz, trace.jsonl.
+
+Shared by ``swarm sim`` and the swarm's world server, so both write the same
+formats. The trace format is fixed (other tools read it).
+"""
+from __future__ import annotations
+
+import csv
+import json
+import os
+import platform
+import subprocess
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+
+CURVE_COLUMNS = ("episode", "com_displacement", "reward_used", "alpha", "beta",
+                 "agreement_rounds")
+
+
+class OutputError(RuntimeError):
+    pass
+
+
+def prepare_out(out: str | Path, force: bool) -> Path:
+    """Refuse an existing non-empty folder unless ``force``; nothing is overwritten silently."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise OutputError(f"--out {out} exists and is not a folder")
+    if out.is_dir() and any(out.iterdir()) and not force:
+        raise OutputError(f"--out {out} exists and is not empty; give --force to overwrite it")
+    out.mkdir(parents=True, exist_ok=True)
+    return out
+
+
+def provenance() -> dict:
+    """Where a run came from: versions, git commit, platform."""
+    import numba
+    info = {
+        "package": "agreeswarm",
+        "version": __version__,
+        "git_commit": _git_commit(),
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "numba": numba.__version__,
+        "platform": platform.platform(),
+    }
+    try:
+        import zenoh
+        info["zenoh"] = getattr(zenoh, "__version__", None) or _dist_version("eclipse-zenoh")
+    except ImportError:
+        info["zenoh"] = None
+    return info
+
+
+def _dist_version(name: str):
+    from importlib.metadata import PackageNotFoundError, version
+    try:
+        return version(name)
+    except PackageNotFoundError:
+        return None
+
+
+def _git_commit():
+    here = Path(__file__).resolve().parent
+    try:
+        r = subprocess.run(["git", "-C", str(here), "rev-parse", "HEAD"], capture_output=True,
+                           text=True, timeout=5)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return r.stdout.strip() if r.returncode == 0 else None
+
+
+def write_json(path: Path, data: dict) -> None:
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps(data, indent=2) + "\n")
+    os.replace(tmp, path)
+
+
+def write_config(out: Path, config: dict, **extra) -> None:
+    write_json(out / "config.json", {**config, **extra, "provenance": provenance()})
+
+
+class CurveWriter:
+    """curve.csv, one row per episode, flushed as it goes so an interrupted run is readable."""
+
+    def __init__(self, path: Path):
+        self.f = open(path, "w", newline="")
+        self.w = csv.writer(self.f)
+        self.w.writerow(CURVE_COLUMNS)
+
+    def row(self, episode, local_rewards, rewards, alpha, beta, rounds):
+        self.w.writerow([episode, repr(float(np.mean(local_rewards))),
+                         repr(float(np.mean(rewards))), repr(float(alpha)), repr(float(beta)),
+                         int(rounds)])
+
+    def close(self):
+        self.f.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+class TraceWriter:
+    """trace.jsonl: a line per timestep, then an ``end`` line per episode."""
+
+    def __init__(self, path: Path):
+        self.f = open(path, "w")
+
+    def step(self, episode, t, positions, observations, actions, order, moved):
+        self.f.write(json.dumps({
+            "episode": int(episode), "t": int(t),
+            "positions": np.asarray(positions).tolist(),
+            "observations": np.asarray(observations).tolist(),
+            "actions": np.asarray(actions).tolist(),
+            "order": np.asarray(order).tolist(),
+            "moved": [bool(m) for m in moved],
+        }) + "\n")
+
+    def end(self, episode, positions, local_rewards, rewards):
+        self.f.write(json.dumps({
+            "episode": int(episode), "end": True,
+            "positions": np.asarray(positions).tolist(),
+            "local_rewards": [float(v) for v in local_rewards],
+            "rewards": [float(v) for v in rewards],
+        }) + "\n")
+
+    def close(self):
+        self.f.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def read_trace(path: str | Path) -> list[dict]:
+    with open(path) as f:
+        return [json.loads(line) for line in f if line.strip()]
+
+
+def read_curve(path: str | Path) -> dict[str, np.ndarray]:
+    """curve.csv as columns of numbers."""
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    return {k: np.array([float(r[k]) for r in rows]) for k in (rows[0] if rows else CURVE_COLUMNS)}
+
+
+def write_policies(out: Path, theta: np.ndarray) -> None:
+    np.savez_compressed(out / "policies.npz", theta=theta)
+
+
+def smooth(values: np.ndarray, window: int = 100) -> np.ndarray:
+    """Trailing moving average (shorter at the start), as the paper's 100-point window."""
+    v = np.asarray(values, dtype=float)
+    c = np.concatenate([[0.0], np.cumsum(v)])
+    idx = np.arange(1, len(v) + 1)
+    lo = np.maximum(idx - window, 0)
+    return (c[idx] - c[lo]) / (idx - lo)
+
+
+def plot_curve(out: Path, curve: dict[str, np.ndarray], title: str) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(7, 4))
+    ep = curve["episode"]
+    ax.plot(ep, curve["com_displacement"], color="0.8", lw=0.5, label="per episode")
+    ax.plot(ep, smooth(curve["com_displacement"]), color="C0", label="100-episode mean")
+    ax.set_xlabel("episode")
+    ax.set_ylabel("centre-of-mass displacement (cells)")
+    ax.set_title(title)
+    ax.legend(loc="upper left")
+    fig.tight_layout()
+    fig.savefig(out / "curve.png", dpi=100)
+    plt.close(fig)
+
+
+def final_window(n: int) -> int:
+    """Episodes that count as "final": the last 1,000, or the last 10% of a shorter run."""
+    return 1000 if n >= 10000 else max(1, n // 10)
+
+
+def summarize(curve: dict[str, np.ndarray], wall_time: float, **extra) -> dict:
+    com = curve["com_displacement"]
+    n = len(com)
+    tail = final_window(n)
+    rounds = curve["agreement_rounds"]
+    return {
+        "episodes": int(n),
+        "final_com_displacement": float(np.mean(com[-tail:])) if n else None,
+        "final_window": int(tail),
+        "best_smoothed_com_displacement": float(np.max(smooth(com))) if n else None,
+        "agreement_rounds_mean": float(np.mean(rounds)) if n else 0.0,
+        "agreement_rounds_max": int(np.max(rounds)) if n else 0,
+        "wall_time_s": round(wall_time, 3),
+        "episodes_per_second": round(n / wall_time, 1) if wall_time > 0 else None,
+        **extra,
+    }

@@ -1,0 +1,41 @@
+"""A one-line progress bar on stderr: episodes, episodes per second, recent CoM, time left."""
+from __future__ import annotations
+
+import sys
+import time
+from collections import deque
+
+
+class Progress:
+    def __init__(self, total: int, label: str = "", enabled: bool = True, every: float = 0.2):
+        self.total, self.label, self.enabled, self.every = total, label, enabled, every
+        self.t0 = self.last = time.perf_counter()
+        self.done = 0
+        self.recent = deque(maxlen=100)
+
+    def update(self, n: int = 1, com: float | None = None) -> None:
+        self.done += n
+        if com is not None:
+            self.recent.append(com)
+        now = time.perf_counter()
+        if self.enabled and (now - self.last >= self.every or self.done >= self.total):
+            self.last = now
+            self._draw(now)
+
+    def _draw(self, now: float) -> None:
+        el = now - self.t0
+        rate = self.done / el if el > 0 else 0.0
+        left = (self.total - self.done) / rate if rate > 0 else float("nan")
+        frac = self.done / self.total if self.total else 1.0
+        bar = "#" * int(frac * 20)
+        com = f"  CoM(last {len(self.recent)})={sum(self.recent) / len(self.recent):+.2f}" \
+            if self.recent else ""
+        sys.stderr.write(f"\r{self.label}[{bar:<20}] {self.done}/{self.total} "
+                         f"{rate:7.1f} ep/s{com}  left {left:5.0f}s ")
+        sys.stderr.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            self._draw(time.perf_counter())
+            sys.stderr.write("\n")
+            sys.stderr.flush()
