@@ -17,7 +17,6 @@ from numba import njit
 
 from . import streams
 from .agreement import (
-    NEIGHBOUR_AVERAGE,
     SCHEMES,
     agree_rewards,
     agreement_round,
@@ -159,14 +158,27 @@ def run_episode(grid, ox, pos, start, theta, table, alpha, beta, u, order,
     return local, used, rounds
 
 
+def module_theta(cfg: RunConfig, i: int) -> np.ndarray:
+    """Module i's starting theta: its own stream, or the shared one (`centralized`,
+    or --shared-init)."""
+    if cfg.condition == "centralized" or cfg.shared_init:
+        return init_theta(streams.shared(cfg.seed))
+    return init_theta(streams.module_init(cfg.seed, i))
+
+
 def initial_thetas(cfg: RunConfig) -> np.ndarray:
     """(tables, 256, 9): one shared table for `centralized`, else one per module."""
     if cfg.condition == "centralized":
-        return init_theta(streams.shared(cfg.seed))[None].copy()
-    if cfg.shared_init:
-        one = init_theta(streams.shared(cfg.seed))
-        return np.repeat(one[None], cfg.modules, axis=0)
-    return np.stack([init_theta(streams.module_init(cfg.seed, i)) for i in range(cfg.modules)])
+        return module_theta(cfg, 0)[None].copy()
+    return np.stack([module_theta(cfg, i) for i in range(cfg.modules)])
+
+
+def rates(cfg: RunConfig, e: int) -> tuple[float, float]:
+    """(alpha used in the update, beta) for episode e; agree-all scales alpha."""
+    alpha = schedule(cfg.alpha_start, cfg.alpha_end, cfg.alpha_episodes, e)
+    if cfg.condition == "agree-all":
+        alpha *= cfg.alpha_scale
+    return alpha, schedule(cfg.beta_start, cfg.beta_end, cfg.beta_episodes, e)
 
 
 @dataclass
@@ -211,14 +223,6 @@ class Engine:
         self.cond = CONDITIONS.index(c.condition)
         self.scheme = SCHEMES.index(c.agreement)
 
-    def rates(self, e: int) -> tuple[float, float]:
-        """(alpha used in the update, beta) for episode e."""
-        c = self.cfg
-        alpha = schedule(c.alpha_start, c.alpha_end, c.alpha_episodes, e)
-        if c.condition == "agree-all":
-            alpha *= c.alpha_scale
-        return alpha, schedule(c.beta_start, c.beta_end, c.beta_episodes, e)
-
     def episodes(self):
         c = self.cfg
         n, T = c.modules, c.steps
@@ -232,7 +236,7 @@ class Engine:
             orders = streams.orders(self.world_rng, n, b * T).reshape(b, T, n)
             for k in range(b):
                 e = e0 + k
-                alpha, beta = self.rates(e)
+                alpha, beta = rates(c, e)
                 local, used, rounds = run_episode(
                     self.grid, self.ox, self.pos, self.start, self.theta, self.table,
                     alpha, beta, u[k], orders[k], self.C, self.N_o, self.C_agreed,
@@ -255,4 +259,3 @@ def episodes_per_second(cfg: RunConfig, episodes: int = 2000) -> float:
     return episodes / (time.perf_counter() - t0)
 
 
-__all__ = ["Engine", "EpisodeRecord", "run_episode", "mean_of", "NEIGHBOUR_AVERAGE"]
