@@ -56,6 +56,11 @@ class RunConfig:
         c = dataclasses.replace(self)
         if not isinstance(c.modules, int) or c.modules < 1:
             raise ConfigError(f"--modules must be a positive integer, got {c.modules!r}")
+        if c.shape is not None and len(c.shape) == 2 and c.shape[0] * c.shape[1] != c.modules:
+            raise ConfigError(
+                f"--modules {c.modules} does not match --shape {c.shape[0]}x{c.shape[1]}"
+                f" ({c.shape[0] * c.shape[1]} cells)"
+            )
         if c.shape is None or c.steps is None:
             if c.modules not in DEFAULT_SETUPS:
                 missing = " and ".join(

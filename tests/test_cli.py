@@ -1,0 +1,128 @@
+"""The `swarm sim` command: its outputs, its errors, its help."""
+import csv
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from agreeswarm.cli import build_parser, main
+from agreeswarm.outputs import CURVE_COLUMNS, read_trace
+
+SMALL = ["--modules", "6", "--shape", "3x2", "--steps", "10", "--episodes", "25", "--quiet"]
+
+
+def swarm(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "agreeswarm.cli", *args], capture_output=True,
+                          text=True, cwd=cwd, timeout=300)
+
+
+def test_sim_writes_every_output_well_formed(tmp_path):
+    out = tmp_path / "run"
+    r = swarm("sim", *SMALL, "--condition", "agree-all", "--seed", "3", "--trace",
+              "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    assert {p.name for p in out.iterdir()} == {"config.json", "summary.json", "curve.csv",
+                                               "curve.png", "policies.npz", "trace.jsonl"}
+    conf = json.loads((out / "config.json").read_text())
+    assert conf["modules"] == 6 and conf["shape"] == [3, 2] and conf["steps"] == 10
+    assert conf["seed"] == 3 and conf["condition"] == "agree-all"
+    prov = conf["provenance"]
+    for k in ("version", "git_commit", "numpy", "numba", "zenoh", "python"):
+        assert k in prov
+    summary = json.loads((out / "summary.json").read_text())
+    for k in ("episodes", "final_com_displacement", "agreement_rounds_mean", "wall_time_s",
+              "episodes_per_second"):
+        assert k in summary
+    assert summary["episodes"] == 25
+    with open(out / "curve.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert tuple(rows[0]) == CURVE_COLUMNS and len(rows) == 25
+    assert [int(r["episode"]) for r in rows] == list(range(25))
+    assert all(int(r["agreement_rounds"]) >= 1 for r in rows)
+    assert (out / "curve.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    theta = np.load(out / "policies.npz")["theta"]
+    assert theta.shape == (6, 256, 9) and np.isfinite(theta).all()
+    trace = read_trace(out / "trace.jsonl")
+    assert len(trace) == 25 * (10 + 1)
+    step, end = trace[0], trace[10]
+    assert set(step) == {"episode", "t", "positions", "observations", "actions", "order", "moved"}
+    assert step["episode"] == 0 and step["t"] == 0 and len(step["positions"]) == 6
+    assert sorted(step["order"]) == list(range(6))
+    assert end["end"] is True and set(end) == {"episode", "end", "positions", "local_rewards",
+                                               "rewards"}
+    com = np.mean(end["local_rewards"])
+    assert float(rows[0]["com_displacement"]) == pytest.approx(com)
+    # moved is true exactly when the module's cell changed
+    for a, b in zip(trace[:9], trace[1:10]):
+        changed = [pa != pb for pa, pb in zip(a["positions"], b["positions"])]
+        assert changed == a["moved"]
+
+
+def test_same_seed_gives_identical_curve_and_trace(tmp_path):
+    for name in ("a", "b", "c"):
+        seed = "9" if name != "c" else "10"
+        assert main(["sim", *SMALL, "--condition", "agree-reward", "--seed", seed, "--trace",
+                     "--out", str(tmp_path / name)]) == 0
+    read = lambda n, f: (tmp_path / n / f).read_text()  # noqa: E731
+    assert read("a", "curve.csv") == read("b", "curve.csv")
+    assert read("a", "trace.jsonl") == read("b", "trace.jsonl")
+    assert read("a", "trace.jsonl") != read("c", "trace.jsonl")
+
+
+def test_config_file_and_flags_override_it(tmp_path):
+    conf = tmp_path / "c.toml"
+    conf.write_text('condition = "dgaps"\nepisodes = 12\nseed = 4\nalpha-start = 0.5\n')
+    assert main(["sim", *SMALL[:6], "--quiet", "--config", str(conf), "--seed", "8",
+                 "--out", str(tmp_path / "r")]) == 0
+    c = json.loads((tmp_path / "r" / "config.json").read_text())
+    assert (c["condition"], c["episodes"], c["seed"], c["alpha_start"]) == ("dgaps", 12, 8, 0.5)
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--modules", "7", "--shape", "5x3"], "--modules 7 does not match --shape 5x3"),
+    (["--modules", "16"], "--modules 16 has no default setup"),
+    (["--condition", "telepathy"], "unknown condition 'telepathy'"),
+    (["--agreement", "gossip"], "unknown agreement 'gossip'"),
+    (["--steps", "0"], "--steps (T) must be at least 1"),
+    (["--shape", "5by3"], "--shape must look like 5x3"),
+    (["--config", "/nonexistent/x.toml"], "cannot read config /nonexistent/x.toml"),
+])
+def test_bad_arguments_exit_2_with_one_line(capsys, tmp_path, args, needle):
+    code = main(["sim", "--quiet", "--episodes", "2", *args, "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert code == 2 and needle in err and err.count("\n") == 1
+    assert not (tmp_path / "o").exists()  # nothing written
+
+
+def test_bad_toml_and_unknown_setting(capsys, tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("condition = \n")
+    assert main(["sim", "--config", str(bad)]) == 2
+    assert "is not valid TOML" in capsys.readouterr().err
+    unk = tmp_path / "unk.toml"
+    unk.write_text("colour = 'red'\n")
+    assert main(["sim", "--config", str(unk)]) == 2
+    assert "unknown setting(s) colour" in capsys.readouterr().err
+
+
+def test_non_empty_out_is_refused_without_force(capsys, tmp_path):
+    out = tmp_path / "r"
+    out.mkdir()
+    (out / "keep.txt").write_text("precious")
+    assert main(["sim", *SMALL, "--out", str(out)]) == 2
+    assert "not empty" in capsys.readouterr().err
+    assert (out / "keep.txt").read_text() == "precious" and len(list(out.iterdir())) == 1
+    assert main(["sim", *SMALL, "--out", str(out), "--force"]) == 0
+    assert (out / "summary.json").exists()
+
+
+def test_every_command_has_help():
+    parser = build_parser()
+    sub = next(a for a in parser._actions if a.dest == "command")
+    assert "sim" in sub.choices
+    for name in sub.choices:
+        r = swarm(name, "--help")
+        assert r.returncode == 0 and "usage: swarm " + name in r.stdout, name
+    assert swarm("--help").returncode == 0

@@ -1,0 +1,116 @@
+"""The in-process engine: the paper's Eq. 6, seeding, and MODEL.md's random streams."""
+import numpy as np
+import pytest
+
+from agreeswarm import RunConfig
+from agreeswarm.config import CONDITIONS
+from agreeswarm.engine import Engine
+from agreeswarm.lattice import Lattice
+
+SMALL = dict(modules=6, shape=(3, 2), steps=12, alpha_start=0.2, alpha_end=0.05,
+             alpha_episodes=40, beta_start=1.0, beta_end=3.0, beta_episodes=40)
+
+
+def episodes(cfg):
+    """Every EpisodeRecord of a run, with the arrays copied."""
+    out = []
+    for r in Engine(cfg).episodes():
+        out.append({k: (np.array(v) if isinstance(v, np.ndarray) else v)
+                    for k, v in vars(r).items()})
+    return out
+
+
+def test_eq6_agree_all_with_exact_agreement_is_the_central_learner():
+    """agree-all, pairwise to 1e-12, alpha scale 1, shared start == centralized (mean form)."""
+    base = dict(modules=15, episodes=150, alpha_start=0.1, alpha_end=0.01, alpha_episodes=150,
+                beta_start=1.0, beta_end=3.0, beta_episodes=150, seed=5)
+    agree = Engine(RunConfig(**base, condition="agree-all", agreement="pairwise",
+                             agree_tol=1e-13, agree_max_rounds=1_000_000, alpha_scale=1.0,
+                             shared_init=True))
+    central = Engine(RunConfig(**base, condition="centralized", central_form="mean"))
+    assert np.array_equal(agree.theta[0], central.theta[0])  # the shared start
+    rounds = []
+    for a, c in zip(agree.episodes(), central.episodes()):
+        assert np.array_equal(a.actions, c.actions) and np.array_equal(a.positions, c.positions)
+        assert np.abs(a.rewards - c.local_rewards.mean()).max() < 1e-9
+        assert np.abs(agree.theta - central.theta[0]).max() < 1e-9
+        rounds.append(a.rounds)
+    assert max(rounds) < 1_000_000  # converged every episode, never stopped by the cap
+    # the learners did learn something: theta moved away from its start
+    assert np.abs(central.theta[0] - Engine(RunConfig(**base, condition="centralized"))
+                  .theta[0]).max() > 1e-3
+
+
+@pytest.mark.parametrize("condition", CONDITIONS)
+def test_same_seed_same_run_different_seed_different_run(condition):
+    cfg = RunConfig(**SMALL, episodes=30, condition=condition, seed=11)
+    a, b = episodes(cfg), episodes(cfg)
+    for x, y in zip(a, b):
+        for k in ("actions", "orders", "positions", "moved", "local_rewards", "rewards"):
+            assert np.array_equal(x[k], y[k]), k
+    c = episodes(RunConfig(**SMALL, episodes=30, condition=condition, seed=12))
+    assert any(not np.array_equal(x["actions"], z["actions"]) for x, z in zip(a, c))
+
+
+def test_random_streams_are_those_of_model_md():
+    S, n, T = 21, 6, 12
+    cfg = RunConfig(**SMALL, episodes=3, condition="dgaps", seed=S)
+    eng = Engine(cfg)
+    theta0 = eng.theta.copy()
+    for i in range(n):  # init: [S, 0, i, 0], uniform on [0, 0.01)
+        expect = np.random.default_rng([S, 0, i, 0]).random((256, 9)) * 0.01
+        assert np.array_equal(theta0[i], expect)
+    recs = [{k: (np.array(v) if isinstance(v, np.ndarray) else v) for k, v in vars(r).items()}
+            for r in eng.episodes()]
+    world = np.random.default_rng([S, 1])
+    acts = [np.random.default_rng([S, 0, i, 1]) for i in range(n)]
+    lat = Lattice(recs[0]["positions"][0], steps=T)
+    for t in range(T):  # episode 0, drawn step by step as a module node does
+        assert np.array_equal(recs[0]["orders"][t], world.permutation(n))
+        assert np.array_equal(recs[0]["observations"][t], lat.observations())
+        for i in range(n):
+            o = recs[0]["observations"][t][i]
+            z = np.exp(1.0 * (theta0[i, o] - theta0[i, o].max()))
+            c = np.cumsum(z / z.sum())
+            assert recs[0]["actions"][t][i] == int(np.argmax(acts[i].random() < c))
+        moved = lat.step(recs[0]["actions"][t], recs[0]["orders"][t])
+        assert np.array_equal(moved, recs[0]["moved"][t])
+    assert np.array_equal(lat.pos, recs[0]["final_positions"])
+    # the next episode continues the same streams
+    assert np.array_equal(recs[1]["orders"][0], world.permutation(n))
+    shared = Engine(RunConfig(**SMALL, episodes=1, condition="centralized", seed=S)).theta[0]
+    assert np.array_equal(shared, np.random.default_rng([S, 2]).random((256, 9)) * 0.01)
+
+
+@pytest.mark.parametrize("condition", CONDITIONS)
+def test_rewards_used_follow_the_condition(condition):
+    recs = episodes(RunConfig(**SMALL, episodes=20, condition=condition, seed=3))
+    for r in recs:
+        local, used = r["local_rewards"], r["rewards"]
+        assert np.array_equal(local, r["final_positions"][:, 0] - r["positions"][0][:, 0])
+        if condition == "dgaps":
+            assert np.array_equal(used, local) and r["rounds"] == 0
+        elif condition in ("common-reward", "centralized"):
+            assert np.allclose(used, local.mean(), atol=1e-12) and r["rounds"] == 0
+        elif condition == "agree-reward-step":
+            assert r["rounds"] == 2 * 12
+        else:  # agreement to convergence: all modules end within tolerance of each other
+            assert r["rounds"] >= 1 and np.ptp(used) < 1e-4
+
+
+def test_centralized_shares_one_table():
+    eng = Engine(RunConfig(**SMALL, episodes=20, condition="centralized", seed=1))
+    for _ in eng.episodes():
+        pass
+    pol = eng.policies()
+    assert pol.shape == (6, 256, 9) and all(np.array_equal(pol[0], p) for p in pol)
+
+
+def test_sum_form_is_mean_form_with_alpha_times_n():
+    kw = dict(SMALL, episodes=25, condition="centralized", seed=4)
+    a = Engine(RunConfig(**kw, central_form="sum"))
+    b = Engine(RunConfig(**{**kw, "alpha_start": kw["alpha_start"] * 6,
+                            "alpha_end": kw["alpha_end"] * 6}, central_form="mean"))
+    for _ in zip(a.episodes(), b.episodes()):
+        pass
+    assert np.abs(a.theta - b.theta).max() < 1e-9
