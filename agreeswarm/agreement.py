@@ -65,25 +65,36 @@ def exchange_table(grid, ox, pos, scheme):
 
 
 @njit(cache=True)
-def agreement_round(values, table, counts, scheme):
-    """One synchronous round for every module; ``values`` rows are modules."""
+def round_into(values, table, counts, scheme, out, spare):
+    """One synchronous round for every module (rows); the result goes to ``out``.
+
+    ``spare`` is scratch of the same shape (pairwise needs it between phases).
+    """
     n = values.shape[0]
     if scheme == NEIGHBOUR_AVERAGE:
-        out = np.empty_like(values)
         for i in range(n):
             neighbour_average(values, i, table[i], counts[i], out[i])
-        return out
-    cur = values.copy()
-    nxt = values.copy()
+        return
+    # four phases; after phases 0, 1, 2, 3 the values sit in out, spare, out, spare
+    src = values
     for phase in range(4):
+        dst = out if phase % 2 == 0 else spare
         for i in range(n):
             j = table[i, phase]
             if j >= 0:
-                pair_average(cur, i, j, nxt[i])
+                pair_average(src, i, j, dst[i])
             else:
-                nxt[i] = cur[i]
-        cur, nxt = nxt, cur
-    return cur
+                dst[i] = src[i]
+        src = dst
+    out[:] = spare
+
+
+@njit(cache=True)
+def agreement_round(values, table, counts, scheme):
+    """One synchronous round for every module; returns new values (rows are modules)."""
+    out = np.empty_like(values)
+    round_into(values, table, counts, scheme, out, np.empty_like(values))
+    return out
 
 
 @njit(cache=True)
@@ -101,12 +112,14 @@ def converged(prev, new, tol):
 def agree_rewards(R, table, counts, scheme, tol, max_rounds):
     """Run rounds on the rewards until they converge or hit the cap; return (R, rounds)."""
     cur = R.reshape(-1, 1).copy()
+    nxt = np.empty_like(cur)
+    spare = np.empty_like(cur)
     rounds = 0
     while True:
-        nxt = agreement_round(cur, table, counts, scheme)
+        round_into(cur, table, counts, scheme, nxt, spare)
         rounds += 1
         done = converged(cur[:, 0], nxt[:, 0], tol) or rounds >= max_rounds
-        cur = nxt
+        cur, nxt = nxt, cur
         if done:
             break
     return cur[:, 0].copy(), rounds

@@ -58,20 +58,21 @@ def sum_counts(C, N_o, rows, scale, out_C, out_N):
 
 
 @njit(cache=True)
-def mix_counts(P, C, N_o, rows, out_C, out_N):
-    """out[i] = sum_j P[i, j] counts[j]: the result of the agreement rounds P stands for."""
+def mix_counts(P, C, N_o, seen_by, out_C, out_N):
+    """out[i] = sum_j P[i, j] counts[j]: the result of the agreement rounds P stands for.
+
+    ``seen_by[j]`` lists the rows module j observed; other rows of C[j] are zero.
+    ``out`` must be zero on entry.
+    """
     n = C.shape[0]
-    for i in range(n):
-        for o in rows:
-            for a in range(C.shape[2]):
-                s = 0.0
-                for j in range(n):
-                    s += P[i, j] * C[j, o, a]
-                out_C[i, o, a] = s
-            s = 0.0
-            for j in range(n):
-                s += P[i, j] * N_o[j, o]
-            out_N[i, o] = s
+    for j in range(n):
+        for o in seen_by[j]:
+            for i in range(n):
+                p = P[i, j]
+                if p != 0.0:
+                    for a in range(C.shape[2]):
+                        out_C[i, o, a] += p * C[j, o, a]
+                    out_N[i, o] += p * N_o[j, o]
 
 
 @njit(cache=True)
@@ -143,7 +144,8 @@ def run_episode(grid, ox, pos, start, theta, table, alpha, beta, u, order,
             used, rounds = agree_rewards(local, links, counts, scheme, tol, max_rounds)
         if cond == AGREE_ALL:
             P = matrix_power(round_matrix(links, counts, scheme), rounds)
-            mix_counts(P, C, N_o, rows, C_agreed, N_agreed)
+            seen_by = [np.nonzero(N_o[j])[0] for j in range(n)]
+            mix_counts(P, C, N_o, seen_by, C_agreed, N_agreed)
             for i in range(n):
                 gaps_update(theta[table[i]], C_agreed[i], N_agreed[i], used[i], alpha, beta)
         else:
