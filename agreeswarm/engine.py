@@ -106,19 +106,15 @@ def run_episode(grid, ox, pos, start, theta, table, alpha, beta, u, order,
         tr_pos[t] = pos
         tr_obs[t] = obs
         tr_act[t] = act
-        for i in range(n):
-            r_step[i, 0] -= pos[i, 0]
         arbitrate(grid, ox, pos, act, order[t], moved)
         tr_moved[t] = moved
         if cond == AGREE_REWARD_STEP:
             for i in range(n):
-                r_step[i, 0] += pos[i, 0]  # add this step's own displacement
+                # add this step's own displacement (an exact integer), as a module node does
+                r_step[i, 0] += pos[i, 0] - tr_pos[t, i, 0]
             links, counts = exchange_table(grid, ox, pos, scheme)
             for _ in range(STEP_EXCHANGES):
                 r_step = agreement_round(r_step, links, counts, scheme)
-        else:
-            for i in range(n):
-                r_step[i, 0] += pos[i, 0]
 
     local = np.empty(n)
     for i in range(n):
