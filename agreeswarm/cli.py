@@ -16,7 +16,7 @@ from .agreement import SCHEMES
 from .outputs import OutputError
 
 # modules with a register(subparsers) function, one per group of subcommands
-SUBCOMMAND_MODULES = ["agreeswarm.cli", "agreeswarm.launcher", "agreeswarm.experiments", "agreeswarm.evaluate",
+SUBCOMMAND_MODULES = ["agreeswarm.cli", "agreeswarm.experiments", "agreeswarm.evaluate",
                       "agreeswarm.render"]
 
 
@@ -125,10 +125,8 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: list[str] | None = None, parser: argparse.ArgumentParser | None = None) -> int:
-    """Run a command; ``parser`` (default: every subcommand) lets an entry point skip
-    importing the subcommands it does not need."""
-    parser = parser or build_parser()
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()
