@@ -643,8 +643,14 @@ def _claims(D: dict[str, ArmData], rnd: dict[int, tuple[float, float]]) -> list[
         f"(vs centralized p = {_p(wd)})",
         why_not="With MODEL.md's reading of the Fig. 4 rates (alpha_scale = 1, centralized in "
                 "the mean form), neighbour-average agree-all differs from centralized only "
-                "by its weighted reward and count averages; at 20 modules that does not cost "
-                "it a significant amount of reward in our runs.")
+                "by its weighted reward and count averages. "
+                + ("In our runs that modification gets agree-all more reward than centralized, "
+                   "not less (see the beyond-the-paper row, where exact pairwise averaging "
+                   "removes the difference)." if w.mean_b > w.mean_a else
+                   "In our runs it costs agree-all less reward than the paper found.")
+                + " With the paper's sum form of the central update and alpha scaled by about "
+                  "N for agreement (its Sect. 3.2), the step sizes would differ between the "
+                  "two, which MODEL.md's reading rules out.")
 
     # --- Table 1
     t1 = {k: (D[f"fig4a/{k}"].stuck, D[f"fig4b/{k}"].stuck) for k in PAPER_TABLE1}
@@ -1308,17 +1314,22 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 def register(sub) -> None:
     lines = [f"  {p.name:6s} {p.fig2_episodes:>7,} episodes for Fig. 2/3b, {p.fig4_episodes:>6,} "
              f"for Fig. 4/Table 1, {p.seeds} seeds" for p in PROFILES.values()]
+    import textwrap
+
+    def para(text):
+        return textwrap.fill(text, 79)
     p = sub.add_parser(
         "reproduce", help="run the paper's experiments and write a report",
         formatter_class=argparse.RawDescriptionHelpFormatter,
-        description="Run every experiment of the paper (Fig. 2a, 2b, 3b, 4a, 4b, Table 1) and "
-                    "a beyond-the-paper row (agree-all with pairwise agreement, 20 modules) "
-                    "on the in-process engine, then write DIR/report.md with PNG figures, "
-                    "Welch t-tests, Table 1 beside the paper's, and a verdict per claim.\n\n"
-                    "Profiles:\n" + "\n".join(lines) + "\n\n"
-                    "Each run is kept in DIR/runs/<group>/<arm>/seed<k>/ once complete; a "
-                    "rerun skips finished runs, so an interrupted reproduction resumes.\n\n"
-                    "Stuck/gait (Fig. 3b, Table 1): " + _criterion())
+        description="\n\n".join([
+            para("Run every experiment of the paper (Fig. 2a, 2b, 3b, 4a, 4b, Table 1) and a "
+                 "beyond-the-paper row (agree-all with pairwise agreement, 20 modules) on the "
+                 "in-process engine, then write DIR/report.md with PNG figures, Welch t-tests, "
+                 "Table 1 beside the paper's, and a verdict per claim (also as JSON and CSV)."),
+            "Profiles:\n" + "\n".join(lines),
+            para("Each run is kept in DIR/runs/<group>/<arm>/seed<k>/ once complete; a rerun "
+                 "skips finished runs, so an interrupted reproduction resumes."),
+            para("Stuck/gait (Fig. 3b, Table 1): " + _criterion())]))
     p.add_argument("--profile", choices=list(PROFILES), default="quick",
                    help="how many episodes and seeds (default quick)")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
