@@ -997,7 +997,8 @@ def _report_md(profile, seeds, D, claims, final_rows, comparisons, table1, pw, f
         "[How verdicts are decided](#how-verdicts-are-decided).\n")
 
     add("## Setup and MODEL.md's choices\n")
-    add("Every point the paper leaves open follows MODEL.md (in the repository's docs). The "
+    add("Every point the paper leaves open follows MODEL.md, the project's model "
+        "specification. The "
         "ones that matter here:\n")
     for line in [
         "The robot starts as a W x H rectangle at the wall (5x3 for 15 modules, 5x4 for 20); "
