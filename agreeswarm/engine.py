@@ -76,6 +76,30 @@ def mix_counts(P, C, N_o, seen_by, out_C, out_N):
 
 
 @njit(cache=True)
+def reset_robot(grid, ox, pos, start):
+    """Put the robot back in its start configuration."""
+    for i in range(pos.shape[0]):
+        grid[pos[i, 0] + ox, pos[i, 1]] = 0
+    pos[:] = start
+    for i in range(pos.shape[0]):
+        grid[pos[i, 0] + ox, pos[i, 1]] = i + 1
+
+
+@njit(cache=True)
+def policy_step(grid, ox, pos, theta, table, beta, u_t, order_t, obs, act, moved, pos_before):
+    """One timestep of acting: observe, choose each action from the module's table
+    ``theta[table[i]]`` with its draw ``u_t[i]``, arbitrate in ``order_t``.
+
+    Writes the observations, actions, moves and the positions at the start of the step.
+    """
+    observe_all(grid, ox, pos, obs)
+    for i in range(pos.shape[0]):
+        act[i] = choose_action(theta[table[i], obs[i]], beta, u_t[i])
+    pos_before[:] = pos
+    arbitrate(grid, ox, pos, act, order_t, moved)
+
+
+@njit(cache=True)
 def run_episode(grid, ox, pos, start, theta, table, alpha, beta, u, order,
                 C, N_o, C_agreed, N_agreed, cond, scheme, tol, max_rounds, central_sum,
                 tr_pos, tr_obs, tr_act, tr_moved):
@@ -84,30 +108,18 @@ def run_episode(grid, ox, pos, start, theta, table, alpha, beta, u, order,
     Returns (local rewards R^i, the R each module used, agreement rounds).
     """
     n, steps = pos.shape[0], u.shape[0]
-    for i in range(n):
-        grid[pos[i, 0] + ox, pos[i, 1]] = 0
-    pos[:] = start
-    for i in range(n):
-        grid[pos[i, 0] + ox, pos[i, 1]] = i + 1
+    reset_robot(grid, ox, pos, start)
     seen = np.zeros(N_OBS, dtype=np.bool_)
-    obs = np.empty(n, dtype=np.int64)
-    act = np.empty(n, dtype=np.int64)
-    moved = np.zeros(n, dtype=np.bool_)
     r_step = np.zeros((n, 1))
 
     for t in range(steps):
-        observe_all(grid, ox, pos, obs)
+        policy_step(grid, ox, pos, theta, table, beta, u[t], order[t],
+                    tr_obs[t], tr_act[t], tr_moved[t], tr_pos[t])
         for i in range(n):
-            a = choose_action(theta[table[i], obs[i]], beta, u[t, i])
-            act[i] = a
-            C[i, obs[i], a] += 1.0
-            N_o[i, obs[i]] += 1.0
-            seen[obs[i]] = True
-        tr_pos[t] = pos
-        tr_obs[t] = obs
-        tr_act[t] = act
-        arbitrate(grid, ox, pos, act, order[t], moved)
-        tr_moved[t] = moved
+            o, a = tr_obs[t, i], tr_act[t, i]
+            C[i, o, a] += 1.0
+            N_o[i, o] += 1.0
+            seen[o] = True
         if cond == AGREE_REWARD_STEP:
             for i in range(n):
                 # add this step's own displacement (an exact integer), as a module node does

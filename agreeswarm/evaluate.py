@@ -12,8 +12,8 @@ A test episode (defaults; all are options):
 - is **stuck** (a non-gait local optimum) when the centre of mass advances less
   than 1 cell over its last ``T`` steps; otherwise it is a **gait**.
 
-The compiled rollout calls the very rule functions of the engine (``observe_all``,
-``choose_action``, ``arbitrate``).
+The compiled rollout takes its steps with the engine's own ``policy_step``
+(observe, choose, arbitrate).
 
 Fig. 3a: after ``T`` steps of a test episode (the length of a learning episode),
 the local rewards ``R^i = x_T^i - x_0^i`` of that configuration are averaged by
@@ -35,9 +35,8 @@ from numba import njit
 from . import streams
 from .agreement import NEIGHBOUR_AVERAGE, agree_rewards, exchange_table
 from .config import RunConfig
-from .engine import rates
-from .gaps import choose_action
-from .lattice import arbitrate, grid_for, observe_all, start_positions
+from .engine import policy_step, rates, reset_robot
+from .lattice import grid_for, start_positions
 from .outputs import write_json
 
 TEST_LENGTH_FACTOR = 3  # a test lasts 3 T steps
@@ -62,24 +61,12 @@ def rollout(grid, ox, pos, start, theta, beta, u, order, tr_pos, tr_obs, tr_act,
     start of every step and at the end (``tr_pos``: steps + 1 rows), and each step's
     observations, actions and moves. ``grid``/``pos`` are reset here.
     """
-    n, steps = pos.shape[0], u.shape[0]
-    for i in range(n):
-        grid[pos[i, 0] + ox, pos[i, 1]] = 0
-    pos[:] = start
-    for i in range(n):
-        grid[pos[i, 0] + ox, pos[i, 1]] = i + 1
-    obs = np.empty(n, dtype=np.int64)
-    act = np.empty(n, dtype=np.int64)
-    moved = np.zeros(n, dtype=np.bool_)
+    steps = u.shape[0]
+    reset_robot(grid, ox, pos, start)
+    table = np.arange(pos.shape[0])
     for t in range(steps):
-        observe_all(grid, ox, pos, obs)
-        for i in range(n):
-            act[i] = choose_action(theta[i, obs[i]], beta, u[t, i])
-        tr_pos[t] = pos
-        tr_obs[t] = obs
-        tr_act[t] = act
-        arbitrate(grid, ox, pos, act, order[t], moved)
-        tr_moved[t] = moved
+        policy_step(grid, ox, pos, theta, table, beta, u[t], order[t], tr_obs[t], tr_act[t],
+                    tr_moved[t], tr_pos[t])
     tr_pos[steps] = pos
 
 
