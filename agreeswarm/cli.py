@@ -16,8 +16,8 @@ from .agreement import SCHEMES
 from .outputs import OutputError
 
 # modules with a register(subparsers) function, one per group of subcommands
-SUBCOMMAND_MODULES = ["agreeswarm.cli", "agreeswarm.experiments", "agreeswarm.evaluate",
-                      "agreeswarm.render"]
+SUBCOMMAND_MODULES = ["agreeswarm.cli", "agreeswarm.launcher", "agreeswarm.experiments",
+                      "agreeswarm.evaluate", "agreeswarm.render"]
 
 
 class UsageError(Exception):
@@ -125,8 +125,10 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+def main(argv: list[str] | None = None, parser: argparse.ArgumentParser | None = None) -> int:
+    """Run a command; ``parser`` (default: every subcommand) lets an entry point skip
+    importing the subcommands it does not need."""
+    parser = parser or build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()

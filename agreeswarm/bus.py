@@ -1,0 +1,487 @@
+"""The swarm's wire: Zenoh session settings, key expressions and the msgpack schema.
+
+Everything that crosses the bus is defined here, once: how a session is
+configured, which key each kind of message uses, which fields each payload
+holds, and how an incoming message is checked. The world server and the module
+nodes only move messages through a ``Bus``; this file holds no learning rule.
+
+Keys (all under ``swarm/<name>/``; ``<i>`` is a module id, ``*`` a broadcast):
+
+| key                          | from -> to       | kind     |
+|------------------------------|------------------|----------|
+| ``module/<i>/obs``           | world -> i       | obs      |
+| ``module/<i>/end``           | world -> i       | end      |
+| ``module/<i>/agree/<j>``     | module j -> i    | agree    |
+| ``module/*/counts/<j>``      | module j -> all  | counts   |
+| ``module/*/agreed``          | world -> all     | agreed   |
+| ``module/*/hello``           | world -> all     | hello    |
+| ``module/*/ping/<j>``        | module j -> all  | ping     |
+| ``module/*/abort``           | world -> all     | abort    |
+| ``module/*/bye``             | world -> all     | bye      |
+| ``world/ready/<i>``          | i -> world       | ready    |
+| ``world/act/<i>``            | i -> world       | act      |
+| ``world/round/<i>``          | i -> world       | round    |
+| ``world/done/<i>``           | i -> world       | done     |
+| ``world/theta/<i>``          | i -> world       | theta    |
+| ``config``                   | queryable of the world: the run's resolved settings |
+| ``alive/world``, ``alive/module/<i>`` | liveliness tokens |
+
+A module subscribes to ``module/<i>/**`` (which also matches the ``module/*/...``
+broadcasts), the world to ``world/**``.
+"""
+from __future__ import annotations
+
+import json
+import queue
+import re
+import secrets
+from dataclasses import dataclass
+
+import msgpack
+import numpy as np
+
+PROTOCOL = 1
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+DEFAULT_NAME = "default"
+MODES = ("peer", "client")
+NAME_RE = re.compile(r"^[A-Za-z0-9_.-]+$")
+ENDPOINT_RE = re.compile(r"^(tcp|udp|tls|quic|ws|unixsock-stream)/\S+$")
+ROW_WIDTH = 10  # an observation row of counts on the wire: N_o(o), then C(o, 0..8)
+# End-of-episode agreement: a module reports its reward to the world after every
+# REPORT_EVERY rounds (and before it waits); the world says which rounds were not the
+# last at least as often. A module starts round r only once the world has said that
+# round r - LEAD was not the last, so it runs at most LEAD rounds ahead of the verdicts.
+REPORT_EVERY = 4
+LEAD = 3 * REPORT_EVERY
+
+
+class BadMessage(ValueError):
+    """A payload that is not one of ours: the reason names what is wrong."""
+
+
+# --- session settings, in one place ---------------------------------------------------
+
+def session_config(mode: str, connect=(), listen=()):
+    """A Zenoh config: no multicast scouting, explicit endpoints only.
+
+    ``mode`` is ``router``, ``peer`` or ``client``. A peer listens where it is told
+    (for direct peer-to-peer links), or nowhere.
+    """
+    import zenoh
+    conf = zenoh.Config()
+    conf.insert_json5("mode", json.dumps(mode))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    return conf
+
+
+def peer_listen(connect: str) -> list[str]:
+    """Where a peer listens for its peers: the host of the endpoint it connects to,
+    any free port (so peers on one machine talk directly, over loopback)."""
+    m = re.match(r"^tcp/(.+):\d+$", connect)
+    if not m:
+        return []
+    host = m.group(1)
+    return [f"tcp/{host}:0"] if host in ("127.0.0.1", "localhost") else ["tcp/0.0.0.0:0"]
+
+
+def check_name(name: str) -> str:
+    if not NAME_RE.match(name or ""):
+        raise ValueError(f"--name must be letters, digits, '.', '_' or '-', got {name!r}")
+    return name
+
+
+def check_endpoint(endpoint: str, option: str) -> str:
+    if not ENDPOINT_RE.match(endpoint or ""):
+        raise ValueError(f"{option} must look like tcp/HOST:PORT, got {endpoint!r}")
+    return endpoint
+
+
+# --- key expressions --------------------------------------------------------------------
+
+class Keys:
+    """The key expressions of one swarm, ``swarm/<name>/...``."""
+
+    def __init__(self, name: str):
+        self.name = check_name(name)
+        self.root = f"swarm/{name}"
+        r = self.root
+        self.config = f"{r}/config"
+        self.world_inbox = f"{r}/world/**"
+        self.agreed = f"{r}/module/*/agreed"
+        self.hello = f"{r}/module/*/hello"
+        self.abort = f"{r}/module/*/abort"
+        self.bye = f"{r}/module/*/bye"
+        self.alive_world = f"{r}/alive/world"
+        self.alive_modules = f"{r}/alive/module/*"
+
+    def module_inbox(self, i: int) -> str:
+        return f"{self.root}/module/{i}/**"
+
+    def obs(self, i: int) -> str:
+        return f"{self.root}/module/{i}/obs"
+
+    def end(self, i: int) -> str:
+        return f"{self.root}/module/{i}/end"
+
+    def agree(self, dst: int, src: int) -> str:
+        return f"{self.root}/module/{dst}/agree/{src}"
+
+    def counts(self, src: int) -> str:
+        return f"{self.root}/module/*/counts/{src}"
+
+    def ping(self, src: int) -> str:
+        return f"{self.root}/module/*/ping/{src}"
+
+    def to_world(self, kind: str, src: int) -> str:
+        return f"{self.root}/world/{kind}/{src}"
+
+    def alive_module(self, i: int) -> str:
+        return f"{self.root}/alive/module/{i}"
+
+    def module_of_token(self, key: str) -> int | None:
+        """The id in a module's liveliness key, or None for any other key."""
+        prefix = f"{self.root}/alive/module/"
+        rest = key[len(prefix):] if key.startswith(prefix) else ""
+        return int(rest) if rest.isdigit() and len(rest) <= 6 else None
+
+    def parse(self, key: str) -> tuple[str, str, int | None]:
+        """(kind, destination 'world' | '<i>' | '*', sender id or None) of one of our keys."""
+        prefix = self.root + "/"
+        if not key.startswith(prefix):
+            raise BadMessage("not a key of this swarm")
+        parts = key[len(prefix):].split("/")
+        if parts[0] == "world" and len(parts) == 3 and parts[1] in WORLD_KINDS:
+            return parts[1], "world", _id(parts[2])
+        if parts[0] == "module" and len(parts) in (3, 4):
+            dst, kind = parts[1], parts[2]
+            if dst != "*":
+                _id(dst)
+            if len(parts) == 4 and kind in SENT_BY_MODULE:
+                return kind, dst, _id(parts[3])
+            if len(parts) == 3 and kind in SENT_BY_WORLD:
+                return kind, dst, None
+        if key == self.config:
+            return "config", "world", None
+        raise BadMessage("unknown key")
+
+
+def _id(text: str) -> int:
+    if not text.isdigit() or len(text) > 6:
+        raise BadMessage(f"module id {text!r} in the key is not a number")
+    return int(text)
+
+
+# --- the schema ----------------------------------------------------------------------------
+
+INT, FLOAT, OPT_FLOAT, BOOL, STR, INTS, FLOATS, BYTES, MAP = (
+    "int", "float", "float or nil", "bool", "str", "list of int", "list of float", "bin", "map")
+
+COMMON = {"v": INT, "run": STR}
+# the outcome of the step before (t - 1), carried by obs(t) and by end
+OUTCOME = {"dx": INT, "missed": BOOL, "nbrs": INTS, "partners": INTS}
+SCHEMA: dict[str, dict[str, str]] = {
+    # world -> module
+    "obs": {"e": INT, "t": INT, "o": INT, **OUTCOME},
+    "end": {"e": INT, "R": FLOAT, "mean": OPT_FLOAT, **OUTCOME},
+    "agreed": {"e": INT, "round": INT, "last": BOOL},
+    "hello": {},
+    "abort": {"reason": STR},
+    "bye": {},
+    # module -> module
+    "agree": {"src": INT, "e": INT, "stage": STR, "t": INT, "round": INT, "phase": INT,
+              "R": FLOAT, "rows": BYTES, "vals": BYTES},
+    "counts": {"src": INT, "e": INT, "rows": BYTES, "vals": BYTES},
+    "ping": {"src": INT},
+    # module -> world
+    "ready": {"src": INT},
+    "act": {"src": INT, "e": INT, "t": INT, "a": INT},
+    "round": {"src": INT, "e": INT, "round": INT, "R": FLOATS},
+    "done": {"src": INT, "e": INT, "R": FLOAT},
+    "theta": {"src": INT, "theta": BYTES, "bad": MAP, "late": INT},
+    # the config queryable's reply
+    "config": {"config": MAP, "deadline": FLOAT, "timeout": FLOAT},
+}
+SENT_BY_WORLD = {"obs", "end", "agreed", "hello", "abort", "bye"}
+SENT_BY_MODULE = {"agree", "counts", "ping"}
+WORLD_KINDS = {"ready", "act", "round", "done", "theta"}
+STAGES = ("step", "end")
+
+
+def _finite(v) -> bool:
+    return type(v) is float and v - v == 0.0  # not inf, not nan
+
+
+CHECK = {
+    INT: lambda v: type(v) is int,
+    FLOAT: _finite,
+    OPT_FLOAT: lambda v: v is None or _finite(v),
+    BOOL: lambda v: type(v) is bool,
+    STR: lambda v: type(v) is str,
+    INTS: lambda v: type(v) is list and all(type(x) is int for x in v),
+    FLOATS: lambda v: type(v) is list and all(_finite(x) for x in v),
+    BYTES: lambda v: type(v) is bytes,
+    MAP: lambda v: type(v) is dict,
+}
+# per kind: the fields with their checks, common ones first
+FIELDS = {kind: tuple((name, t, CHECK[t]) for name, t in {**COMMON, **schema}.items())
+          for kind, schema in SCHEMA.items()}
+
+
+def encode(kind: str, run: str, **fields) -> bytes:
+    """A payload of ``kind``: a msgpack map with the protocol version and the run id."""
+    return msgpack.packb({"v": PROTOCOL, "run": run, **fields}, use_bin_type=True)
+
+
+def decode(kind: str, payload: bytes, run: str | None = None, n_modules: int | None = None,
+           src: int | None = None) -> dict:
+    """Check a payload of ``kind`` and return its fields; raise BadMessage with the reason.
+
+    ``run`` and ``n_modules`` are checked when given; ``src`` is the sender id of
+    the key, which must equal the payload's.
+    """
+    try:
+        msg = msgpack.unpackb(payload)
+    except Exception as e:  # msgpack raises several kinds
+        raise BadMessage(f"not msgpack ({type(e).__name__})") from None
+    if type(msg) is not dict:
+        raise BadMessage("not a msgpack map")
+    if msg.get("v") != PROTOCOL:
+        raise BadMessage(f"protocol version {msg.get('v')!r}, expected {PROTOCOL}")
+    fields = FIELDS[kind]
+    for name, t, ok in fields:
+        if name not in msg:
+            raise BadMessage(f"missing field {name!r}")
+        if not ok(msg[name]):
+            raise BadMessage(f"field {name!r} must be {t}, got {type(msg[name]).__name__}")
+    if len(msg) != len(fields):
+        extra = set(msg) - {f[0] for f in fields}
+        raise BadMessage(f"unknown field(s) {', '.join(sorted(map(str, extra)))}")
+    if run is not None and msg["run"] != run:
+        raise BadMessage("from another run (run id differs)")
+    if src is not None and msg["src"] != src:
+        raise BadMessage(f"sender id {msg['src']!r} does not match the key's {src}")
+    _check_values(kind, msg, n_modules)
+    return msg
+
+
+def _check_values(kind: str, m: dict, n: int | None) -> None:
+    def module_id(v, what, allow_none=False):
+        if allow_none and v == -1:
+            return
+        if v < 0 or (n is not None and v >= n):
+            raise BadMessage(f"{what} {v} is not a module id")
+
+    for f in ("e", "t", "round"):
+        if m.get(f, 0) < 0:
+            raise BadMessage(f"field {f!r} is negative")
+    if "src" in m:
+        module_id(m["src"], "sender")
+    if kind == "act" and not 0 <= m["a"] <= 8:
+        raise BadMessage(f"action {m['a']} outside 0..8")
+    if kind == "obs" and not 0 <= m["o"] <= 255:
+        raise BadMessage(f"observation {m['o']} outside 0..255")
+    if "nbrs" in m:
+        nbrs = m["nbrs"]
+        if len(nbrs) > 4 or any(a >= b for a, b in zip(nbrs, nbrs[1:])):
+            raise BadMessage("nbrs must be at most 4 ascending ids")
+        for j in nbrs:
+            module_id(j, "neighbour")
+        if len(m["partners"]) not in (0, 4):
+            raise BadMessage("partners must list 4 phases or none")
+        for j in m["partners"]:
+            module_id(j, "partner", allow_none=True)
+    if kind == "agree":
+        if m["stage"] not in STAGES:
+            raise BadMessage(f"stage {m['stage']!r} is not step or end")
+        if not 0 <= m["phase"] <= 3:
+            raise BadMessage(f"phase {m['phase']} outside 0..3")
+        if m["round"] < 1:
+            raise BadMessage("round must be at least 1")
+    if kind == "round" and not 1 <= len(m["R"]) <= m["round"]:
+        raise BadMessage(f"{len(m['R'])} rewards cannot end at round {m['round']}")
+    if kind in ("agree", "counts"):
+        rows = m["rows"]
+        if not rows:
+            if m["vals"]:
+                raise BadMessage("vals without rows")
+            return
+        r = np.frombuffer(rows, np.uint8).astype(np.int16)
+        if len(r) > 1 and not (np.diff(r) > 0).all():
+            raise BadMessage("rows must be ascending observations (uint8)")
+        if len(m["vals"]) != 8 * ROW_WIDTH * len(rows):
+            raise BadMessage(f"vals holds {len(m['vals'])} bytes, expected "
+                             f"{8 * ROW_WIDTH * len(rows)} for {len(rows)} rows")
+        if not np.isfinite(np.frombuffer(m["vals"], "<f8")).all():
+            raise BadMessage("vals holds a value that is not finite")
+    if kind == "theta" and len(m["theta"]) != 8 * 256 * 9:
+        raise BadMessage("theta must hold 256 x 9 float64")
+
+
+def floats(data: bytes) -> np.ndarray:
+    """A ``bin`` field of little-endian float64 as an array (read-only view)."""
+    return np.frombuffer(data, "<f8")
+
+
+def new_run_id() -> str:
+    return secrets.token_hex(8)
+
+
+# --- one process's inbox and outbox ---------------------------------------------------
+
+@dataclass
+class Item:
+    """One thing that arrived: a sample on a key, a liveliness change, or a query."""
+    key: str
+    payload: bytes | None
+    alive: bool | None = None  # liveliness: True when a token appears, False when it goes
+    query: object | None = None
+
+
+class Bus:
+    """A process's connection: Zenoh callbacks put what arrives on one queue, unread.
+
+    Everything else (decoding, checks, replies) happens in the caller's thread, in
+    ``next``. Publications use reliable, blocking congestion control, so a busy
+    receiver slows the sender down instead of losing a message.
+    """
+
+    def __init__(self, session, keys: Keys):
+        import zenoh
+        self._zenoh = zenoh
+        self.session = session
+        self.keys = keys
+        self.q: queue.SimpleQueue = queue.SimpleQueue()
+        self._decls: list = []
+        self._pubs: dict[str, object] = {}
+
+    def subscribe(self, key: str) -> None:
+        self._decls.append(self.session.declare_subscriber(key, self.q.put))
+
+    def watch(self, key: str) -> None:
+        """Liveliness of the tokens on ``key``, including those that exist already."""
+        self._decls.append(self.session.liveliness().declare_subscriber(
+            key, self.q.put, history=True))
+
+    def serve(self, key: str) -> None:
+        self._decls.append(self.session.declare_queryable(key, self.q.put))
+
+    def token(self, key: str) -> None:
+        self._decls.append(self.session.liveliness().declare_token(key))
+
+    def put(self, key: str, payload: bytes) -> None:
+        pub = self._pubs.get(key)
+        if pub is None:
+            pub = self._pubs[key] = self.session.declare_publisher(
+                key, congestion_control=self._zenoh.CongestionControl.BLOCK)
+        pub.put(payload)
+
+    def query(self, key: str, timeout: float) -> list[bytes]:
+        """Payloads of the replies to a get on ``key`` within ``timeout`` seconds."""
+        out = []
+        for reply in self.session.get(key, timeout=timeout):
+            if reply.ok is not None:
+                out.append(reply.ok.payload.to_bytes())
+        return out
+
+    def next(self, timeout: float | None) -> Item | None:
+        """The next arrival, or None after ``timeout`` seconds."""
+        try:
+            x = self.q.get(timeout=timeout) if timeout is None or timeout > 0 \
+                else self.q.get_nowait()
+        except queue.Empty:
+            return None
+        z = self._zenoh
+        if isinstance(x, z.Query):
+            return Item(str(x.key_expr), None, query=x)
+        key = str(x.key_expr)
+        if key.startswith(self.keys.root + "/alive/"):
+            return Item(key, None, alive=x.kind == z.SampleKind.PUT)
+        return Item(key, x.payload.to_bytes())
+
+    def reply(self, query, key: str, payload: bytes) -> None:
+        """Answer a query on ``key`` (the queryable's own key) and finish it."""
+        with query:
+            query.reply(key, payload)
+
+    def close(self) -> None:
+        for d in reversed(self._decls):
+            try:
+                d.undeclare()
+            except Exception:
+                pass
+        self._decls.clear()
+        for p in self._pubs.values():
+            try:
+                p.undeclare()
+            except Exception:
+                pass
+        self._pubs.clear()
+
+
+class BadCounter:
+    """Counts and logs dropped messages: every one is counted, the first ``limit`` logged."""
+
+    def __init__(self, who: str, log, limit: int = 50):
+        self.who, self.log, self.limit = who, log, limit
+        self.counts: dict[str, int] = {}
+        self.late = 0
+
+    @property
+    def total(self) -> int:
+        return sum(self.counts.values())
+
+    def bad(self, key: str, reason: str) -> None:
+        kind = reason.split(" (")[0]
+        self.counts[kind] = self.counts.get(kind, 0) + 1
+        n = self.total
+        if n <= self.limit:
+            self.log(f"{self.who}: dropped a message on {key}: {reason}")
+        elif n == self.limit + 1:
+            self.log(f"{self.who}: more bad messages; from now on they are only counted")
+
+
+# --- the zenoh-cli decoder ---------------------------------------------------------------
+
+def _kind_of_key(key: str) -> str | None:
+    parts = key.split("/")
+    if len(parts) < 3 or parts[0] != "swarm":
+        return None
+    if parts[2] == "config":
+        return "config"
+    if len(parts) >= 5 and parts[2] == "world":
+        return parts[3]
+    if len(parts) >= 5 and parts[2] == "module":
+        return parts[4]
+    return None
+
+
+def zenoh_cli_decoder(key, payload: bytes) -> str:
+    """zenoh-cli decoder ``swarm``: one message as one line of JSON.
+
+    Binary fields of floats are shown as lists (``theta`` by its shape and range).
+    A payload that is not one of ours is shown with the reason.
+    """
+    key = str(key)
+    kind = _kind_of_key(key)
+    out: dict = {"kind": kind}
+    try:
+        if kind not in SCHEMA:
+            raise BadMessage("unknown key")
+        msg = decode(kind, payload)
+    except BadMessage as e:
+        out["error"] = str(e)
+        out["bytes"] = len(payload)
+        return json.dumps(out)
+    for k, v in msg.items():
+        if k == "rows":
+            out[k] = list(v)
+        elif k == "vals":
+            out[k] = floats(v).reshape(-1, ROW_WIDTH).tolist()
+        elif k == "theta":
+            t = floats(v)
+            out[k] = {"shape": [256, 9], "min": float(t.min()), "max": float(t.max())}
+        else:
+            out[k] = v
+    return json.dumps(out, separators=(",", ":"))
