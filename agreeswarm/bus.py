@@ -260,7 +260,7 @@ def decode(kind: str, payload: bytes, run: str | None = None, n_modules: int | N
         raise BadMessage(f"unknown field(s) {', '.join(sorted(map(str, extra)))}")
     if run is not None and msg["run"] != run:
         raise BadMessage("from another run (run id differs)")
-    if src is not None and msg["src"] != src:
+    if src is not None and msg.get("src") != src:
         raise BadMessage(f"sender id {msg['src']!r} does not match the key's {src}")
     _check_values(kind, msg, n_modules)
     return msg

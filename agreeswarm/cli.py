@@ -144,4 +144,7 @@ def main(argv: list[str] | None = None, parser: argparse.ArgumentParser | None =
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # `python -m agreeswarm.cli`: run the imported module's main, so that the errors the
+    # subcommands raise (agreeswarm.cli.UsageError) are the ones caught there
+    from agreeswarm.cli import main as _main
+    sys.exit(_main())

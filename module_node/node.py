@@ -414,11 +414,17 @@ def run_module(i: int, connect: str, name: str, mode: str, timeout: float) -> in
     keys = Keys(name)
     listen = wire.peer_listen(connect) if mode == "peer" else []
     conf = wire.session_config(mode, connect=[connect], listen=listen)
-    try:
-        session = zenoh.open(conf)
-    except Exception as e:
-        log(f"swarm module: module {i}: cannot open a Zenoh session to {connect}: {e}")
-        return 1
+    limit = time.monotonic() + timeout
+    while True:  # the router or world may come up after the module
+        try:
+            session = zenoh.open(conf)
+            break
+        except Exception as e:
+            if time.monotonic() >= limit:
+                log(f"swarm module: module {i}: cannot reach {connect} within {timeout:g} s: "
+                    f"{str(e).split('  at ')[0]}")
+                return 1
+            time.sleep(0.5)
     with session:
         b = Bus(session, keys)
         try:

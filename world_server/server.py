@@ -140,11 +140,19 @@ class WorldServer:
                 plot_curve(self.out, part, f"{cfg.condition}, {cfg.modules} modules, "
                                            f"T={cfg.steps} (swarm)")
         self._put(k.bye, "bye")
-        try:  # let the modules hear it before this session closes
-            self._wait_until(lambda: not self.alive, time.monotonic() + 5.0, lambda: "")
-        except WorldError:
-            pass
+        self._linger(5.0)
         return summary
+
+    def _linger(self, seconds: float) -> None:
+        """Let the modules hear the last word before this session closes: wait (a while)
+        until they have gone."""
+        limit = time.monotonic() + seconds
+        self.running = False
+        while self.alive and time.monotonic() < limit:
+            try:
+                self._wait_until(lambda: not self.alive, limit, lambda: "")
+            except (WorldError, BadMessage):
+                pass
 
     def _counts(self, episodes: int) -> dict:
         modules = {str(j): t["bad"] for j, t in sorted(self.thetas.items()) if t["bad"]}
@@ -302,6 +310,7 @@ class WorldServer:
     def _abort(self, reason: str) -> None:
         try:
             self._put(self.keys.abort, "abort", reason=reason)
+            self._linger(2.0)
         except Exception:
             pass
 

@@ -1,0 +1,151 @@
+"""Helpers of the swarm's integration tests: processes that cannot outlive a test,
+free ports, and the comparison of a swarm run with ``swarm sim``.
+
+Every process a test starts gets a process group of its own (start_new_session)
+and is ended by that group's id, whether the test passes or fails.
+"""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+import uuid
+from pathlib import Path
+
+import numpy as np
+
+from agreeswarm.outputs import read_curve, read_trace
+
+SMALL = ["--modules", "6", "--shape", "3x2", "--steps", "8"]
+INT_FIELDS = ("episode", "t", "end", "positions", "observations", "actions", "order", "moved")
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def unique_name(prefix: str = "t") -> str:
+    return f"{prefix}{uuid.uuid4().hex[:10]}"
+
+
+class Group:
+    """Processes started in their own session; ``close`` kills each group by its id."""
+
+    def __init__(self):
+        self.procs: list[subprocess.Popen] = []
+
+    def start(self, argv, **kw) -> subprocess.Popen:
+        kw.setdefault("stdin", subprocess.DEVNULL)
+        p = subprocess.Popen(argv, start_new_session=True, **kw)
+        self.procs.append(p)
+        return p
+
+    def close(self) -> None:
+        for p in self.procs:
+            try:
+                os.killpg(p.pid, signal.SIGKILL)
+            except (ProcessLookupError, PermissionError):
+                pass
+        for p in self.procs:
+            try:
+                p.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                pass
+            for f in (p.stdout, p.stderr):
+                if f:
+                    f.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def swarm_cmd(*args) -> list[str]:
+    return [sys.executable, "-m", "agreeswarm.cli", *args]
+
+
+def run(group: Group, argv, timeout: float) -> tuple[int, str, str]:
+    """Run ``argv`` in its own group; (exit code, stdout, stderr); killed at ``timeout``."""
+    p = group.start(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        out, err = p.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        os.killpg(p.pid, signal.SIGKILL)
+        out, err = p.communicate()
+        raise AssertionError(f"{' '.join(argv[2:])} did not finish in {timeout} s:\n{err}")
+    return p.returncode, out, err
+
+
+def sim(out: Path, args: list[str]) -> None:
+    r = subprocess.run(swarm_cmd("sim", *args, "--trace", "--quiet", "--out", str(out)),
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+
+
+def assert_same_run(swarm_out: Path, sim_out: Path) -> None:
+    """MODEL.md's promise: the integer fields of the traces are identical; rewards and
+    theta agree within 1e-9; so do the curves, with identical agreement rounds."""
+    ta, tb = read_trace(swarm_out / "trace.jsonl"), read_trace(sim_out / "trace.jsonl")
+    assert len(ta) == len(tb) > 0
+    for a, b in zip(ta, tb):
+        assert set(a) == set(b)
+        for k in a:
+            if k in INT_FIELDS:
+                assert a[k] == b[k], (k, a.get("episode"), a.get("t"))
+            else:
+                np.testing.assert_allclose(a[k], b[k], rtol=0, atol=1e-9, err_msg=k)
+    ca, cb = read_curve(swarm_out / "curve.csv"), read_curve(sim_out / "curve.csv")
+    assert np.array_equal(ca["episode"], cb["episode"])
+    assert np.array_equal(ca["agreement_rounds"], cb["agreement_rounds"])
+    for k in ("com_displacement", "reward_used", "alpha", "beta"):
+        np.testing.assert_allclose(ca[k], cb[k], rtol=0, atol=1e-9, err_msg=k)
+    tha = np.load(swarm_out / "policies.npz")["theta"]
+    thb = np.load(sim_out / "policies.npz")["theta"]
+    assert tha.shape == thb.shape
+    np.testing.assert_allclose(tha, thb, rtol=0, atol=1e-9)
+
+
+def summary(out: Path) -> dict:
+    return json.loads((out / "summary.json").read_text())
+
+
+def our_processes(name: str) -> list[int]:
+    """Pids of processes whose command line names swarm ``name`` (none may be left)."""
+    pids = []
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            cmd = (d / "cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        if name.encode() in cmd and int(d.name) != os.getpid():
+            pids.append(int(d.name))
+    return pids
+
+
+def module_pid(name: str, i: int) -> int | None:
+    for pid in our_processes(name):
+        try:
+            cmd = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        if b"agreeswarm.module_node" in cmd and cmd[cmd.index(b"--id") + 1] == str(i).encode():
+            return pid
+    return None
+
+
+def wait_for(pred, timeout: float, what: str, every: float = 0.05) -> None:
+    limit = time.monotonic() + timeout
+    while not pred():
+        if time.monotonic() > limit:
+            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+        time.sleep(every)

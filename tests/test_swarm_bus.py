@@ -1,0 +1,159 @@
+"""The wire: key expressions, the msgpack schema and its checks, the zenoh-cli decoder,
+and what zenoh-cli shows of a live swarm."""
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+
+import msgpack
+import pytest
+
+from agreeswarm import bus
+from agreeswarm.bus import BadMessage, Keys, decode, encode
+from swarmutil import SMALL, Group, free_port, swarm_cmd, unique_name, wait_for
+
+RUN = "0123456789abcdef"
+
+
+def test_keys_name_each_kind_and_parse_back():
+    k = Keys("lab")
+    assert k.obs(3) == "swarm/lab/module/3/obs"
+    assert k.agree(4, 7) == "swarm/lab/module/4/agree/7"
+    assert k.to_world("act", 2) == "swarm/lab/world/act/2"
+    assert k.parse(k.obs(3)) == ("obs", "3", None)
+    assert k.parse(k.agree(4, 7)) == ("agree", "4", 7)
+    assert k.parse(k.agreed) == ("agreed", "*", None)
+    assert k.parse(k.counts(5)) == ("counts", "*", 5)
+    assert k.parse(k.to_world("round", 9)) == ("round", "world", 9)
+    assert k.module_of_token(k.alive_module(12)) == 12 and k.module_of_token(k.alive_world) is None
+    for key in ("swarm/other/world/act/1", "swarm/lab/world/act/x", "swarm/lab/world/nope/1",
+                "swarm/lab/module/3/obs/extra", "swarm/lab/module/3/agree", "swarm/lab/**"):
+        with pytest.raises(BadMessage):
+            k.parse(key)
+    with pytest.raises(ValueError):
+        Keys("a/b")
+
+
+def test_every_kind_round_trips():
+    samples = {
+        "obs": dict(e=1, t=2, o=255, dx=-1, missed=False, nbrs=[0, 4], partners=[]),
+        "end": dict(e=1, R=2.0, mean=None, dx=0, missed=True, nbrs=[1], partners=[-1, 2, -1, 3]),
+        "agreed": dict(e=0, round=4, last=False),
+        "agree": dict(src=2, e=0, stage="end", t=8, round=3, phase=0, R=0.5,
+                      rows=bytes([3, 9]), vals=b"\0" * 160),
+        "act": dict(src=1, e=0, t=0, a=8),
+        "round": dict(src=1, e=0, round=8, R=[0.5, 0.25, 0.125, 0.0]),
+        "done": dict(src=1, e=0, R=0.5),
+    }
+    for kind, fields in samples.items():
+        msg = decode(kind, encode(kind, RUN, **fields), RUN, 6, fields.get("src"))
+        assert {k: msg[k] for k in fields} == fields
+
+
+@pytest.mark.parametrize("kind,payload,why", [
+    ("act", b"\xc1", "not msgpack"),
+    ("act", msgpack.packb([1, 2]), "not a msgpack map"),
+    ("act", msgpack.packb({"v": 2, "run": RUN}), "protocol version"),
+    ("act", encode("act", RUN, src=1, e=0, t=0), "missing field 'a'"),
+    ("act", encode("act", RUN, src=1, e=0, t=0, a=True), "field 'a' must be int"),
+    ("act", encode("act", RUN, src=1, e=0, t=0, a=9), "outside 0..8"),
+    ("act", encode("act", RUN, src=1, e=0, t=0, a=-1), "outside 0..8"),
+    ("act", encode("act", RUN, src=2, e=0, t=0, a=1), "does not match the key"),
+    ("act", encode("act", RUN, src=1, e=-1, t=0, a=1), "negative"),
+    ("act", encode("act", "other", src=1, e=0, t=0, a=1), "another run"),
+    ("act", encode("act", RUN, src=1, e=0, t=0, a=1, x=1), "unknown field"),
+    ("done", encode("done", RUN, src=1, e=0, R=float("nan")), "field 'R' must be float"),
+    ("obs", encode("obs", RUN, e=0, t=0, o=256, dx=0, missed=False, nbrs=[], partners=[]),
+     "outside 0..255"),
+    ("obs", encode("obs", RUN, e=0, t=0, o=1, dx=0, missed=False, nbrs=[3, 1], partners=[]),
+     "ascending"),
+    ("obs", encode("obs", RUN, e=0, t=0, o=1, dx=0, missed=False, nbrs=[9], partners=[]),
+     "not a module id"),
+    ("agree", encode("agree", RUN, src=1, e=0, stage="end", t=8, round=1, phase=0, R=0.0,
+                     rows=bytes([1]), vals=b"\0" * 8), "vals holds"),
+    ("agree", encode("agree", RUN, src=1, e=0, stage="end", t=8, round=1, phase=0, R=0.0,
+                     rows=bytes([5, 2]), vals=b"\0" * 160), "ascending"),
+    ("agree", encode("agree", RUN, src=1, e=0, stage="later", t=8, round=1, phase=0, R=0.0,
+                     rows=b"", vals=b""), "stage"),
+])
+def test_malformed_payloads_are_refused_with_the_reason(kind, payload, why):
+    with pytest.raises(BadMessage, match=why):
+        decode(kind, payload, RUN, 6, 1 if "src" in bus.SCHEMA[kind] else None)
+
+
+def test_decoder_prints_one_json_line():
+    out = bus.zenoh_cli_decoder("swarm/x/world/act/1", encode("act", RUN, src=1, e=0, t=3, a=4))
+    assert "\n" not in out
+    assert json.loads(out) == {"kind": "act", "v": 1, "run": RUN, "src": 1, "e": 0, "t": 3,
+                               "a": 4}
+    msg = json.loads(bus.zenoh_cli_decoder(
+        "swarm/x/module/2/agree/1",
+        encode("agree", RUN, src=1, e=0, stage="end", t=8, round=1, phase=0, R=0.5,
+               rows=bytes([7]), vals=bytes(80))))
+    assert msg["rows"] == [7] and msg["vals"] == [[0.0] * 10]
+    bad = json.loads(bus.zenoh_cli_decoder("swarm/x/world/act/1", b"\xc1"))
+    assert bad["kind"] == "act" and "not msgpack" in bad["error"]
+
+
+def test_decoder_is_registered_for_zenoh_cli():
+    from importlib.metadata import entry_points
+    (ep,) = [e for e in entry_points(group="zenoh_cli.codecs.decoders") if e.name == "swarm"]
+    assert ep.load() is bus.zenoh_cli_decoder
+
+
+@pytest.mark.skipif(shutil.which("zenoh") is None, reason="zenoh-cli is not installed")
+def test_zenoh_cli_shows_a_live_swarm(tmp_path):
+    name, ep = unique_name("cli"), f"tcp/127.0.0.1:{free_port()}"
+    out = tmp_path / "swarm"
+    with Group() as g:
+        g.start(swarm_cmd("run", *SMALL, "--episodes", "100000", "--condition", "agree-reward",
+                          "--quiet", "--out", str(out), "--listen", ep, "--name", name),
+                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        wait_for(lambda: (out / "curve.csv").exists() and
+                 len((out / "curve.csv").read_text().splitlines()) > 1, 90, "the first episode")
+        cli = g.start([shutil.which("zenoh"), "--connect", ep, "--cfg",
+                       "scouting/multicast/enabled:false", "subscribe", "-k",
+                       f"swarm/{name}/**", "--decoder", "swarm", "--line", "{key} {value}"],
+                      stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        kinds = {}
+        want = {"obs", "act", "end", "agree", "round", "agreed", "done"}
+
+        def read():
+            for line in cli.stdout:  # zenoh-cli flushes every line it prints
+                key, value = line.rstrip("\n").split(" ", 1)
+                msg = json.loads(value)
+                assert key.startswith(f"swarm/{name}/") and "error" not in msg, line
+                kinds.setdefault(msg["kind"], msg)
+
+        reader = threading.Thread(target=read, daemon=True)
+        reader.start()
+        wait_for(lambda: want <= set(kinds) or not reader.is_alive(), 60,
+                 f"zenoh-cli to show every kind of message (so far {sorted(kinds)})")
+        os.killpg(cli.pid, signal.SIGKILL)
+        reader.join(timeout=10)
+    assert want <= set(kinds), sorted(kinds)
+    assert 0 <= kinds["act"]["a"] <= 8 and 0 <= kinds["obs"]["o"] <= 255
+
+
+@pytest.mark.parametrize("args,why", [
+    (["run", "--listen", "nowhere"], "--listen must look like tcp/HOST:PORT"),
+    (["run", "--name", "a/b"], "--name must be"),
+    (["run", "--deadline", "0"], "--deadline must be a positive"),
+    (["run", "--modules", "7"], "--modules 7 has no default setup"),
+    (["world", "--listen", "tcp/127.0.0.1:1", "--connect", "tcp/127.0.0.1:2"], "not both"),
+    (["module", "--id", "-1"], "--id must be"),
+])
+def test_bad_arguments_exit_2_with_one_line(args, why):
+    r = subprocess.run(swarm_cmd(*args), capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2
+    assert len(r.stderr.strip().splitlines()) == 1 and why in r.stderr, r.stderr
+
+
+@pytest.mark.parametrize("command", ["run", "world", "module"])
+def test_every_command_has_help(command):
+    r = subprocess.run([sys.executable, "-m", "agreeswarm.cli", command, "--help"],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0 and "--name" in r.stdout

@@ -1,0 +1,40 @@
+"""The swarm and the engine are one learner: `swarm run` (a process per module, over
+Zenoh) and `swarm sim` (one process) give the same run for every condition.
+
+The integer fields of the traces are identical, rewards and theta agree within
+1e-9 and the agreement rounds are the same, on every run.
+"""
+import pytest
+
+from swarmutil import SMALL, Group, assert_same_run, free_port, run, sim, summary, swarm_cmd, \
+    unique_name
+
+CASES = [
+    ("dgaps", "neighbour-average", 1),
+    ("common-reward", "neighbour-average", 2),
+    ("agree-reward-step", "neighbour-average", 3),
+    ("agree-reward", "neighbour-average", 4),
+    ("agree-all", "neighbour-average", 5),
+    ("centralized", "neighbour-average", 6),
+    # pairwise agreement: four phases a round, partners by edge class
+    ("agree-all", "pairwise", 7),
+    ("agree-reward-step", "pairwise", 8),
+]
+
+
+@pytest.mark.parametrize("condition,agreement,seed", CASES,
+                         ids=[f"{c}-{a}" for c, a, _ in CASES])
+def test_swarm_run_equals_sim(tmp_path, condition, agreement, seed):
+    args = [*SMALL, "--episodes", "4", "--condition", condition, "--agreement", agreement,
+            "--seed", str(seed)]
+    sim(tmp_path / "sim", args)
+    with Group() as g:
+        code, out, err = run(g, swarm_cmd(
+            "run", *args, "--trace", "--quiet", "--out", str(tmp_path / "swarm"),
+            "--listen", f"tcp/127.0.0.1:{free_port()}", "--name", unique_name()), timeout=120)
+    assert code == 0, err
+    assert "4 episodes" in out
+    assert_same_run(tmp_path / "swarm", tmp_path / "sim")
+    s = summary(tmp_path / "swarm")
+    assert s["engine"] == "swarm" and s["status"] == "complete"
+    assert s["bad_messages"]["total"] == 0 and s["missed_actions"] == 0

@@ -1,0 +1,144 @@
+"""Faults: junk on the swarm's keys, a killed module, modules that never come.
+
+Junk is dropped, counted and logged, and the run's results stay exactly the clean
+run's. A dead module ends the run cleanly, names the module, and leaves no process.
+"""
+import os
+import random
+import signal
+import subprocess
+import threading
+import time
+
+import msgpack
+import zenoh
+
+from agreeswarm import bus
+from agreeswarm.outputs import read_curve
+from swarmutil import (SMALL, Group, assert_same_run, free_port, module_pid, our_processes,
+                       run, sim, summary, swarm_cmd, unique_name, wait_for)
+
+
+def junk_payloads(run_id: str, rng: random.Random):
+    """Payloads that are not ours, each with the reason it must be refused."""
+    ok = {"v": bus.PROTOCOL, "run": run_id}
+    yield "world/act/1", rng.randbytes(rng.randint(0, 40))  # not msgpack, or not a map
+    yield "module/2/obs", rng.randbytes(rng.randint(1, 40))
+    yield "module/3/agree/2", rng.randbytes(rng.randint(1, 40))
+    yield "module/*/agreed", b"\x93\x01\x02\x03"  # a msgpack list
+    yield "world/round/4", msgpack.packb({"v": 99, "run": run_id})  # another protocol
+    yield "world/act/2", msgpack.packb({**ok, "src": 2, "e": 0})  # missing fields
+    yield "world/act/3", msgpack.packb({**ok, "src": 3, "e": 0, "t": "x", "a": 1})  # a type
+    for a in (9, -1, 100):  # actions outside 0..8
+        yield "world/act/4", msgpack.packb({**ok, "src": 4, "e": 0, "t": 0, "a": a})
+    yield "world/act/5", msgpack.packb({**ok, "src": 1, "e": 0, "t": 0, "a": 1})  # wrong sender
+    yield "world/act/0", msgpack.packb({**ok, "src": 0, "e": 10 ** 6, "t": 3, "a": 1})  # future
+    yield "module/1/obs", msgpack.packb({**ok, "e": 10 ** 6, "t": 0, "o": 3, "dx": 0,
+                                         "missed": False, "nbrs": [], "partners": []})
+    yield "module/1/agree/0", msgpack.packb({
+        **ok, "src": 0, "e": 10 ** 6, "stage": "end", "t": 8, "round": 5, "phase": 0,
+        "R": 1.0, "rows": b"", "vals": b""})  # a round of no episode under way
+    yield "module/5/end", msgpack.packb({**ok, "e": 0})
+    yield "world/bogus/1", b"hello"  # not one of our keys
+    yield "module/x/obs", b"hello"
+    yield "world/act/2", msgpack.packb({"v": bus.PROTOCOL, "run": "someone-else", "src": 2,
+                                        "e": 0, "t": 0, "a": 1})  # another run
+
+
+def test_junk_on_the_keys_changes_nothing(tmp_path):
+    name, port = unique_name("junk"), free_port()
+    ep = f"tcp/127.0.0.1:{port}"
+    args = [*SMALL, "--episodes", "12", "--condition", "agree-all", "--seed", "11"]
+    sim(tmp_path / "sim", args)
+    sent = [0]
+    stop = threading.Event()
+
+    def spam():
+        rng = random.Random(5)
+        conf = bus.session_config("client", connect=[ep])
+        while not stop.is_set():  # the router comes up with the launcher
+            try:
+                session = zenoh.open(conf)
+                break
+            except Exception:
+                time.sleep(0.1)
+        else:
+            return
+        with session:
+            run_id = None
+            while not stop.is_set() and run_id is None:
+                for reply in session.get(f"swarm/{name}/config", timeout=0.5):
+                    if reply.ok is not None:
+                        run_id = msgpack.unpackb(reply.ok.payload.to_bytes())["run"]
+            while not stop.is_set():
+                for key, payload in junk_payloads(run_id or "", rng):
+                    session.put(f"swarm/{name}/{key}", payload)
+                    sent[0] += 1
+                time.sleep(0.01)
+
+    t = threading.Thread(target=spam, daemon=True)
+    t.start()
+    try:
+        with Group() as g:
+            code, out, err = run(g, swarm_cmd(
+                "run", *args, "--trace", "--quiet", "--out", str(tmp_path / "swarm"),
+                "--listen", ep, "--name", name), timeout=180)
+    finally:
+        stop.set()
+        t.join(timeout=10)
+    assert code == 0, err
+    assert sent[0] > 100
+    assert_same_run(tmp_path / "swarm", tmp_path / "sim")
+    s = summary(tmp_path / "swarm")
+    bad = s["bad_messages"]
+    assert bad["total"] > 0 and bad["world"] and bad["modules"]
+    assert "dropped a message on swarm/" in err  # logged with its key and the reason
+    reasons = " ".join(bad["world"]) + " ".join(r for m in bad["modules"].values() for r in m)
+    for why in ("not msgpack", "outside 0..8", "does not match the key", "missing field",
+                "unknown key", "another run"):
+        assert why in reasons, why
+    assert s["missed_actions"] == 0
+
+
+def test_killed_module_ends_the_run_cleanly(tmp_path):
+    name = unique_name("kill")
+    out = tmp_path / "swarm"
+    with Group() as g:
+        p = g.start(swarm_cmd("run", *SMALL, "--episodes", "100000", "--condition", "agree-all",
+                              "--quiet", "--out", str(out), "--listen",
+                              f"tcp/127.0.0.1:{free_port()}", "--name", name),
+                    stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        wait_for(lambda: (out / "curve.csv").exists() and
+                 len((out / "curve.csv").read_text().splitlines()) > 3, 90, "episodes")
+        victim = module_pid(name, 3)
+        assert victim is not None
+        os.kill(victim, signal.SIGKILL)
+        _, err = p.communicate(timeout=60)
+        assert p.returncode == 1
+        assert "module 3" in err and "SIGKILL" in err, err
+        assert "stopping the swarm" in err
+        wait_for(lambda: not our_processes(name), 10, "no process left")
+    s = summary(out)
+    assert s["status"].startswith("failed") and "module 3" in s["status"]
+    curve = read_curve(out / "curve.csv")
+    assert len(curve["episode"]) == s["episodes"] >= 3
+
+
+def test_world_names_the_modules_that_never_came(tmp_path):
+    name, ep = unique_name("late"), f"tcp/127.0.0.1:{free_port()}"
+    with Group() as g:
+        # the modules wait for a world to answer; it waits 6 s for all six of them
+        mods = [g.start(swarm_cmd("module", "--id", str(i), "--connect", ep, "--name", name,
+                                  "--timeout", "30"),
+                        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                for i in (0, 2, 3, 5)]
+        time.sleep(2)
+        world = g.start(swarm_cmd("world", *SMALL, "--episodes", "2", "--quiet", "--listen", ep,
+                                  "--name", name, "--timeout", "6", "--out", str(tmp_path / "w")),
+                        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        _, err = world.communicate(timeout=60)
+        assert world.returncode == 1
+        assert "modules 1, 4 did not appear within 6 s" in err, err
+        for m in mods:  # told by the world, they stop too
+            _, merr = m.communicate(timeout=30)
+            assert m.returncode == 1 and "stopped the run" in merr, merr
