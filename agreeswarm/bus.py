@@ -307,8 +307,7 @@ def _check_values(kind: str, m: dict, n: int | None) -> None:
             if m["vals"]:
                 raise BadMessage("vals without rows")
             return
-        r = np.frombuffer(rows, np.uint8).astype(np.int16)
-        if len(r) > 1 and not (np.diff(r) > 0).all():
+        if any(a >= b for a, b in zip(rows, rows[1:])):
             raise BadMessage("rows must be ascending observations (uint8)")
         if len(m["vals"]) != 8 * ROW_WIDTH * len(rows):
             raise BadMessage(f"vals holds {len(m['vals'])} bytes, expected "

@@ -249,8 +249,7 @@ class ModuleNode:
         buf = self.agree_buf
         if self.scheme == NEIGHBOUR_AVERAGE:
             nbrs = m["nbrs"]
-            for j in nbrs:
-                self._send_values(j, stage, t, rnd, 0, v)
+            self._send_values(nbrs, stage, t, rnd, 0, v)
             want = [(e, stage, t, rnd, 0, j) for j in nbrs]
             self._wait(lambda: all(k in buf for k in want) or (stop is not None and stop()),
                        f"round {rnd} ({stage} {t}) from modules {nbrs}")
@@ -263,7 +262,7 @@ class ModuleNode:
         for phase, j in enumerate(partners):
             if j < 0:
                 continue  # no partner in this phase: my values stay as they are
-            self._send_values(j, stage, t, rnd, phase, v)
+            self._send_values((j,), stage, t, rnd, phase, v)
             k = (e, stage, t, rnd, phase, j)
             self._wait(lambda: k in buf or (stop is not None and stop()),
                        f"round {rnd} phase {phase} ({stage} {t}) from module {j}")
@@ -287,10 +286,13 @@ class ModuleNode:
     def _put(self, key: str, kind: str, **fields) -> None:
         self.bus.put(key, encode(kind, self.run_id, **fields))
 
-    def _send_values(self, dst: int, stage: str, t: int, rnd: int, phase: int, v: Values):
+    def _send_values(self, dsts, stage: str, t: int, rnd: int, phase: int, v: Values):
+        """The same message to each of ``dsts``: my values entering this exchange."""
         rows, vals = v.wire()
-        self._put(self.keys.agree(dst, self.i), "agree", src=self.i, e=self.e, stage=stage,
-                  t=t, round=rnd, phase=phase, R=v.R, rows=rows, vals=vals)
+        payload = encode("agree", self.run_id, src=self.i, e=self.e, stage=stage, t=t,
+                         round=rnd, phase=phase, R=v.R, rows=rows, vals=vals)
+        for j in dsts:
+            self.bus.put(self.keys.agree(j, self.i), payload)
 
     def _values(self, m: dict) -> Values:
         counts = self.cond == "agree-all" or self.cond == "centralized"

@@ -157,3 +157,19 @@ def test_every_command_has_help(command):
     r = subprocess.run([sys.executable, "-m", "agreeswarm.cli", command, "--help"],
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 0 and "--name" in r.stdout
+
+
+def test_launch_files_resolve():
+    from pathlib import Path
+
+    from agreeswarm.config import RunConfig, load_toml
+    from agreeswarm.launcher import LAUNCH_KEYS
+    files = sorted((Path(__file__).parent.parent / "launch").glob("*.toml"))
+    assert {f.stem for f in files} >= {"fig2a-dgaps", "fig2b-agree-all-x10", "fig4a-agree-all",
+                                       "fig4b-centralized"}
+    for f in files:
+        data = load_toml(f)
+        cfg = RunConfig.from_dict({k: v for k, v in data.items() if k not in LAUNCH_KEYS},
+                                  str(f)).resolved()
+        assert cfg.modules in (15, 20)
+        assert bus.check_name(data.get("name", bus.DEFAULT_NAME))
