@@ -223,6 +223,7 @@ class Swarm:
 
 def cmd_run(args) -> int:
     import zenoh
+    _sigterm_is_interrupt()  # stopped from outside: stop the swarm as on Ctrl-C
     cfg = config_from_args(args, RUN_EPISODES, LAUNCH_KEYS)
     s = _settings(args, {"listen": wire.DEFAULT_ENDPOINT, "name": wire.DEFAULT_NAME,
                          "deadline": DEADLINE, "timeout": TIMEOUT, "mode": "peer"})
