@@ -26,7 +26,7 @@ from .cli import RUN_FIELDS, UsageError, add_run_options, config_from_args, defa
 from .config import ConfigError, RunConfig, load_toml
 from .outputs import prepare_out
 
-RUN_EPISODES = 300  # swarm run's default: learning shows within a few minutes (docs/swarm.md)
+RUN_EPISODES = 200  # swarm run's default: learning shows within a few minutes (docs/swarm.md)
 DEADLINE = 5.0  # seconds for a module's action, each step
 TIMEOUT = 60.0  # seconds to assemble the swarm, or to wait for any other message
 # keys of a launch file (TOML) that are for the launcher, not the run
