@@ -14,7 +14,7 @@ import msgpack
 import zenoh
 
 from agreeswarm import bus
-from agreeswarm.outputs import read_curve
+from agreeswarm.outputs import read_curve, read_trace
 from swarmutil import (SMALL, Group, assert_same_run, free_port, module_pid, our_processes,
                        run, sim, summary, swarm_cmd, unique_name, wait_for)
 
@@ -142,3 +142,49 @@ def test_world_names_the_modules_that_never_came(tmp_path):
         for m in mods:  # told by the world, they stop too
             _, merr = m.communicate(timeout=30)
             assert m.returncode == 1 and "stopped the run" in merr, merr
+
+
+def test_a_module_that_misses_the_deadline_stays_put(tmp_path):
+    """A frozen module misses steps: it stays where it is, is told, and the run goes on."""
+    name = unique_name("slow")
+    out = tmp_path / "swarm"
+    with Group() as g:
+        p = g.start(swarm_cmd("run", *SMALL, "--episodes", "40", "--condition", "dgaps",
+                              "--deadline", "0.2", "--trace", "--quiet", "--out", str(out),
+                              "--listen", f"tcp/127.0.0.1:{free_port()}", "--name", name),
+                    stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        wait_for(lambda: (out / "curve.csv").exists() and
+                 len((out / "curve.csv").read_text().splitlines()) > 2, 90, "episodes")
+        victim = module_pid(name, 2)
+        os.kill(victim, signal.SIGSTOP)  # shorter than the liveliness lease
+        time.sleep(1.5)
+        os.kill(victim, signal.SIGCONT)
+        _, err = p.communicate(timeout=120)
+        assert p.returncode == 0, err
+    assert "module 2 missed the action deadline" in err
+    s = summary(out)
+    assert s["status"] == "complete" and s["missed_actions"] >= 3
+    steps = [r for r in read_trace(out / "trace.jsonl") if "t" in r]
+    missed = [r for r in steps if r["actions"][2] == -1]
+    assert len(missed) == s["missed_actions"]
+    assert all(not r["moved"][2] for r in missed)
+    assert all(a >= 0 for r in steps for i, a in enumerate(r["actions"]) if i != 2)
+
+
+def test_ctrl_c_stops_every_process(tmp_path):
+    name = unique_name("intr")
+    out = tmp_path / "swarm"
+    with Group() as g:
+        p = g.start(swarm_cmd("run", *SMALL, "--episodes", "100000", "--quiet", "--out",
+                              str(out), "--listen", f"tcp/127.0.0.1:{free_port()}", "--name",
+                              name), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        wait_for(lambda: (out / "curve.csv").exists() and
+                 len((out / "curve.csv").read_text().splitlines()) > 2, 90, "episodes")
+        os.kill(p.pid, signal.SIGINT)
+        _, err = p.communicate(timeout=60)
+        assert p.returncode == 130, err
+        assert "interrupted" in err
+        wait_for(lambda: not our_processes(name), 10, "no process left")
+    s = summary(out)
+    assert s["status"] == "interrupted"
+    assert len(read_curve(out / "curve.csv")["episode"]) == s["episodes"] >= 2
