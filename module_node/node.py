@@ -388,12 +388,15 @@ class ModuleNode:
     def _on_agreed(self, m, src):
         if m["e"] != self.e or self.cond not in ("agree-reward", "agree-all"):
             raise BadMessage(f"a verdict for episode {m['e']} during episode {self.e}")
-        if self.last is not None or m["round"] <= self.cont:
-            raise BadMessage(f"a verdict on round {m['round']} out of order")
+        r = m["round"]  # verdicts may come in any order; they must agree with each other
         if m["last"]:
-            self.last = m["round"]
+            if (self.last is not None and self.last != r) or r <= self.cont:
+                raise BadMessage(f"round {r} cannot be the last after the verdicts before")
+            self.last = r
         else:
-            self.cont = m["round"]
+            if self.last is not None and r >= self.last:
+                raise BadMessage(f"round {r} comes after the last round {self.last}")
+            self.cont = max(self.cont, r)
 
     def _on_hello(self, m, src):
         self.hello = True

@@ -66,7 +66,6 @@ class WorldServer:
         self.t = -1
         self.acts: dict[int, int] = {}
         self.reports: dict[int, dict[int, float]] = {}  # round -> module -> reward
-        self.next_round: dict[int, int] = {}  # module -> the round its next report starts at
         self.decided = 0  # rounds decided in the agreement under way
         self.agreeing = False
         self.finished: tuple[int, int] | None = None  # (episode, last round)
@@ -225,7 +224,7 @@ class WorldServer:
             else None
         agree_end = cfg.condition in ("agree-reward", "agree-all")
         if agree_end:  # ready for round reports before any module can send one
-            self.agreeing, self.decided, self.reports, self.next_round = True, 0, {}, {}
+            self.agreeing, self.decided, self.reports = True, 0, {}
         self.dones = {}
         t_agree = time.perf_counter()
         for i in range(n):
@@ -369,18 +368,20 @@ class WorldServer:
 
     def _on_round(self, m, src):
         e, last, R = m["e"], m["round"], m["R"]
-        first = last - len(R) + 1
-        if self.agreeing and e == self.e and first == self.next_round.get(src, 1) \
+        first = last - len(R) + 1  # batches may come in any order, each round once
+        if self.agreeing and e == self.e and self.decided < first \
                 and last <= self.decided + LEAD:
-            for k, v in enumerate(R):
-                self.reports.setdefault(first + k, {})[src] = v
-            self.next_round[src] = last + 1
+            rounds = range(first, last + 1)
+            if any(src in self.reports.get(r, ()) for r in rounds):
+                raise BadMessage(f"a second reward for a round in {first}..{last}")
+            for r, v in zip(rounds, R):
+                self.reports.setdefault(r, {})[src] = v
         elif self.finished is not None and e == self.finished[0] \
-                and self.finished[1] < last < self.finished[1] + LEAD:
+                and self.finished[1] < first and last < self.finished[1] + LEAD:
             self.bad.late += 1  # rounds run ahead, beyond the last: expected
         else:
-            raise BadMessage(f"rewards for rounds {first}..{last} of episode {e} do not follow "
-                             f"the ones before")
+            raise BadMessage(f"rewards for rounds {first}..{last} of episode {e} are neither "
+                             f"the current rounds nor the next")
 
     def _on_done(self, m, src):
         if m["e"] != self.e or self.t != self.cfg.steps:
