@@ -23,7 +23,7 @@ from pathlib import Path
 
 from . import bus as wire
 from .cli import RUN_FIELDS, UsageError, add_run_options, config_from_args, default_out
-from .config import ConfigError, RunConfig, load_toml
+from .config import RunConfig, load_toml
 from .outputs import prepare_out
 
 RUN_EPISODES = 200  # swarm run's default: learning shows within a few minutes (docs/swarm.md)

@@ -13,7 +13,6 @@ The wire format is in ``agreeswarm/bus.py``; the rules are the lattice's,
 """
 from __future__ import annotations
 
-import signal
 import sys
 import time
 from pathlib import Path
@@ -23,7 +22,7 @@ import numpy as np
 from agreeswarm import streams
 from agreeswarm.agreement import converged
 from agreeswarm.bus import (LEAD, PROTOCOL, REPORT_EVERY, BadCounter, BadMessage, Bus, Keys,
-                            decode, encode, floats, new_run_id)
+                            decode, encode, floats, new_run_id, peer_listen, session_config)
 from agreeswarm.config import RunConfig
 from agreeswarm.engine import STEP_EXCHANGES, mean_of, rates
 from agreeswarm.lattice import Lattice, start_positions
@@ -408,16 +407,15 @@ def run_world(cfg: RunConfig, out: Path, *, name: str, connect: str | None, list
               trace: bool, progress: bool, deadline: float, timeout: float) -> dict:
     """Open the session (a router when ``listen``, else a client of ``connect``) and run."""
     import zenoh
-    from agreeswarm import bus as wire
     if listen:
-        conf = wire.session_config("router", listen=[listen])
+        conf = session_config("router", listen=[listen])
     else:
-        conf = wire.session_config("peer", connect=[connect], listen=wire.peer_listen(connect))
-    signal.signal(signal.SIGTERM, _interrupt)
+        conf = session_config("peer", connect=[connect], listen=peer_listen(connect))
     try:
         session = zenoh.open(conf)
     except Exception as e:
-        raise WorldError(f"cannot open a Zenoh session ({'listen on ' + listen if listen else 'connect to ' + connect}): {e}") from None
+        where = f"listen on {listen}" if listen else f"connect to {connect}"
+        raise WorldError(f"cannot {where}: {str(e).split('  at ')[0]}") from None
     with session:
         b = Bus(session, Keys(name))
         try:
@@ -425,7 +423,3 @@ def run_world(cfg: RunConfig, out: Path, *, name: str, connect: str | None, list
                                timeout=timeout, endpoint=listen or connect).run()
         finally:
             b.close()
-
-
-def _interrupt(signum, frame):
-    raise KeyboardInterrupt
