@@ -149,13 +149,14 @@ def test_a_module_that_misses_the_deadline_stays_put(tmp_path):
     name = unique_name("slow")
     out = tmp_path / "swarm"
     with Group() as g:
-        p = g.start(swarm_cmd("run", *SMALL, "--episodes", "40", "--condition", "dgaps",
+        p = g.start(swarm_cmd("run", *SMALL, "--episodes", "150", "--condition", "dgaps",
                               "--deadline", "0.2", "--trace", "--quiet", "--out", str(out),
                               "--listen", f"tcp/127.0.0.1:{free_port()}", "--name", name),
                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         wait_for(lambda: (out / "curve.csv").exists() and
                  len((out / "curve.csv").read_text().splitlines()) > 2, 90, "episodes")
         victim = module_pid(name, 2)
+        assert victim is not None and p.poll() is None
         os.kill(victim, signal.SIGSTOP)  # shorter than the liveliness lease
         time.sleep(1.5)
         os.kill(victim, signal.SIGCONT)
