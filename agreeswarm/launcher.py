@@ -204,21 +204,12 @@ class Swarm:
             try:
                 os.killpg(self.pgid, sig)
             except ProcessLookupError:
-                break
+                break  # nobody is left in the group
             limit = time.monotonic() + STOP_GRACE
             while time.monotonic() < limit and any(p.poll() is None for p in self.procs.values()):
                 time.sleep(0.02)
-            if all(p.poll() is not None for p in self.procs.values()):
-                try:  # grandchildren, if any, are in the group too
-                    os.killpg(self.pgid, signal.SIGKILL)
-                except ProcessLookupError:
-                    pass
-                break
         for p in self.procs.values():
-            try:
-                p.wait(timeout=STOP_GRACE)
-            except subprocess.TimeoutExpired:
-                pass
+            p.wait()
 
 
 def cmd_run(args) -> int:

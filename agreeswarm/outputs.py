@@ -95,6 +95,7 @@ class CurveWriter:
         self.w.writerow([episode, repr(float(np.mean(local_rewards))),
                          repr(float(np.mean(rewards))), repr(float(alpha)), repr(float(beta)),
                          int(rounds)])
+        self.f.flush()
 
     def close(self):
         self.f.close()

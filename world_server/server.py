@@ -26,8 +26,8 @@ from agreeswarm.bus import (LEAD, PROTOCOL, REPORT_EVERY, BadCounter, BadMessage
 from agreeswarm.config import RunConfig
 from agreeswarm.engine import STEP_EXCHANGES, mean_of, rates
 from agreeswarm.lattice import Lattice, start_positions
-from agreeswarm.outputs import (CurveWriter, TraceWriter, plot_curve, summarize, write_config,
-                                write_json, write_policies)
+from agreeswarm.outputs import (CURVE_COLUMNS, CurveWriter, TraceWriter, plot_curve, summarize,
+                                write_config, write_json, write_policies)
 from agreeswarm.progress import Progress
 
 HELLO_EVERY = 0.1  # seconds, while the swarm assembles
@@ -87,9 +87,7 @@ class WorldServer:
         self.bus.subscribe(k.world_inbox)
         self.bus.watch(k.alive_modules)
         self.bus.token(k.alive_world)
-        cols = {c: np.empty(cfg.episodes) for c in
-                ("episode", "com_displacement", "reward_used", "alpha", "beta",
-                 "agreement_rounds")}
+        cols = {c: np.empty(cfg.episodes) for c in CURVE_COLUMNS}
         curve = CurveWriter(self.out / "curve.csv")
         trace = TraceWriter(self.out / "trace.jsonl") if self.trace else None
         bar = None
@@ -110,7 +108,6 @@ class WorldServer:
                              ("beta", beta), ("agreement_rounds", rounds)):
                     cols[c][e] = v
                 curve.row(e, local, used, alpha, beta, rounds)
-                curve.f.flush()
                 done = e + 1
                 bar.update(1, com)
             theta = self._collect_thetas()
