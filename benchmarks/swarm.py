@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import signal
 import socket
 import subprocess
@@ -101,7 +102,10 @@ def round_trip(mode: str, n: int = 2000) -> float:
 
 
 def swarm(condition: str, episodes: int, modules: int) -> dict:
-    """summary.json of a `swarm run` (its own process group, always stopped)."""
+    """summary.json of a `swarm run` (its own process group, always stopped), with the CPU
+    time all its processes used (``cpu_s``) and the wall time of the whole command."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "run"
         p = start([sys.executable, "-m", "agreeswarm.cli", "run", "--modules", str(modules),
@@ -115,7 +119,11 @@ def swarm(condition: str, episodes: int, modules: int) -> dict:
             stop(p)
         if p.returncode != 0:
             raise SystemExit(f"swarm run {condition} failed:\n{err}")
-        return json.loads((out / "summary.json").read_text())
+        s = json.loads((out / "summary.json").read_text())
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    s["cpu_s"] = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    s["command_s"] = time.perf_counter() - t0
+    return s
 
 
 def serialisation() -> dict[str, float]:
@@ -168,6 +176,9 @@ def main() -> None:
             line += (f", agreement round {s['mean_round_ms']:.2f} ms "
                      f"({s['agreement_rounds_mean']:.0f} rounds an episode)")
         print(line)
+        print(f"{'':10s} CPU: the swarm's processes used {s['cpu_s']:.1f} core-seconds in "
+              f"{s['command_s']:.1f} s ({s['cpu_s'] / s['command_s']:.2f} cores, start-up "
+              f"included)")
     ser = serialisation()
     print("serialising (encode + decode with every check), per message: " +
           ", ".join(f"{k} {v:.1f} us" for k, v in ser.items()))
