@@ -10,23 +10,24 @@ from swarmutil import SMALL, Group, assert_same_run, free_port, run, sim, summar
     unique_name
 
 CASES = [
-    ("dgaps", "neighbour-average", 1),
-    ("common-reward", "neighbour-average", 2),
-    ("agree-reward-step", "neighbour-average", 3),
-    ("agree-reward", "neighbour-average", 4),
-    ("agree-all", "neighbour-average", 5),
-    ("centralized", "neighbour-average", 6),
-    # pairwise agreement: four phases a round, partners by edge class
-    ("agree-all", "pairwise", 7),
-    ("agree-reward-step", "pairwise", 8),
+    ("dgaps", "neighbour-average", 1, []),
+    ("common-reward", "neighbour-average", 2, []),
+    ("agree-reward-step", "neighbour-average", 3, []),
+    ("agree-reward", "neighbour-average", 4, []),
+    ("agree-all", "neighbour-average", 5, []),
+    ("centralized", "neighbour-average", 6, []),
+    # pairwise agreement: four phases a round, partners by edge class; the Eq. 6 setup
+    ("agree-all", "pairwise", 7, ["--shared-init", "--alpha-scale", "1"]),
+    ("agree-reward-step", "pairwise", 8, []),
+    ("centralized", "neighbour-average", 9, ["--central-form", "sum"]),
 ]
 
 
-@pytest.mark.parametrize("condition,agreement,seed", CASES,
-                         ids=[f"{c}-{a}" for c, a, _ in CASES])
-def test_swarm_run_equals_sim(tmp_path, condition, agreement, seed):
+@pytest.mark.parametrize("condition,agreement,seed,extra", CASES,
+                         ids=[f"{c}-{a}{''.join(x[:1])}" for c, a, _, x in CASES])
+def test_swarm_run_equals_sim(tmp_path, condition, agreement, seed, extra):
     args = [*SMALL, "--episodes", "4", "--condition", condition, "--agreement", agreement,
-            "--seed", str(seed)]
+            "--seed", str(seed), *extra]
     sim(tmp_path / "sim", args)
     with Group() as g:
         code, out, err = run(g, swarm_cmd(
