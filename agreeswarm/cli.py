@@ -13,7 +13,7 @@ from pathlib import Path
 
 from .config import CENTRAL_FORMS, CONDITIONS, ConfigError, RunConfig, load_toml, parse_shape
 from .agreement import SCHEMES
-from .outputs import OutputError
+from .outputs import OutputError, result_line
 
 # modules with a register(subparsers) function, one per group of subcommands
 SUBCOMMAND_MODULES = ["agreeswarm.cli", "agreeswarm.launcher", "agreeswarm.experiments",
@@ -97,11 +97,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
     cfg = config_from_args(args)
     out = Path(args.out) if args.out else default_out(cfg)
     res = simulate(cfg, out, trace=args.trace, force=args.force, progress=not args.quiet)
-    s = res.summary
-    print(f"{cfg.condition}: {s['episodes']} episodes in {s['wall_time_s']:.1f} s "
-          f"({s['episodes_per_second']} ep/s); final CoM displacement "
-          f"{s['final_com_displacement']:.2f} (mean of the last {s['final_window']}); "
-          f"outputs in {out}")
+    print(result_line(cfg.condition, res.summary, out))
     return 0
 
 

@@ -24,7 +24,7 @@ from pathlib import Path
 from . import bus as wire
 from .cli import RUN_FIELDS, UsageError, add_run_options, config_from_args, default_out
 from .config import RunConfig, load_toml
-from .outputs import prepare_out
+from .outputs import prepare_out, result_line
 
 RUN_EPISODES = 200  # swarm run's default: learning shows within a few minutes (docs/swarm.md)
 DEADLINE = 5.0  # seconds for a module's action, each step
@@ -124,19 +124,8 @@ def cmd_world(args) -> int:
         print(f"swarm world: {e}; outputs so far in {out}", file=sys.stderr)
         return 1
     if not args.parent:
-        print(result_line(cfg, summary, out))
+        print(result_line(cfg.condition, summary, out))
     return 0
-
-
-def result_line(cfg: RunConfig, s: dict, out: Path) -> str:
-    line = (f"{cfg.condition}: {s['episodes']} episodes in {s['wall_time_s']:.1f} s "
-            f"({s['episodes_per_second']} ep/s); final CoM displacement "
-            f"{s['final_com_displacement']:.2f} (mean of the last {s['final_window']}); "
-            f"outputs in {out}")
-    bad = s.get("bad_messages", {}).get("total", 0)
-    if bad or s.get("missed_actions"):
-        line += f"; {bad} bad messages dropped, {s.get('missed_actions', 0)} missed actions"
-    return line
 
 
 # --- swarm module ---------------------------------------------------------------------
@@ -247,7 +236,7 @@ def cmd_run(args) -> int:
             swarm.stop()
     if code == 0:
         summary = json.loads((out / "summary.json").read_text())
-        print(result_line(cfg, summary, out))
+        print(result_line(cfg.condition, summary, out))
     return code
 
 

@@ -204,3 +204,70 @@ def summarize(curve: dict[str, np.ndarray], wall_time: float, **extra) -> dict:
         "episodes_per_second": round(n / wall_time, 1) if wall_time > 0 else None,
         **extra,
     }
+
+
+class RunRecorder:
+    """A run's files as it goes, for ``swarm sim`` and the world server alike.
+
+    ``episode()`` adds a row to curve.csv (flushed, so an interrupted run stays
+    readable) and moves the progress bar; ``trace`` is the TraceWriter or None.
+    ``finish()`` writes summary.json, curve.png and, given theta, policies.npz.
+    """
+
+    def __init__(self, out: Path | None, episodes: int, *, trace: bool, title: str,
+                 label: str = ""):
+        self.out, self.title, self.label = out, title, label
+        self.cols = {c: np.empty(episodes) for c in CURVE_COLUMNS}
+        self.episodes = episodes
+        self.done = 0
+        self.curve = CurveWriter(out / "curve.csv") if out is not None else None
+        self.trace = TraceWriter(out / "trace.jsonl") if (out is not None and trace) else None
+        self.bar = None
+
+    def start(self, progress: bool) -> None:
+        from .progress import Progress
+        self.bar = Progress(self.episodes, label=self.label, enabled=progress)
+
+    def episode(self, e, local_rewards, rewards, alpha, beta, rounds) -> None:
+        com = float(np.mean(local_rewards))
+        for c, v in zip(CURVE_COLUMNS, (e, com, float(np.mean(rewards)), alpha, beta, rounds)):
+            self.cols[c][e] = v
+        if self.curve:
+            self.curve.row(e, local_rewards, rewards, alpha, beta, rounds)
+        self.done = e + 1
+        if self.bar:
+            self.bar.update(1, com)
+
+    def curve_so_far(self) -> dict[str, np.ndarray]:
+        return {c: v[:self.done] for c, v in self.cols.items()}
+
+    def close(self) -> None:
+        if self.bar:
+            self.bar.close()
+            self.bar = None
+        for w in (self.curve, self.trace):
+            if w:
+                w.close()
+
+    def finish(self, wall_time: float, theta: np.ndarray | None = None, **extra) -> dict:
+        part = self.curve_so_far()
+        summary = summarize(part, wall_time, **extra)
+        if self.out is not None:
+            if theta is not None:
+                write_policies(self.out, theta)
+            write_json(self.out / "summary.json", summary)
+            if self.done:
+                plot_curve(self.out, part, self.title)
+        return summary
+
+
+def result_line(condition: str, s: dict, out) -> str:
+    """The one line a finished run prints."""
+    line = (f"{condition}: {s['episodes']} episodes in {s['wall_time_s']:.1f} s "
+            f"({s['episodes_per_second']} ep/s); final CoM displacement "
+            f"{s['final_com_displacement']:.2f} (mean of the last {s['final_window']}); "
+            f"outputs in {out}")
+    bad = s.get("bad_messages", {}).get("total", 0)
+    if bad or s.get("missed_actions"):
+        line += f"; {bad} bad messages dropped, {s.get('missed_actions', 0)} missed actions"
+    return line

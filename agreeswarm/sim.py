@@ -17,9 +17,7 @@ import numpy as np
 
 from .config import RunConfig
 from .engine import Engine
-from .outputs import (CurveWriter, TraceWriter, plot_curve, prepare_out, read_curve,
-                      summarize, write_config, write_json, write_policies)
-from .progress import Progress
+from .outputs import RunRecorder, prepare_out, read_curve, write_config
 
 
 @dataclass
@@ -39,41 +37,23 @@ def simulate(cfg: RunConfig, out: str | Path | None = None, *, trace: bool = Fal
     if out_dir is not None:
         write_config(out_dir, cfg.to_dict(), engine="sim")
     engine = Engine(cfg)
-    cols = {k: np.empty(cfg.episodes) for k in
-            ("episode", "com_displacement", "reward_used", "alpha", "beta", "agreement_rounds")}
-    curve_w = CurveWriter(out_dir / "curve.csv") if out_dir is not None else None
-    trace_w = TraceWriter(out_dir / "trace.jsonl") if (out_dir is not None and trace) else None
-    bar = Progress(cfg.episodes, label=f"{cfg.condition} ", enabled=progress)
+    rec = RunRecorder(out_dir, cfg.episodes, trace=trace, label=f"{cfg.condition} ",
+                      title=f"{cfg.condition}, {cfg.modules} modules, T={cfg.steps}")
+    rec.start(progress)
     t0 = time.perf_counter()
     try:
-        for rec in engine.episodes():
-            e = rec.episode
-            com = float(rec.local_rewards.mean())
-            for k, v in (("episode", e), ("com_displacement", com),
-                         ("reward_used", float(rec.rewards.mean())), ("alpha", rec.alpha),
-                         ("beta", rec.beta), ("agreement_rounds", rec.rounds)):
-                cols[k][e] = v
-            if curve_w:
-                curve_w.row(e, rec.local_rewards, rec.rewards, rec.alpha, rec.beta, rec.rounds)
-            if trace_w:
+        for ep in engine.episodes():
+            rec.episode(ep.episode, ep.local_rewards, ep.rewards, ep.alpha, ep.beta, ep.rounds)
+            if rec.trace:
                 for t in range(cfg.steps):
-                    trace_w.step(e, t, rec.positions[t], rec.observations[t], rec.actions[t],
-                                 rec.orders[t], rec.moved[t])
-                trace_w.end(e, rec.final_positions, rec.local_rewards, rec.rewards)
-            bar.update(1, com)
+                    rec.trace.step(ep.episode, t, ep.positions[t], ep.observations[t],
+                                   ep.actions[t], ep.orders[t], ep.moved[t])
+                rec.trace.end(ep.episode, ep.final_positions, ep.local_rewards, ep.rewards)
     finally:
-        bar.close()
-        for w in (curve_w, trace_w):
-            if w:
-                w.close()
-    wall = time.perf_counter() - t0
+        rec.close()
     theta = engine.policies()
-    summary = summarize(cols, wall, condition=cfg.condition, engine="sim")
-    if out_dir is not None:
-        write_policies(out_dir, theta)
-        write_json(out_dir / "summary.json", summary)
-        plot_curve(out_dir, cols, f"{cfg.condition}, {cfg.modules} modules, T={cfg.steps}")
-    return RunResult(cfg, cols, theta, summary, out_dir)
+    summary = rec.finish(time.perf_counter() - t0, theta, condition=cfg.condition, engine="sim")
+    return RunResult(cfg, rec.cols, theta, summary, out_dir)
 
 
 def load_run(run_dir: str | Path) -> RunResult:

@@ -26,9 +26,7 @@ from agreeswarm.bus import (LEAD, PROTOCOL, REPORT_EVERY, BadCounter, BadMessage
 from agreeswarm.config import RunConfig
 from agreeswarm.engine import STEP_EXCHANGES, mean_of, rates
 from agreeswarm.lattice import Lattice, start_positions
-from agreeswarm.outputs import (CURVE_COLUMNS, CurveWriter, TraceWriter, plot_curve, summarize,
-                                write_config, write_json, write_policies)
-from agreeswarm.progress import Progress
+from agreeswarm.outputs import RunRecorder, write_config
 
 HELLO_EVERY = 0.1  # seconds, while the swarm assembles
 
@@ -87,31 +85,19 @@ class WorldServer:
         self.bus.subscribe(k.world_inbox)
         self.bus.watch(k.alive_modules)
         self.bus.token(k.alive_world)
-        cols = {c: np.empty(cfg.episodes) for c in CURVE_COLUMNS}
-        curve = CurveWriter(self.out / "curve.csv")
-        trace = TraceWriter(self.out / "trace.jsonl") if self.trace else None
-        bar = None
-        done = 0
+        rec = RunRecorder(self.out, cfg.episodes, trace=self.trace, label=f"{cfg.condition} ",
+                          title=f"{cfg.condition}, {cfg.modules} modules, T={cfg.steps} (swarm)")
+        theta = None
         status, t0 = "complete", time.perf_counter()
         try:
             self._assemble()
-            bar = Progress(cfg.episodes, label=f"{cfg.condition} ",
-                           enabled=self.progress)
+            rec.start(self.progress)
             t0 = time.perf_counter()
             world_rng = streams.world(cfg.seed)
             for e in range(cfg.episodes):
-                rec = self._episode(e, world_rng, trace)
-                local, used, rounds, alpha, beta = rec
-                com = float(local.mean())
-                for c, v in (("episode", e), ("com_displacement", com),
-                             ("reward_used", float(used.mean())), ("alpha", alpha),
-                             ("beta", beta), ("agreement_rounds", rounds)):
-                    cols[c][e] = v
-                curve.row(e, local, used, alpha, beta, rounds)
-                done = e + 1
-                bar.update(1, com)
+                local, used, rounds, alpha, beta = self._episode(e, world_rng, rec.trace)
+                rec.episode(e, local, used, alpha, beta, rounds)
             theta = self._collect_thetas()
-            write_policies(self.out, theta)
         except KeyboardInterrupt:
             status = "interrupted"
             self._abort("the world server was interrupted")
@@ -121,19 +107,9 @@ class WorldServer:
             self._abort(str(e))
             raise
         finally:
-            if bar is not None:
-                bar.close()
-            curve.close()
-            if trace is not None:
-                trace.close()
-            wall = time.perf_counter() - t0
-            part = {c: v[:done] for c, v in cols.items()}
-            summary = summarize(part, wall, condition=cfg.condition, engine="swarm",
-                                status=status, **self._counts(done))
-            write_json(self.out / "summary.json", summary)
-            if done:
-                plot_curve(self.out, part, f"{cfg.condition}, {cfg.modules} modules, "
-                                           f"T={cfg.steps} (swarm)")
+            rec.close()
+            summary = rec.finish(time.perf_counter() - t0, theta, condition=cfg.condition,
+                                 engine="swarm", status=status, **self._counts(rec.done))
         self._put(k.bye, "bye")
         self._linger(5.0)
         return summary
