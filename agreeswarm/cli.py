@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import math
 import sys
 import time
 from pathlib import Path
@@ -22,6 +23,32 @@ SUBCOMMAND_MODULES = ["agreeswarm.cli", "agreeswarm.launcher", "agreeswarm.exper
 
 class UsageError(Exception):
     """Bad input from the user: printed as one line, exit code 2."""
+
+
+def int_at_least(name: str, low: int, why: str = ""):
+    """An argparse type: an integer >= low, or a one-line error naming the option."""
+    def parse(text):
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be an integer, got {text!r}") from None
+        if v < low:
+            raise argparse.ArgumentTypeError(f"{name} must be at least {low}{why}, got {v}")
+        return v
+    return parse
+
+
+def finite_float(name: str):
+    """An argparse type: a finite number, or a one-line error naming the option."""
+    def parse(text):
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be a number, got {text!r}") from None
+        if not math.isfinite(v):
+            raise argparse.ArgumentTypeError(f"{name} must be finite, got {text!r}")
+        return v
+    return parse
 
 
 def add_run_options(p: argparse.ArgumentParser, episodes_default: int | None = None) -> None:

@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -37,6 +36,7 @@ from .agreement import NEIGHBOUR_AVERAGE, agree_rewards, exchange_table
 from .config import RunConfig
 from .engine import policy_step, rates, reset_robot
 from .lattice import grid_for, start_positions
+from .cli import finite_float, int_at_least
 from .outputs import write_json
 
 TEST_LENGTH_FACTOR = 3  # a test lasts 3 T steps
@@ -243,30 +243,6 @@ def summary_lines(res: dict) -> list[str]:
 
 # ---------------------------------------------------------------- the command
 
-def _positive(name):
-    def parse(text):
-        try:
-            v = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be an integer, got {text!r}")
-        if v < 1:
-            raise argparse.ArgumentTypeError(f"{name} must be at least 1, got {v}")
-        return v
-    return parse
-
-
-def _nonneg_float(name):
-    def parse(text):
-        try:
-            v = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be a number, got {text!r}")
-        if not math.isfinite(v):
-            raise argparse.ArgumentTypeError(f"{name} must be finite, got {text!r}")
-        return v
-    return parse
-
-
 def cmd_eval(args: argparse.Namespace) -> int:
     from .cli import UsageError
     run_dir = Path(args.run_dir)
@@ -294,17 +270,17 @@ def register(sub) -> None:
                     "gait or stuck (a non-gait local optimum). " + CRITERION +
                     " Prints a summary and writes JSON (default RUN_DIR/eval.json).")
     p.add_argument("run_dir", metavar="RUN_DIR", help="a finished run folder (swarm sim/run)")
-    p.add_argument("--tests", type=_positive("--tests"), default=DEFAULT_TESTS,
+    p.add_argument("--tests", type=int_at_least("--tests", 1), default=DEFAULT_TESTS,
                    help=f"test episodes, k = 0..tests-1 (default {DEFAULT_TESTS})")
-    p.add_argument("--length", type=_positive("--length"),
+    p.add_argument("--length", type=int_at_least("--length", 1),
                    help="steps per test episode (default 3T)")
-    p.add_argument("--window", type=_positive("--window"),
+    p.add_argument("--window", type=int_at_least("--window", 1),
                    help="last steps over which the CoM must advance (default T)")
-    p.add_argument("--min-advance", type=_nonneg_float("--min-advance"),
+    p.add_argument("--min-advance", type=finite_float("--min-advance"),
                    default=DEFAULT_MIN_ADVANCE,
                    help=f"cells the CoM must advance over the window to count as a gait "
                         f"(default {DEFAULT_MIN_ADVANCE:g})")
-    p.add_argument("--beta", type=_nonneg_float("--beta"),
+    p.add_argument("--beta", type=finite_float("--beta"),
                    help="inverse temperature of the test policy (default: the run's final beta)")
     p.add_argument("--json", metavar="FILE", help="where to write the JSON (default "
                                                   "RUN_DIR/eval.json)")

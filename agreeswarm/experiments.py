@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .cli import int_at_least
 from .config import RunConfig
 from .outputs import final_window, provenance, read_curve, smooth, write_json
 from .stats import mean_se, welch
@@ -1273,27 +1274,6 @@ def _patch_timing(out: Path, timing: dict) -> None:
         (out / "report.md").write_text(md)
 
 
-def _jobs(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--jobs must be an integer, got {text!r}")
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"--jobs must be at least 1, got {v}")
-    return v
-
-
-def _seeds(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--seeds must be an integer, got {text!r}")
-    if v < 2:
-        raise argparse.ArgumentTypeError(f"--seeds must be at least 2 (for standard errors), "
-                                         f"got {v}")
-    return v
-
-
 def cmd_reproduce(args: argparse.Namespace) -> int:
     from .cli import UsageError
     out = Path(args.out)
@@ -1334,9 +1314,10 @@ def register(sub) -> None:
     p.add_argument("--profile", choices=list(PROFILES), default="quick",
                    help="how many episodes and seeds (default quick)")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
-    p.add_argument("--jobs", type=_jobs, default=None,
+    p.add_argument("--jobs", type=int_at_least("--jobs", 1), default=None,
                    help=f"processes to use (default: every core, {os.cpu_count()})")
-    p.add_argument("--seeds", type=_seeds, default=None,
+    p.add_argument("--seeds", type=int_at_least("--seeds", 2, " (for standard errors)"),
+                   default=None,
                    help="runs per condition (default: the profile's, 10; tiny: 2)")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(func=cmd_reproduce)

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .cli import int_at_least
 from .lattice import ACTION_NAMES
 
 ARROWS = {1: "↑", 2: "↗", 3: "→", 4: "↘", 5: "↓", 6: "↙", 7: "←", 8: "↖"}
@@ -227,30 +228,6 @@ def _int_list(text: str) -> list[int]:
                                          f"got {text!r}")
 
 
-def _pos_int(name):
-    def parse(text):
-        try:
-            v = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be an integer, got {text!r}")
-        if v < 1:
-            raise argparse.ArgumentTypeError(f"{name} must be at least 1, got {v}")
-        return v
-    return parse
-
-
-def _nonneg_int(name):
-    def parse(text):
-        try:
-            v = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be an integer, got {text!r}")
-        if v < 0:
-            raise argparse.ArgumentTypeError(f"{name} must be >= 0, got {v}")
-        return v
-    return parse
-
-
 def cmd_render(args: argparse.Namespace) -> int:
     from .cli import UsageError
     from .outputs import read_trace
@@ -314,16 +291,16 @@ def register(sub) -> None:
                     "the wall). Actions: " + ", ".join(f"{k}={n}" for k, n in
                                                         enumerate(ACTION_NAMES)) + ".")
     p.add_argument("path", metavar="RUN_DIR|TRACE", help="a run folder or a trace.jsonl")
-    p.add_argument("--episode", type=_nonneg_int("--episode"),
+    p.add_argument("--episode", type=int_at_least("--episode", 0),
                    help="episode of the trace (default: the last one)")
-    p.add_argument("--test", type=_nonneg_int("--test"), metavar="K",
+    p.add_argument("--test", type=int_at_least("--test", 0), metavar="K",
                    help="render test episode K of the run's policies (stream [S, 3, K])")
-    p.add_argument("--length", type=_pos_int("--length"),
+    p.add_argument("--length", type=int_at_least("--length", 1),
                    help="steps of the test episode (default 3T)")
     p.add_argument("--beta", type=float, help="test policy beta (default: the run's final)")
     p.add_argument("--out", help="output folder (default RUN_DIR/render/episode<E> or "
                                  "RUN_DIR/render/test<K>)")
-    p.add_argument("--every", type=_pos_int("--every"), default=1,
+    p.add_argument("--every", type=int_at_least("--every", 1), default=1,
                    help="draw every n-th frame (default 1)")
     p.add_argument("--fps", type=float, default=6.0, help="GIF frames per second (default 6)")
     p.add_argument("--snapshots", type=_int_list,
