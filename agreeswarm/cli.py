@@ -25,6 +25,13 @@ class UsageError(Exception):
     """Bad input from the user: printed as one line, exit code 2."""
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """argparse, but a usage error is one line that names the problem (exit code 2)."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
+
+
 def int_at_least(name: str, low: int, why: str = ""):
     """An argparse type: an integer >= low, or a one-line error naming the option."""
     def parse(text):
@@ -68,15 +75,15 @@ def add_run_options(p: argparse.ArgumentParser, episodes_default: int | None = N
     g = p.add_argument_group("learning rates (linear schedules, the paper's Sect. 4.2 by default)")
     for name, default in (("alpha-start", d.alpha_start), ("alpha-end", d.alpha_end),
                           ("beta-start", d.beta_start), ("beta-end", d.beta_end)):
-        g.add_argument(f"--{name}", type=float, help=f"(default {default})")
+        g.add_argument(f"--{name}", type=finite_float(f"--{name}"), help=f"(default {default})")
     for name, default in (("alpha-episodes", d.alpha_episodes),
                           ("beta-episodes", d.beta_episodes)):
         g.add_argument(f"--{name}", type=int, help=f"episodes to reach the end value "
                                                    f"(default {default})")
-    g.add_argument("--alpha-scale", type=float,
+    g.add_argument("--alpha-scale", type=finite_float("--alpha-scale"),
                    help=f"factor on alpha for agree-all (default {d.alpha_scale:g}, as the paper)")
     g = p.add_argument_group("agreement and the central learner")
-    g.add_argument("--agree-tol", type=float,
+    g.add_argument("--agree-tol", type=finite_float("--agree-tol"),
                    help=f"stop when no reward changes by more than this (default {d.agree_tol:g})")
     g.add_argument("--agree-max-rounds", type=int,
                    help=f"round cap (default {d.agree_max_rounds})")
@@ -138,7 +145,7 @@ def register(sub) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="swarm",
         description="Fully distributed reinforcement learning through agreement for lattice "
                     "modular robots (Varshavskaya, Kaelbling & Rus 2008).")

@@ -6,6 +6,7 @@ The same resolved ``RunConfig`` drives ``swarm sim`` (in one process) and
 from __future__ import annotations
 
 import dataclasses
+import math
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,6 +24,13 @@ CONDITIONS = (
 CENTRAL_FORMS = ("mean", "sum")
 # MODEL.md: the default shape and episode length follow N
 DEFAULT_SETUPS = {15: ((5, 3), 50), 20: ((5, 4), 100)}
+
+
+# upper bounds that keep a typo from becoming a crash deep inside a run
+MAX_EPISODES = 10_000_000
+MAX_ROUNDS = 2**31 - 1
+MAX_STEPS = 100_000
+MAX_MODULES = 10_000
 
 
 class ConfigError(ValueError):
@@ -101,8 +109,20 @@ class RunConfig:
         for name in ("alpha_episodes", "beta_episodes"):
             if getattr(c, name) < 0:
                 raise ConfigError(f"--{name.replace('_', '-')} must be >= 0")
-        if c.beta_start <= 0 or c.beta_end <= 0:
+        for name in ("alpha_start", "alpha_end", "beta_start", "beta_end", "alpha_scale",
+                     "agree_tol"):
+            if not math.isfinite(getattr(c, name)):
+                raise ConfigError(f"--{name.replace('_', '-')} must be a finite number, "
+                                  f"got {getattr(c, name)}")
+        if not (c.beta_start > 0 and c.beta_end > 0):
             raise ConfigError("--beta-start and --beta-end must be positive")
+        if c.seed < 0:
+            raise ConfigError(f"--seed must be >= 0 (numpy seeds are non-negative), got {c.seed}")
+        for name, cap in (("episodes", MAX_EPISODES), ("agree_max_rounds", MAX_ROUNDS),
+                          ("steps", MAX_STEPS), ("modules", MAX_MODULES)):
+            if getattr(c, name) > cap:
+                raise ConfigError(f"--{name.replace('_', '-')} must be at most {cap:,}, "
+                                  f"got {getattr(c, name):,}")
         return c
 
     def to_dict(self) -> dict:
@@ -121,7 +141,11 @@ class RunConfig:
         if isinstance(d.get("shape"), str):
             d["shape"] = parse_shape(d["shape"])
         if d.get("shape") is not None:
-            d["shape"] = tuple(d["shape"])
+            sh = d["shape"]
+            if (not isinstance(sh, (list, tuple)) or len(sh) != 2
+                    or not all(isinstance(v, int) and not isinstance(v, bool) for v in sh)):
+                raise ConfigError(f"{source}: setting shape must be \"WxH\" or [W, H], got {sh!r}")
+            d["shape"] = tuple(sh)
         for f in dataclasses.fields(cls):
             if f.name in d and d[f.name] is not None and f.name != "shape":
                 want = {"int": int, "float": float, "str": str, "bool": bool}.get(
@@ -130,7 +154,8 @@ class RunConfig:
                 v = d[f.name]
                 if want is float and isinstance(v, int) and not isinstance(v, bool):
                     d[f.name] = float(v)
-                elif want is not None and not isinstance(v, want):
+                elif want is not None and (not isinstance(v, want)
+                                           or (want is not bool and isinstance(v, bool))):
                     raise ConfigError(
                         f"{source}: setting {f.name} must be {want.__name__}, got {v!r}"
                     )

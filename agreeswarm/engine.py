@@ -252,8 +252,10 @@ class Engine:
                     alpha, beta, u[k], orders[k], self.C, self.N_o, self.C_agreed,
                     self.N_agreed, self.cond, self.scheme, c.agree_tol, c.agree_max_rounds,
                     c.central_form == "sum", tr_pos, tr_obs, tr_act, tr_moved)
-                yield EpisodeRecord(e, alpha, beta, local, used, int(rounds), tr_pos, tr_obs,
-                                    tr_act, orders[k], tr_moved, self.pos)
+                # copies: the buffers are reused by the next episode
+                yield EpisodeRecord(e, alpha, beta, local, used, int(rounds), tr_pos.copy(),
+                                    tr_obs.copy(), tr_act.copy(), orders[k], tr_moved.copy(),
+                                    self.pos.copy())
 
     def policies(self) -> np.ndarray:
         """(N, 256, 9), the shared table repeated for `centralized`."""

@@ -255,8 +255,13 @@ def cmd_eval(args: argparse.Namespace) -> int:
                            min_advance=args.min_advance, beta=args.beta)
     except FileNotFoundError as e:
         raise UsageError(str(e)) from None
+    except (ValueError, KeyError) as e:  # a corrupt config.json or policies of the wrong shape
+        raise UsageError(f"{run_dir} is not a usable run folder: {e}") from None
     out = Path(args.json) if args.json else run_dir / "eval.json"
-    write_json(out, res)
+    try:
+        write_json(out, res)
+    except OSError as e:
+        raise UsageError(f"cannot write {out}: {e.strerror}") from None
     if not args.quiet:
         print("\n".join(summary_lines(res)))
     print(f"wrote {out}")

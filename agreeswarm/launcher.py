@@ -300,7 +300,7 @@ def register(sub) -> None:
 def entry(command: str) -> None:
     """``python -m agreeswarm.world_server`` / ``agreeswarm.module_node``: as ``swarm <command>``,
     without importing the other subcommands."""
-    from .cli import main
-    parser = argparse.ArgumentParser(prog="swarm")
+    from .cli import OneLineParser, main
+    parser = OneLineParser(prog="swarm")
     register(parser.add_subparsers(dest="command"))
     sys.exit(main([command, *sys.argv[1:]], parser))

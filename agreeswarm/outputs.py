@@ -9,6 +9,7 @@ import csv
 import json
 import os
 import platform
+import shutil
 import subprocess
 from pathlib import Path
 
@@ -24,14 +25,40 @@ class OutputError(RuntimeError):
     pass
 
 
+# what a run writes, and what other commands derive from it: stale after a new run
+RUN_FILES = ("config.json", "summary.json", "curve.csv", "curve.png", "policies.npz",
+             "trace.jsonl", "eval.json")
+DERIVED_DIRS = ("render",)
+
+
 def prepare_out(out: str | Path, force: bool) -> Path:
-    """Refuse an existing non-empty folder unless ``force``; nothing is overwritten silently."""
+    """Refuse an existing non-empty folder unless ``force``; nothing is overwritten silently.
+
+    With ``force``, the files of an earlier run there (and what was derived from it)
+    are removed first, so no stale trace or evaluation is left beside the new run.
+    """
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise OutputError(f"--out {out} exists and is not a folder")
-    if out.is_dir() and any(out.iterdir()) and not force:
-        raise OutputError(f"--out {out} exists and is not empty; give --force to overwrite it")
-    out.mkdir(parents=True, exist_ok=True)
+    if out.is_dir() and any(out.iterdir()):
+        if not force:
+            raise OutputError(f"--out {out} exists and is not empty; give --force to overwrite it")
+        try:
+            for name in RUN_FILES:
+                (out / name).unlink(missing_ok=True)
+            for name in DERIVED_DIRS:
+                if (out / name).is_dir():
+                    shutil.rmtree(out / name)
+        except OSError as e:
+            raise OutputError(f"--out {out}: cannot remove the earlier run's files: "
+                              f"{e.strerror}") from None
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".write-test"
+        probe.touch()
+        probe.unlink()
+    except OSError as e:
+        raise OutputError(f"--out {out} cannot be written: {e.strerror}") from None
     return out
 
 

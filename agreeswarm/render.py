@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .cli import int_at_least
+from .cli import finite_float, int_at_least
 from .lattice import ACTION_NAMES
 
 ARROWS = {1: "↑", 2: "↗", 3: "→", 4: "↘", 5: "↓", 6: "↙", 7: "←", 8: "↖"}
@@ -175,6 +175,8 @@ def render_images(ep: Episode, out: Path, every: int = 1, fps: float = 6.0,
     out = Path(out)
     frames_dir = out / "frames"
     frames_dir.mkdir(parents=True, exist_ok=True)
+    for old in frames_dir.glob("frame_*.png"):  # an earlier, longer render's frames
+        old.unlink()
     ext = _extent(ep)
     w = max(3.0, (ext[1] - ext[0] + 2) * 0.32)
     h = max(2.0, (ext[3] - ext[2] + 1.5) * 0.32 + 0.4)
@@ -234,8 +236,10 @@ def cmd_render(args: argparse.Namespace) -> int:
     path = Path(args.path)
     if not path.exists():
         raise UsageError(f"{path} does not exist (give a run folder or a trace.jsonl)")
-    if args.fps <= 0:
-        raise UsageError(f"--fps must be positive, got {args.fps:g}")
+    if not 0.01 <= args.fps <= 1000:
+        raise UsageError(f"--fps must be between 0.01 and 1000, got {args.fps:g}")
+    if args.beta is not None and not args.beta > 0:
+        raise UsageError(f"--beta must be positive, got {args.beta:g}")
     test = args.test
     if path.is_dir():
         trace = path / "trace.jsonl"
@@ -297,12 +301,13 @@ def register(sub) -> None:
                    help="render test episode K of the run's policies (stream [S, 3, K])")
     p.add_argument("--length", type=int_at_least("--length", 1),
                    help="steps of the test episode (default 3T)")
-    p.add_argument("--beta", type=float, help="test policy beta (default: the run's final)")
+    p.add_argument("--beta", type=finite_float("--beta"),
+                   help="test policy beta (default: the run's final)")
     p.add_argument("--out", help="output folder (default RUN_DIR/render/episode<E> or "
                                  "RUN_DIR/render/test<K>)")
     p.add_argument("--every", type=int_at_least("--every", 1), default=1,
                    help="draw every n-th frame (default 1)")
-    p.add_argument("--fps", type=float, default=6.0, help="GIF frames per second (default 6)")
+    p.add_argument("--fps", type=finite_float("--fps"), default=6.0, help="GIF frames per second (default 6)")
     p.add_argument("--snapshots", type=_int_list,
                    help="times for snapshots.png (default T/10, T/2, 9T/10: 5,25,45 for T=50)")
     p.add_argument("--text", action="store_true", help="print the frames as text")

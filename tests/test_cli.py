@@ -88,12 +88,47 @@ def test_config_file_and_flags_override_it(tmp_path):
     (["--steps", "0"], "--steps (T) must be at least 1"),
     (["--shape", "5by3"], "--shape must look like 5x3"),
     (["--config", "/nonexistent/x.toml"], "cannot read config /nonexistent/x.toml"),
+    (["--seed", "-1"], "--seed must be >= 0"),
+    (["--beta-start", "nan"], "--beta-start must be finite"),
+    (["--modules", "abc"], "argument --modules: invalid int value: 'abc'"),
+    (["--episodes", "100000000000000"], "--episodes must be at most"),
 ])
 def test_bad_arguments_exit_2_with_one_line(capsys, tmp_path, args, needle):
-    code = main(["sim", "--quiet", "--episodes", "2", *args, "--out", str(tmp_path / "o")])
+    try:
+        code = main(["sim", "--quiet", "--episodes", "2", *args, "--out", str(tmp_path / "o")])
+    except SystemExit as e:  # argparse's own checks exit from parse_args
+        code = e.code
     err = capsys.readouterr().err
     assert code == 2 and needle in err and err.count("\n") == 1
     assert not (tmp_path / "o").exists()  # nothing written
+
+
+@pytest.mark.parametrize("toml, needle", [
+    ("shape = 5", "setting shape must be"),
+    ("modules = true", "setting modules must be int, got True"),
+    ("beta-start = nan", "--beta-start must be a finite number"),
+])
+def test_bad_toml_values_exit_2(capsys, tmp_path, toml, needle):
+    conf = tmp_path / "c.toml"
+    conf.write_text(toml + "\n")
+    assert main(["sim", "--quiet", "--config", str(conf), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert needle in err and err.count("\n") == 1 and not (tmp_path / "o").exists()
+
+
+def test_unwritable_out_exits_2(capsys, tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    assert main(["sim", *SMALL, "--out", str(blocker / "run")]) == 2
+    assert "cannot be written" in capsys.readouterr().err
+
+
+def test_force_leaves_no_stale_trace(tmp_path):
+    out = tmp_path / "r"
+    assert main(["sim", *SMALL, "--trace", "--out", str(out)]) == 0
+    assert (out / "trace.jsonl").exists()
+    assert main(["sim", *SMALL, "--out", str(out), "--force"]) == 0
+    assert not (out / "trace.jsonl").exists() and (out / "summary.json").exists()
 
 
 def test_bad_toml_and_unknown_setting(capsys, tmp_path):

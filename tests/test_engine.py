@@ -114,3 +114,72 @@ def test_sum_form_is_mean_form_with_alpha_times_n():
     for _ in zip(a.episodes(), b.episodes()):
         pass
     assert np.abs(a.theta - b.theta).max() < 1e-9
+
+
+def _replay_reference(cfg):
+    """Rebuild each episode's rewards and updates from its trace with the shared rules
+    (Lattice, agreement_round, gaps_update): an independent walk through MODEL.md's
+    condition table, to compare with the compiled episode."""
+    from agreeswarm.agreement import SCHEMES, agree_rewards, agreement_round, exchange_table
+    from agreeswarm.engine import initial_thetas, rates
+    from agreeswarm.gaps import gaps_update
+    cfg = cfg.resolved()
+    scheme = SCHEMES.index(cfg.agreement)
+    theta = initial_thetas(cfg)
+    out = []
+    for rec in Engine(cfg).episodes():
+        alpha, beta = rates(cfg, rec.episode)
+        n = cfg.modules
+        lat = Lattice(rec.positions[0], steps=cfg.steps)
+        r = np.zeros((n, 1))
+        C = np.zeros((n, 256, 9))
+        for t in range(cfg.steps):
+            np.add.at(C, (np.arange(n), rec.observations[t], rec.actions[t]), 1.0)
+            before = lat.pos[:, 0].copy()
+            lat.step(rec.actions[t], rec.orders[t])
+            r[:, 0] += lat.pos[:, 0] - before
+            if cfg.condition == "agree-reward-step":
+                links, counts = exchange_table(lat.grid, lat.ox, lat.pos, scheme)
+                for _ in range(2):
+                    r = agreement_round(r, links, counts, scheme)
+        local = (lat.pos[:, 0] - rec.positions[0][:, 0]).astype(float)
+        links, counts = exchange_table(lat.grid, lat.ox, lat.pos, scheme)
+        if cfg.condition == "agree-reward-step":
+            used = r[:, 0]
+        else:
+            used, rounds = agree_rewards(local, links, counts, scheme, cfg.agree_tol,
+                                         cfg.agree_max_rounds)
+            assert rounds == rec.rounds
+        N_o = C.sum(axis=2)
+        if cfg.condition == "agree-all":  # explicit rounds on the counts
+            vals = np.concatenate([C.reshape(n, -1), N_o], axis=1)
+            for _ in range(rec.rounds):
+                vals = agreement_round(vals, links, counts, scheme)
+            C, N_o = vals[:, :256 * 9].reshape(n, 256, 9), vals[:, 256 * 9:]
+        for i in range(n):
+            gaps_update(theta[i], np.ascontiguousarray(C[i]), np.ascontiguousarray(N_o[i]),
+                        used[i], alpha, beta)
+        out.append((rec.rewards, used, theta.copy()))
+    return out
+
+
+@pytest.mark.parametrize("condition, agreement", [
+    ("agree-reward-step", "neighbour-average"), ("agree-reward-step", "pairwise"),
+    ("agree-reward", "neighbour-average"), ("agree-all", "neighbour-average"),
+    ("agree-all", "pairwise")])
+def test_engine_matches_a_replay_of_its_trace(condition, agreement):
+    """The rewards used, and the thetas after every update, are what the rules give when
+    replayed step by step: the running estimate of agree-reward-step, the agreed
+    rewards, and (agree-all) the counts after the same rounds of explicit agreement."""
+    cfg = RunConfig(**SMALL, episodes=12, condition=condition, agreement=agreement, seed=2,
+                    alpha_scale=3.0)
+    eng = Engine(cfg)
+    thetas = []
+    for _ in eng.episodes():
+        thetas.append(eng.theta.copy())
+    ref = _replay_reference(cfg)
+    for (rewards, used, theta_ref), theta in zip(ref, thetas):
+        assert np.abs(rewards - used).max() < 1e-12
+        assert np.abs(theta - theta_ref).max() < 1e-9
+    if condition == "agree-reward-step":  # the running estimate is not the local reward
+        assert any(np.abs(r[0] - np.round(r[0])).max() > 1e-6 for r in ref)

@@ -186,6 +186,8 @@ def test_invariants_hold_under_random_actions(cells, seed):
             assert (lat.pos[i] - before[i]).tolist() == OFFSETS[actions[i]].tolist()
         # the grid and the positions agree
         assert (lat.grid > 0).sum() == len(cells)
+        for i, (x, y) in enumerate(lat.pos):
+            assert lat.grid[x + lat.ox, y] == i + 1
 
 
 def test_two_modules_share_a_cell_is_refused():
