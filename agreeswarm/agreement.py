@@ -109,6 +109,12 @@ def converged(prev, new, tol):
 
 
 @njit(cache=True)
+def is_last_round(prev, new, r, tol, max_rounds):
+    """Round r is the last: the rewards changed by at most tol, or r reached the cap."""
+    return converged(prev, new, tol) or r >= max_rounds
+
+
+@njit(cache=True)
 def agree_rewards(R, table, counts, scheme, tol, max_rounds):
     """Run rounds on the rewards until they converge or hit the cap; return (R, rounds)."""
     cur = R.reshape(-1, 1).copy()
@@ -118,7 +124,7 @@ def agree_rewards(R, table, counts, scheme, tol, max_rounds):
     while True:
         round_into(cur, table, counts, scheme, nxt, spare)
         rounds += 1
-        done = converged(cur[:, 0], nxt[:, 0], tol) or rounds >= max_rounds
+        done = is_last_round(cur[:, 0], nxt[:, 0], rounds, tol, max_rounds)
         cur, nxt = nxt, cur
         if done:
             break

@@ -21,6 +21,11 @@ CONDITIONS = (
     "agree-all",
     "centralized",
 )
+# MODEL.md's table of conditions, for the world server and the module nodes
+MEAN_REWARD = frozenset({"common-reward", "centralized"})  # the world hands out the true mean
+AGREE_EACH_STEP = frozenset({"agree-reward-step"})  # two exchanges after every step
+AGREE_AT_END = frozenset({"agree-reward", "agree-all"})  # rounds to convergence
+AGREED_COUNTS = frozenset({"agree-all"})  # the counts are agreed too
 CENTRAL_FORMS = ("mean", "sum")
 # MODEL.md: the default shape and episode length follow N
 DEFAULT_SETUPS = {15: ((5, 3), 50), 20: ((5, 4), 100)}

@@ -19,7 +19,8 @@ import time
 from agreeswarm.agreement import NEIGHBOUR_AVERAGE, SCHEMES
 from agreeswarm.bus import (LEAD, REPORT_EVERY, BadCounter, BadMessage, Bus, Keys, decode,
                             encode)
-from agreeswarm.config import ConfigError, RunConfig
+from agreeswarm.config import (AGREE_AT_END, AGREE_EACH_STEP, AGREED_COUNTS, ConfigError,
+                               RunConfig)
 from agreeswarm.engine import STEP_EXCHANGES, rates
 
 from .learner import Learner, Values, central_counts, neighbour_round, pair_round, warm_up
@@ -130,7 +131,7 @@ class ModuleNode:
         T = cfg.steps
         alpha, beta = rates(cfg, e)
         self.e, self.xt, self.xr, self.cont, self.last = e, 0, 1, 0, None
-        step_agree = self.cond == "agree-reward-step"
+        step_agree = self.cond in AGREE_EACH_STEP
         r = 0.0  # agree-reward-step's running estimate
         for t in range(T):
             m = self._take_obs(e, t)
@@ -352,13 +353,13 @@ class ModuleNode:
     def _on_agree(self, m, src):
         e, stage, rnd, t = m["e"], m["stage"], m["round"], m["t"]
         if stage == "step":
-            if self.cond != "agree-reward-step":
+            if self.cond not in AGREE_EACH_STEP:
                 raise BadMessage(f"no step exchanges in {self.cond}")
             if e != self.e or t not in (self.xt, self.xt + 1) or rnd > STEP_EXCHANGES:
                 raise BadMessage(f"step exchange (episode {e}, step {t}, round {rnd}) is "
                                  f"neither the current step {self.xt} nor the next")
         else:
-            if self.cond not in ("agree-reward", "agree-all"):
+            if self.cond not in AGREE_AT_END:
                 raise BadMessage(f"no end-of-episode agreement in {self.cond}")
             fin = self.finished
             if fin is not None and e == fin[0] and rnd <= fin[1] + LEAD and t == self.cfg.steps:
@@ -369,7 +370,7 @@ class ModuleNode:
                                  f"{self.xr} of episode {self.e} nor the next")
         if self.scheme == NEIGHBOUR_AVERAGE and m["phase"] != 0:
             raise BadMessage("a phase other than 0 in neighbour-average")
-        if m["rows"] and not (stage == "end" and self.cond == "agree-all"):
+        if m["rows"] and not (stage == "end" and self.cond in AGREED_COUNTS):
             raise BadMessage("counts where only a reward is agreed on")
         k = (e, stage, t, rnd, m["phase"], src)
         if k in self.agree_buf:
@@ -386,7 +387,7 @@ class ModuleNode:
         self.counts_buf[src] = self._values({**m, "R": 0.0})
 
     def _on_agreed(self, m, src):
-        if m["e"] != self.e or self.cond not in ("agree-reward", "agree-all"):
+        if m["e"] != self.e or self.cond not in AGREE_AT_END:
             raise BadMessage(f"a verdict for episode {m['e']} during episode {self.e}")
         r = m["round"]  # verdicts may come in any order; they must agree with each other
         if m["last"]:

@@ -9,7 +9,7 @@ round's rewards and names the last round by MODEL.md's rule. When every module
 has updated, the next episode starts. It writes the same files as ``swarm sim``.
 
 The wire format is in ``agreeswarm/bus.py``; the rules are the lattice's,
-``converged`` and ``mean_of``: nothing here reimplements one.
+``is_last_round`` and ``mean_of``: nothing here reimplements one.
 """
 from __future__ import annotations
 
@@ -20,10 +20,10 @@ from pathlib import Path
 import numpy as np
 
 from agreeswarm import streams
-from agreeswarm.agreement import converged
+from agreeswarm.agreement import is_last_round
 from agreeswarm.bus import (LEAD, PROTOCOL, REPORT_EVERY, BadCounter, BadMessage, Bus, Keys,
                             decode, encode, floats, new_run_id, peer_listen, session_config)
-from agreeswarm.config import RunConfig
+from agreeswarm.config import AGREE_AT_END, AGREE_EACH_STEP, MEAN_REWARD, RunConfig
 from agreeswarm.engine import STEP_EXCHANGES, mean_of, rates
 from agreeswarm.lattice import Lattice, start_positions
 from agreeswarm.outputs import RunRecorder, write_config
@@ -166,7 +166,7 @@ class WorldServer:
         T = cfg.steps
         alpha, beta = rates(cfg, e)
         pairwise = cfg.agreement == "pairwise"
-        step_agree = cfg.condition == "agree-reward-step"
+        step_agree = cfg.condition in AGREE_EACH_STEP
         start = start_positions(*cfg.shape)
         lat = Lattice(start, T)
         orders = streams.orders(world_rng, n, T)
@@ -192,9 +192,9 @@ class WorldServer:
         self.step_time += time.perf_counter() - t_steps
 
         local = (lat.pos[:, 0] - start[:, 0]).astype(np.float64)
-        mean = float(mean_of(local)) if cfg.condition in ("common-reward", "centralized") \
+        mean = float(mean_of(local)) if cfg.condition in MEAN_REWARD \
             else None
-        agree_end = cfg.condition in ("agree-reward", "agree-all")
+        agree_end = cfg.condition in AGREE_AT_END
         if agree_end:  # ready for round reports before any module can send one
             self.agreeing, self.decided, self.reports = True, 0, {}
         self.dones = {}
@@ -251,7 +251,7 @@ class WorldServer:
                                      f"{self.timeout:g} s")
             rep = self.reports.pop(r)
             cur = np.array([rep[i] for i in range(n)])
-            last = bool(converged(prev, cur, cfg.agree_tol)) or r >= cfg.agree_max_rounds
+            last = bool(is_last_round(prev, cur, r, cfg.agree_tol, cfg.agree_max_rounds))
             self.decided = r
             if last:
                 self.agreeing, self.finished = False, (e, r)
@@ -373,7 +373,7 @@ def warm_up() -> None:
     lat = Lattice(start_positions(2, 1), 1)
     lat.step(np.zeros(2, dtype=np.int64), np.arange(2))
     lat.observations(), lat.neighbours(0), lat.partners(0)
-    converged(np.zeros(2), np.zeros(2), 0.0), mean_of(np.zeros(2))
+    is_last_round(np.zeros(2), np.zeros(2), 1, 0.0, 1), mean_of(np.zeros(2))
 
 
 def run_world(cfg: RunConfig, out: Path, *, name: str, connect: str | None, listen: str | None,
