@@ -41,11 +41,13 @@ def test_render_trace_writes_valid_png_and_gif(short_run, tmp_path, capsys):
 
 
 def test_render_run_folder_prints_text(short_run, capsys):
+    before = sorted(p.relative_to(short_run) for p in short_run.rglob("*"))
     assert main(["render", str(short_run), "--text", "--no-images"]) == 0
     out = capsys.readouterr().out
     assert "t = 0" in out and "t = 6" in out
     assert "######" in out  # the wall
-    assert not (short_run / "render").exists()
+    # --no-images writes nothing, whichever tests ran before
+    assert sorted(p.relative_to(short_run) for p in short_run.rglob("*")) == before
 
 
 def test_render_test_episode_of_learned_policies(short_run, capsys):
