@@ -149,7 +149,7 @@ def test_a_module_that_misses_the_deadline_stays_put(tmp_path):
     name = unique_name("slow")
     out = tmp_path / "swarm"
     with Group() as g:
-        p = g.start(swarm_cmd("run", *SMALL, "--episodes", "150", "--condition", "dgaps",
+        p = g.start(swarm_cmd("run", *SMALL, "--episodes", "400", "--condition", "dgaps",
                               "--deadline", "0.2", "--trace", "--quiet", "--out", str(out),
                               "--listen", f"tcp/127.0.0.1:{free_port()}", "--name", name),
                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -157,9 +157,14 @@ def test_a_module_that_misses_the_deadline_stays_put(tmp_path):
                  len((out / "curve.csv").read_text().splitlines()) > 2, 90, "episodes")
         victim = module_pid(name, 2)
         assert victim is not None and p.poll() is None
-        os.kill(victim, signal.SIGSTOP)  # shorter than the liveliness lease
-        time.sleep(1.5)
-        os.kill(victim, signal.SIGCONT)
+        # A freeze that starts after the module's last action of an episode finds the
+        # world waiting for its update, not for an action (that wait has no deadline);
+        # three freezes make a run with no missed step vanishingly unlikely.
+        for _ in range(3):
+            os.kill(victim, signal.SIGSTOP)  # shorter than the liveliness lease
+            time.sleep(1.0)
+            os.kill(victim, signal.SIGCONT)
+            time.sleep(0.3)
         _, err = p.communicate(timeout=120)
         assert p.returncode == 0, err
     assert "module 2 missed the action deadline" in err
