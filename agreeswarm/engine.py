@@ -26,7 +26,8 @@ from .agreement import (
 )
 from .config import CONDITIONS, RunConfig
 from .gaps import choose_action, gaps_update, init_theta, schedule
-from .lattice import N_ACT, N_OBS, arbitrate, grid_for, observe_all, start_positions
+from .lattice import (N_ACT, N_OBS, arbitrate, grid_for, local_rewards, observe_all,
+                      start_positions)
 
 DGAPS, COMMON_REWARD, AGREE_REWARD_STEP, AGREE_REWARD, AGREE_ALL, CENTRALIZED = range(6)
 STEP_EXCHANGES = 2  # agree-reward-step: averaging exchanges after every timestep
@@ -128,9 +129,7 @@ def run_episode(grid, ox, pos, start, theta, table, alpha, beta, u, order,
             for _ in range(STEP_EXCHANGES):
                 r_step = agreement_round(r_step, links, counts, scheme)
 
-    local = np.empty(n)
-    for i in range(n):
-        local[i] = float(pos[i, 0] - start[i, 0])
+    local = local_rewards(pos, start)
     rows = np.nonzero(seen)[0]
     rounds = 0
     used = local.copy()

@@ -35,7 +35,7 @@ from . import streams
 from .agreement import NEIGHBOUR_AVERAGE, agree_rewards, exchange_table
 from .config import RunConfig
 from .engine import policy_step, rates, reset_robot
-from .lattice import grid_for, start_positions
+from .lattice import grid_for, local_rewards, start_positions
 from .cli import finite_float, int_at_least
 from .outputs import write_json
 
@@ -184,7 +184,7 @@ def evaluate_policies(theta: np.ndarray, cfg: RunConfig, tests: int = DEFAULT_TE
         com = ep.com
         stuck = classify(com, W, min_advance)
         w = min(W, L)
-        R = (ep.positions[tT, :, 0] - ep.positions[0, :, 0]).astype(float)
+        R = local_rewards(ep.positions[tT], ep.positions[0])
         agreed, rounds = agreed_reward(ep.positions[tT], R, cfg.agree_tol, cfg.agree_max_rounds)
         last = ep.positions[-1]
         results.append(EvalResult(

@@ -156,6 +156,15 @@ def arbitrate(grid, ox, pos, actions, order, moved):
 
 
 @njit(cache=True)
+def local_rewards(pos, start):
+    """R^i = x_T^i - x_0^i, each module's own horizontal displacement."""
+    out = np.empty(pos.shape[0])
+    for i in range(pos.shape[0]):
+        out[i] = float(pos[i, 0] - start[i, 0])
+    return out
+
+
+@njit(cache=True)
 def face_neighbours(grid, ox, pos, i, out):
     """Write the ids of ``i``'s face neighbours into ``out`` in ascending order; return n."""
     n = 0

@@ -25,7 +25,7 @@ from agreeswarm.bus import (LEAD, PROTOCOL, REPORT_EVERY, BadCounter, BadMessage
                             decode, encode, floats, new_run_id, peer_listen, session_config)
 from agreeswarm.config import AGREE_AT_END, AGREE_EACH_STEP, MEAN_REWARD, RunConfig
 from agreeswarm.engine import STEP_EXCHANGES, mean_of, rates
-from agreeswarm.lattice import Lattice, start_positions
+from agreeswarm.lattice import Lattice, local_rewards, start_positions
 from agreeswarm.outputs import RunRecorder, write_config
 
 HELLO_EVERY = 0.1  # seconds, while the swarm assembles
@@ -191,7 +191,7 @@ class WorldServer:
         self.t = T
         self.step_time += time.perf_counter() - t_steps
 
-        local = (lat.pos[:, 0] - start[:, 0]).astype(np.float64)
+        local = local_rewards(lat.pos, start)
         mean = float(mean_of(local)) if cfg.condition in MEAN_REWARD \
             else None
         agree_end = cfg.condition in AGREE_AT_END
@@ -372,7 +372,7 @@ def warm_up() -> None:
     """Load the compiled rules now, not in the first episode's critical path."""
     lat = Lattice(start_positions(2, 1), 1)
     lat.step(np.zeros(2, dtype=np.int64), np.arange(2))
-    lat.observations(), lat.neighbours(0), lat.partners(0)
+    lat.observations(), lat.neighbours(0), lat.partners(0), local_rewards(lat.pos, lat.pos)
     is_last_round(np.zeros(2), np.zeros(2), 1, 0.0, 1), mean_of(np.zeros(2))
 
 
