@@ -419,6 +419,24 @@ class Bus:
         self._pubs.clear()
 
 
+def deliver(keys: "Keys", item, accept: tuple[str, ...], whom: str, run_id, n, target,
+            bad: "BadCounter") -> None:
+    """Check and decode one message, then call ``target._on_<kind>(msg, src)``.
+
+    ``accept`` holds the destinations in the key that are ours. A message that is
+    not one of ours (or that a handler refuses with BadMessage) is counted and
+    logged with its key and the reason, and changes nothing.
+    """
+    try:
+        kind, dst, src = keys.parse(item.key)
+        if dst not in accept:
+            raise BadMessage(f"not addressed to {whom}")
+        msg = decode(kind, item.payload, run_id, n, src)
+        getattr(target, "_on_" + kind)(msg, src)
+    except BadMessage as e:
+        bad.bad(item.key, str(e))
+
+
 class BadCounter:
     """Counts and logs dropped messages: every one is counted, the first ``limit`` logged."""
 

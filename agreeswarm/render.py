@@ -307,7 +307,8 @@ def register(sub) -> None:
                                  "RUN_DIR/render/test<K>)")
     p.add_argument("--every", type=int_at_least("--every", 1), default=1,
                    help="draw every n-th frame (default 1)")
-    p.add_argument("--fps", type=finite_float("--fps"), default=6.0, help="GIF frames per second (default 6)")
+    p.add_argument("--fps", type=finite_float("--fps"), default=6.0,
+                   help="GIF frames per second (default 6)")
     p.add_argument("--snapshots", type=_int_list,
                    help="times for snapshots.png (default T/10, T/2, 9T/10: 5,25,45 for T=50)")
     p.add_argument("--text", action="store_true", help="print the frames as text")

@@ -17,7 +17,7 @@ import sys
 import time
 
 from agreeswarm.agreement import NEIGHBOUR_AVERAGE, SCHEMES
-from agreeswarm.bus import (LEAD, REPORT_EVERY, BadCounter, BadMessage, Bus, Keys, decode,
+from agreeswarm.bus import (LEAD, REPORT_EVERY, BadCounter, BadMessage, Bus, Keys, decode, deliver,
                             encode)
 from agreeswarm.config import (AGREE_AT_END, AGREE_EACH_STEP, AGREED_COUNTS, ConfigError,
                                RunConfig)
@@ -322,14 +322,8 @@ class ModuleNode:
             return
         if item.query is not None:
             return
-        try:
-            kind, dst, src = self.keys.parse(item.key)
-            if dst not in ("*", str(self.i)):
-                raise BadMessage("not addressed to this module")
-            msg = decode(kind, item.payload, self.run_id, self.n, src)
-            getattr(self, "_on_" + kind)(msg, src)
-        except BadMessage as e:
-            self.bad.bad(item.key, str(e))
+        deliver(self.keys, item, ("*", str(self.i)), "this module", self.run_id, self.n, self,
+                self.bad)
 
     # each _on_<kind> files a checked message, or raises BadMessage with the reason
 

@@ -22,7 +22,8 @@ import numpy as np
 from agreeswarm import streams
 from agreeswarm.agreement import is_last_round
 from agreeswarm.bus import (LEAD, PROTOCOL, REPORT_EVERY, BadCounter, BadMessage, Bus, Keys,
-                            decode, encode, floats, new_run_id, peer_listen, session_config)
+                            deliver, encode, floats, new_run_id, peer_listen,
+                            session_config)
 from agreeswarm.config import AGREE_AT_END, AGREE_EACH_STEP, MEAN_REWARD, RunConfig
 from agreeswarm.engine import STEP_EXCHANGES, mean_of, rates
 from agreeswarm.lattice import Lattice, local_rewards, start_positions
@@ -313,14 +314,7 @@ class WorldServer:
                     raise WorldError(f"module {i} left the swarm (its liveliness token "
                                      f"vanished) during episode {self.e}")
             return
-        try:
-            kind, dst, src = k.parse(item.key)
-            if dst != "world":
-                raise BadMessage("not addressed to the world")
-            msg = decode(kind, item.payload, self.run_id, self.n, src)
-            getattr(self, "_on_" + kind)(msg, src)
-        except BadMessage as e:
-            self.bad.bad(item.key, str(e))
+        deliver(k, item, ("world",), "the world", self.run_id, self.n, self, self.bad)
 
     def _on_ready(self, m, src):
         if not self.running:
