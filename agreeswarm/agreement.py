@@ -1,26 +1,33 @@
-"""Agreement (the paper's Sect. 3 and Alg. 2), both schemes of MODEL.md.
+"""Agreement (the paper's Sect. 3 and Alg. 2): the arithmetic of every scheme, no I/O.
 
-A module's share of one round is ``neighbour_average`` (one exchange) or, for
-``pairwise``, ``pair_average`` in each of four phases. A module node calls these
-on its own values and the ones its neighbours sent; ``agreement_round`` calls them
-for every module of a robot at once. So the swarm and the engine do the same
-arithmetic, value by value, and decide convergence on identical rewards.
+Two families, each a few compiled functions:
 
-The counts need no round-by-round work in the engine: a round is a linear map
-``W`` of the robot (rows: modules), found by running one round on the identity,
-and r rounds are ``W**r``. Applying that to the counts matches r explicit rounds
-to rounding error (tests check 1e-9).
+- **Rounds of averaging** (``neighbour-average``, ``pairwise``). A module's share of
+  one round is ``neighbour_average`` (one exchange) or, for pairwise, ``pair_average``
+  in each of four phases. A module node calls these on its own values and the ones
+  its neighbours sent; ``round_into`` calls them for every module of a robot at once.
+  So the swarm and the engine do the same arithmetic, value by value, and find the
+  same last round. The engine needs no round-by-round work on the counts: a round is
+  a linear map ``W`` of the robot, found by running one round on the identity, and r
+  rounds are ``W**r`` (tests check it against explicit rounds to 1e-9).
+- **Flooding** (``flood``, ``flood-mean``). Every module ends up holding every
+  module's record and takes the weighted mean directly: ``weighted_mean`` and
+  ``weighted_counts``, summed in ascending id. The central learner's exact means use
+  the same two functions with unit weights, so flood-mean's values are the central
+  ones to the last bit. ``flood_rounds`` is how many rounds the relay takes.
+
+Which scheme uses which is the table in ``schemes.py``.
 """
 from __future__ import annotations
 
 import numpy as np
 from numba import njit
 
-from .lattice import face_neighbours, pair_partner
+from .lattice import OFFSETS, face_neighbours, occupant, pair_partner
 
-SCHEMES = ("neighbour-average", "pairwise")
-NEIGHBOUR_AVERAGE, PAIRWISE = 0, 1
-PHASES = {NEIGHBOUR_AVERAGE: 1, PAIRWISE: 4}
+# who a module exchanges with: its face neighbours, or one partner per pairwise phase
+LINK_NEIGHBOURS, LINK_PAIRS = 0, 1
+PAIR_PHASES = 4
 
 
 @njit(cache=True)
@@ -45,39 +52,39 @@ def pair_average(values, i, j, out):
 
 
 @njit(cache=True)
-def exchange_table(grid, ox, pos, scheme):
-    """Who talks to whom in a round: (table (N, 4), counts (N,)).
+def exchange_table(grid, ox, pos, links):
+    """Who talks to whom: (table (N, 4), counts (N,)).
 
-    neighbour-average: face neighbours in ascending id order. pairwise: the partner
-    in each of the four phases, or -1.
+    LINK_NEIGHBOURS: face neighbours in ascending id order, ``counts[i]`` of them.
+    LINK_PAIRS: the partner in each of the four phases, or -1; ``counts[i]`` is 4.
     """
     n = pos.shape[0]
     table = np.full((n, 4), -1, dtype=np.int64)
     counts = np.zeros(n, dtype=np.int64)
     for i in range(n):
-        if scheme == NEIGHBOUR_AVERAGE:
+        if links == LINK_NEIGHBOURS:
             counts[i] = face_neighbours(grid, ox, pos, i, table[i])
         else:
-            for phase in range(4):
+            for phase in range(PAIR_PHASES):
                 table[i, phase] = pair_partner(grid, ox, pos, i, phase)
-            counts[i] = 4
+            counts[i] = PAIR_PHASES
     return table, counts
 
 
 @njit(cache=True)
-def round_into(values, table, counts, scheme, out, spare):
+def round_into(values, table, counts, links, out, spare):
     """One synchronous round for every module (rows); the result goes to ``out``.
 
     ``spare`` is scratch of the same shape (pairwise needs it between phases).
     """
     n = values.shape[0]
-    if scheme == NEIGHBOUR_AVERAGE:
+    if links == LINK_NEIGHBOURS:
         for i in range(n):
             neighbour_average(values, i, table[i], counts[i], out[i])
         return
     # four phases; after phases 0, 1, 2, 3 the values sit in out, spare, out, spare
     src = values
-    for phase in range(4):
+    for phase in range(PAIR_PHASES):
         dst = out if phase % 2 == 0 else spare
         for i in range(n):
             j = table[i, phase]
@@ -90,10 +97,10 @@ def round_into(values, table, counts, scheme, out, spare):
 
 
 @njit(cache=True)
-def agreement_round(values, table, counts, scheme):
+def agreement_round(values, table, counts, links):
     """One synchronous round for every module; returns new values (rows are modules)."""
     out = np.empty_like(values)
-    round_into(values, table, counts, scheme, out, np.empty_like(values))
+    round_into(values, table, counts, links, out, np.empty_like(values))
     return out
 
 
@@ -115,14 +122,14 @@ def is_last_round(prev, new, r, tol, max_rounds):
 
 
 @njit(cache=True)
-def agree_rewards(R, table, counts, scheme, tol, max_rounds):
+def agree_rewards(R, table, counts, links, tol, max_rounds):
     """Run rounds on the rewards until they converge or hit the cap; return (R, rounds)."""
     cur = R.reshape(-1, 1).copy()
     nxt = np.empty_like(cur)
     spare = np.empty_like(cur)
     rounds = 0
     while True:
-        round_into(cur, table, counts, scheme, nxt, spare)
+        round_into(cur, table, counts, links, nxt, spare)
         rounds += 1
         done = is_last_round(cur[:, 0], nxt[:, 0], rounds, tol, max_rounds)
         cur, nxt = nxt, cur
@@ -132,9 +139,9 @@ def agree_rewards(R, table, counts, scheme, tol, max_rounds):
 
 
 @njit(cache=True)
-def round_matrix(table, counts, scheme):
+def round_matrix(table, counts, links):
     """W with one round = W @ values, built by running the round on the identity."""
-    return agreement_round(np.eye(table.shape[0]), table, counts, scheme)
+    return agreement_round(np.eye(table.shape[0]), table, counts, links)
 
 
 @njit(cache=True)
@@ -163,7 +170,157 @@ def matrix_power(W, r):
     return result
 
 
+@njit(cache=True)
+def mix_counts(P, C, N_o, seen_by, out_C, out_N):
+    """out[i] = sum_j P[i, j] counts[j]: the result of the agreement rounds P stands for.
+
+    ``seen_by[j]`` lists the rows module j observed; other rows of C[j] are zero.
+    ``out`` must be zero on entry.
+    """
+    n = C.shape[0]
+    for j in range(n):
+        for o in seen_by[j]:
+            for i in range(n):
+                p = P[i, j]
+                if p != 0.0:
+                    for a in range(C.shape[2]):
+                        out_C[i, o, a] += p * C[j, o, a]
+                    out_N[i, o] += p * N_o[j, o]
+
+
 def limit_weights(neighbour_counts) -> np.ndarray:
     """Where neighbour-average converges: weights (n_i + 1) / sum (n_j + 1)."""
     w = np.asarray(neighbour_counts, dtype=float) + 1.0
     return w / w.sum()
+
+
+# --- exact means: the central learner and flooding -----------------------------------
+
+@njit(cache=True)
+def weighted_mean(values, w):
+    """sum_j w_j x_j / sum_j w_j, summed in id order. Unit weights give the plain mean."""
+    s = 0.0
+    W = 0.0
+    for j in range(values.shape[0]):
+        s += w[j] * values[j]
+        W += w[j]
+    return s / W
+
+
+@njit(cache=True)
+def weighted_counts(C, N_o, w, rows, scale, out_C, out_N):
+    """out = scale * sum over modules j (in id order) of w_j counts_j, on ``rows`` only."""
+    for o in rows:
+        for a in range(C.shape[2]):
+            s = 0.0
+            for j in range(C.shape[0]):
+                s += w[j] * C[j, o, a]
+            out_C[o, a] = s * scale
+        s = 0.0
+        for j in range(C.shape[0]):
+            s += w[j] * N_o[j, o]
+        out_N[o] = s * scale
+
+
+@njit(cache=True)
+def mean_of(values):
+    """The true mean of the rewards: what `common-reward` and `centralized` are given."""
+    return weighted_mean(values, np.ones(values.shape[0]))
+
+
+@njit(cache=True)
+def central_counts(C, N_o, rows, summed, out_C, out_N):
+    """The central learner's counts: the mean over modules, or (``summed``) the sum."""
+    n = C.shape[0]
+    weighted_counts(C, N_o, np.ones(n), rows, 1.0 if summed else 1.0 / n, out_C, out_N)
+
+
+@njit(cache=True)
+def flood_weights(counts, unit):
+    """Each module's weight in a flood: n_j + 1 (the limit of neighbour-average), or 1."""
+    w = np.ones(counts.shape[0])
+    if not unit:
+        for j in range(counts.shape[0]):
+            w[j] = counts[j] + 1.0
+    return w
+
+
+@njit(cache=True)
+def flood_rounds(grid, ox, pos):
+    """Rounds a flood takes on this configuration: the diameter of the face-neighbour
+    graph plus one (0 for a lone module).
+
+    Module i holds every record after ecc(i) rounds (its eccentricity) and tells its
+    neighbours so in round ecc(i) + 1; a link closes once both ends have said so, and
+    a module ends when all its links are closed: at max(ecc(i), ecc(k) of its
+    neighbours) + 1. The last to end does so at diameter + 1.
+    """
+    n = pos.shape[0]
+    if n <= 1:
+        return 0
+    dist = np.empty(n, dtype=np.int64)
+    queue = np.empty(n, dtype=np.int64)
+    diameter = 0
+    for s in range(n):
+        dist[:] = -1
+        dist[s] = 0
+        queue[0] = s
+        head, tail = 0, 1
+        while head < tail:
+            j = queue[head]
+            head += 1
+            for k in (1, 3, 5, 7):
+                m = occupant(grid, ox, pos[j, 0] + OFFSETS[k, 0], pos[j, 1] + OFFSETS[k, 1])
+                if m >= 0 and dist[m] < 0:
+                    dist[m] = dist[j] + 1
+                    if dist[m] > diameter:
+                        diameter = dist[m]
+                    queue[tail] = m
+                    tail += 1
+    return diameter + 1
+
+
+# --- the engine's kernel: a whole robot's agreement at the end of an episode --------------
+
+ROUNDS, FLOOD = 0, 1  # schemes.FAMILIES
+
+
+@njit(cache=True)
+def flood_scale(w):
+    """1 / sum_j w_j: the factor on a flood's summed counts (1 / N for unit weights)."""
+    W = 0.0
+    for j in range(w.shape[0]):
+        W += w[j]
+    return 1.0 / W
+
+
+@njit(cache=True)
+def agree_end(robot, rules, counts, local, rows, with_counts, out_R):
+    """Every module's end-of-episode agreement on its final configuration.
+
+    Writes the agreed rewards into ``out_R`` and, ``with_counts``, the agreed counts
+    into ``counts.C_agreed`` / ``N_agreed`` (zero on entry; ``rows``: those anyone
+    saw). Returns the rounds: where MODEL.md's rule stopped (rounds family), or when
+    the last module ended its relay (flood family).
+    """
+    if rules.family == ROUNDS:
+        table, n_links = exchange_table(robot.grid, robot.ox, robot.pos, rules.links)
+        R, rounds = agree_rewards(local, table, n_links, rules.links, rules.tol,
+                                  rules.max_rounds)
+        out_R[:] = R
+        if with_counts:
+            P = matrix_power(round_matrix(table, n_links, rules.links), rounds)
+            seen_by = [np.nonzero(counts.N_o[j])[0] for j in range(local.shape[0])]
+            mix_counts(P, counts.C, counts.N_o, seen_by, counts.C_agreed, counts.N_agreed)
+        return rounds
+    table, n_links = exchange_table(robot.grid, robot.ox, robot.pos, LINK_NEIGHBOURS)
+    w = flood_weights(n_links, rules.unit_weights)
+    out_R[:] = weighted_mean(local, w)
+    if with_counts:
+        weighted_counts(counts.C, counts.N_o, w, rows, flood_scale(w), counts.C_agreed[0],
+                        counts.N_agreed[0])
+        for i in range(1, local.shape[0]):  # every module computes the same values
+            for o in rows:
+                counts.C_agreed[i, o] = counts.C_agreed[0, o]
+                counts.N_agreed[i, o] = counts.N_agreed[0, o]
+    return flood_rounds(robot.grid, robot.ox, robot.pos)

@@ -6,14 +6,14 @@ failed.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import importlib
 import math
 import sys
 import time
 from pathlib import Path
 
-from .config import CENTRAL_FORMS, CONDITIONS, ConfigError, RunConfig, load_toml, parse_shape
-from .agreement import SCHEMES
+from .config import ConfigError, RunConfig, field_types, load_toml, parse_shape
 from .outputs import OutputError, result_line
 
 # modules with a register(subparsers) function, one per group of subcommands
@@ -45,6 +45,16 @@ def int_at_least(name: str, low: int, why: str = ""):
     return parse
 
 
+def int_value(name: str):
+    """An argparse type: any integer (RunConfig checks its range), or a one-line error."""
+    def parse(text):
+        try:
+            return int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be an integer, got {text!r}") from None
+    return parse
+
+
 def finite_float(name: str):
     """An argparse type: a finite number, or a one-line error naming the option."""
     def parse(text):
@@ -58,39 +68,35 @@ def finite_float(name: str):
     return parse
 
 
+def _option_type(name: str, base: type):
+    if base is int:
+        return int_value(_flag(name))
+    if base is float:
+        return finite_float(_flag(name))
+    return None  # str, and the shape (parsed by config)
+
+
 def add_run_options(p: argparse.ArgumentParser, episodes_default: int | None = None) -> None:
-    """The options of a learning run, shared by ``swarm sim`` and ``swarm run``."""
-    d = RunConfig()
-    g = p.add_argument_group("robot and run")
-    g.add_argument("--modules", type=int, help=f"number of modules N (default {d.modules})")
-    g.add_argument("--shape", help="start rectangle WxH (default: 5x3 for 15, 5x4 for 20)")
-    g.add_argument("--steps", type=int, help="episode length T (default: 50 for 15, 100 for 20)")
-    g.add_argument("--episodes", type=int,
-                   help=f"episodes to run (default {episodes_default or d.episodes})")
-    g.add_argument("--condition", help=f"learning condition: {', '.join(CONDITIONS)} "
-                                       f"(default {d.condition})")
-    g.add_argument("--agreement", help=f"agreement scheme: {', '.join(SCHEMES)} "
-                                       f"(default {d.agreement})")
-    g.add_argument("--seed", type=int, help=f"run seed S (default {d.seed})")
-    g = p.add_argument_group("learning rates (linear schedules, the paper's Sect. 4.2 by default)")
-    for name, default in (("alpha-start", d.alpha_start), ("alpha-end", d.alpha_end),
-                          ("beta-start", d.beta_start), ("beta-end", d.beta_end)):
-        g.add_argument(f"--{name}", type=finite_float(f"--{name}"), help=f"(default {default})")
-    for name, default in (("alpha-episodes", d.alpha_episodes),
-                          ("beta-episodes", d.beta_episodes)):
-        g.add_argument(f"--{name}", type=int, help=f"episodes to reach the end value "
-                                                   f"(default {default})")
-    g.add_argument("--alpha-scale", type=finite_float("--alpha-scale"),
-                   help=f"factor on alpha for agree-all (default {d.alpha_scale:g}, as the paper)")
-    g = p.add_argument_group("agreement and the central learner")
-    g.add_argument("--agree-tol", type=finite_float("--agree-tol"),
-                   help=f"stop when no reward changes by more than this (default {d.agree_tol:g})")
-    g.add_argument("--agree-max-rounds", type=int,
-                   help=f"round cap (default {d.agree_max_rounds})")
-    g.add_argument("--central-form", choices=CENTRAL_FORMS,
-                   help="centralized update with mean counts (default) or summed counts")
-    g.add_argument("--shared-init", action="store_true", default=None,
-                   help="every module starts from the one shared theta (stream [S, 2])")
+    """The options of a learning run, one per RunConfig field (its metadata holds the
+    help), shared by ``swarm sim``, ``swarm run`` and ``swarm world``."""
+    groups: dict[str, argparse._ArgumentGroup] = {}
+    types = field_types()
+    for f in dataclasses.fields(RunConfig):
+        meta = f.metadata
+        g = groups.get(meta["group"]) or groups.setdefault(
+            meta["group"], p.add_argument_group(meta["group"]))
+        default = episodes_default if (f.name == "episodes" and episodes_default) else f.default
+        help_ = meta["help"]
+        if meta["choices"] is not None:
+            help_ += f": {', '.join(meta['choices']())}"
+        if types[f.name] is bool:
+            g.add_argument(_flag(f.name), action="store_true", default=None, help=help_)
+            continue
+        if default is not None:
+            help_ += f" (default {default:g})" if isinstance(default, float) else \
+                f" (default {default})"
+        g.add_argument(_flag(f.name), type=_option_type(f.name, types[f.name]),
+                       metavar=meta["metavar"], help=help_)
     g = p.add_argument_group("files")
     g.add_argument("--config", metavar="FILE.toml",
                    help="settings in TOML (keys as the long options); flags override it")
@@ -100,10 +106,26 @@ def add_run_options(p: argparse.ArgumentParser, episodes_default: int | None = N
     g.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
-RUN_FIELDS = ("modules", "shape", "steps", "episodes", "condition", "agreement", "alpha_start",
-              "alpha_end", "alpha_episodes", "beta_start", "beta_end", "beta_episodes",
-              "alpha_scale", "agree_tol", "agree_max_rounds", "central_form", "shared_init",
-              "seed")
+def run_fields() -> tuple[str, ...]:
+    return tuple(f.name for f in dataclasses.fields(RunConfig))
+
+
+def _flag(name: str) -> str:
+    return "--" + name.replace("_", "-")
+
+
+def run_flags(cfg: RunConfig) -> list[str]:
+    """The resolved settings as the flags that ``add_run_options`` reads back."""
+    flags = []
+    types = field_types()
+    for name, v in cfg.to_dict().items():
+        if types[name] is bool:
+            flags += [_flag(name)] if v else []
+        elif v is not None:
+            text = f"{v[0]}x{v[1]}" if types[name] is tuple else (
+                repr(v) if isinstance(v, float) else str(v))
+            flags += [_flag(name), text]
+    return flags
 
 
 def config_from_args(args: argparse.Namespace, episodes_default: int | None = None,
@@ -115,7 +137,7 @@ def config_from_args(args: argparse.Namespace, episodes_default: int | None = No
     if args.config:
         data = load_toml(args.config)
         settings.update({k: v for k, v in data.items() if k not in ignore_keys})
-    for name in RUN_FIELDS:
+    for name in run_fields():
         v = getattr(args, name, None)
         if v is not None:
             settings[name] = parse_shape(v) if name == "shape" else v

@@ -1,35 +1,27 @@
-"""Run configuration: every setting of a learning run, its defaults and its checks.
+"""Run configuration: every setting of a learning run, its default, its help and its checks.
 
 The same resolved ``RunConfig`` drives ``swarm sim`` (in one process) and
-``swarm run`` (one process per module), and is written to ``config.json``.
+``swarm run`` (one process per module), and is written to ``config.json``. Each
+field carries its command-line help in its metadata, and the options of
+``swarm sim``, ``swarm run`` and ``swarm world`` are generated from the fields
+(``cli.add_run_options``), so a new setting is one new field here.
 """
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import tomllib
+import types
+import typing
 from dataclasses import dataclass
 from pathlib import Path
 
-from .agreement import SCHEMES
+from . import conditions, schemes
 
-CONDITIONS = (
-    "dgaps",
-    "common-reward",
-    "agree-reward-step",
-    "agree-reward",
-    "agree-all",
-    "centralized",
-)
-# MODEL.md's table of conditions, for the world server and the module nodes
-MEAN_REWARD = frozenset({"common-reward", "centralized"})  # the world hands out the true mean
-AGREE_EACH_STEP = frozenset({"agree-reward-step"})  # two exchanges after every step
-AGREE_AT_END = frozenset({"agree-reward", "agree-all"})  # rounds to convergence
-AGREED_COUNTS = frozenset({"agree-all"})  # the counts are agreed too
 CENTRAL_FORMS = ("mean", "sum")
 # MODEL.md: the default shape and episode length follow N
 DEFAULT_SETUPS = {15: ((5, 3), 50), 20: ((5, 4), 100)}
-
 
 # upper bounds that keep a typo from becoming a crash deep inside a run
 MAX_EPISODES = 10_000_000
@@ -37,96 +29,106 @@ MAX_ROUNDS = 2**31 - 1
 MAX_STEPS = 100_000
 MAX_MODULES = 10_000
 
+ROBOT, RATES, AGREEMENT = ("robot and run", "learning rates (linear schedules)",
+                           "agreement and the central learner")
+
 
 class ConfigError(ValueError):
     """A setting that cannot be used; the message names it."""
 
 
+def setting(default, help: str, group: str = ROBOT, metavar: str | None = None,
+            choices=None):
+    """A RunConfig field with its command-line help (``choices``: a callable naming the
+    allowed values, read when the options are built)."""
+    return dataclasses.field(default=default, metadata={
+        "help": help, "group": group, "metavar": metavar, "choices": choices})
+
+
 @dataclass
 class RunConfig:
-    modules: int = 15
-    shape: tuple[int, int] | None = None  # (W, H); from `modules` when None
-    steps: int | None = None  # T; from `modules` when None
-    episodes: int = 3000
-    condition: str = "agree-all"
-    agreement: str = "neighbour-average"
+    modules: int = setting(15, "number of modules N", metavar="N")
+    shape: tuple[int, int] | None = setting(
+        None, "start rectangle WxH (default: 5x3 for 15 modules, 5x4 for 20)", metavar="WxH")
+    steps: int | None = setting(None, "episode length T (default: 50 for 15 modules, 100 "
+                                      "for 20)", metavar="T")
+    episodes: int = setting(3000, "episodes to run", metavar="E")
+    condition: str = setting("agree-all", "learning condition", metavar="NAME",
+                             choices=conditions.names)
+    agreement: str = setting("neighbour-average", "agreement scheme", metavar="NAME",
+                             choices=schemes.names)
+    seed: int = setting(0, "run seed S: it names every random stream", metavar="S")
     # the paper's Sect. 4.2 schedules
-    alpha_start: float = 0.01
-    alpha_end: float = 0.001
-    alpha_episodes: int = 7000
-    beta_start: float = 1.0
-    beta_end: float = 3.0
-    beta_episodes: int = 7000
-    alpha_scale: float = 10.0  # agree-all only, as the paper's Sect. 4.4
-    agree_tol: float = 1e-6
-    agree_max_rounds: int = 2000
-    central_form: str = "mean"
-    shared_init: bool = False  # every module starts from the shared stream's theta
-    seed: int = 0
+    alpha_start: float = setting(0.01, "learning rate of episode 0", RATES, "A")
+    alpha_end: float = setting(0.001, "learning rate from --alpha-episodes on", RATES, "A")
+    alpha_episodes: int = setting(7000, "episodes to reach --alpha-end", RATES, "K")
+    beta_start: float = setting(1.0, "inverse temperature of episode 0", RATES, "B")
+    beta_end: float = setting(3.0, "inverse temperature from --beta-episodes on", RATES, "B")
+    beta_episodes: int = setting(7000, "episodes to reach --beta-end", RATES, "K")
+    alpha_scale: float = setting(10.0, "factor on alpha for the conditions that scale it "
+                                       "(agree-all; the paper's 10)", RATES, "X")
+    agree_tol: float = setting(1e-6, "rounds stop when no reward changes by more than this",
+                               AGREEMENT, "TOL")
+    agree_max_rounds: int = setting(2000, "round cap of agreement to convergence", AGREEMENT,
+                                    "R")
+    central_form: str = setting("mean", "centralized update with the mean counts or the "
+                                        "summed counts", AGREEMENT, "FORM",
+                                choices=lambda: CENTRAL_FORMS)
+    shared_init: bool = setting(False, "every module starts from the one shared theta "
+                                       "(stream [S, 2])", AGREEMENT)
 
     def resolved(self) -> "RunConfig":
         """A copy with shape and T filled in and every setting checked."""
         c = dataclasses.replace(self)
-        if not isinstance(c.modules, int) or c.modules < 1:
+        _check_types(c)
+        if c.modules < 1:
             raise ConfigError(f"--modules must be a positive integer, got {c.modules!r}")
         if c.shape is not None and len(c.shape) == 2 and c.shape[0] * c.shape[1] != c.modules:
-            raise ConfigError(
-                f"--modules {c.modules} does not match --shape {c.shape[0]}x{c.shape[1]}"
-                f" ({c.shape[0] * c.shape[1]} cells)"
-            )
+            raise ConfigError(f"--modules {c.modules} does not match --shape "
+                              f"{c.shape[0]}x{c.shape[1]} ({c.shape[0] * c.shape[1]} cells)")
         if c.shape is None or c.steps is None:
             if c.modules not in DEFAULT_SETUPS:
                 missing = " and ".join(
-                    n for n, v in (("--shape", c.shape), ("--steps", c.steps)) if v is None
-                )
-                raise ConfigError(
-                    f"--modules {c.modules} has no default setup (only 15 and 20 do): give {missing}"
-                )
+                    n for n, v in (("--shape", c.shape), ("--steps", c.steps)) if v is None)
+                raise ConfigError(f"--modules {c.modules} has no default setup (only 15 and "
+                                  f"20 do): give {missing}")
             shape, steps = DEFAULT_SETUPS[c.modules]
             c.shape = tuple(c.shape) if c.shape is not None else shape
             c.steps = c.steps if c.steps is not None else steps
         c.shape = tuple(int(v) for v in c.shape)
         if len(c.shape) != 2 or min(c.shape) < 1:
             raise ConfigError(f"--shape must be WxH with W, H >= 1, got {c.shape!r}")
-        if c.shape[0] * c.shape[1] != c.modules:
-            raise ConfigError(
-                f"--modules {c.modules} does not match --shape {c.shape[0]}x{c.shape[1]}"
-                f" ({c.shape[0] * c.shape[1]} cells)"
-            )
-        if c.steps < 1:
-            raise ConfigError(f"--steps (T) must be at least 1, got {c.steps}")
-        if c.episodes < 1:
-            raise ConfigError(f"--episodes must be at least 1, got {c.episodes}")
-        if c.condition not in CONDITIONS:
-            raise ConfigError(
-                f"unknown condition {c.condition!r}; choose one of {', '.join(CONDITIONS)}"
-            )
-        if c.agreement not in SCHEMES:
-            raise ConfigError(
-                f"unknown agreement {c.agreement!r}; choose one of {', '.join(SCHEMES)}"
-            )
+        for name, low, what in (("steps", 1, "--steps (T)"), ("episodes", 1, "--episodes"),
+                                ("agree_max_rounds", 1, "--agree-max-rounds"),
+                                ("alpha_episodes", 0, "--alpha-episodes"),
+                                ("beta_episodes", 0, "--beta-episodes"),
+                                ("seed", 0, "--seed (numpy seeds are non-negative)")):
+            if getattr(c, name) < low:
+                raise ConfigError(f"{what} must be at least {low}, got {getattr(c, name)}")
+        try:
+            cond = conditions.condition(c.condition)
+            sch = schemes.scheme(c.agreement)
+        except ValueError as e:
+            raise ConfigError(str(e)) from None
+        if cond.step_exchanges and not sch.in_steps:
+            raise ConfigError(f"--condition {c.condition} exchanges after every step, which "
+                              f"--agreement {c.agreement} cannot do (a {sch.family} has no "
+                              f"rounds to stop early); use neighbour-average or pairwise")
         if c.central_form not in CENTRAL_FORMS:
             raise ConfigError(f"--central-form must be mean or sum, got {c.central_form!r}")
-        if not c.agree_tol >= 0:
-            raise ConfigError(f"--agree-tol must be >= 0, got {c.agree_tol}")
-        if c.agree_max_rounds < 1:
-            raise ConfigError(f"--agree-max-rounds must be at least 1, got {c.agree_max_rounds}")
-        for name in ("alpha_episodes", "beta_episodes"):
-            if getattr(c, name) < 0:
-                raise ConfigError(f"--{name.replace('_', '-')} must be >= 0")
         for name in ("alpha_start", "alpha_end", "beta_start", "beta_end", "alpha_scale",
                      "agree_tol"):
             if not math.isfinite(getattr(c, name)):
-                raise ConfigError(f"--{name.replace('_', '-')} must be a finite number, "
+                raise ConfigError(f"{_flag(name)} must be a finite number, "
                                   f"got {getattr(c, name)}")
+        if not c.agree_tol >= 0:
+            raise ConfigError(f"--agree-tol must be >= 0, got {c.agree_tol}")
         if not (c.beta_start > 0 and c.beta_end > 0):
             raise ConfigError("--beta-start and --beta-end must be positive")
-        if c.seed < 0:
-            raise ConfigError(f"--seed must be >= 0 (numpy seeds are non-negative), got {c.seed}")
         for name, cap in (("episodes", MAX_EPISODES), ("agree_max_rounds", MAX_ROUNDS),
                           ("steps", MAX_STEPS), ("modules", MAX_MODULES)):
             if getattr(c, name) > cap:
-                raise ConfigError(f"--{name.replace('_', '-')} must be at most {cap:,}, "
+                raise ConfigError(f"{_flag(name)} must be at most {cap:,}, "
                                   f"got {getattr(c, name):,}")
         return c
 
@@ -138,6 +140,7 @@ class RunConfig:
 
     @classmethod
     def from_dict(cls, d: dict, source: str = "config") -> "RunConfig":
+        """Settings from a mapping (TOML, JSON, the world's reply), each checked for type."""
         names = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(d) - names)
         if unknown:
@@ -145,26 +148,48 @@ class RunConfig:
         d = dict(d)
         if isinstance(d.get("shape"), str):
             d["shape"] = parse_shape(d["shape"])
-        if d.get("shape") is not None:
-            sh = d["shape"]
-            if (not isinstance(sh, (list, tuple)) or len(sh) != 2
-                    or not all(isinstance(v, int) and not isinstance(v, bool) for v in sh)):
-                raise ConfigError(f"{source}: setting shape must be \"WxH\" or [W, H], got {sh!r}")
-            d["shape"] = tuple(sh)
-        for f in dataclasses.fields(cls):
-            if f.name in d and d[f.name] is not None and f.name != "shape":
-                want = {"int": int, "float": float, "str": str, "bool": bool}.get(
-                    str(f.type).split(" ")[0].replace("'", "")
-                )
-                v = d[f.name]
-                if want is float and isinstance(v, int) and not isinstance(v, bool):
-                    d[f.name] = float(v)
-                elif want is not None and (not isinstance(v, want)
-                                           or (want is not bool and isinstance(v, bool))):
-                    raise ConfigError(
-                        f"{source}: setting {f.name} must be {want.__name__}, got {v!r}"
-                    )
+        if isinstance(d.get("shape"), list):
+            d["shape"] = tuple(d["shape"])
+        for name, want in field_types().items():
+            if name in d and d[name] is not None:
+                d[name] = _coerce(name, d[name], want, source)
         return cls(**d)
+
+
+@functools.cache
+def field_types() -> dict[str, type]:
+    """Each setting's base type (int, float, str, bool or tuple), Optional removed."""
+    out = {}
+    for name, t in typing.get_type_hints(RunConfig).items():
+        if typing.get_origin(t) in (typing.Union, types.UnionType):
+            t = next(a for a in typing.get_args(t) if a is not type(None))
+        out[name] = typing.get_origin(t) or t
+    return out
+
+
+def _coerce(name: str, v, want: type, source: str):
+    if want is tuple:
+        if (not isinstance(v, tuple) or len(v) != 2
+                or not all(isinstance(x, int) and not isinstance(x, bool) for x in v)):
+            raise ConfigError(f"{source}: setting {name} must be \"WxH\" or [W, H], got {v!r}")
+        return v
+    if want is float and isinstance(v, int) and not isinstance(v, bool):
+        return float(v)
+    if not isinstance(v, want) or (want is not bool and isinstance(v, bool)):
+        raise ConfigError(f"{source}: setting {name} must be {want.__name__}, got {v!r}")
+    return v
+
+
+def _check_types(c: RunConfig) -> None:
+    for name, want in field_types().items():
+        v = getattr(c, name)
+        if v is not None:
+            _coerce(name, tuple(v) if want is tuple and isinstance(v, list) else v, want,
+                    "options")
+
+
+def _flag(name: str) -> str:
+    return "--" + name.replace("_", "-")
 
 
 def parse_shape(text: str) -> tuple[int, int]:

@@ -1,9 +1,10 @@
 """The in-process engine: a whole learning run in one process (``swarm sim``).
 
 Reads top to bottom like the paper: ``run_episode`` is one episode of Alg. 1 for
-every module at once, followed by the condition's exchange (Sect. 3, Alg. 2) and
-the GAPS update. It calls the same rule functions as the world server and the
-module nodes (lattice, gaps, agreement), compiled together by Numba. Random
+every module at once, then ``end_of_episode``: the condition's exchange (Sect. 3,
+Alg. 2) and the GAPS update. It calls the same rule functions as the world server
+and the module nodes (lattice, gaps, agreement), compiled together by Numba, and it
+branches only on the condition's and the scheme's records (``state.Rules``). Random
 numbers come from MODEL.md's numpy streams, drawn in blocks outside the compiled
 code, so the swarm, drawing one at a time, gets the same numbers.
 """
@@ -16,178 +17,109 @@ import numpy as np
 from numba import njit
 
 from . import streams
-from .agreement import (
-    SCHEMES,
-    agree_rewards,
-    agreement_round,
-    exchange_table,
-    matrix_power,
-    round_matrix,
-)
-from .config import CONDITIONS, RunConfig
-from .gaps import choose_action, gaps_update, init_theta, schedule
-from .lattice import (N_ACT, N_OBS, arbitrate, grid_for, local_rewards, observe_all,
+from .agreement import agree_end, agreement_round, central_counts, exchange_table, mean_of
+from .conditions import condition
+from .config import RunConfig
+from .gaps import choose_action, gaps_update, initial_thetas, rates
+from .lattice import (N_ACT, N_OBS, arbitrate, grid_for, local_rewards, observe_all, reset,
                       start_positions)
+from .schemes import scheme
+from .state import Counts, Draws, Learners, Robot, Rules, Trace
 
-DGAPS, COMMON_REWARD, AGREE_REWARD_STEP, AGREE_REWARD, AGREE_ALL, CENTRALIZED = range(6)
-STEP_EXCHANGES = 2  # agree-reward-step: averaging exchanges after every timestep
+# conditions.REWARDS and conditions.COUNTS, as the compiled code sees them
+R_OWN, R_MEAN, R_RUNNING, R_AGREED = range(4)
+C_OWN, C_AGREED, C_CENTRAL = range(3)
 BLOCK = 64  # episodes of random numbers drawn per numpy call
 
 
 @njit(cache=True)
-def mean_of(values):
-    """Plain mean, summed in id order (the world server uses this too)."""
-    s = 0.0
-    for i in range(values.shape[0]):
-        s += values[i]
-    return s / values.shape[0]
-
-
-@njit(cache=True)
-def sum_counts(C, N_o, rows, scale, out_C, out_N):
-    """out = scale * sum over modules (in id order) of the counts, on ``rows`` only."""
-    for o in rows:
-        for a in range(C.shape[2]):
-            s = 0.0
-            for j in range(C.shape[0]):
-                s += C[j, o, a]
-            out_C[o, a] = s * scale
-        s = 0.0
-        for j in range(C.shape[0]):
-            s += N_o[j, o]
-        out_N[o] = s * scale
-
-
-@njit(cache=True)
-def mix_counts(P, C, N_o, seen_by, out_C, out_N):
-    """out[i] = sum_j P[i, j] counts[j]: the result of the agreement rounds P stands for.
-
-    ``seen_by[j]`` lists the rows module j observed; other rows of C[j] are zero.
-    ``out`` must be zero on entry.
-    """
-    n = C.shape[0]
-    for j in range(n):
-        for o in seen_by[j]:
-            for i in range(n):
-                p = P[i, j]
-                if p != 0.0:
-                    for a in range(C.shape[2]):
-                        out_C[i, o, a] += p * C[j, o, a]
-                    out_N[i, o] += p * N_o[j, o]
-
-
-@njit(cache=True)
-def reset_robot(grid, ox, pos, start):
-    """Put the robot back in its start configuration."""
-    for i in range(pos.shape[0]):
-        grid[pos[i, 0] + ox, pos[i, 1]] = 0
-    pos[:] = start
-    for i in range(pos.shape[0]):
-        grid[pos[i, 0] + ox, pos[i, 1]] = i + 1
-
-
-@njit(cache=True)
-def policy_step(grid, ox, pos, theta, table, beta, u_t, order_t, obs, act, moved, pos_before):
+def policy_step(robot, learners, beta, u_t, order_t, trace, t):
     """One timestep of acting: observe, choose each action from the module's table
-    ``theta[table[i]]`` with its draw ``u_t[i]``, arbitrate in ``order_t``.
-
-    Writes the observations, actions, moves and the positions at the start of the step.
-    """
-    observe_all(grid, ox, pos, obs)
-    for i in range(pos.shape[0]):
-        act[i] = choose_action(theta[table[i], obs[i]], beta, u_t[i])
-    pos_before[:] = pos
-    arbitrate(grid, ox, pos, act, order_t, moved)
+    with its draw ``u_t[i]``, arbitrate in ``order_t``. Writes row t of ``trace``
+    (the positions at the start of the step)."""
+    obs, act = trace.obs[t], trace.act[t]
+    observe_all(robot.grid, robot.ox, robot.pos, obs)
+    for i in range(robot.pos.shape[0]):
+        act[i] = choose_action(learners.theta[learners.table[i], obs[i]], beta, u_t[i])
+    trace.pos[t][:] = robot.pos
+    arbitrate(robot.grid, robot.ox, robot.pos, act, order_t, trace.moved[t])
 
 
 @njit(cache=True)
-def run_episode(grid, ox, pos, start, theta, table, alpha, beta, u, order,
-                C, N_o, C_agreed, N_agreed, cond, scheme, tol, max_rounds, central_sum,
-                tr_pos, tr_obs, tr_act, tr_moved):
+def run_episode(robot, learners, counts, rules, draws, alpha, beta, trace):
     """One episode from the start configuration, then the update of every theta.
 
     Returns (local rewards R^i, the R each module used, agreement rounds).
     """
-    n, steps = pos.shape[0], u.shape[0]
-    reset_robot(grid, ox, pos, start)
+    n, steps = robot.pos.shape[0], draws.u.shape[0]
+    reset(robot.grid, robot.ox, robot.pos, robot.start)
     seen = np.zeros(N_OBS, dtype=np.bool_)
-    r_step = np.zeros((n, 1))
-
+    running = np.zeros((n, 1))  # agree-reward-step's estimates
     for t in range(steps):
-        policy_step(grid, ox, pos, theta, table, beta, u[t], order[t],
-                    tr_obs[t], tr_act[t], tr_moved[t], tr_pos[t])
+        policy_step(robot, learners, beta, draws.u[t], draws.order[t], trace, t)
         for i in range(n):
-            o, a = tr_obs[t, i], tr_act[t, i]
-            C[i, o, a] += 1.0
-            N_o[i, o] += 1.0
+            o, a = trace.obs[t, i], trace.act[t, i]
+            counts.C[i, o, a] += 1.0
+            counts.N_o[i, o] += 1.0
             seen[o] = True
-        if cond == AGREE_REWARD_STEP:
+        if rules.step_exchanges > 0:
             for i in range(n):
-                # add this step's own displacement (an exact integer), as a module node does
-                r_step[i, 0] += pos[i, 0] - tr_pos[t, i, 0]
-            links, counts = exchange_table(grid, ox, pos, scheme)
-            for _ in range(STEP_EXCHANGES):
-                r_step = agreement_round(r_step, links, counts, scheme)
-
-    local = local_rewards(pos, start)
+                # this step's own displacement (an exact integer), as a module node adds it
+                running[i, 0] += robot.pos[i, 0] - trace.pos[t, i, 0]
+            table, n_links = exchange_table(robot.grid, robot.ox, robot.pos, rules.links)
+            for _ in range(rules.step_exchanges):
+                running = agreement_round(running, table, n_links, rules.links)
+    local = local_rewards(robot.pos, robot.start)
     rows = np.nonzero(seen)[0]
-    rounds = 0
-    used = local.copy()
-
-    if cond == CENTRALIZED:
-        R = mean_of(local)
-        used[:] = R
-        scale = 1.0 if central_sum else 1.0 / n
-        sum_counts(C, N_o, rows, scale, C_agreed[0], N_agreed[0])
-        gaps_update(theta[0], C_agreed[0], N_agreed[0], R, alpha, beta)
-    else:
-        if cond == COMMON_REWARD:
-            used[:] = mean_of(local)
-        elif cond == AGREE_REWARD_STEP:
-            used[:] = r_step[:, 0]
-            rounds = STEP_EXCHANGES * steps
-        elif cond == AGREE_REWARD or cond == AGREE_ALL:
-            links, counts = exchange_table(grid, ox, pos, scheme)
-            used, rounds = agree_rewards(local, links, counts, scheme, tol, max_rounds)
-        if cond == AGREE_ALL:
-            P = matrix_power(round_matrix(links, counts, scheme), rounds)
-            seen_by = [np.nonzero(N_o[j])[0] for j in range(n)]
-            mix_counts(P, C, N_o, seen_by, C_agreed, N_agreed)
-            for i in range(n):
-                gaps_update(theta[table[i]], C_agreed[i], N_agreed[i], used[i], alpha, beta)
-        else:
-            for i in range(n):
-                gaps_update(theta[table[i]], C[i], N_o[i], used[i], alpha, beta)
-
+    used, rounds = end_of_episode(robot, learners, counts, rules, local, running[:, 0], rows,
+                                  alpha, beta)
+    rounds += rules.step_exchanges * steps
     for o in rows:  # leave the count tables zero for the next episode
-        C[:, o, :] = 0.0
-        N_o[:, o] = 0.0
-        C_agreed[:, o, :] = 0.0
-        N_agreed[:, o] = 0.0
+        counts.C[:, o, :] = 0.0
+        counts.N_o[:, o] = 0.0
+        counts.C_agreed[:, o, :] = 0.0
+        counts.N_agreed[:, o] = 0.0
     return local, used, rounds
 
 
-def module_theta(cfg: RunConfig, i: int) -> np.ndarray:
-    """Module i's starting theta: its own stream, or the shared one (`centralized`,
-    or --shared-init)."""
-    if cfg.condition == "centralized" or cfg.shared_init:
-        return init_theta(streams.shared(cfg.seed))
-    return init_theta(streams.module_init(cfg.seed, i))
+@njit(cache=True)
+def end_of_episode(robot, learners, counts, rules, local, running, rows, alpha, beta):
+    """The condition's exchange and every module's GAPS update; returns (R used, rounds)."""
+    n = local.shape[0]
+    used = local.copy()
+    rounds = 0
+    agreed = np.empty(n)
+    if rules.reward == R_AGREED or rules.counts == C_AGREED:
+        rounds = agree_end(robot, rules, counts, local, rows, rules.counts == C_AGREED, agreed)
+    if rules.reward == R_MEAN:
+        used[:] = mean_of(local)
+    elif rules.reward == R_RUNNING:
+        used[:] = running
+    elif rules.reward == R_AGREED:
+        used[:] = agreed
+    if rules.counts == C_CENTRAL:
+        central_counts(counts.C, counts.N_o, rows, rules.central_sum, counts.C_agreed[0],
+                       counts.N_agreed[0])
+    # one shared table makes one update: every module's would be the same
+    for i in range(1 if learners.theta.shape[0] == 1 else n):
+        if rules.counts == C_OWN:
+            C, N_o = counts.C[i], counts.N_o[i]
+        elif rules.counts == C_AGREED:
+            C, N_o = counts.C_agreed[i], counts.N_agreed[i]
+        else:
+            C, N_o = counts.C_agreed[0], counts.N_agreed[0]
+        gaps_update(learners.theta[learners.table[i]], C, N_o, used[i], alpha, beta)
+    return used, rounds
 
 
-def initial_thetas(cfg: RunConfig) -> np.ndarray:
-    """(tables, 256, 9): one shared table for `centralized`, else one per module."""
-    if cfg.condition == "centralized":
-        return module_theta(cfg, 0)[None].copy()
-    return np.stack([module_theta(cfg, i) for i in range(cfg.modules)])
-
-
-def rates(cfg: RunConfig, e: int) -> tuple[float, float]:
-    """(alpha used in the update, beta) for episode e; agree-all scales alpha."""
-    alpha = schedule(cfg.alpha_start, cfg.alpha_end, cfg.alpha_episodes, e)
-    if cfg.condition == "agree-all":
-        alpha *= cfg.alpha_scale
-    return alpha, schedule(cfg.beta_start, cfg.beta_end, cfg.beta_episodes, e)
+def rules_of(cfg: RunConfig) -> Rules:
+    """The run's condition and scheme as the compiled code reads them."""
+    cond, sch = condition(cfg.condition), scheme(cfg.agreement)
+    reward, counts = cond.code
+    return Rules(reward=reward, counts=counts, step_exchanges=cond.step_exchanges,
+                 family=sch.code, links=sch.links, unit_weights=sch.unit_weights,
+                 tol=float(cfg.agree_tol), max_rounds=int(cfg.agree_max_rounds),
+                 central_sum=cfg.central_form == "sum")
 
 
 @dataclass
@@ -214,31 +146,24 @@ class Engine:
     theta: np.ndarray = field(init=False)
 
     def __post_init__(self):
-        self.cfg = self.cfg.resolved()
-        c = self.cfg
-        self.start = start_positions(*c.shape)
-        self.pos = self.start.copy()
-        self.grid, self.ox = grid_for(self.start, c.steps)
-        self.theta = initial_thetas(c)
-        self.table = (np.zeros if c.condition == "centralized" else np.arange)(
-            c.modules, dtype=np.int64)
+        self.cfg = c = self.cfg.resolved()
         n = c.modules
-        self.C = np.zeros((n, N_OBS, N_ACT))
-        self.N_o = np.zeros((n, N_OBS))
-        self.C_agreed = np.zeros((n, N_OBS, N_ACT))
-        self.N_agreed = np.zeros((n, N_OBS))
+        start = start_positions(*c.shape)
+        grid, ox = grid_for(start, c.steps)
+        self.robot = Robot(grid=grid, ox=ox, pos=start.copy(), start=start)
+        self.theta = initial_thetas(c)
+        table = np.zeros(n, np.int64) if len(self.theta) == 1 else np.arange(n, dtype=np.int64)
+        self.learners = Learners(theta=self.theta, table=table)
+        self.counts = Counts(np.zeros((n, N_OBS, N_ACT)), np.zeros((n, N_OBS)),
+                             np.zeros((n, N_OBS, N_ACT)), np.zeros((n, N_OBS)))
+        self.rules = rules_of(c)
         self.action_rngs = [streams.module_actions(c.seed, i) for i in range(n)]
         self.world_rng = streams.world(c.seed)
-        self.cond = CONDITIONS.index(c.condition)
-        self.scheme = SCHEMES.index(c.agreement)
 
     def episodes(self):
         c = self.cfg
         n, T = c.modules, c.steps
-        tr_pos = np.empty((T, n, 2), dtype=np.int64)
-        tr_obs = np.empty((T, n), dtype=np.int64)
-        tr_act = np.empty((T, n), dtype=np.int64)
-        tr_moved = np.empty((T, n), dtype=np.bool_)
+        trace = Trace.empty(T, n)
         for e0 in range(0, c.episodes, BLOCK):
             b = min(BLOCK, c.episodes - e0)
             u = np.stack([r.random(b * T) for r in self.action_rngs], axis=1).reshape(b, T, n)
@@ -246,19 +171,17 @@ class Engine:
             for k in range(b):
                 e = e0 + k
                 alpha, beta = rates(c, e)
-                local, used, rounds = run_episode(
-                    self.grid, self.ox, self.pos, self.start, self.theta, self.table,
-                    alpha, beta, u[k], orders[k], self.C, self.N_o, self.C_agreed,
-                    self.N_agreed, self.cond, self.scheme, c.agree_tol, c.agree_max_rounds,
-                    c.central_form == "sum", tr_pos, tr_obs, tr_act, tr_moved)
+                local, used, rounds = run_episode(self.robot, self.learners, self.counts,
+                                                  self.rules, Draws(u[k], orders[k]), alpha,
+                                                  beta, trace)
                 # copies: the buffers are reused by the next episode
-                yield EpisodeRecord(e, alpha, beta, local, used, int(rounds), tr_pos.copy(),
-                                    tr_obs.copy(), tr_act.copy(), orders[k], tr_moved.copy(),
-                                    self.pos.copy())
+                yield EpisodeRecord(e, alpha, beta, local, used, int(rounds), trace.pos.copy(),
+                                    trace.obs.copy(), trace.act.copy(), orders[k],
+                                    trace.moved.copy(), self.robot.pos.copy())
 
     def policies(self) -> np.ndarray:
-        """(N, 256, 9), the shared table repeated for `centralized`."""
-        return self.theta[self.table].copy()
+        """(N, 256, 9), the shared table repeated when the modules share one."""
+        return self.theta[self.learners.table].copy()
 
 
 def episodes_per_second(cfg: RunConfig, episodes: int = 2000) -> float:
@@ -268,5 +191,3 @@ def episodes_per_second(cfg: RunConfig, episodes: int = 2000) -> float:
     for _ in eng.episodes():
         pass
     return episodes / (time.perf_counter() - t0)
-
-

@@ -32,10 +32,12 @@ import numpy as np
 from numba import njit
 
 from . import streams
-from .agreement import NEIGHBOUR_AVERAGE, agree_rewards, exchange_table
+from .agreement import LINK_NEIGHBOURS, agree_rewards, exchange_table
 from .config import RunConfig
-from .engine import policy_step, rates, reset_robot
-from .lattice import grid_for, local_rewards, start_positions
+from .engine import policy_step
+from .gaps import rates
+from .lattice import grid_for, local_rewards, reset, start_positions
+from .state import Draws, Learners, Robot, Trace
 from .cli import finite_float, int_at_least
 from .outputs import write_json
 
@@ -53,21 +55,17 @@ CRITERION = (
 
 
 @njit(cache=True)
-def rollout(grid, ox, pos, start, theta, beta, u, order, tr_pos, tr_obs, tr_act,
-                 tr_moved):
-    """One test episode of ``u.shape[0]`` steps from ``start``, no learning.
+def rollout(robot, learners, beta, draws, trace):
+    """One test episode of ``draws.u.shape[0]`` steps from the start, no learning.
 
-    ``theta`` is (N, 256, 9), one table per module. Writes the positions at the
-    start of every step and at the end (``tr_pos``: steps + 1 rows), and each step's
-    observations, actions and moves. ``grid``/``pos`` are reset here.
+    Writes the positions at the start of every step and at the end (``trace.pos``
+    has steps + 1 rows), and each step's observations, actions and moves.
     """
-    steps = u.shape[0]
-    reset_robot(grid, ox, pos, start)
-    table = np.arange(pos.shape[0])
+    steps = draws.u.shape[0]
+    reset(robot.grid, robot.ox, robot.pos, robot.start)
     for t in range(steps):
-        policy_step(grid, ox, pos, theta, table, beta, u[t], order[t], tr_obs[t], tr_act[t],
-                    tr_moved[t], tr_pos[t])
-    tr_pos[steps] = pos
+        policy_step(robot, learners, beta, draws.u[t], draws.order[t], trace, t)
+    trace.pos[steps] = robot.pos
 
 
 def episode_draws(seed: int, k: int, n: int, steps: int) -> tuple[np.ndarray, np.ndarray]:
@@ -112,14 +110,11 @@ def run_test_episode(theta: np.ndarray, cfg: RunConfig, k: int, length: int | No
         raise ValueError(f"policies have shape {theta.shape}, expected ({n}, 256, 9)")
     start = start_positions(*cfg.shape)
     grid, ox = grid_for(start, L)
-    pos = start.copy()
+    robot = Robot(grid=grid, ox=ox, pos=start.copy(), start=start)
     u, order = episode_draws(cfg.seed, k, n, L)
-    tr_pos = np.empty((L + 1, n, 2), dtype=np.int64)
-    tr_obs = np.empty((L, n), dtype=np.int64)
-    tr_act = np.empty((L, n), dtype=np.int64)
-    tr_moved = np.empty((L, n), dtype=np.bool_)
-    rollout(grid, ox, pos, start, theta, b, u, order, tr_pos, tr_obs, tr_act, tr_moved)
-    return EvalEpisode(k, tr_pos, tr_obs, tr_act, order, tr_moved)
+    trace = Trace.empty(L, n, extra_row=True)
+    rollout(robot, Learners(theta, np.arange(n, dtype=np.int64)), b, Draws(u, order), trace)
+    return EvalEpisode(k, trace.pos, trace.obs, trace.act, order, trace.moved)
 
 
 def final_beta(cfg: RunConfig) -> float:
@@ -140,9 +135,9 @@ def agreed_reward(positions: np.ndarray, rewards: np.ndarray, tol: float = 1e-6,
     configuration ``positions``; the value is the mean of the agreed estimates."""
     pos = np.ascontiguousarray(positions, dtype=np.int64)
     grid, ox = grid_for(pos, 0)
-    links, counts = exchange_table(grid, ox, pos, NEIGHBOUR_AVERAGE)
+    links, counts = exchange_table(grid, ox, pos, LINK_NEIGHBOURS)
     agreed, rounds = agree_rewards(np.asarray(rewards, dtype=float), links, counts,
-                                   NEIGHBOUR_AVERAGE, tol, max_rounds)
+                                   LINK_NEIGHBOURS, tol, max_rounds)
     return float(np.mean(agreed)), int(rounds)
 
 

@@ -8,6 +8,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from . import streams
+from .conditions import condition
 from .lattice import N_ACT, N_OBS
 
 
@@ -63,9 +65,33 @@ def schedule(start: float, end: float, episodes: int, e: int) -> float:
     return start + (end - start) * frac
 
 
+def rates(cfg, e: int) -> tuple[float, float]:
+    """(alpha used in the update, beta) of episode e of the run ``cfg`` (a RunConfig);
+    conditions with ``scaled_alpha`` (agree-all) multiply alpha by ``alpha_scale``."""
+    alpha = schedule(cfg.alpha_start, cfg.alpha_end, cfg.alpha_episodes, e)
+    if condition(cfg.condition).scaled_alpha:
+        alpha *= cfg.alpha_scale
+    return alpha, schedule(cfg.beta_start, cfg.beta_end, cfg.beta_episodes, e)
+
+
 def init_theta(rng: np.random.Generator) -> np.ndarray:
     """Small random numbers: uniform on [0, 0.01) (MODEL.md choice)."""
     return rng.random((N_OBS, N_ACT)) * 0.01
+
+
+def initial_theta(cfg, i: int) -> np.ndarray:
+    """Module i's starting theta: its own stream, or the shared one (a condition with
+    one shared theta, or ``cfg.shared_init``)."""
+    if condition(cfg.condition).shared_theta or cfg.shared_init:
+        return init_theta(streams.shared(cfg.seed))
+    return init_theta(streams.module_init(cfg.seed, i))
+
+
+def initial_thetas(cfg) -> np.ndarray:
+    """(tables, 256, 9): one table when the condition shares theta, else one per module."""
+    if condition(cfg.condition).shared_theta:
+        return initial_theta(cfg, 0)[None].copy()
+    return np.stack([initial_theta(cfg, i) for i in range(cfg.modules)])
 
 
 def log_likelihood(theta: np.ndarray, beta: float, observations, actions) -> float:

@@ -156,6 +156,16 @@ def arbitrate(grid, ox, pos, actions, order, moved):
 
 
 @njit(cache=True)
+def reset(grid, ox, pos, start):
+    """Put the robot back in its start configuration."""
+    for i in range(pos.shape[0]):
+        grid[pos[i, 0] + ox, pos[i, 1]] = 0
+    pos[:] = start
+    for i in range(pos.shape[0]):
+        grid[pos[i, 0] + ox, pos[i, 1]] = i + 1
+
+
+@njit(cache=True)
 def local_rewards(pos, start):
     """R^i = x_T^i - x_0^i, each module's own horizontal displacement."""
     out = np.empty(pos.shape[0])

@@ -22,8 +22,8 @@ import time
 from pathlib import Path
 
 from . import bus as wire
-from .cli import RUN_FIELDS, UsageError, add_run_options, config_from_args, default_out
-from .config import RunConfig, load_toml
+from .cli import UsageError, add_run_options, config_from_args, default_out, run_flags
+from .config import load_toml
 from .outputs import prepare_out, result_line
 
 RUN_EPISODES = 200  # swarm run's default: learning shows within a few minutes (docs/swarm.md)
@@ -143,22 +143,6 @@ def cmd_module(args) -> int:
 
 # --- swarm run --------------------------------------------------------------------------
 
-def _run_flags(cfg: RunConfig) -> list[str]:
-    """The resolved settings as flags of ``swarm world``."""
-    flags = []
-    d = cfg.to_dict()
-    for name in RUN_FIELDS:
-        v = d[name]
-        flag = "--" + name.replace("_", "-")
-        if name == "shape":
-            flags += [flag, f"{v[0]}x{v[1]}"]
-        elif isinstance(v, bool):
-            flags += [flag] if v else []
-        else:
-            flags += [flag, repr(v) if isinstance(v, float) else str(v)]
-    return flags
-
-
 def _describe(code: int) -> str:
     if code < 0:
         try:
@@ -216,7 +200,7 @@ def cmd_run(args) -> int:
     py, me = sys.executable, str(os.getpid())
     common = ["--name", s["name"], "--timeout", repr(float(s["timeout"])), "--parent", me]
     connect = s["listen"].replace("/0.0.0.0:", "/127.0.0.1:")
-    world = [py, "-m", "agreeswarm.world_server", *_run_flags(cfg), "--connect", connect,
+    world = [py, "-m", "agreeswarm.world_server", *run_flags(cfg), "--connect", connect,
              "--out", str(out), "--force", "--deadline", repr(float(s["deadline"])), *common]
     world += ["--trace"] if args.trace else []
     world += ["--quiet"] if args.quiet else []

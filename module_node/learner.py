@@ -11,11 +11,10 @@ from __future__ import annotations
 import numpy as np
 
 from agreeswarm import streams
-from agreeswarm.agreement import neighbour_average, pair_average
+from agreeswarm.agreement import central_counts as _central, neighbour_average, pair_average
 from agreeswarm.bus import ROW_WIDTH
 from agreeswarm.config import RunConfig
-from agreeswarm.engine import module_theta, sum_counts
-from agreeswarm.gaps import choose_action, gaps_update
+from agreeswarm.gaps import choose_action, gaps_update, initial_theta
 from agreeswarm.lattice import N_ACT, N_OBS
 
 WIDTH = 1 + N_OBS * ROW_WIDTH  # R, then per observation o: N_o(o), C(o, 0..8)
@@ -104,7 +103,7 @@ def central_counts(parts: list[Values], central_sum: bool) -> tuple[np.ndarray, 
         C[j], N_o[j] = p.dense()
     rows = np.flatnonzero(N_o.sum(axis=0)).astype(np.int64)
     out_C, out_N = np.zeros((N_OBS, N_ACT)), np.zeros(N_OBS)
-    sum_counts(C, N_o, rows, 1.0 if central_sum else 1.0 / n, out_C, out_N)
+    _central(C, N_o, rows, central_sum, out_C, out_N)
     return out_C, out_N
 
 
@@ -113,7 +112,7 @@ class Learner:
 
     def __init__(self, cfg: RunConfig, i: int):
         self.cfg, self.i = cfg, i
-        self.theta = module_theta(cfg, i)
+        self.theta = initial_theta(cfg, i)
         self.rng = streams.module_actions(cfg.seed, i)
         self.C = np.zeros((N_OBS, N_ACT))
         self.N_o = np.zeros(N_OBS)

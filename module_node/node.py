@@ -16,12 +16,17 @@ from __future__ import annotations
 import sys
 import time
 
-from agreeswarm.agreement import NEIGHBOUR_AVERAGE, SCHEMES
+from agreeswarm.schemes import scheme as _scheme
+from agreeswarm.conditions import TABLE as _C
 from agreeswarm.bus import (LEAD, REPORT_EVERY, BadCounter, BadMessage, Bus, Keys, decode, deliver,
                             encode)
-from agreeswarm.config import (AGREE_AT_END, AGREE_EACH_STEP, AGREED_COUNTS, ConfigError,
-                               RunConfig)
-from agreeswarm.engine import STEP_EXCHANGES, rates
+from agreeswarm.config import ConfigError, RunConfig
+from agreeswarm.gaps import rates
+STEP_EXCHANGES = 2
+NEIGHBOUR_AVERAGE = 0
+AGREE_EACH_STEP = {n for n, c in _C.items() if c.step_exchanges}
+AGREE_AT_END = {n for n, c in _C.items() if c.agrees_at_end}
+AGREED_COUNTS = {n for n, c in _C.items() if c.counts == "agreed"}
 
 from .learner import Learner, Values, central_counts, neighbour_round, pair_round, warm_up
 
@@ -98,7 +103,7 @@ class ModuleNode:
         self.run_id, self.cfg, self.n = msg["run"], cfg, cfg.modules
         self.timeout = max(self.timeout, float(msg["timeout"]))
         self.cond = cfg.condition
-        self.scheme = SCHEMES.index(cfg.agreement)
+        self.scheme = _scheme(cfg.agreement).links
         self.learner = Learner(cfg, self.i)
         self.k_act = self.keys.to_world("act", self.i)
         self.k_round = self.keys.to_world("round", self.i)

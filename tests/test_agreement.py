@@ -2,9 +2,11 @@
 import numpy as np
 import pytest
 
-from agreeswarm.agreement import (NEIGHBOUR_AVERAGE, PAIRWISE, agree_rewards, agreement_round,
+from agreeswarm.agreement import (LINK_NEIGHBOURS, LINK_PAIRS, agree_rewards, agreement_round,
                                   converged, exchange_table, limit_weights, matrix_power,
                                   neighbour_average, round_matrix)
+
+NEIGHBOUR_AVERAGE, PAIRWISE = LINK_NEIGHBOURS, LINK_PAIRS  # the links of the two schemes
 from agreeswarm.lattice import Lattice, start_positions
 
 # an arm: the rectangle's modules plus a thin arm, as in the paper's Fig. 3a

@@ -88,9 +88,9 @@ def test_config_file_and_flags_override_it(tmp_path):
     (["--steps", "0"], "--steps (T) must be at least 1"),
     (["--shape", "5by3"], "--shape must look like 5x3"),
     (["--config", "/nonexistent/x.toml"], "cannot read config /nonexistent/x.toml"),
-    (["--seed", "-1"], "--seed must be >= 0"),
+    (["--seed", "-1"], "--seed (numpy seeds are non-negative) must be at least 0"),
     (["--beta-start", "nan"], "--beta-start must be finite"),
-    (["--modules", "abc"], "argument --modules: invalid int value: 'abc'"),
+    (["--modules", "abc"], "argument --modules: --modules must be an integer, got 'abc'"),
     (["--episodes", "100000000000000"], "--episodes must be at most"),
 ])
 def test_bad_arguments_exit_2_with_one_line(capsys, tmp_path, args, needle):

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from agreeswarm import RunConfig
-from agreeswarm.config import CONDITIONS
+from agreeswarm import CONDITIONS
 from agreeswarm.engine import Engine
 from agreeswarm.lattice import Lattice
 
@@ -120,11 +120,11 @@ def _replay_reference(cfg):
     """Rebuild each episode's rewards and updates from its trace with the shared rules
     (Lattice, agreement_round, gaps_update): an independent walk through MODEL.md's
     condition table, to compare with the compiled episode."""
-    from agreeswarm.agreement import SCHEMES, agree_rewards, agreement_round, exchange_table
-    from agreeswarm.engine import initial_thetas, rates
-    from agreeswarm.gaps import gaps_update
+    from agreeswarm.agreement import agree_rewards, agreement_round, exchange_table
+    from agreeswarm.gaps import gaps_update, initial_thetas, rates
+    from agreeswarm.schemes import scheme as scheme_of
     cfg = cfg.resolved()
-    scheme = SCHEMES.index(cfg.agreement)
+    scheme = scheme_of(cfg.agreement).links
     theta = initial_thetas(cfg)
     out = []
     for rec in Engine(cfg).episodes():

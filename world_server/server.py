@@ -24,8 +24,14 @@ from agreeswarm.agreement import is_last_round
 from agreeswarm.bus import (LEAD, PROTOCOL, REPORT_EVERY, BadCounter, BadMessage, Bus, Keys,
                             deliver, encode, floats, new_run_id, peer_listen,
                             session_config)
-from agreeswarm.config import AGREE_AT_END, AGREE_EACH_STEP, MEAN_REWARD, RunConfig
-from agreeswarm.engine import STEP_EXCHANGES, mean_of, rates
+from agreeswarm.config import RunConfig
+from agreeswarm.agreement import mean_of
+from agreeswarm.gaps import rates
+from agreeswarm.conditions import TABLE as _C
+STEP_EXCHANGES = 2
+AGREE_EACH_STEP = {n for n, c in _C.items() if c.step_exchanges}
+AGREE_AT_END = {n for n, c in _C.items() if c.agrees_at_end}
+MEAN_REWARD = {n for n, c in _C.items() if c.needs_mean}
 from agreeswarm.lattice import Lattice, local_rewards, start_positions
 from agreeswarm.outputs import RunRecorder, write_config
 

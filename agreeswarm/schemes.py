@@ -1,0 +1,92 @@
+"""The agreement schemes of MODEL.md: one record each, the table everything dispatches from.
+
+A scheme says who a module exchanges with (its face neighbours, or one partner per
+pairwise phase), how many phases a round has on the wire, and which family of
+arithmetic it uses, which names its engine kernel (``agreement.agree_end``) and its
+module-side protocol (``exchange.py``):
+
+- ``rounds``: synchronous rounds of averaging, until MODEL.md's rule says the last
+  round (``agreement.agree_rewards`` in the engine, ``exchange.Rounds`` in a module);
+- ``flood``: every module relays the records it knows until all hold all of them,
+  then takes the weighted mean (``agreement.weighted_mean`` and ``flood_rounds``,
+  ``exchange.Flood``).
+
+A new scheme of an existing family is one new row here; a new family adds its
+kernel and its protocol beside the others.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from .agreement import LINK_NEIGHBOURS, LINK_PAIRS, PAIR_PHASES
+
+FAMILIES = ("rounds", "flood")
+
+
+class SchemeError(ValueError):
+    """A scheme record that cannot run, or a name that is not in the table."""
+
+
+@dataclass(frozen=True)
+class Scheme:
+    name: str
+    family: str
+    links: int = LINK_NEIGHBOURS
+    unit_weights: bool = False  # flood: the plain mean instead of the (n_j + 1)-weighted one
+    about: str = ""
+
+    def __post_init__(self):
+        if self.family not in FAMILIES:
+            raise SchemeError(f"scheme {self.name!r}: family {self.family!r} is not one of "
+                              f"{', '.join(FAMILIES)}")
+        if self.links not in (LINK_NEIGHBOURS, LINK_PAIRS):
+            raise SchemeError(f"scheme {self.name!r}: unknown links {self.links!r}")
+        if self.family == "flood" and self.links != LINK_NEIGHBOURS:
+            raise SchemeError(f"scheme {self.name!r}: a flood relays to face neighbours")
+
+    @property
+    def phases(self) -> int:
+        """Messages a round sends on each link, one per phase (the wire's ``phase``)."""
+        return PAIR_PHASES if self.links == LINK_PAIRS else 1
+
+    @property
+    def in_steps(self) -> bool:
+        """Usable for the exchanges after every step (agree-reward-step): a round of
+        averaging is one exchange; a flood has no such unit."""
+        return self.family == "rounds"
+
+    @property
+    def code(self) -> int:
+        return FAMILIES.index(self.family)
+
+
+TABLE: dict[str, Scheme] = {}
+
+
+def register(s: Scheme) -> Scheme:
+    if s.name in TABLE and TABLE[s.name] != s:
+        raise SchemeError(f"scheme {s.name!r} is already in the table")
+    TABLE[s.name] = s
+    return s
+
+
+for _s in (
+    Scheme("neighbour-average", "rounds", LINK_NEIGHBOURS,
+           about="the paper's Alg. 2: the mean with the neighbours, to the "
+                 "(n_i + 1)-weighted mean"),
+    Scheme("pairwise", "rounds", LINK_PAIRS,
+           about="the paper's Eq. 5: disjoint pairs in four phases, to the exact mean"),
+):
+    register(_s)
+
+
+def names() -> tuple[str, ...]:
+    return tuple(TABLE)
+
+
+def scheme(name: str) -> Scheme:
+    try:
+        return TABLE[name]
+    except (KeyError, TypeError):
+        raise SchemeError(f"unknown agreement {name!r}; choose one of "
+                          f"{', '.join(TABLE)}") from None

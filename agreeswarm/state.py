@@ -1,0 +1,66 @@
+"""Named bundles of arrays that the compiled code passes around (Numba compiles them).
+
+Plain ``NamedTuple`` classes, so a kernel reads ``robot.pos`` or ``rules.tol``
+instead of taking twenty positional arguments, and Python code builds them with
+keywords. None of them holds logic.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+
+class Robot(NamedTuple):
+    """A configuration on its grid (``lattice.grid_for``) and the start it resets to."""
+    grid: np.ndarray  # (X, Y) int64: id + 1 of the module in a cell, or 0
+    ox: int  # x offset of the grid
+    pos: np.ndarray  # (N, 2) int64
+    start: np.ndarray  # (N, 2) int64
+
+
+class Learners(NamedTuple):
+    """The policies: module i acts with ``theta[table[i]]``."""
+    theta: np.ndarray  # (tables, 256, 9): one table per module, or one shared
+    table: np.ndarray  # (N,) int64
+
+
+class Counts(NamedTuple):
+    """An episode's experience, and the agreed (or central) counts made from it."""
+    C: np.ndarray  # (N, 256, 9)
+    N_o: np.ndarray  # (N, 256)
+    C_agreed: np.ndarray  # (N, 256, 9)
+    N_agreed: np.ndarray  # (N, 256)
+
+
+class Rules(NamedTuple):
+    """A condition and an agreement scheme as integers (conditions.py, schemes.py)."""
+    reward: int  # conditions.REWARDS index
+    counts: int  # conditions.COUNTS index
+    step_exchanges: int
+    family: int  # schemes.FAMILIES index
+    links: int  # agreement.LINK_NEIGHBOURS or LINK_PAIRS
+    unit_weights: bool  # flood: plain mean
+    tol: float
+    max_rounds: int
+    central_sum: bool  # the central counts summed, not averaged
+
+
+class Draws(NamedTuple):
+    """An episode's random numbers: one action draw per module and step, and the orders."""
+    u: np.ndarray  # (T, N) float
+    order: np.ndarray  # (T, N) int64
+
+
+class Trace(NamedTuple):
+    """What each step did: positions at its start, observations, actions, moves."""
+    pos: np.ndarray  # (T, N, 2) (evaluate: T + 1 rows, the last the end)
+    obs: np.ndarray  # (T, N)
+    act: np.ndarray  # (T, N)
+    moved: np.ndarray  # (T, N) bool
+
+    @classmethod
+    def empty(cls, steps: int, n: int, extra_row: bool = False) -> "Trace":
+        return cls(np.empty((steps + extra_row, n, 2), dtype=np.int64),
+                   np.empty((steps, n), dtype=np.int64), np.empty((steps, n), dtype=np.int64),
+                   np.empty((steps, n), dtype=np.bool_))
