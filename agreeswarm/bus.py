@@ -12,22 +12,22 @@ Keys (all under ``swarm/<name>/``; ``<i>`` is a module id, ``*`` a broadcast):
 | ``module/<i>/obs``           | world -> i       | obs      |
 | ``module/<i>/end``           | world -> i       | end      |
 | ``module/<i>/agree/<j>``     | module j -> i    | agree    |
+| ``module/<i>/relay/<j>``     | module j -> i    | relay    |
 | ``module/*/counts/<j>``      | module j -> all  | counts   |
-| ``module/*/agreed``          | world -> all     | agreed   |
 | ``module/*/hello``           | world -> all     | hello    |
 | ``module/*/ping/<j>``        | module j -> all  | ping     |
 | ``module/*/abort``           | world -> all     | abort    |
 | ``module/*/bye``             | world -> all     | bye      |
 | ``world/ready/<i>``          | i -> world       | ready    |
 | ``world/act/<i>``            | i -> world       | act      |
-| ``world/round/<i>``          | i -> world       | round    |
 | ``world/done/<i>``           | i -> world       | done     |
 | ``world/theta/<i>``          | i -> world       | theta    |
 | ``config``                   | queryable of the world: the run's resolved settings |
 | ``alive/world``, ``alive/module/<i>`` | liveliness tokens |
 
 A module subscribes to ``module/<i>/**`` (which also matches the ``module/*/...``
-broadcasts), the world to ``world/**``.
+broadcasts), the world to ``world/**``. Agreement (``agree``, ``relay``) passes
+between modules only: the world never sees it.
 """
 from __future__ import annotations
 
@@ -40,19 +40,13 @@ from dataclasses import dataclass
 import msgpack
 import numpy as np
 
-PROTOCOL = 1
+PROTOCOL = 2
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 DEFAULT_NAME = "default"
 MODES = ("peer", "client")
 NAME_RE = re.compile(r"^[A-Za-z0-9_.-]+$")
 ENDPOINT_RE = re.compile(r"^(tcp|udp|tls|quic|ws|unixsock-stream)/\S+$")
 ROW_WIDTH = 10  # an observation row of counts on the wire: N_o(o), then C(o, 0..8)
-# End-of-episode agreement: a module reports its reward to the world after every
-# REPORT_EVERY rounds (and before it waits); the world says which rounds were not the
-# last at least as often. A module starts round r only once the world has said that
-# round r - LEAD was not the last, so it runs at most LEAD rounds ahead of the verdicts.
-REPORT_EVERY = 4
-LEAD = 3 * REPORT_EVERY
 
 
 class BadMessage(ValueError):
@@ -109,7 +103,6 @@ class Keys:
         r = self.root
         self.config = f"{r}/config"
         self.world_inbox = f"{r}/world/**"
-        self.agreed = f"{r}/module/*/agreed"
         self.hello = f"{r}/module/*/hello"
         self.abort = f"{r}/module/*/abort"
         self.bye = f"{r}/module/*/bye"
@@ -127,6 +120,9 @@ class Keys:
 
     def agree(self, dst: int, src: int) -> str:
         return f"{self.root}/module/{dst}/agree/{src}"
+
+    def relay(self, dst: int, src: int) -> str:
+        return f"{self.root}/module/{dst}/relay/{src}"
 
     def counts(self, src: int) -> str:
         return f"{self.root}/module/*/counts/{src}"
@@ -175,37 +171,41 @@ def _id(text: str) -> int:
 
 # --- the schema ----------------------------------------------------------------------------
 
-INT, FLOAT, OPT_FLOAT, BOOL, STR, INTS, FLOATS, BYTES, MAP = (
-    "int", "float", "float or nil", "bool", "str", "list of int", "list of float", "bin", "map")
+INT, FLOAT, OPT_FLOAT, BOOL, STR, INTS, FLOATS, BYTES, BYTES_LIST, MAP = (
+    "int", "float", "float or nil", "bool", "str", "list of int", "list of float", "bin",
+    "list of bin", "map")
 
 COMMON = {"v": INT, "run": STR}
-# the outcome of the step before (t - 1), carried by obs(t) and by end
-OUTCOME = {"dx": INT, "missed": BOOL, "nbrs": INTS, "partners": INTS}
+# the outcome of the step before (t - 1), carried by obs(t) and by end: the move's
+# displacement, whether the action missed its deadline, and the module's links for
+# the agreement to come (see ``links`` in the README; empty when none follows)
+OUTCOME = {"dx": INT, "missed": BOOL, "links": INTS}
 SCHEMA: dict[str, dict[str, str]] = {
     # world -> module
     "obs": {"e": INT, "t": INT, "o": INT, **OUTCOME},
     "end": {"e": INT, "R": FLOAT, "mean": OPT_FLOAT, **OUTCOME},
-    "agreed": {"e": INT, "round": INT, "last": BOOL},
     "hello": {},
     "abort": {"reason": STR},
     "bye": {},
     # module -> module
     "agree": {"src": INT, "e": INT, "stage": STR, "t": INT, "round": INT, "phase": INT,
-              "R": FLOAT, "rows": BYTES, "vals": BYTES},
+              "R": FLOAT, "rows": BYTES, "vals": BYTES, "quiet": BYTES},
+    "relay": {"src": INT, "e": INT, "round": INT, "complete": BOOL, "have": BYTES,
+              "ids": INTS, "Rs": FLOATS, "ws": FLOATS, "rows": BYTES_LIST,
+              "vals": BYTES_LIST},
     "counts": {"src": INT, "e": INT, "rows": BYTES, "vals": BYTES},
     "ping": {"src": INT},
     # module -> world
     "ready": {"src": INT},
     "act": {"src": INT, "e": INT, "t": INT, "a": INT},
-    "round": {"src": INT, "e": INT, "round": INT, "R": FLOATS},
-    "done": {"src": INT, "e": INT, "R": FLOAT},
-    "theta": {"src": INT, "theta": BYTES, "bad": MAP, "late": INT},
+    "done": {"src": INT, "e": INT, "R": FLOAT, "rounds": INT},
+    "theta": {"src": INT, "theta": BYTES, "bad": MAP},
     # the config queryable's reply
     "config": {"config": MAP, "deadline": FLOAT, "timeout": FLOAT},
 }
-SENT_BY_WORLD = {"obs", "end", "agreed", "hello", "abort", "bye"}
-SENT_BY_MODULE = {"agree", "counts", "ping"}
-WORLD_KINDS = {"ready", "act", "round", "done", "theta"}
+SENT_BY_WORLD = {"obs", "end", "hello", "abort", "bye"}
+SENT_BY_MODULE = {"agree", "relay", "counts", "ping"}
+WORLD_KINDS = {"ready", "act", "done", "theta"}
 STAGES = ("step", "end")
 
 
@@ -222,6 +222,7 @@ CHECK = {
     INTS: lambda v: type(v) is list and all(type(x) is int for x in v),
     FLOATS: lambda v: type(v) is list and all(_finite(x) for x in v),
     BYTES: lambda v: type(v) is bytes,
+    BYTES_LIST: lambda v: type(v) is list and all(type(x) is bytes for x in v),
     MAP: lambda v: type(v) is dict,
 }
 # per kind: the fields with their checks, common ones first
@@ -266,6 +267,21 @@ def decode(kind: str, payload: bytes, run: str | None = None, n_modules: int | N
     return msg
 
 
+def _check_counts(rows: bytes, vals: bytes) -> None:
+    """rows: ascending observations (uint8); vals: ROW_WIDTH finite float64 per row."""
+    if not rows:
+        if vals:
+            raise BadMessage("vals without rows")
+        return
+    if any(a >= b for a, b in zip(rows, rows[1:])):
+        raise BadMessage("rows must be ascending observations (uint8)")
+    if len(vals) != 8 * ROW_WIDTH * len(rows):
+        raise BadMessage(f"vals holds {len(vals)} bytes, expected "
+                         f"{8 * ROW_WIDTH * len(rows)} for {len(rows)} rows")
+    if not np.isfinite(np.frombuffer(vals, "<f8")).all():
+        raise BadMessage("vals holds a value that is not finite")
+
+
 def _check_values(kind: str, m: dict, n: int | None) -> None:
     def module_id(v, what, allow_none=False):
         if allow_none and v == -1:
@@ -273,7 +289,7 @@ def _check_values(kind: str, m: dict, n: int | None) -> None:
         if v < 0 or (n is not None and v >= n):
             raise BadMessage(f"{what} {v} is not a module id")
 
-    for f in ("e", "t", "round"):
+    for f in ("e", "t", "round", "rounds"):
         if m.get(f, 0) < 0:
             raise BadMessage(f"field {f!r} is negative")
     if "src" in m:
@@ -282,16 +298,11 @@ def _check_values(kind: str, m: dict, n: int | None) -> None:
         raise BadMessage(f"action {m['a']} outside 0..8")
     if kind == "obs" and not 0 <= m["o"] <= 255:
         raise BadMessage(f"observation {m['o']} outside 0..255")
-    if "nbrs" in m:
-        nbrs = m["nbrs"]
-        if len(nbrs) > 4 or any(a >= b for a, b in zip(nbrs, nbrs[1:])):
-            raise BadMessage("nbrs must be at most 4 ascending ids")
-        for j in nbrs:
-            module_id(j, "neighbour")
-        if len(m["partners"]) not in (0, 4):
-            raise BadMessage("partners must list 4 phases or none")
-        for j in m["partners"]:
-            module_id(j, "partner", allow_none=True)
+    if "links" in m:
+        if len(m["links"]) > 4:
+            raise BadMessage("links must list at most 4 modules")
+        for j in m["links"]:
+            module_id(j, "link", allow_none=True)
     if kind == "agree":
         if m["stage"] not in STAGES:
             raise BadMessage(f"stage {m['stage']!r} is not step or end")
@@ -299,21 +310,22 @@ def _check_values(kind: str, m: dict, n: int | None) -> None:
             raise BadMessage(f"phase {m['phase']} outside 0..3")
         if m["round"] < 1:
             raise BadMessage("round must be at least 1")
-    if kind == "round" and not 1 <= len(m["R"]) <= m["round"]:
-        raise BadMessage(f"{len(m['R'])} rewards cannot end at round {m['round']}")
     if kind in ("agree", "counts"):
-        rows = m["rows"]
-        if not rows:
-            if m["vals"]:
-                raise BadMessage("vals without rows")
-            return
-        if any(a >= b for a, b in zip(rows, rows[1:])):
-            raise BadMessage("rows must be ascending observations (uint8)")
-        if len(m["vals"]) != 8 * ROW_WIDTH * len(rows):
-            raise BadMessage(f"vals holds {len(m['vals'])} bytes, expected "
-                             f"{8 * ROW_WIDTH * len(rows)} for {len(rows)} rows")
-        if not np.isfinite(np.frombuffer(m["vals"], "<f8")).all():
-            raise BadMessage("vals holds a value that is not finite")
+        _check_counts(m["rows"], m["vals"])
+    if kind == "relay":
+        k = len(m["ids"])
+        if not len(m["Rs"]) == len(m["ws"]) == len(m["rows"]) == len(m["vals"]) == k:
+            raise BadMessage("ids, Rs, ws, rows and vals must be lists of one length")
+        if any(a >= b for a, b in zip(m["ids"], m["ids"][1:])):
+            raise BadMessage("ids must be ascending")
+        for j in m["ids"]:
+            module_id(j, "record of module")
+        if m["round"] < 1:
+            raise BadMessage("round must be at least 1")
+        if any(not w > 0 for w in m["ws"]):
+            raise BadMessage("a weight that is not positive")
+        for rows, vals in zip(m["rows"], m["vals"]):
+            _check_counts(rows, vals)
     if kind == "theta" and len(m["theta"]) != 8 * 256 * 9:
         raise BadMessage("theta must hold 256 x 9 float64")
 
@@ -419,24 +431,6 @@ class Bus:
         self._pubs.clear()
 
 
-def deliver(keys: "Keys", item, accept: tuple[str, ...], whom: str, run_id, n, target,
-            bad: "BadCounter") -> None:
-    """Check and decode one message, then call ``target._on_<kind>(msg, src)``.
-
-    ``accept`` holds the destinations in the key that are ours. A message that is
-    not one of ours (or that a handler refuses with BadMessage) is counted and
-    logged with its key and the reason, and changes nothing.
-    """
-    try:
-        kind, dst, src = keys.parse(item.key)
-        if dst not in accept:
-            raise BadMessage(f"not addressed to {whom}")
-        msg = decode(kind, item.payload, run_id, n, src)
-        getattr(target, "_on_" + kind)(msg, src)
-    except BadMessage as e:
-        bad.bad(item.key, str(e))
-
-
 class BadCounter:
     """Counts and logs dropped messages: every one is counted, the first ``limit`` logged."""
 
@@ -493,9 +487,12 @@ def zenoh_cli_decoder(key, payload: bytes) -> str:
         return json.dumps(out)
     for k, v in msg.items():
         if k == "rows":
-            out[k] = list(v)
+            out[k] = [list(x) for x in v] if isinstance(v, list) else list(v)
         elif k == "vals":
-            out[k] = floats(v).reshape(-1, ROW_WIDTH).tolist()
+            out[k] = [floats(x).reshape(-1, ROW_WIDTH).tolist() for x in v] \
+                if isinstance(v, list) else floats(v).reshape(-1, ROW_WIDTH).tolist()
+        elif k in ("quiet", "have"):
+            out[k] = np.unpackbits(np.frombuffer(v, np.uint8), bitorder="little").tolist()
         elif k == "theta":
             t = floats(v)
             out[k] = {"shape": [256, 9], "min": float(t.min()), "max": float(t.max())}

@@ -24,6 +24,7 @@ from pathlib import Path
 from . import bus as wire
 from .cli import UsageError, add_run_options, config_from_args, default_out, run_flags
 from .config import load_toml
+from .endpoint import LOG_LEVELS, setup_logging
 from .outputs import prepare_out, result_line
 
 RUN_EPISODES = 200  # swarm run's default: learning shows within a few minutes (docs/swarm.md)
@@ -57,6 +58,9 @@ def _launch_options(p: argparse.ArgumentParser, *, listen: bool, connect: bool,
         g.add_argument("--mode", choices=wire.MODES,
                        help=f"how the module(s) join: as Zenoh peers, which also talk "
                             f"directly, or as clients of the router (default {mode})")
+    g.add_argument("--log-level", choices=LOG_LEVELS, default="info",
+                   help="what the processes log on stderr (default info: dropped messages, "
+                        "missed deadlines, failures)")
     g.add_argument("--parent", type=int, help=argparse.SUPPRESS)
 
 
@@ -108,6 +112,7 @@ def cmd_world(args) -> int:
     from .world_server.server import WorldError, run_world
     _die_with_parent(args.parent)
     _sigterm_is_interrupt()
+    setup_logging(args.log_level)
     cfg = config_from_args(args, RUN_EPISODES, LAUNCH_KEYS)
     s = _settings(args, {"listen": None, "connect": None, "name": wire.DEFAULT_NAME,
                          "deadline": DEADLINE, "timeout": TIMEOUT})
@@ -134,6 +139,7 @@ def cmd_module(args) -> int:
     from .module_node.node import run_module
     _die_with_parent(args.parent)
     _sigterm_is_interrupt()
+    setup_logging(args.log_level)
     s = _settings(args, {"connect": wire.DEFAULT_ENDPOINT, "name": wire.DEFAULT_NAME,
                          "timeout": TIMEOUT, "mode": "client"})
     if args.id < 0:
@@ -198,7 +204,8 @@ def cmd_run(args) -> int:
         print(f"swarm run: cannot start the router on {s['listen']}: {e}", file=sys.stderr)
         return 1
     py, me = sys.executable, str(os.getpid())
-    common = ["--name", s["name"], "--timeout", repr(float(s["timeout"])), "--parent", me]
+    common = ["--name", s["name"], "--timeout", repr(float(s["timeout"])), "--parent", me,
+              "--log-level", args.log_level]
     connect = s["listen"].replace("/0.0.0.0:", "/127.0.0.1:")
     world = [py, "-m", "agreeswarm.world_server", *run_flags(cfg), "--connect", connect,
              "--out", str(out), "--force", "--deadline", repr(float(s["deadline"])), *common]

@@ -25,11 +25,13 @@ def test_keys_name_each_kind_and_parse_back():
     assert k.to_world("act", 2) == "swarm/lab/world/act/2"
     assert k.parse(k.obs(3)) == ("obs", "3", None)
     assert k.parse(k.agree(4, 7)) == ("agree", "4", 7)
-    assert k.parse(k.agreed) == ("agreed", "*", None)
+    assert k.parse(k.relay(4, 7)) == ("relay", "4", 7)
+    assert k.parse(k.hello) == ("hello", "*", None)
     assert k.parse(k.counts(5)) == ("counts", "*", 5)
-    assert k.parse(k.to_world("round", 9)) == ("round", "world", 9)
+    assert k.parse(k.to_world("done", 9)) == ("done", "world", 9)
     assert k.module_of_token(k.alive_module(12)) == 12 and k.module_of_token(k.alive_world) is None
     for key in ("swarm/other/world/act/1", "swarm/lab/world/act/x", "swarm/lab/world/nope/1",
+                "swarm/lab/world/agree/1", "swarm/lab/module/3/agreed",
                 "swarm/lab/module/3/obs/extra", "swarm/lab/module/3/agree", "swarm/lab/**"):
         with pytest.raises(BadMessage):
             k.parse(key)
@@ -39,14 +41,14 @@ def test_keys_name_each_kind_and_parse_back():
 
 def test_every_kind_round_trips():
     samples = {
-        "obs": dict(e=1, t=2, o=255, dx=-1, missed=False, nbrs=[0, 4], partners=[]),
-        "end": dict(e=1, R=2.0, mean=None, dx=0, missed=True, nbrs=[1], partners=[-1, 2, -1, 3]),
-        "agreed": dict(e=0, round=4, last=False),
+        "obs": dict(e=1, t=2, o=255, dx=-1, missed=False, links=[0, 4]),
+        "end": dict(e=1, R=2.0, mean=None, dx=0, missed=True, links=[-1, 2, -1, 3]),
         "agree": dict(src=2, e=0, stage="end", t=8, round=3, phase=0, R=0.5,
-                      rows=bytes([3, 9]), vals=b"\0" * 160),
+                      rows=bytes([3, 9]), vals=b"\0" * 160, quiet=b"\x05"),
+        "relay": dict(src=2, e=0, round=1, complete=False, have=b"\x04", ids=[1, 2],
+                      Rs=[1.0, 0.0], ws=[3.0, 2.0], rows=[b"", b""], vals=[b"", b""]),
         "act": dict(src=1, e=0, t=0, a=8),
-        "round": dict(src=1, e=0, round=8, R=[0.5, 0.25, 0.125, 0.0]),
-        "done": dict(src=1, e=0, R=0.5),
+        "done": dict(src=1, e=0, R=0.5, rounds=12),
     }
     for kind, fields in samples.items():
         msg = decode(kind, encode(kind, RUN, **fields), RUN, 6, fields.get("src"))
@@ -56,7 +58,7 @@ def test_every_kind_round_trips():
 @pytest.mark.parametrize("kind,payload,why", [
     ("act", b"\xc1", "not msgpack"),
     ("act", msgpack.packb([1, 2]), "not a msgpack map"),
-    ("act", msgpack.packb({"v": 2, "run": RUN}), "protocol version"),
+    ("act", msgpack.packb({"v": 99, "run": RUN}), "protocol version"),
     ("act", encode("act", RUN, src=1, e=0, t=0), "missing field 'a'"),
     ("act", encode("act", RUN, src=1, e=0, t=0, a=True), "field 'a' must be int"),
     ("act", encode("act", RUN, src=1, e=0, t=0, a=9), "outside 0..8"),
@@ -66,18 +68,25 @@ def test_every_kind_round_trips():
     ("act", encode("act", "other", src=1, e=0, t=0, a=1), "another run"),
     ("act", encode("act", RUN, src=1, e=0, t=0, a=1, x=1), "unknown field"),
     ("done", encode("done", RUN, src=1, e=0, R=float("nan")), "field 'R' must be float"),
-    ("obs", encode("obs", RUN, e=0, t=0, o=256, dx=0, missed=False, nbrs=[], partners=[]),
+    ("obs", encode("obs", RUN, e=0, t=0, o=256, dx=0, missed=False, links=[]),
      "outside 0..255"),
-    ("obs", encode("obs", RUN, e=0, t=0, o=1, dx=0, missed=False, nbrs=[3, 1], partners=[]),
-     "ascending"),
-    ("obs", encode("obs", RUN, e=0, t=0, o=1, dx=0, missed=False, nbrs=[9], partners=[]),
+    ("obs", encode("obs", RUN, e=0, t=0, o=1, dx=0, missed=False, links=[1, 2, 3, 4, 5]),
+     "at most 4"),
+    ("obs", encode("obs", RUN, e=0, t=0, o=1, dx=0, missed=False, links=[9]),
      "not a module id"),
     ("agree", encode("agree", RUN, src=1, e=0, stage="end", t=8, round=1, phase=0, R=0.0,
-                     rows=bytes([1]), vals=b"\0" * 8), "vals holds"),
+                     rows=bytes([1]), vals=b"\0" * 8, quiet=b""), "vals holds"),
     ("agree", encode("agree", RUN, src=1, e=0, stage="end", t=8, round=1, phase=0, R=0.0,
-                     rows=bytes([5, 2]), vals=b"\0" * 160), "ascending"),
+                     rows=bytes([5, 2]), vals=b"\0" * 160, quiet=b""), "ascending"),
     ("agree", encode("agree", RUN, src=1, e=0, stage="later", t=8, round=1, phase=0, R=0.0,
-                     rows=b"", vals=b""), "stage"),
+                     rows=b"", vals=b"", quiet=b""), "stage"),
+    ("relay", encode("relay", RUN, src=1, e=0, round=1, complete=True, have=b"", ids=[0, 2],
+                     Rs=[1.0], ws=[1.0], rows=[b""], vals=[b""]), "lists of one length"),
+    ("relay", encode("relay", RUN, src=1, e=0, round=1, complete=True, have=b"", ids=[2, 0],
+                     Rs=[1.0, 1.0], ws=[1.0, 1.0], rows=[b"", b""], vals=[b"", b""]),
+     "ascending"),
+    ("relay", encode("relay", RUN, src=1, e=0, round=1, complete=True, have=b"", ids=[0],
+                     Rs=[1.0], ws=[0.0], rows=[b""], vals=[b""]), "not positive"),
 ])
 def test_malformed_payloads_are_refused_with_the_reason(kind, payload, why):
     with pytest.raises(BadMessage, match=why):
@@ -87,13 +96,13 @@ def test_malformed_payloads_are_refused_with_the_reason(kind, payload, why):
 def test_decoder_prints_one_json_line():
     out = bus.zenoh_cli_decoder("swarm/x/world/act/1", encode("act", RUN, src=1, e=0, t=3, a=4))
     assert "\n" not in out
-    assert json.loads(out) == {"kind": "act", "v": 1, "run": RUN, "src": 1, "e": 0, "t": 3,
+    assert json.loads(out) == {"kind": "act", "v": bus.PROTOCOL, "run": RUN, "src": 1, "e": 0, "t": 3,
                                "a": 4}
     msg = json.loads(bus.zenoh_cli_decoder(
         "swarm/x/module/2/agree/1",
         encode("agree", RUN, src=1, e=0, stage="end", t=8, round=1, phase=0, R=0.5,
-               rows=bytes([7]), vals=bytes(80))))
-    assert msg["rows"] == [7] and msg["vals"] == [[0.0] * 10]
+               rows=bytes([7]), vals=bytes(80), quiet=b"\x01")))
+    assert msg["rows"] == [7] and msg["vals"] == [[0.0] * 10] and msg["quiet"][0] == 1
     bad = json.loads(bus.zenoh_cli_decoder("swarm/x/world/act/1", b"\xc1"))
     assert bad["kind"] == "act" and "not msgpack" in bad["error"]
 
@@ -119,7 +128,7 @@ def test_zenoh_cli_shows_a_live_swarm(tmp_path):
                        f"swarm/{name}/**", "--decoder", "swarm", "--line", "{key} {value}"],
                       stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         kinds = {}
-        want = {"obs", "act", "end", "agree", "round", "agreed", "done"}
+        want = {"obs", "act", "end", "agree", "done"}
 
         def read():
             for line in cli.stdout:  # zenoh-cli flushes every line it prints

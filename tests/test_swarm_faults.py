@@ -25,8 +25,8 @@ def junk_payloads(run_id: str, rng: random.Random):
     yield "world/act/1", rng.randbytes(rng.randint(0, 40))  # not msgpack, or not a map
     yield "module/2/obs", rng.randbytes(rng.randint(1, 40))
     yield "module/3/agree/2", rng.randbytes(rng.randint(1, 40))
-    yield "module/*/agreed", b"\x93\x01\x02\x03"  # a msgpack list
-    yield "world/round/4", msgpack.packb({"v": 99, "run": run_id})  # another protocol
+    yield "module/*/hello", b"\x93\x01\x02\x03"  # a msgpack list
+    yield "world/done/4", msgpack.packb({"v": 99, "run": run_id})  # another protocol
     yield "world/act/2", msgpack.packb({**ok, "src": 2, "e": 0})  # missing fields
     yield "world/act/3", msgpack.packb({**ok, "src": 3, "e": 0, "t": "x", "a": 1})  # a type
     for a in (9, -1, 100):  # actions outside 0..8
@@ -34,10 +34,10 @@ def junk_payloads(run_id: str, rng: random.Random):
     yield "world/act/5", msgpack.packb({**ok, "src": 1, "e": 0, "t": 0, "a": 1})  # wrong sender
     yield "world/act/0", msgpack.packb({**ok, "src": 0, "e": 10 ** 6, "t": 3, "a": 1})  # future
     yield "module/1/obs", msgpack.packb({**ok, "e": 10 ** 6, "t": 0, "o": 3, "dx": 0,
-                                         "missed": False, "nbrs": [], "partners": []})
+                                         "missed": False, "links": []})
     yield "module/1/agree/0", msgpack.packb({
         **ok, "src": 0, "e": 10 ** 6, "stage": "end", "t": 8, "round": 5, "phase": 0,
-        "R": 1.0, "rows": b"", "vals": b""})  # a round of no episode under way
+        "R": 1.0, "rows": b"", "vals": b"", "quiet": b""})  # a round of no episode under way
     yield "module/5/end", msgpack.packb({**ok, "e": 0})
     yield "world/bogus/1", b"hello"  # not one of our keys
     yield "module/x/obs", b"hello"

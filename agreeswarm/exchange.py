@@ -1,0 +1,340 @@
+"""One module's share of an agreement, as a state machine a module node drives (no I/O).
+
+The node only moves messages: it sends what ``outgoing()`` lists, hands every
+message that arrives to ``accept()``, and calls ``advance()`` once ``ready()``.
+Everything a module computes goes through the functions of ``agreement.py``, the
+same ones the engine runs for a whole robot, so the values are identical bit for
+bit and the modules end at the round the engine reports.
+
+- ``Rounds``: rounds of averaging (neighbour-average, pairwise). At the end of an
+  episode the modules themselves decide the last round, with no observer. Round r
+  is the last when no module's R changed by more than the tolerance (or r hit the
+  cap). Each module knows whether its own R was quiet; every message carries the
+  AND of what the sender knows for the last W = N - 1 rounds (``quiet``), and each
+  module ANDs what it hears. After round r + W the knowledge about round r has
+  crossed any connected robot (its diameter is at most N - 1), so every module
+  knows, at the same round, whether r was quiet everywhere. Each keeps its last W
+  results and goes back to the last round's. All stop at the same round, so no
+  message is ever left waiting.
+- ``Flood``: every module relays the records ``(j, R_j, w_j, C_j)`` it knows to the
+  neighbours that lack them, until all hold all N; then each takes the weighted
+  mean (``agreement.weighted_mean``), summing in ascending id.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .agreement import (flood_scale, neighbour_average, pair_average, weighted_counts,
+                        weighted_mean)
+from .lattice import N_ACT, N_OBS
+
+ROW_WIDTH = 1 + N_ACT  # a row of counts on the wire: N_o(o), then C(o, 0..8)
+WIDTH = 1 + N_OBS * ROW_WIDTH  # R, then per observation o its row
+
+
+class Refused(ValueError):
+    """A message the exchange cannot take: the reason names why (the node counts it)."""
+
+
+class Values:
+    """What a module agrees on, ⟨R, C_o, C_oa⟩, as one vector ``x``.
+
+    ``x[0]`` is R; with counts, ``x[1:]`` holds row o = ``[N_o(o), C(o, 0..8)]`` for
+    every observation o (zeros where nobody has seen it). On the wire only the rows
+    with N_o > 0 travel (``wire`` / ``from_wire``).
+    """
+    __slots__ = ("x",)
+
+    def __init__(self, x: np.ndarray):
+        self.x = x
+
+    @classmethod
+    def reward(cls, R: float) -> "Values":
+        return cls(np.array([R], dtype=np.float64))
+
+    @classmethod
+    def of_counts(cls, R: float, C: np.ndarray, N_o: np.ndarray) -> "Values":
+        x = np.empty(WIDTH)
+        x[0] = R
+        t = x[1:].reshape(N_OBS, ROW_WIDTH)
+        t[:, 0] = N_o
+        t[:, 1:] = C
+        return cls(x)
+
+    @property
+    def R(self) -> float:
+        return float(self.x[0])
+
+    @property
+    def has_counts(self) -> bool:
+        return len(self.x) > 1
+
+    def table(self) -> np.ndarray | None:
+        return self.x[1:].reshape(N_OBS, ROW_WIDTH) if self.has_counts else None
+
+    def dense(self) -> tuple[np.ndarray, np.ndarray]:
+        """(C (256, 9), N_o (256,)), contiguous copies."""
+        t = self.table()
+        return np.ascontiguousarray(t[:, 1:]), np.ascontiguousarray(t[:, 0])
+
+    def wire(self) -> tuple[bytes, bytes]:
+        """(rows: the observations with counts as uint8, vals: their rows as float64)."""
+        t = self.table()
+        if t is None:
+            return b"", b""
+        rows = np.flatnonzero(t[:, 0])
+        return rows.astype(np.uint8).tobytes(), t[rows].astype("<f8").tobytes()
+
+    @classmethod
+    def from_wire(cls, R: float, rows: bytes, vals: bytes, counts: bool) -> "Values":
+        if not counts:
+            return cls.reward(R)
+        x = np.zeros(WIDTH)
+        x[0] = R
+        r = np.frombuffer(rows, np.uint8)
+        x[1:].reshape(N_OBS, ROW_WIDTH)[r] = np.frombuffer(vals, "<f8").reshape(len(r),
+                                                                               ROW_WIDTH)
+        return cls(x)
+
+
+def _bits(flags: list[bool]) -> bytes:
+    return np.packbits(np.asarray(flags, dtype=bool), bitorder="little").tobytes()
+
+
+def _unbits(data: bytes, n: int) -> np.ndarray:
+    return np.unpackbits(np.frombuffer(data, np.uint8), count=n, bitorder="little").astype(bool)
+
+
+class Rounds:
+    """Module ``i``'s rounds of averaging with ``links`` (face neighbours in ascending id,
+    or for pairwise one partner per phase, -1 for none).
+
+    ``fixed``: run exactly that many rounds (the exchanges after a step). Otherwise run
+    to MODEL.md's convergence rule, decided among the modules as the module docstring
+    says; ``n_modules`` sets the window W = N - 1.
+    """
+
+    def __init__(self, i: int, values: Values, links: list[int], pairwise: bool, *,
+                 n_modules: int, tol: float = 0.0, max_rounds: int = 1, fixed: int = 0):
+        self.i, self.pairwise = i, pairwise
+        self.links = list(links)
+        self.fixed, self.tol, self.cap = fixed, tol, max_rounds
+        self.W = 0 if fixed else max(n_modules - 1, 0)
+        self.phases = 4 if pairwise else 1
+        self.round, self.phase = 1, 0  # under way
+        self.v = values  # my values, after the phases done so far
+        self.hist = {0: values}  # results of the last W + 1 rounds
+        self.know: dict[int, bool] = {}  # round -> AND of the quiet flags I know
+        self.inbox: dict[tuple[int, int, int], dict] = {}  # (round, phase, src) -> message
+        self.done = False
+        self.last: int | None = None  # the last round, once known
+        self._skip_empty_phases()
+
+    # -- what the node asks ---------------------------------------------------------------
+
+    def partners(self) -> list[int]:
+        """Who I exchange with in the phase under way."""
+        if self.pairwise:
+            j = self.links[self.phase]
+            return [j] if j >= 0 else []
+        return self.links
+
+    def outgoing(self) -> list[tuple[int, dict]]:
+        """The messages of the phase under way: (destination, fields)."""
+        rows, vals = self.v.wire()
+        fields = {"round": self.round, "phase": self.phase, "R": self.v.R, "rows": rows,
+                  "vals": vals, "quiet": self._quiet_bits()}
+        return [(j, fields) for j in self.partners()]
+
+    def accept(self, src: int, m: dict) -> None:
+        """File a neighbour's message for this round or the next; refuse anything else."""
+        r, p = m["round"], m["phase"]
+        if self.done or not (r == self.round or r == self.round + 1):
+            raise Refused(f"round {r} is neither the current round {self.round} nor the next")
+        if not 0 <= p < self.phases:
+            raise Refused(f"phase {p} outside 0..{self.phases - 1}")
+        if src not in (self.links if not self.pairwise else [self.links[p]]):
+            raise Refused(f"module {src} is not my partner in phase {p}")
+        if bool(m["rows"]) != self.v.has_counts:
+            raise Refused("counts where only a reward is agreed on" if m["rows"] else
+                          "no counts where counts are agreed on")
+        if len(m["quiet"]) != (self.W + 7) // 8:
+            raise Refused(f"quiet holds {len(m['quiet'])} bytes, expected {(self.W + 7) // 8}")
+        if (r, p, src) in self.inbox:
+            raise Refused("a second message for the same exchange")
+        self.inbox[(r, p, src)] = m
+
+    def ready(self) -> bool:
+        return all((self.round, self.phase, j) in self.inbox for j in self.partners())
+
+    def advance(self) -> None:
+        """Combine the phase's messages into my values; after a round's last phase, decide."""
+        got = [self.inbox.pop((self.round, self.phase, j)) for j in self.partners()]
+        vals = [Values.from_wire(m["R"], m["rows"], m["vals"], self.v.has_counts) for m in got]
+        if self.pairwise:
+            if vals:
+                self.v = _mix(pair_average, self.v, vals)
+        else:
+            self.v = _mix(neighbour_average, self.v, vals)
+        for m in got:
+            self._hear(m["quiet"], self.round)
+        self.phase += 1
+        self._skip_empty_phases()
+
+    def result(self) -> tuple[Values, int]:
+        """(my values after the last round, the number of rounds)."""
+        return self.hist[self.last], self.last
+
+    # -- inside ---------------------------------------------------------------------------
+
+    def _skip_empty_phases(self) -> None:
+        if self.pairwise:
+            while self.phase < self.phases and self.links[self.phase] < 0:
+                self.phase += 1  # no partner: my values stay as they are
+        if self.phase == self.phases:
+            self._end_round()
+
+    def _end_round(self) -> None:
+        r = self.round
+        prev = self.hist[r - 1]
+        self.hist[r] = self.v
+        self.hist.pop(r - 1 - self.W, None)
+        if self.fixed:
+            if r == self.fixed:
+                self.done, self.last = True, r
+        else:
+            self.know[r] = abs(self.v.R - prev.R) <= self.tol
+            decided = r - self.W  # what I know of this round now holds for every module
+            if decided >= 1 and (self.know.pop(decided) or decided >= self.cap):
+                self.done, self.last = True, decided
+        if not self.done:
+            self.round, self.phase = r + 1, 0
+            self._skip_empty_phases()
+
+    def _quiet_bits(self) -> bytes:
+        """Bit b: what I know of round (round - 1 - b), for the W rounds not yet decided."""
+        r = self.round
+        return _bits([self.know.get(r - 1 - b, True) for b in range(self.W)])
+
+    def _hear(self, data: bytes, r: int) -> None:
+        for b, q in enumerate(_unbits(data, self.W)):
+            k = r - 1 - b
+            if k in self.know and not q:
+                self.know[k] = False
+
+
+def _mix(rule, own: Values, others: list[Values]) -> Values:
+    """My share of one exchange: ``rule`` (neighbour_average or pair_average) applied to
+    my row and the others' rows, stacked in the order given."""
+    M = np.stack([own.x, *(v.x for v in others)])
+    out = np.empty(M.shape[1])
+    if rule is pair_average:
+        pair_average(M, 0, 1, out)
+    else:
+        n = len(others)
+        neighbour_average(M, 0, np.arange(1, n + 1, dtype=np.int64), n, out)
+    return Values(out)
+
+
+class Flood:
+    """Module ``i``'s relay of records to its face neighbours ``links`` (ascending ids).
+
+    A record is ``(R_j, w_j, counts_j)``; ``w_j`` is n_j + 1, or 1 with ``unit``. Every
+    message of round k to a neighbour carries the ids I knew entering round k
+    (``have``), whether that was all N (``complete``), and the records that neighbour
+    lacks as far as I know. A link closes after a round in which both ends said
+    complete; I am done when all my links are closed.
+    """
+
+    def __init__(self, i: int, values: Values, links: list[int], *, n_modules: int,
+                 unit: bool):
+        self.i, self.n = i, n_modules
+        self.links = list(links)
+        w = 1.0 if unit else len(self.links) + 1.0
+        self.known: dict[int, tuple[float, float, Values]] = {i: (values.R, w, values)}
+        self.counts = values.has_counts
+        self.has: dict[int, set[int]] = {j: set() for j in self.links}  # what j has, I know
+        self.open = set(self.links)
+        self.round = 1
+        self.inbox: dict[tuple[int, int], dict] = {}
+        self.done = not self.links
+        self.rounds = 0
+
+    def partners(self) -> list[int]:
+        return sorted(self.open)
+
+    def outgoing(self) -> list[tuple[int, dict]]:
+        complete = len(self.known) == self.n
+        have = _bits([j in self.known for j in range(self.n)])
+        out = []
+        for j in self.partners():
+            send = sorted(set(self.known) - self.has[j])
+            self.has[j].update(send)
+            recs = [self.known[k] for k in send]
+            wires = [v.wire() for _, _, v in recs]
+            out.append((j, {"round": self.round, "complete": complete, "have": have,
+                            "ids": send, "Rs": [r[0] for r in recs],
+                            "ws": [r[1] for r in recs], "rows": [w[0] for w in wires],
+                            "vals": [w[1] for w in wires]}))
+        return out
+
+    def accept(self, src: int, m: dict) -> None:
+        r = m["round"]
+        if self.done or not (r == self.round or r == self.round + 1):
+            raise Refused(f"round {r} is neither the current round {self.round} nor the next")
+        if src not in self.open:
+            raise Refused(f"module {src} is not an open link of mine")
+        if len(m["have"]) != (self.n + 7) // 8:
+            raise Refused(f"have holds {len(m['have'])} bytes, expected {(self.n + 7) // 8}")
+        if any(k >= self.n for k in m["ids"]):
+            raise Refused("a record of a module that is not in this run")
+        if any(bool(rw) != self.counts for rw in m["rows"]):
+            raise Refused("a record without counts where counts are agreed on" if self.counts
+                          else "counts where only a reward is agreed on")
+        if (r, src) in self.inbox:
+            raise Refused("a second message for the same round")
+        self.inbox[(r, src)] = m
+
+    def ready(self) -> bool:
+        return all((self.round, j) in self.inbox for j in self.open)
+
+    def advance(self) -> None:
+        complete = len(self.known) == self.n  # as my messages of this round said
+        closing = []
+        for j in self.partners():
+            m = self.inbox.pop((self.round, j))
+            for k, R, w, rows, vals in zip(m["ids"], m["Rs"], m["ws"], m["rows"], m["vals"]):
+                if k not in self.known:
+                    self.known[k] = (R, w, Values.from_wire(R, rows, vals, self.counts))
+            self.has[j].update(np.flatnonzero(_unbits(m["have"], self.n)).tolist())
+            self.has[j].update(m["ids"])
+            if complete and m["complete"]:
+                closing.append(j)
+        self.open.difference_update(closing)
+        self.rounds = self.round
+        self.round += 1
+        if not self.open:
+            self.done = True
+
+    def result(self) -> tuple[Values, int]:
+        """(the weighted mean of every record, the rounds I took)."""
+        ids = sorted(self.known)
+        R = np.array([self.known[j][0] for j in ids])
+        w = np.array([self.known[j][1] for j in ids])
+        if not self.counts:
+            return Values.reward(float(weighted_mean(R, w))), self.rounds
+        C = np.empty((len(ids), N_OBS, N_ACT))
+        N_o = np.empty((len(ids), N_OBS))
+        for k, j in enumerate(ids):
+            C[k], N_o[k] = self.known[j][2].dense()
+        rows = np.flatnonzero(N_o.sum(axis=0)).astype(np.int64)
+        out_C, out_N = np.zeros((N_OBS, N_ACT)), np.zeros(N_OBS)
+        weighted_counts(C, N_o, w, rows, flood_scale(w), out_C, out_N)
+        return Values.of_counts(float(weighted_mean(R, w)), out_C, out_N), self.rounds
+
+
+def protocol_for(family: str):
+    """The exchange class of a scheme family (schemes.FAMILIES)."""
+    return {"rounds": Rounds, "flood": Flood}[family]
+
+

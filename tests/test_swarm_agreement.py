@@ -1,0 +1,66 @@
+"""Agreement is the modules' own: a listener on every key of a live swarm sees agreement
+messages pass between modules only, never to or from the world server, and the run
+still equals the engine's, round counts included."""
+import queue
+import threading
+import time
+
+import zenoh
+
+from agreeswarm import bus
+from swarmutil import SMALL, Group, assert_same_run, free_port, run, sim, swarm_cmd, unique_name
+
+AGREEMENT_KINDS = {"agree", "relay", "counts"}
+
+
+def listen(ep: str, name: str, stop: threading.Event, seen: "queue.SimpleQueue"):
+    conf = bus.session_config("client", connect=[ep])
+    while not stop.is_set():  # the router comes up with the launcher
+        try:
+            session = zenoh.open(conf)
+            break
+        except Exception:
+            time.sleep(0.1)
+    else:
+        return
+    with session:
+        sub = session.declare_subscriber(f"swarm/{name}/**",
+                                         lambda s: seen.put(str(s.key_expr)))
+        stop.wait()
+        sub.undeclare()
+
+
+def test_no_agreement_message_goes_to_or_from_the_world(tmp_path):
+    name, port = unique_name("agree"), free_port()
+    ep = f"tcp/127.0.0.1:{port}"
+    args = [*SMALL, "--episodes", "4", "--condition", "agree-all", "--agreement",
+            "neighbour-average", "--seed", "31"]
+    sim(tmp_path / "sim", args)
+    seen: queue.SimpleQueue = queue.SimpleQueue()
+    stop = threading.Event()
+    t = threading.Thread(target=listen, args=(ep, name, stop, seen), daemon=True)
+    t.start()
+    try:
+        with Group() as g:
+            code, out, err = run(g, swarm_cmd(
+                "run", *args, "--trace", "--quiet", "--out", str(tmp_path / "swarm"),
+                "--listen", ep, "--name", name), timeout=180)
+    finally:
+        stop.set()
+        t.join(timeout=10)
+    assert code == 0, err
+    assert_same_run(tmp_path / "swarm", tmp_path / "sim")
+    keys = []
+    while not seen.empty():
+        keys.append(seen.get())
+    k = bus.Keys(name)
+    kinds = [(key, k.parse(key)) for key in keys]
+    agreement = [(key, kind, dst, src) for key, (kind, dst, src) in kinds
+                 if kind in AGREEMENT_KINDS]
+    assert len(agreement) > 100  # the listener heard the agreement itself
+    for key, kind, dst, src in agreement:
+        assert dst != "world" and src is not None, key  # module to module
+    to_world = {kind for _, (kind, dst, _) in kinds if dst == "world"}
+    from_world = {kind for _, (kind, dst, src) in kinds if dst != "world" and src is None}
+    assert to_world <= {"ready", "act", "done", "theta"}, to_world
+    assert from_world <= {"obs", "end", "hello", "bye"}, from_world
