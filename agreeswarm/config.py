@@ -20,6 +20,8 @@ from pathlib import Path
 from . import conditions, schemes
 
 CENTRAL_FORMS = ("mean", "sum")
+DEFAULT_SCHEME = "flood"  # exact agreement in a few rounds
+STEP_SCHEME = "neighbour-average"  # a flood has no rounds to stop after each step
 # MODEL.md: the default shape and episode length follow N
 DEFAULT_SETUPS = {15: ((5, 3), 50), 20: ((5, 4), 100)}
 
@@ -55,8 +57,9 @@ class RunConfig:
     episodes: int = setting(3000, "episodes to run", metavar="E")
     condition: str = setting("agree-all", "learning condition", metavar="NAME",
                              choices=conditions.names)
-    agreement: str = setting("neighbour-average", "agreement scheme", metavar="NAME",
-                             choices=schemes.names)
+    agreement: str | None = setting(
+        None, "agreement scheme (default flood; neighbour-average for a condition that "
+              "exchanges after every step)", metavar="NAME", choices=schemes.names)
     seed: int = setting(0, "run seed S: it names every random stream", metavar="S")
     # the paper's Sect. 4.2 schedules
     alpha_start: float = setting(0.01, "learning rate of episode 0", RATES, "A")
@@ -107,13 +110,15 @@ class RunConfig:
                 raise ConfigError(f"{what} must be at least {low}, got {getattr(c, name)}")
         try:
             cond = conditions.condition(c.condition)
+            if c.agreement is None:
+                c.agreement = STEP_SCHEME if cond.step_exchanges else DEFAULT_SCHEME
             sch = schemes.scheme(c.agreement)
         except ValueError as e:
             raise ConfigError(str(e)) from None
         if cond.step_exchanges and not sch.in_steps:
             raise ConfigError(f"--condition {c.condition} exchanges after every step, which "
                               f"--agreement {c.agreement} cannot do (a {sch.family} has no "
-                              f"rounds to stop early); use neighbour-average or pairwise")
+                              f"rounds to stop after); use neighbour-average or pairwise")
         if c.central_form not in CENTRAL_FORMS:
             raise ConfigError(f"--central-form must be mean or sum, got {c.central_form!r}")
         for name in ("alpha_start", "alpha_end", "beta_start", "beta_end", "alpha_scale",

@@ -83,7 +83,9 @@ class Arm:
 
     def config(self, profile: Profile, seed: int) -> RunConfig:
         episodes = profile.fig2_episodes if self.length == "fig2" else profile.fig4_episodes
-        return RunConfig(**self.settings, episodes=episodes, seed=seed).resolved()
+        # the paper's figures use its Alg. 2 unless an arm names another scheme
+        settings = {"agreement": "neighbour-average", **self.settings}
+        return RunConfig(**settings, episodes=episodes, seed=seed).resolved()
 
 
 def _arms() -> dict[str, Arm]:

@@ -76,6 +76,13 @@ for _s in (
                  "(n_i + 1)-weighted mean"),
     Scheme("pairwise", "rounds", LINK_PAIRS,
            about="the paper's Eq. 5: disjoint pairs in four phases, to the exact mean"),
+    Scheme("flood", "flood", LINK_NEIGHBOURS,
+           about="every module relays every module's record, then takes the "
+                 "(n_i + 1)-weighted mean: neighbour-average's limit exactly, in about a "
+                 "diameter of rounds (beyond the paper)"),
+    Scheme("flood-mean", "flood", LINK_NEIGHBOURS, unit_weights=True,
+           about="as flood, with the plain mean: pairwise's limit, the paper's Eq. 6 "
+                 "exactly (beyond the paper)"),
 ):
     register(_s)
 

@@ -20,7 +20,7 @@ from agreeswarm.bus import BadMessage, Bus, Keys, decode, peer_listen, session_c
 from agreeswarm.conditions import condition
 from agreeswarm.config import ConfigError, RunConfig
 from agreeswarm.endpoint import Endpoint, EndpointError, open_session
-from agreeswarm.exchange import Flood, Rounds, Values
+from agreeswarm.exchange import Flood, Refused, Rounds, Values
 from agreeswarm.gaps import rates
 from agreeswarm.schemes import scheme
 
@@ -213,8 +213,11 @@ class ModuleNode(Endpoint):
             ex = Flood(self.i, v, links, n_modules=self.n, unit=sch.unit_weights)
         kind = WIRE_KIND[sch.family]
         self.exchange = (key, ex)
-        for src, m in self.early.pop(key, []):
-            self._file(key, src, m)
+        for src, m in self.early.pop(key, []):  # filed before this exchange began
+            try:
+                ex.accept(src, m)
+            except Refused as e:
+                self.bad.bad(self._key(WIRE_KIND[sch.family], self.i), str(e))
         extra = {"stage": stage, "t": t} if kind == "agree" else {}
         while not ex.done:
             sent = {}
@@ -312,6 +315,8 @@ class ModuleNode(Endpoint):
             raise BadMessage(f"an exchange {key} that is neither the one under way nor the "
                              f"next ({self.next_x})")
         queued = self.early.setdefault(key, [])
+        if any(s == src and q == m for s, q in queued):
+            raise BadMessage("a second message for the same exchange")
         if len(queued) >= 8 * 4:  # no neighbour sends more than a round ahead
             raise BadMessage(f"too many early messages for the exchange {key}")
         queued.append((src, m))

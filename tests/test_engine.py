@@ -41,6 +41,39 @@ def test_eq6_agree_all_with_exact_agreement_is_the_central_learner():
                   .theta[0]).max() > 1e-3
 
 
+def test_eq6_agree_all_with_flood_mean_is_the_central_learner_to_the_last_bit():
+    """flood-mean computes its means with the central learner's own functions: with alpha
+    scale 1 and a shared start, agree-all's updates are the central ones, no tolerance."""
+    base = dict(modules=15, episodes=150, alpha_start=0.1, alpha_end=0.01, alpha_episodes=150,
+                beta_start=1.0, beta_end=3.0, beta_episodes=150, seed=5)
+    agree = Engine(RunConfig(**base, condition="agree-all", agreement="flood-mean",
+                             alpha_scale=1.0, shared_init=True))
+    central = Engine(RunConfig(**base, condition="centralized"))
+    for a, c in zip(agree.episodes(), central.episodes()):
+        assert np.array_equal(a.actions, c.actions)
+        assert np.abs(a.rewards - c.rewards).max() < 1e-12
+        assert np.abs(agree.theta - central.theta[0]).max() < 1e-12
+        assert 1 <= a.rounds <= 15
+    assert np.array_equal(agree.theta[3], central.theta[0])  # in fact bit for bit
+
+
+@pytest.mark.parametrize("condition", ["agree-reward", "agree-all"])
+def test_flood_ends_where_neighbour_average_converges(condition):
+    """flood's value is the (n_i + 1)-weighted mean, neighbour-average's limit, in a
+    diameter of rounds instead of hundreds."""
+    from agreeswarm.agreement import LINK_NEIGHBOURS, agree_rewards, exchange_table
+    cfg = RunConfig(**SMALL, episodes=15, condition=condition, agreement="flood", seed=8)
+    for rec in Engine(cfg).episodes():
+        lat = Lattice(rec.final_positions, steps=0)
+        table, counts = exchange_table(lat.grid, lat.ox, lat.pos, LINK_NEIGHBOURS)
+        limit, rounds = agree_rewards(rec.local_rewards, table, counts, LINK_NEIGHBOURS, 1e-14,
+                                      10 ** 6)
+        assert np.abs(rec.rewards - limit).max() < 1e-10
+        assert len(set(rec.rewards.tolist())) == 1  # every module holds the same value
+        assert rec.rounds <= 6  # diameter + 1 on 6 modules
+        assert rounds > 3 * rec.rounds
+
+
 @pytest.mark.parametrize("condition", CONDITIONS)
 def test_same_seed_same_run_different_seed_different_run(condition):
     cfg = RunConfig(**SMALL, episodes=30, condition=condition, seed=11)

@@ -20,6 +20,11 @@ CASES = [
     ("agree-all", "pairwise", 7, ["--shared-init", "--alpha-scale", "1"]),
     ("agree-reward-step", "pairwise", 8, []),
     ("centralized", "neighbour-average", 9, ["--central-form", "sum"]),
+    # flooding: exact agreement in a diameter of rounds, ended by the modules themselves
+    ("agree-reward", "flood", 10, []),
+    ("agree-all", "flood", 11, []),
+    ("agree-reward", "flood-mean", 12, []),
+    ("agree-all", "flood-mean", 13, ["--shared-init", "--alpha-scale", "1"]),
 ]
 
 

@@ -4,6 +4,7 @@ Junk is dropped, counted and logged, and the run's results stay exactly the clea
 run's. A dead module ends the run cleanly, names the module, and leaves no process.
 """
 import os
+import queue
 import random
 import signal
 import subprocess
@@ -11,6 +12,7 @@ import threading
 import time
 
 import msgpack
+import pytest
 import zenoh
 
 from agreeswarm import bus
@@ -38,6 +40,12 @@ def junk_payloads(run_id: str, rng: random.Random):
     yield "module/1/agree/0", msgpack.packb({
         **ok, "src": 0, "e": 10 ** 6, "stage": "end", "t": 8, "round": 5, "phase": 0,
         "R": 1.0, "rows": b"", "vals": b"", "quiet": b""})  # a round of no episode under way
+    yield "module/1/relay/0", msgpack.packb({
+        **ok, "src": 0, "e": 10 ** 6, "round": 2, "complete": False, "have": b"\0",
+        "ids": [0], "Rs": [1.0], "ws": [2.0], "rows": [b""], "vals": [b""]})  # likewise
+    yield "module/2/relay/1", msgpack.packb({
+        **ok, "src": 1, "e": 0, "round": 1, "complete": False, "have": b"\0",
+        "ids": [0, 1], "Rs": [1.0], "ws": [2.0], "rows": [b""], "vals": [b""]})  # lengths
     yield "module/5/end", msgpack.packb({**ok, "e": 0})
     yield "world/bogus/1", b"hello"  # not one of our keys
     yield "module/x/obs", b"hello"
@@ -45,12 +53,18 @@ def junk_payloads(run_id: str, rng: random.Random):
                                         "e": 0, "t": 0, "a": 1})  # another run
 
 
-def test_junk_on_the_keys_changes_nothing(tmp_path):
+@pytest.mark.parametrize("agreement", ["neighbour-average", "flood", "flood-mean"])
+def test_junk_and_duplicates_on_the_keys_change_nothing(tmp_path, agreement):
+    """An open bus (the default of these tests' swarms): a client with no part in the run
+    sprays junk on every kind of key, and sends every agreement message it sees a
+    second time."""
     name, port = unique_name("junk"), free_port()
     ep = f"tcp/127.0.0.1:{port}"
-    args = [*SMALL, "--episodes", "12", "--condition", "agree-all", "--seed", "11"]
+    args = [*SMALL, "--episodes", "12", "--condition", "agree-all", "--agreement", agreement,
+            "--seed", "11"]
     sim(tmp_path / "sim", args)
     sent = [0]
+    dupes: list = []
     stop = threading.Event()
 
     def spam():
@@ -70,11 +84,24 @@ def test_junk_on_the_keys_changes_nothing(tmp_path):
                 for reply in session.get(f"swarm/{name}/config", timeout=0.5):
                     if reply.ok is not None:
                         run_id = msgpack.unpackb(reply.ok.payload.to_bytes())["run"]
+            seen: queue.SimpleQueue = queue.SimpleQueue()
+            copied: set = set()
+            subs = [session.declare_subscriber(f"swarm/{name}/module/*/{kind}/*", seen.put)
+                    for kind in ("agree", "relay")]
             while not stop.is_set():
                 for key, payload in junk_payloads(run_id or "", rng):
                     session.put(f"swarm/{name}/{key}", payload)
                     sent[0] += 1
+                while not seen.empty():  # a second copy of a real message, once
+                    s = seen.get()
+                    key, payload = str(s.key_expr), s.payload.to_bytes()
+                    if (key, payload) not in copied:  # our own copies come back to us
+                        copied.add((key, payload))
+                        session.put(key, payload)
+                        dupes.append(key)
                 time.sleep(0.01)
+            for sub in subs:
+                sub.undeclare()
 
     t = threading.Thread(target=spam, daemon=True)
     t.start()
@@ -87,7 +114,7 @@ def test_junk_on_the_keys_changes_nothing(tmp_path):
         stop.set()
         t.join(timeout=10)
     assert code == 0, err
-    assert sent[0] > 100
+    assert sent[0] > 100 and len(dupes) > 50
     assert_same_run(tmp_path / "swarm", tmp_path / "sim")
     s = summary(tmp_path / "swarm")
     bad = s["bad_messages"]
@@ -95,7 +122,7 @@ def test_junk_on_the_keys_changes_nothing(tmp_path):
     assert "dropped a message on swarm/" in err  # logged with its key and the reason
     reasons = " ".join(bad["world"]) + " ".join(r for m in bad["modules"].values() for r in m)
     for why in ("not msgpack", "outside 0..8", "does not match the key", "missing field",
-                "unknown key", "another run"):
+                "unknown key", "another run", "a second message", "lists of one length"):
         assert why in reasons, why
     assert s["missed_actions"] == 0
 
