@@ -1,0 +1,215 @@
+"""The verdict of each paper claim flips at its stated threshold, on synthetic results.
+
+Every arm gets runs with chosen final values, learning times, stuck counts and test
+configurations; each test moves one quantity across one threshold and checks the
+verdict on either side."""
+import numpy as np
+import pytest
+
+from agreeswarm.experiments import claims as C
+from agreeswarm.experiments.analysis import ArmData
+from agreeswarm.experiments.arms import ARMS
+
+SPREAD = np.array([1.0, 2.0, 3.0, 4.0, 5.0]) - 3.0  # five runs, s.e. of a mean 0.71
+EPISODES = 400
+
+
+def runs(mean, lt=100, stuck=5.0, used=None, tests=None, curve=None):
+    """An arm's runs: finals ``mean + SPREAD``; the smoothed curve at half its final value
+    until the learning time, then at it; ``stuck`` of 10 per policy."""
+    finals = float(mean) + SPREAD if np.isscalar(mean) else np.asarray(mean, float)
+    lts = np.broadcast_to(np.asarray(lt, float), (5,))
+    sm = np.empty((5, EPISODES))
+    for i in range(5):
+        sm[i] = np.where(np.arange(EPISODES) >= lts[i], finals[i], 0.5 * finals[i])
+    if curve is not None:
+        sm[:] = curve
+    stucks = np.broadcast_to(np.asarray(stuck, float), (5,))
+    per_test = tests if tests is not None else [
+        {"reward_T": 0.0, "agreed_T": 0.0, "stuck": True, "neighbours_last_window": 2.0,
+         "width_final": 5}]
+    evals = [{"stuck": float(s), "per_test": per_test, "run": "x"} for s in stucks]
+    return finals, sm, np.asarray(used if used is not None else finals, float), evals
+
+
+def evidence(**arms) -> C.Evidence:
+    """Every arm neutral (final 3, learning time 100, 5 stuck), but those given."""
+    D = {}
+    for key, arm in ARMS.items():
+        finals, sm, used, evals = arms.get(key.replace("/", "_").replace("-", "_"),
+                                           runs(3.0))
+        D[key] = ArmData(arm, list(range(5)), sm, finals, used, np.zeros(5), evals)
+    return C.Evidence(D, {15: (0.0, 0.0), 20: (0.0, 0.0)})
+
+
+def verdict(fn, **arms) -> str:
+    return fn(evidence(**arms)).verdict
+
+
+def test_better_flips_at_significance_and_direction():
+    # t = d / 1.0 with 8 degrees of freedom: significant beyond about 2.3
+    for d, want in ((3.0, C.REPRODUCED), (1.5, C.PARTLY), (-1.0, C.NOT)):
+        assert verdict(C.step_beats_dgaps, fig2_agree_reward_step=runs(3.0 + d),
+                       fig2_dgaps=runs(3.0)) == want, d
+
+
+def test_same_flips_at_significance_then_at_ten_percent():
+    assert verdict(C.agreement_matches_common, fig2_common_reward=runs(3.0),
+                   fig2_agree_reward=runs(4.0)) == C.REPRODUCED  # p >= 0.05
+    tight = runs(np.full(5, 30.0) + SPREAD * 0.01)
+    near = runs(np.full(5, 32.0) + SPREAD * 0.01)  # significant, 6% apart
+    far = runs(np.full(5, 40.0) + SPREAD * 0.01)  # significant, 25% apart
+    assert verdict(C.agreement_matches_common, fig2_common_reward=tight,
+                   fig2_agree_reward=near) == C.PARTLY
+    assert verdict(C.agreement_matches_common, fig2_common_reward=tight,
+                   fig2_agree_reward=far) == C.NOT
+
+
+def test_step_estimates_below_the_true_reward():
+    assert verdict(C.step_reward_lower, fig2_agree_reward_step=runs(
+        3.0, used=np.full(5, 3.0) + SPREAD - 3.0)) == C.REPRODUCED
+    assert verdict(C.step_reward_lower, fig2_agree_reward_step=runs(
+        3.0, used=np.full(5, 3.0) + SPREAD + 1.0)) == C.NOT
+
+
+def test_later_learning_uses_the_learning_times():
+    slow, fast = runs(3.0, lt=[300, 310, 320, 330, 340]), runs(3.0, lt=[100, 110, 120, 130, 140])
+    assert verdict(C.step_learns_later, fig2_agree_reward_step=slow,
+                   fig2_agree_reward=fast) == C.REPRODUCED
+    assert verdict(C.step_learns_later, fig2_agree_reward_step=fast,
+                   fig2_agree_reward=slow) == C.NOT
+
+
+@pytest.mark.parametrize("dgaps, want", [(1.0, C.REPRODUCED), (1.1, C.PARTLY), (2.0, C.PARTLY),
+                                         (2.1, C.NOT)])
+def test_dgaps_near_random_flips_at_a_quarter_and_a_half_of_the_way(dgaps, want):
+    # random 0, common-reward 4: a quarter of the way is 1, half is 2
+    assert verdict(C.dgaps_near_random, fig2_dgaps=runs(dgaps),
+                   fig2_common_reward=runs(4.0)) == want
+
+
+@pytest.mark.parametrize("share, want", [(0.5, C.REPRODUCED), (0.49, C.PARTLY),
+                                         (0.25, C.PARTLY), (0.24, C.NOT)])
+def test_agreement_above_common_flips_at_half_and_a_quarter_of_the_curve(share, want):
+    above = np.where(np.arange(EPISODES) < share * EPISODES, 2.0, 0.0)
+    assert verdict(C.agreement_above_common, fig2_agree_reward=runs(3.0, curve=above),
+                   fig2_common_reward=runs(3.0, curve=np.ones(EPISODES))) == want
+
+
+def _configs(n_below, n_above, ratio_below=0.5):
+    below = [{"reward_T": 2.0, "agreed_T": 2.0 * ratio_below, "stuck": False,
+              "neighbours_last_window": 2.0, "width_final": 5}] * n_below
+    above = [{"reward_T": 2.0, "agreed_T": 2.2, "stuck": False,
+              "neighbours_last_window": 2.0, "width_final": 5}] * n_above
+    return below + above
+
+
+@pytest.mark.parametrize("n_below, ratio, want", [(3, 0.5, C.REPRODUCED), (3, 0.9, C.PARTLY),
+                                                  (2, 0.5, C.NOT)])
+def test_modified_reward_flips_at_three_quarters_and_a_ratio_of_0_9(n_below, ratio, want):
+    # 3 of 4 below (75%) with mean ratio < 0.9; 3 of 4 with ratio 0.9 (mean 0.95); 2 of 4
+    t = _configs(n_below, 4 - n_below, ratio)
+    arms = {k: runs(3.0, tests=t) for k in ("fig2_common_reward", "fig2_agree_reward",
+                                            "fig2_agree_reward_step", "fig2_dgaps")}
+    assert verdict(C.modified_reward, **arms) == want
+
+
+@pytest.mark.parametrize("n_different, want", [(0, C.REPRODUCED), (1, C.PARTLY), (2, C.NOT)])
+def test_similar_stuck_counts_the_significant_pairs(n_different, want):
+    base = [4.0, 5.0, 6.0, 5.0, 5.0]
+    high = [9.0, 10.0, 9.0, 10.0, 9.5]
+    stucks = {"fig2_common_reward": base, "fig2_agree_reward": base,
+              "fig2_agree_reward_step": base}
+    if n_different == 1:  # agree-reward-step differs from both others: 2 pairs ...
+        stucks["fig2_agree_reward_step"] = [5.0, 6.0, 7.0, 6.0, 6.0]  # ... only one significant
+        stucks["fig2_common_reward"] = [3.0, 4.0, 5.0, 4.0, 4.0]
+    if n_different == 2:
+        stucks["fig2_agree_reward_step"] = high
+    ev = evidence(**{k: runs(3.0, stuck=v) for k, v in stucks.items()})
+    assert C.similar_stuck(ev).verdict == want
+
+
+TIGHT = 3.0 + SPREAD * 0.1  # finals near 3: each run reaches 80% of 3 at its learning time
+
+
+def test_experience_earlier_needs_both_comparisons():
+    early = runs(TIGHT, lt=[50, 55, 60, 65, 70])
+    late = runs(TIGHT, lt=[300, 310, 320, 330, 340])
+    # the level is 80% of common-reward's final (2.4): reached at the learning time
+    assert verdict(C.experience_earlier, fig2_agree_all_x10=early, fig2_common_reward=late,
+                   fig2_dgaps=late) == C.REPRODUCED
+    assert verdict(C.experience_earlier, fig2_agree_all_x10=early, fig2_common_reward=late,
+                   fig2_dgaps=runs(TIGHT, lt=[52, 57, 62, 67, 72])) == C.PARTLY
+    assert verdict(C.experience_earlier, fig2_agree_all_x10=late, fig2_common_reward=early,
+                   fig2_dgaps=early) == C.NOT
+
+
+def test_scale_matters_compares_x10_with_x1():
+    early = runs(TIGHT, lt=[50, 55, 60, 65, 70])
+    late = runs(TIGHT, lt=[300, 310, 320, 330, 340])
+    assert verdict(C.scale_matters, fig2_agree_all_x10=early,
+                   fig2_agree_all_x1=late) == C.REPRODUCED
+    assert verdict(C.scale_matters, fig2_agree_all_x10=late, fig2_agree_all_x1=early) == C.NOT
+
+
+def test_agreement_matches_central_needs_final_and_learning_time():
+    assert verdict(C.agreement_matches_central) == C.REPRODUCED  # all neutral
+    slow = runs(3.0, lt=[300, 310, 320, 330, 340])
+    assert verdict(C.agreement_matches_central, fig4a_agree_all=slow) == C.PARTLY
+    assert verdict(C.agreement_matches_central, fig4a_agree_all=runs(
+        np.full(5, 90.0) + SPREAD * 0.01, lt=[300, 310, 320, 330, 340]),
+        fig4a_centralized=runs(np.full(5, 3.0) + SPREAD * 0.01)) == C.NOT
+
+
+def test_agreement_below_central_at_20_modules():
+    assert verdict(C.agreement_below_central_20, fig4b_centralized=runs(6.5),
+                   fig4b_agree_all=runs(3.0)) == C.REPRODUCED
+    assert verdict(C.agreement_below_central_20, fig4b_centralized=runs(3.0),
+                   fig4b_agree_all=runs(6.5)) == C.NOT
+
+
+@pytest.mark.parametrize("checks, want", [(4, C.REPRODUCED), (2, C.PARTLY), (1, C.NOT)])
+def test_table1_counts_its_four_checks(checks, want):
+    # all four hold: dgaps 10/10, centralized 1 -> 3, agreement 2 -> 4
+    s = {"fig4a_dgaps": 10, "fig4b_dgaps": 10, "fig4a_centralized": 1, "fig4b_centralized": 3,
+         "fig4a_agree_all": 2, "fig4b_agree_all": 4}
+    if checks <= 2:  # break "DGAPS >= 9" and "centralized <= agreement"
+        s.update(fig4a_dgaps=5, fig4a_centralized=3, fig4b_centralized=3.5)
+    if checks == 1:  # and "more at 20 than 15"
+        s.update(fig4b_agree_all=1, fig4b_centralized=2)
+    ev = evidence(**{k: runs(3.0, stuck=v) for k, v in s.items()})
+    assert C.table1_nongait(ev).verdict == want
+
+
+def test_compact_gaits_compares_the_neighbours_of_gait_tests():
+    def with_neighbours(n):
+        return runs(3.0, tests=[{"reward_T": 1.0, "agreed_T": 1.0, "stuck": False,
+                                 "neighbours_last_window": n + d, "width_final": 5}
+                                for d in (-0.1, 0.0, 0.1)], stuck=0.0)
+    ev = evidence(fig4b_agree_all=with_neighbours(3.0), fig4b_centralized=with_neighbours(2.0))
+    # each policy has the same tests, so the per-policy means do not vary: p is 0
+    assert C.compact_gaits(ev).verdict == C.REPRODUCED
+    ev = evidence(fig4b_agree_all=with_neighbours(2.0), fig4b_centralized=with_neighbours(3.0))
+    assert C.compact_gaits(ev).verdict == C.NOT
+
+
+def test_pairwise_closes_the_gap_cases():
+    tight = lambda m: runs(np.full(5, m) + SPREAD * 0.1)  # noqa: E731
+    # the paper's gap, and pairwise matches centralized and beats neighbour-average
+    assert verdict(C.pairwise_closes_the_gap, fig4b_centralized=tight(6.0),
+                   fig4b_agree_all=tight(3.0), fig4b_agree_all_pairwise=tight(6.0)) \
+        == C.SUPPORTED[C.REPRODUCED]
+    # no gap here, but pairwise matches centralized and differs from neighbour-average
+    assert verdict(C.pairwise_closes_the_gap, fig4b_centralized=tight(6.0),
+                   fig4b_agree_all=tight(9.0), fig4b_agree_all_pairwise=tight(6.0)) \
+        == C.SUPPORTED[C.PARTLY]
+    # pairwise far from centralized
+    assert verdict(C.pairwise_closes_the_gap, fig4b_centralized=tight(6.0),
+                   fig4b_agree_all=tight(9.0), fig4b_agree_all_pairwise=tight(1.0)) \
+        == C.SUPPORTED[C.NOT]
+
+
+def test_every_claim_is_judged_and_named_once():
+    out = C.judge(evidence())
+    assert len(out) == len(C.CLAIMS) == len({c.id for c in out})
+    assert all(c.verdict in set(C.SUPPORTED) | set(C.SUPPORTED.values()) for c in out)
