@@ -23,11 +23,16 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .lattice import OFFSETS, face_neighbours, occupant, pair_partner
+from .lattice import OFFSETS, neighbours, occupant, pair_partner
 
 # who a module exchanges with: its face neighbours, or one partner per pairwise phase
 LINK_NEIGHBOURS, LINK_PAIRS = 0, 1
-PAIR_PHASES = 4
+MAX_LINKS = 8  # neighbours with 8-connectivity; pairwise phases likewise
+
+
+def pair_phases(diag: bool) -> int:
+    """Phases of a pairwise round: one per class of lattice edge (4, or 8 with corners)."""
+    return 8 if diag else 4
 
 
 @njit(cache=True)
@@ -52,22 +57,24 @@ def pair_average(values, i, j, out):
 
 
 @njit(cache=True)
-def exchange_table(grid, ox, pos, links):
-    """Who talks to whom: (table (N, 4), counts (N,)).
+def exchange_table(grid, ox, pos, links, diag):
+    """Who talks to whom: (table (N, 8), counts (N,)).
 
-    LINK_NEIGHBOURS: face neighbours in ascending id order, ``counts[i]`` of them.
-    LINK_PAIRS: the partner in each of the four phases, or -1; ``counts[i]`` is 4.
+    LINK_NEIGHBOURS: the neighbours (through faces, and corners when ``diag``) in
+    ascending id order, ``counts[i]`` of them. LINK_PAIRS: the partner in each phase,
+    or -1; ``counts[i]`` is the number of phases.
     """
     n = pos.shape[0]
-    table = np.full((n, 4), -1, dtype=np.int64)
+    table = np.full((n, MAX_LINKS), -1, dtype=np.int64)
     counts = np.zeros(n, dtype=np.int64)
+    phases = 8 if diag else 4
     for i in range(n):
         if links == LINK_NEIGHBOURS:
-            counts[i] = face_neighbours(grid, ox, pos, i, table[i])
+            counts[i] = neighbours(grid, ox, pos, i, table[i], diag)
         else:
-            for phase in range(PAIR_PHASES):
+            for phase in range(phases):
                 table[i, phase] = pair_partner(grid, ox, pos, i, phase)
-            counts[i] = PAIR_PHASES
+            counts[i] = phases
     return table, counts
 
 
@@ -82,9 +89,9 @@ def round_into(values, table, counts, links, out, spare):
         for i in range(n):
             neighbour_average(values, i, table[i], counts[i], out[i])
         return
-    # four phases; after phases 0, 1, 2, 3 the values sit in out, spare, out, spare
+    # an even number of phases; after each the values sit in out, spare, out, ...
     src = values
-    for phase in range(PAIR_PHASES):
+    for phase in range(counts[0] if n else 0):
         dst = out if phase % 2 == 0 else spare
         for i in range(n):
             j = table[i, phase]
@@ -246,7 +253,7 @@ def flood_weights(counts, unit):
 
 
 @njit(cache=True)
-def flood_rounds(grid, ox, pos):
+def flood_rounds(grid, ox, pos, diag):
     """Rounds a flood takes on this configuration: the diameter of the face-neighbour
     graph plus one (0 for a lone module).
 
@@ -269,7 +276,7 @@ def flood_rounds(grid, ox, pos):
         while head < tail:
             j = queue[head]
             head += 1
-            for k in (1, 3, 5, 7):
+            for k in range(1, 9, 1 if diag else 2):
                 m = occupant(grid, ox, pos[j, 0] + OFFSETS[k, 0], pos[j, 1] + OFFSETS[k, 1])
                 if m >= 0 and dist[m] < 0:
                     dist[m] = dist[j] + 1
@@ -303,8 +310,9 @@ def agree_end(robot, rules, counts, local, rows, with_counts, out_R):
     saw). Returns the rounds: where MODEL.md's rule stopped (rounds family), or when
     the last module ended its relay (flood family).
     """
+    diag = robot.phys.connectivity == 8
     if rules.family == ROUNDS:
-        table, n_links = exchange_table(robot.grid, robot.ox, robot.pos, rules.links)
+        table, n_links = exchange_table(robot.grid, robot.ox, robot.pos, rules.links, diag)
         R, rounds = agree_rewards(local, table, n_links, rules.links, rules.tol,
                                   rules.max_rounds)
         out_R[:] = R
@@ -313,7 +321,7 @@ def agree_end(robot, rules, counts, local, rows, with_counts, out_R):
             seen_by = [np.nonzero(counts.N_o[j])[0] for j in range(local.shape[0])]
             mix_counts(P, counts.C, counts.N_o, seen_by, counts.C_agreed, counts.N_agreed)
         return rounds
-    table, n_links = exchange_table(robot.grid, robot.ox, robot.pos, LINK_NEIGHBOURS)
+    table, n_links = exchange_table(robot.grid, robot.ox, robot.pos, LINK_NEIGHBOURS, diag)
     w = flood_weights(n_links, rules.unit_weights)
     out_R[:] = weighted_mean(local, w)
     if with_counts:
@@ -323,4 +331,4 @@ def agree_end(robot, rules, counts, local, rows, with_counts, out_R):
             for o in rows:
                 counts.C_agreed[i, o] = counts.C_agreed[0, o]
                 counts.N_agreed[i, o] = counts.N_agreed[0, o]
-    return flood_rounds(robot.grid, robot.ox, robot.pos)
+    return flood_rounds(robot.grid, robot.ox, robot.pos, diag)

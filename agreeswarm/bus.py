@@ -299,15 +299,15 @@ def _check_values(kind: str, m: dict, n: int | None) -> None:
     if kind == "obs" and not 0 <= m["o"] <= 255:
         raise BadMessage(f"observation {m['o']} outside 0..255")
     if "links" in m:
-        if len(m["links"]) > 4:
-            raise BadMessage("links must list at most 4 modules")
+        if len(m["links"]) > 8:
+            raise BadMessage("links must list at most 8 modules")
         for j in m["links"]:
             module_id(j, "link", allow_none=True)
     if kind == "agree":
         if m["stage"] not in STAGES:
             raise BadMessage(f"stage {m['stage']!r} is not step or end")
-        if not 0 <= m["phase"] <= 3:
-            raise BadMessage(f"phase {m['phase']} outside 0..3")
+        if not 0 <= m["phase"] <= 7:
+            raise BadMessage(f"phase {m['phase']} outside 0..7")
         if m["round"] < 1:
             raise BadMessage("round must be at least 1")
     if kind in ("agree", "counts"):

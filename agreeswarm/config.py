@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from . import conditions, schemes
+from .state import Physics
 
 CENTRAL_FORMS = ("mean", "sum")
 DEFAULT_SCHEME = "flood"  # exact agreement in a few rounds
@@ -31,8 +32,12 @@ MAX_ROUNDS = 2**31 - 1
 MAX_STEPS = 100_000
 MAX_MODULES = 10_000
 
-ROBOT, RATES, AGREEMENT = ("robot and run", "learning rates (linear schedules)",
-                           "agreement and the central learner")
+ROBOT, RATES, AGREEMENT, WORLD = ("robot and run", "learning rates (linear schedules)",
+                                  "agreement and the central learner",
+                                  "the world's open choices (MODEL.md)")
+ARBITRATIONS = ("sequential", "simultaneous", "simultaneous-greedy")
+CORNERS = ("confirmed", "true")
+CONNECTIVITIES = ("4", "8", "tether")
 
 
 class ConfigError(ValueError):
@@ -79,6 +84,21 @@ class RunConfig:
                                 choices=lambda: CENTRAL_FORMS)
     shared_init: bool = setting(False, "every module starts from the one shared theta "
                                        "(stream [S, 2])", AGREEMENT)
+    init_scale: float = setting(0.01, "the initial theta is uniform on [0, X)", RATES, "X")
+    arbitration: str = setting(
+        "sequential", "how a step's moves are applied: one at a time in a random order, "
+        "each checked at its turn; all at once against the step's start; or at once, then "
+        "kept one by one while the robot stays valid", WORLD, "RULE",
+        choices=lambda: ARBITRATIONS)
+    wall_support: bool = setting(False, "the wall holds a module that slides along it",
+                                 WORLD)
+    corners: str = setting("confirmed", "corner cells seen only when a face neighbour "
+                                        "confirms them, or as they are", WORLD, "SEEN",
+                           choices=lambda: CORNERS)
+    connectivity: str = setting("4", "the robot stays connected through faces, through "
+                                     "faces and corners (agreement neighbours too), or only "
+                                     "tethered to the wall", WORLD, "KIND",
+                                choices=lambda: CONNECTIVITIES)
 
     def resolved(self) -> "RunConfig":
         """A copy with shape and T filled in and every setting checked."""
@@ -119,8 +139,18 @@ class RunConfig:
             raise ConfigError(f"--condition {c.condition} exchanges after every step, which "
                               f"--agreement {c.agreement} cannot do (a {sch.family} has no "
                               f"rounds to stop after); use neighbour-average or pairwise")
-        if c.central_form not in CENTRAL_FORMS:
-            raise ConfigError(f"--central-form must be mean or sum, got {c.central_form!r}")
+        for name, allowed in (("central_form", CENTRAL_FORMS), ("arbitration", ARBITRATIONS),
+                              ("corners", CORNERS), ("connectivity", CONNECTIVITIES)):
+            if getattr(c, name) not in allowed:
+                raise ConfigError(f"{_flag(name)} must be one of {', '.join(allowed)}, got "
+                                  f"{getattr(c, name)!r}")
+        if c.connectivity == "tether" and (cond.agrees_at_end or cond.step_exchanges):
+            raise ConfigError(f"--connectivity tether may split the robot, and --condition "
+                              f"{c.condition} agrees with neighbours, which a split robot "
+                              f"cannot: use --connectivity 4 or 8, or a condition that does "
+                              f"not agree (dgaps, common-reward, centralized)")
+        if not (math.isfinite(c.init_scale) and c.init_scale >= 0):
+            raise ConfigError(f"--init-scale must be a finite number >= 0, got {c.init_scale}")
         for name in ("alpha_start", "alpha_end", "beta_start", "beta_end", "alpha_scale",
                      "agree_tol"):
             if not math.isfinite(getattr(c, name)):
@@ -136,6 +166,13 @@ class RunConfig:
                 raise ConfigError(f"{_flag(name)} must be at most {cap:,}, "
                                   f"got {getattr(c, name):,}")
         return c
+
+    def physics(self) -> Physics:
+        """The world's choices as the compiled rules read them."""
+        return Physics(arbitration=ARBITRATIONS.index(self.arbitration),
+                       wall_support=bool(self.wall_support),
+                       true_corners=self.corners == "true",
+                       connectivity={"4": 4, "8": 8, "tether": 0}[self.connectivity])
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)

@@ -38,11 +38,11 @@ def policy_step(robot, learners, beta, u_t, order_t, trace, t):
     with its draw ``u_t[i]``, arbitrate in ``order_t``. Writes row t of ``trace``
     (the positions at the start of the step)."""
     obs, act = trace.obs[t], trace.act[t]
-    observe_all(robot.grid, robot.ox, robot.pos, obs)
+    observe_all(robot.grid, robot.ox, robot.pos, robot.phys, obs)
     for i in range(robot.pos.shape[0]):
         act[i] = choose_action(learners.theta[learners.table[i], obs[i]], beta, u_t[i])
     trace.pos[t][:] = robot.pos
-    arbitrate(robot.grid, robot.ox, robot.pos, act, order_t, trace.moved[t])
+    arbitrate(robot.grid, robot.ox, robot.pos, act, order_t, trace.moved[t], robot.phys)
 
 
 @njit(cache=True)
@@ -66,7 +66,8 @@ def run_episode(robot, learners, counts, rules, draws, alpha, beta, trace):
             for i in range(n):
                 # this step's own displacement (an exact integer), as a module node adds it
                 running[i, 0] += robot.pos[i, 0] - trace.pos[t, i, 0]
-            table, n_links = exchange_table(robot.grid, robot.ox, robot.pos, rules.links)
+            table, n_links = exchange_table(robot.grid, robot.ox, robot.pos, rules.links,
+                                            robot.phys.connectivity == 8)
             for _ in range(rules.step_exchanges):
                 running = agreement_round(running, table, n_links, rules.links)
     local = local_rewards(robot.pos, robot.start)
@@ -150,7 +151,7 @@ class Engine:
         n = c.modules
         start = start_positions(*c.shape)
         grid, ox = grid_for(start, c.steps)
-        self.robot = Robot(grid=grid, ox=ox, pos=start.copy(), start=start)
+        self.robot = Robot(grid=grid, ox=ox, pos=start.copy(), start=start, phys=c.physics())
         self.theta = initial_thetas(c)
         table = np.zeros(n, np.int64) if len(self.theta) == 1 else np.arange(n, dtype=np.int64)
         self.learners = Learners(theta=self.theta, table=table)

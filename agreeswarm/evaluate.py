@@ -110,7 +110,7 @@ def run_test_episode(theta: np.ndarray, cfg: RunConfig, k: int, length: int | No
         raise ValueError(f"policies have shape {theta.shape}, expected ({n}, 256, 9)")
     start = start_positions(*cfg.shape)
     grid, ox = grid_for(start, L)
-    robot = Robot(grid=grid, ox=ox, pos=start.copy(), start=start)
+    robot = Robot(grid=grid, ox=ox, pos=start.copy(), start=start, phys=cfg.physics())
     u, order = episode_draws(cfg.seed, k, n, L)
     trace = Trace.empty(L, n, extra_row=True)
     rollout(robot, Learners(theta, np.arange(n, dtype=np.int64)), b, Draws(u, order), trace)
@@ -135,7 +135,7 @@ def agreed_reward(positions: np.ndarray, rewards: np.ndarray, tol: float = 1e-6,
     configuration ``positions``; the value is the mean of the agreed estimates."""
     pos = np.ascontiguousarray(positions, dtype=np.int64)
     grid, ox = grid_for(pos, 0)
-    links, counts = exchange_table(grid, ox, pos, LINK_NEIGHBOURS)
+    links, counts = exchange_table(grid, ox, pos, LINK_NEIGHBOURS, False)
     agreed, rounds = agree_rewards(np.asarray(rewards, dtype=float), links, counts,
                                    LINK_NEIGHBOURS, tol, max_rounds)
     return float(np.mean(agreed)), int(rounds)

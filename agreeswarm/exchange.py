@@ -106,7 +106,7 @@ def _unbits(data: bytes, n: int) -> np.ndarray:
 
 
 class Rounds:
-    """Module ``i``'s rounds of averaging with ``links`` (face neighbours in ascending id,
+    """Module ``i``'s rounds of averaging with ``links`` (its neighbours in ascending id,
     or for pairwise one partner per phase, -1 for none).
 
     ``fixed``: run exactly that many rounds (the exchanges after a step). Otherwise run
@@ -120,7 +120,7 @@ class Rounds:
         self.links = list(links)
         self.fixed, self.tol, self.cap = fixed, tol, max_rounds
         self.W = 0 if fixed else max(n_modules - 1, 0)
-        self.phases = 4 if pairwise else 1
+        self.phases = len(self.links) if pairwise else 1  # a partner (or -1) per phase
         self.round, self.phase = 1, 0  # under way
         self.v = values  # my values, after the phases done so far
         self.hist = {0: values}  # results of the last W + 1 rounds

@@ -74,17 +74,17 @@ def rates(cfg, e: int) -> tuple[float, float]:
     return alpha, schedule(cfg.beta_start, cfg.beta_end, cfg.beta_episodes, e)
 
 
-def init_theta(rng: np.random.Generator) -> np.ndarray:
-    """Small random numbers: uniform on [0, 0.01) (MODEL.md choice)."""
-    return rng.random((N_OBS, N_ACT)) * 0.01
+def init_theta(rng: np.random.Generator, scale: float = 0.01) -> np.ndarray:
+    """Small random numbers: uniform on [0, scale) (MODEL.md choice: 0.01)."""
+    return rng.random((N_OBS, N_ACT)) * scale
 
 
 def initial_theta(cfg, i: int) -> np.ndarray:
     """Module i's starting theta: its own stream, or the shared one (a condition with
     one shared theta, or ``cfg.shared_init``)."""
     if condition(cfg.condition).shared_theta or cfg.shared_init:
-        return init_theta(streams.shared(cfg.seed))
-    return init_theta(streams.module_init(cfg.seed, i))
+        return init_theta(streams.shared(cfg.seed), cfg.init_scale)
+    return init_theta(streams.module_init(cfg.seed, i), cfg.init_scale)
 
 
 def initial_thetas(cfg) -> np.ndarray:

@@ -14,6 +14,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from .state import DEFAULT_PHYSICS, Physics
+
 # Neighbourhood cells numbered clockwise from north (MODEL.md table); index 0 is "stay".
 OFFSETS = np.array(
     [[0, 0], [0, 1], [1, 1], [1, 0], [1, -1], [0, -1], [-1, -1], [-1, 0], [-1, 1]],
@@ -39,8 +41,15 @@ def occupied(grid, ox, x, y):
 
 
 @njit(cache=True)
-def observation(grid, ox, x, y):
-    """o = sum b_k 2**(k-1); a corner counts only when a face next to it is occupied."""
+def held(grid, ox, x, y, wall_support):
+    """Can a module hold on to cell (x, y)? A module there, or the wall if it supports."""
+    return occupied(grid, ox, x, y) or (wall_support and y < 0)
+
+
+@njit(cache=True)
+def observation(grid, ox, x, y, true_corners):
+    """o = sum b_k 2**(k-1). A corner counts only when a face next to it is occupied,
+    unless ``true_corners`` (the corners seen as they are)."""
     face = np.zeros(10, dtype=np.bool_)
     for k in (1, 3, 5, 7):
         face[k] = occupied(grid, ox, x + OFFSETS[k, 0], y + OFFSETS[k, 1])
@@ -51,24 +60,24 @@ def observation(grid, ox, x, y):
             b = face[k]
         else:
             b = occupied(grid, ox, x + OFFSETS[k, 0], y + OFFSETS[k, 1]) and (
-                face[k - 1] or face[k + 1]
-            )
+                true_corners or face[k - 1] or face[k + 1])
         if b:
             o += 1 << (k - 1)
     return o
 
 
 @njit(cache=True)
-def observe_all(grid, ox, pos, out):
+def observe_all(grid, ox, pos, phys, out):
     for i in range(pos.shape[0]):
-        out[i] = observation(grid, ox, pos[i, 0], pos[i, 1])
+        out[i] = observation(grid, ox, pos[i, 0], pos[i, 1], phys.true_corners)
 
 
 @njit(cache=True)
-def _others_connected(grid, ox, pos, mover):
-    """Are all modules but ``mover`` 4-connected to each other?"""
+def connected_without(grid, ox, pos, mover, diag):
+    """Are all modules but ``mover`` (-1: none left out) connected to each other, through
+    faces, or faces and corners when ``diag``?"""
     n = pos.shape[0]
-    if n <= 2:
+    if n - (mover >= 0) <= 1:
         return True
     seen = np.zeros(n, dtype=np.bool_)
     stack = np.empty(n, dtype=np.int64)
@@ -77,24 +86,47 @@ def _others_connected(grid, ox, pos, mover):
     stack[0] = start
     top = 1
     count = 1
+    step = 1 if diag else 2  # faces only (1, 3, 5, 7), or corners too
     while top > 0:
         top -= 1
         j = stack[top]
-        for k in (1, 3, 5, 7):
+        for k in range(1, 9, step):
             m = occupant(grid, ox, pos[j, 0] + OFFSETS[k, 0], pos[j, 1] + OFFSETS[k, 1])
             if m >= 0 and m != mover and not seen[m]:
                 seen[m] = True
                 stack[top] = m
                 top += 1
                 count += 1
-    return count == n - 1
+    return count == n - (mover >= 0)
 
 
 @njit(cache=True)
-def move_is_legal(grid, ox, pos, i, k):
-    """MODEL.md's three conditions for module ``i`` moving into its cell ``k`` (1..8)."""
+def tethered(pos, mover, qy):
+    """Does some module touch the wall, ``mover`` counted at height ``qy``?"""
+    if qy == 0:
+        return True
+    for j in range(pos.shape[0]):
+        if j != mover and pos[j, 1] == 0:
+            return True
+    return False
+
+
+@njit(cache=True)
+def _touches_another(grid, ox, i, x, y, diag):
+    for k in range(1, 9, 1 if diag else 2):
+        m = occupant(grid, ox, x + OFFSETS[k, 0], y + OFFSETS[k, 1])
+        if m >= 0 and m != i:
+            return True
+    return False
+
+
+@njit(cache=True)
+def move_is_legal(grid, ox, pos, i, k, phys):
+    """MODEL.md's three conditions for module ``i`` moving into its cell ``k`` (1..8),
+    under the world's choices ``phys`` (wall support, connectivity)."""
     px, py = pos[i, 0], pos[i, 1]
     qx, qy = px + OFFSETS[k, 0], py + OFFSETS[k, 1]
+    wall = phys.wall_support
     # 1. the target is free lattice above the wall, inside the grid
     if qy < 0 or qx + ox < 0 or qx + ox >= grid.shape[0] or qy >= grid.shape[1]:
         return False
@@ -108,7 +140,7 @@ def move_is_legal(grid, ox, pos, i, k):
         ok = False
         for s in (s1, s2):
             sx, sy = OFFSETS[s, 0], OFFSETS[s, 1]
-            if occupied(grid, ox, px + sx, py + sy) and occupied(grid, ox, qx + sx, qy + sy):
+            if held(grid, ox, px + sx, py + sy, wall) and held(grid, ox, qx + sx, qy + sy, wall):
                 ok = True
         if not ok:
             return False
@@ -116,43 +148,101 @@ def move_is_legal(grid, ox, pos, i, k):
         # convex transition around exactly one pivot; the other face cell is swept
         u = k - 1
         v = k + 1 if k < 8 else 1
-        pu = occupied(grid, ox, px + OFFSETS[u, 0], py + OFFSETS[u, 1])
-        pv = occupied(grid, ox, px + OFFSETS[v, 0], py + OFFSETS[v, 1])
+        pu = held(grid, ox, px + OFFSETS[u, 0], py + OFFSETS[u, 1], wall)
+        pv = held(grid, ox, px + OFFSETS[v, 0], py + OFFSETS[v, 1], wall)
         if pu == pv:
             return False
-    # 3. the rest stays connected while the mover holds on to its support or pivot,
-    #    and the robot stays tethered to the wall
-    tethered = qy == 0
-    for j in range(pos.shape[0]):
-        if j != i and pos[j, 1] == 0:
-            tethered = True
-            break
-    if not tethered:
+    # 3. the robot stays tethered to the wall, and (unless only the tether is kept) the
+    #    rest stays connected while the mover holds on to its support or pivot
+    if not tethered(pos, i, qy):
         return False
-    return _others_connected(grid, ox, pos, i)
+    if phys.connectivity == 0:
+        return True
+    diag = phys.connectivity == 8
+    if wall and not _touches_another(grid, ox, i, qx, qy, diag):
+        return False  # it held on to the wall only, and would arrive alone
+    return connected_without(grid, ox, pos, i, diag)
 
 
 @njit(cache=True)
-def move(grid, ox, pos, i, k):
-    """Try module ``i``'s action ``k``; return True when its cell changed."""
-    if k <= 0 or not move_is_legal(grid, ox, pos, i, k):
-        return False
+def _place(grid, ox, pos, i, x, y):
     grid[pos[i, 0] + ox, pos[i, 1]] = 0
-    pos[i, 0] += OFFSETS[k, 0]
-    pos[i, 1] += OFFSETS[k, 1]
-    grid[pos[i, 0] + ox, pos[i, 1]] = i + 1
+    pos[i, 0], pos[i, 1] = x, y
+    grid[x + ox, y] = i + 1
+
+
+@njit(cache=True)
+def move(grid, ox, pos, i, k, phys):
+    """Try module ``i``'s action ``k``; return True when its cell changed."""
+    if k <= 0 or not move_is_legal(grid, ox, pos, i, k, phys):
+        return False
+    _place(grid, ox, pos, i, pos[i, 0] + OFFSETS[k, 0], pos[i, 1] + OFFSETS[k, 1])
     return True
 
 
 @njit(cache=True)
-def arbitrate(grid, ox, pos, actions, order, moved):
-    """Apply the actions one module at a time, in ``order`` (MODEL.md, a timestep).
+def valid(grid, ox, pos, phys):
+    """The invariants of the whole configuration: tethered, and connected unless only the
+    tether is kept."""
+    if not tethered(pos, -1, -1):
+        return False
+    return phys.connectivity == 0 or connected_without(grid, ox, pos, -1,
+                                                       phys.connectivity == 8)
 
-    An action < 1 (stay, or a missed deadline) leaves the module where it is.
+
+SEQUENTIAL, SIMULTANEOUS, SIMULTANEOUS_GREEDY = 0, 1, 2  # Physics.arbitration
+
+
+@njit(cache=True)
+def arbitrate(grid, ox, pos, actions, order, moved, phys):
+    """Apply one timestep's actions (MODEL.md, a timestep). An action < 1 (stay, or a
+    missed deadline) leaves the module where it is.
+
+    sequential: one module at a time in ``order``, each move checked at its turn.
+    simultaneous: every move checked against the configuration at the start of the
+    step; moves into the same cell fail; if the moves together break an invariant,
+    every move of the step fails. simultaneous-greedy: the same checks, then the moves
+    are made one by one in ``order`` while the configuration stays valid.
     """
+    if phys.arbitration == SEQUENTIAL:
+        for t in range(order.shape[0]):
+            i = order[t]
+            moved[i] = move(grid, ox, pos, i, actions[i], phys)
+        return
+    n = pos.shape[0]
+    go = np.zeros(n, dtype=np.bool_)
+    to = np.empty((n, 2), dtype=np.int64)
+    for i in range(n):
+        moved[i] = False
+        k = actions[i]
+        if k > 0 and move_is_legal(grid, ox, pos, i, k, phys):
+            go[i] = True
+            to[i, 0], to[i, 1] = pos[i, 0] + OFFSETS[k, 0], pos[i, 1] + OFFSETS[k, 1]
+    clash = np.zeros(n, dtype=np.bool_)
+    for i in range(n):
+        for j in range(i + 1, n):
+            if go[i] and go[j] and to[i, 0] == to[j, 0] and to[i, 1] == to[j, 1]:
+                clash[i] = clash[j] = True
+    start = pos.copy()
+    if phys.arbitration == SIMULTANEOUS:
+        for i in range(n):  # targets were empty at the start: no mover meets another
+            if go[i] and not clash[i]:
+                _place(grid, ox, pos, i, to[i, 0], to[i, 1])
+                moved[i] = True
+        if not valid(grid, ox, pos, phys):
+            for i in range(n):
+                if moved[i]:
+                    _place(grid, ox, pos, i, start[i, 0], start[i, 1])
+                    moved[i] = False
+        return
     for t in range(order.shape[0]):
         i = order[t]
-        moved[i] = move(grid, ox, pos, i, actions[i])
+        if go[i] and not clash[i]:
+            _place(grid, ox, pos, i, to[i, 0], to[i, 1])
+            if valid(grid, ox, pos, phys):
+                moved[i] = True
+            else:
+                _place(grid, ox, pos, i, start[i, 0], start[i, 1])
 
 
 @njit(cache=True)
@@ -175,15 +265,16 @@ def local_rewards(pos, start):
 
 
 @njit(cache=True)
-def face_neighbours(grid, ox, pos, i, out):
-    """Write the ids of ``i``'s face neighbours into ``out`` in ascending order; return n."""
+def neighbours(grid, ox, pos, i, out, diag):
+    """Write the ids of ``i``'s neighbours (face, or face and corner when ``diag``) into
+    ``out`` in ascending order; return how many."""
     n = 0
-    for k in (1, 3, 5, 7):
+    for k in range(1, 9, 1 if diag else 2):
         m = occupant(grid, ox, pos[i, 0] + OFFSETS[k, 0], pos[i, 1] + OFFSETS[k, 1])
         if m >= 0:
             out[n] = m
             n += 1
-    # insertion sort of at most 4 ids
+    # insertion sort of at most 8 ids
     for a in range(1, n):
         v = out[a]
         b = a - 1
@@ -194,19 +285,27 @@ def face_neighbours(grid, ox, pos, i, out):
     return n
 
 
+# a pairwise phase per class of lattice edge: (dx, dy) of the edge, the coordinate whose
+# parity names the lower end (0: x, 1: y), and that parity
+PAIR_CLASSES = np.array([[1, 0, 0, 0], [1, 0, 0, 1], [0, 1, 1, 0], [0, 1, 1, 1],
+                         [1, 1, 0, 0], [1, 1, 0, 1], [1, -1, 0, 0], [1, -1, 0, 1]],
+                        dtype=np.int64)
+
+
 @njit(cache=True)
 def pair_partner(grid, ox, pos, i, phase):
-    """Partner of ``i`` in phase 0..3 of a pairwise round, or -1 (MODEL.md, pairwise).
+    """Partner of ``i`` in a phase of a pairwise round, or -1 (MODEL.md, pairwise).
 
-    Phases: horizontal edges from even x, from odd x, vertical from even y, from odd y.
-    Python's floor modulo (Numba keeps it) makes -1 odd.
+    Phases 0-3: horizontal edges from even x, from odd x, vertical from even y, from
+    odd y; with 8-connectivity also 4-7: the diagonal edges to the north-east from even
+    x, from odd x, and to the south-east likewise. Python's floor modulo (Numba keeps
+    it) makes -1 odd.
     """
-    x, y = pos[i, 0], pos[i, 1]
-    if phase < 2:
-        lower = x % 2 == phase  # i is the left end of an edge of this class
-        return occupant(grid, ox, x + 1, y) if lower else occupant(grid, ox, x - 1, y)
-    lower = y % 2 == phase - 2
-    return occupant(grid, ox, x, y + 1) if lower else occupant(grid, ox, x, y - 1)
+    dx, dy, axis, parity = PAIR_CLASSES[phase]
+    lower = pos[i, axis] % 2 == parity  # i is the lower end of an edge of this class
+    if lower:
+        return occupant(grid, ox, pos[i, 0] + dx, pos[i, 1] + dy)
+    return occupant(grid, ox, pos[i, 0] - dx, pos[i, 1] - dy)
 
 
 def start_positions(width: int, height: int) -> np.ndarray:
@@ -227,16 +326,17 @@ def grid_for(pos: np.ndarray, steps: int) -> tuple[np.ndarray, int]:
     return grid, ox
 
 
-def is_connected(pos: np.ndarray) -> bool:
-    """4-connectivity of a whole configuration (for checks and tests)."""
+def is_connected(pos: np.ndarray, diag: bool = False) -> bool:
+    """4-connectivity (8 with ``diag``) of a whole configuration (for checks and tests)."""
     cells = {tuple(map(int, p)) for p in pos}
     if not cells:
         return True
     todo = [next(iter(cells))]
     seen = set(todo)
+    steps = [tuple(OFFSETS[k]) for k in range(1, 9, 1 if diag else 2)]
     while todo:
         x, y = todo.pop()
-        for c in ((x + 1, y), (x - 1, y), (x, y + 1), (x, y - 1)):
+        for c in ((x + dx, y + dy) for dx, dy in steps):
             if c in cells and c not in seen:
                 seen.add(c)
                 todo.append(c)
@@ -250,14 +350,15 @@ def is_tethered(pos: np.ndarray) -> bool:
 class Lattice:
     """A robot configuration with the rules above, for the world server and tests."""
 
-    def __init__(self, pos, steps: int = 0):
+    def __init__(self, pos, steps: int = 0, phys: Physics = DEFAULT_PHYSICS):
         self.pos = np.array(pos, dtype=np.int64).reshape(-1, 2)
         if len({tuple(p) for p in self.pos.tolist()}) != len(self.pos):
             raise ValueError("two modules share a cell")
         if (self.pos[:, 1] < 0).any():
             raise ValueError("a module is inside the wall (y < 0)")
         self.grid, self.ox = grid_for(self.pos, steps)
-        self._nbr = np.empty(4, dtype=np.int64)
+        self.phys = phys
+        self._nbr = np.empty(8, dtype=np.int64)
 
     @property
     def n(self) -> int:
@@ -265,25 +366,30 @@ class Lattice:
 
     def observations(self) -> np.ndarray:
         out = np.empty(self.n, dtype=np.int64)
-        observe_all(self.grid, self.ox, self.pos, out)
+        observe_all(self.grid, self.ox, self.pos, self.phys, out)
         return out
 
     def observation(self, i: int) -> int:
-        return int(observation(self.grid, self.ox, self.pos[i, 0], self.pos[i, 1]))
+        return int(observation(self.grid, self.ox, self.pos[i, 0], self.pos[i, 1],
+                               self.phys.true_corners))
 
     def is_legal(self, i: int, k: int) -> bool:
-        return k == 0 or bool(move_is_legal(self.grid, self.ox, self.pos, i, k))
+        return k == 0 or bool(move_is_legal(self.grid, self.ox, self.pos, i, k, self.phys))
 
     def step(self, actions, order) -> np.ndarray:
         """Arbitrate one timestep; return which modules moved."""
         moved = np.zeros(self.n, dtype=np.bool_)
         arbitrate(self.grid, self.ox, self.pos, np.asarray(actions, dtype=np.int64),
-                  np.asarray(order, dtype=np.int64), moved)
+                  np.asarray(order, dtype=np.int64), moved, self.phys)
         return moved
 
+    def valid(self) -> bool:
+        return bool(valid(self.grid, self.ox, self.pos, self.phys))
+
     def neighbours(self, i: int) -> list[int]:
-        n = face_neighbours(self.grid, self.ox, self.pos, i, self._nbr)
+        n = neighbours(self.grid, self.ox, self.pos, i, self._nbr, self.phys.connectivity == 8)
         return [int(v) for v in self._nbr[:n]]
 
     def partners(self, i: int) -> list[int]:
-        return [int(pair_partner(self.grid, self.ox, self.pos, i, ph)) for ph in range(4)]
+        phases = 8 if self.phys.connectivity == 8 else 4
+        return [int(pair_partner(self.grid, self.ox, self.pos, i, ph)) for ph in range(phases)]

@@ -1,7 +1,7 @@
 """The agreement schemes of MODEL.md: one record each, the table everything dispatches from.
 
-A scheme says who a module exchanges with (its face neighbours, or one partner per
-pairwise phase), how many phases a round has on the wire, and which family of
+A scheme says who a module exchanges with (its neighbours, or one partner per
+pairwise phase, a phase per class of lattice edge), and which family of
 arithmetic it uses, which names its engine kernel (``agreement.agree_end``) and its
 module-side protocol (``exchange.py``):
 
@@ -18,7 +18,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .agreement import LINK_NEIGHBOURS, LINK_PAIRS, PAIR_PHASES
+from .agreement import LINK_NEIGHBOURS, LINK_PAIRS
 
 FAMILIES = ("rounds", "flood")
 
@@ -45,9 +45,9 @@ class Scheme:
             raise SchemeError(f"scheme {self.name!r}: a flood relays to face neighbours")
 
     @property
-    def phases(self) -> int:
-        """Messages a round sends on each link, one per phase (the wire's ``phase``)."""
-        return PAIR_PHASES if self.links == LINK_PAIRS else 1
+    def pairwise(self) -> bool:
+        """One partner per phase (a round has a phase per class of lattice edge)."""
+        return self.links == LINK_PAIRS
 
     @property
     def in_steps(self) -> bool:

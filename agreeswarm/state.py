@@ -11,12 +11,26 @@ from typing import NamedTuple
 import numpy as np
 
 
+class Physics(NamedTuple):
+    """The world's open choices (MODEL.md): how moves are arbitrated and checked, and
+    what a module sees."""
+    arbitration: int = 0  # lattice.SEQUENTIAL, SIMULTANEOUS or SIMULTANEOUS_GREEDY
+    wall_support: bool = False  # the wall holds a sliding module
+    true_corners: bool = False  # corners seen as they are, not only when confirmed
+    connectivity: int = 4  # 4 (faces), 8 (faces and corners) or 0 (the tether only)
+
+
+DEFAULT_PHYSICS = Physics()
+
+
 class Robot(NamedTuple):
-    """A configuration on its grid (``lattice.grid_for``) and the start it resets to."""
+    """A configuration on its grid (``lattice.grid_for``), the start it resets to, and the
+    rules it moves by."""
     grid: np.ndarray  # (X, Y) int64: id + 1 of the module in a cell, or 0
     ox: int  # x offset of the grid
     pos: np.ndarray  # (N, 2) int64
     start: np.ndarray  # (N, 2) int64
+    phys: Physics = DEFAULT_PHYSICS
 
 
 class Learners(NamedTuple):

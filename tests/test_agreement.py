@@ -15,7 +15,7 @@ ARM = [(x, y) for y in range(2) for x in range(4)] + [(4, 1), (5, 1), (6, 1), (6
 
 def table(cells, scheme):
     lat = Lattice(cells, steps=2)
-    return lat, *exchange_table(lat.grid, lat.ox, lat.pos, scheme)
+    return lat, *exchange_table(lat.grid, lat.ox, lat.pos, scheme, False)
 
 
 def test_neighbour_average_round_is_the_plain_mean_with_neighbours():

@@ -65,7 +65,7 @@ def test_flood_ends_where_neighbour_average_converges(condition):
     cfg = RunConfig(**SMALL, episodes=15, condition=condition, agreement="flood", seed=8)
     for rec in Engine(cfg).episodes():
         lat = Lattice(rec.final_positions, steps=0)
-        table, counts = exchange_table(lat.grid, lat.ox, lat.pos, LINK_NEIGHBOURS)
+        table, counts = exchange_table(lat.grid, lat.ox, lat.pos, LINK_NEIGHBOURS, False)
         limit, rounds = agree_rewards(rec.local_rewards, table, counts, LINK_NEIGHBOURS, 1e-14,
                                       10 ** 6)
         assert np.abs(rec.rewards - limit).max() < 1e-10
@@ -172,11 +172,11 @@ def _replay_reference(cfg):
             lat.step(rec.actions[t], rec.orders[t])
             r[:, 0] += lat.pos[:, 0] - before
             if cfg.condition == "agree-reward-step":
-                links, counts = exchange_table(lat.grid, lat.ox, lat.pos, scheme)
+                links, counts = exchange_table(lat.grid, lat.ox, lat.pos, scheme, False)
                 for _ in range(2):
                     r = agreement_round(r, links, counts, scheme)
         local = (lat.pos[:, 0] - rec.positions[0][:, 0]).astype(float)
-        links, counts = exchange_table(lat.grid, lat.ox, lat.pos, scheme)
+        links, counts = exchange_table(lat.grid, lat.ox, lat.pos, scheme, False)
         if cfg.condition == "agree-reward-step":
             used = r[:, 0]
         else:

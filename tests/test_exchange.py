@@ -80,7 +80,7 @@ def drive(machines, rng, tamper=None):
 
 
 def machines_for(lat, R, C, N_o, family, links, unit, counts, tol, cap):
-    table, n_links = exchange_table(lat.grid, lat.ox, lat.pos, links)
+    table, n_links = exchange_table(lat.grid, lat.ox, lat.pos, links, False)
     out = {}
     for i in range(lat.n):
         v = Values.of_counts(R[i], C[i], N_o[i]) if counts else Values.reward(R[i])
@@ -145,7 +145,7 @@ def test_flood_ends_within_the_diameter_plus_one():
 
 def test_fixed_rounds_are_the_step_exchanges():
     lat, R, C, N_o = robot_counts(ARM, seed=5)
-    table, n_links = exchange_table(lat.grid, lat.ox, lat.pos, LINK_NEIGHBOURS)
+    table, n_links = exchange_table(lat.grid, lat.ox, lat.pos, LINK_NEIGHBOURS, False)
     ms = {i: Rounds(i, Values.reward(R[i]), table[i, :n_links[i]].tolist(), False,
                     n_modules=lat.n, fixed=2) for i in range(lat.n)}
     drive(ms, random.Random(3))

@@ -25,11 +25,17 @@ CASES = [
     ("agree-all", "flood", 11, []),
     ("agree-reward", "flood-mean", 12, []),
     ("agree-all", "flood-mean", 13, ["--shared-init", "--alpha-scale", "1"]),
+    # MODEL.md's open choices, in the world server as in the engine
+    ("agree-all", "neighbour-average", 14, ["--arbitration", "simultaneous", "--wall-support"]),
+    ("agree-all", "pairwise", 15, ["--arbitration", "simultaneous-greedy", "--connectivity",
+                                   "8", "--corners", "true"]),
+    ("agree-reward", "flood", 16, ["--connectivity", "8", "--wall-support"]),
+    ("dgaps", "neighbour-average", 17, ["--connectivity", "tether", "--init-scale", "0.5"]),
 ]
 
 
 @pytest.mark.parametrize("condition,agreement,seed,extra", CASES,
-                         ids=[f"{c}-{a}{''.join(x[:1])}" for c, a, _, x in CASES])
+                         ids=[f"{c}-{a}{''.join(x[:1])}-{s}" for c, a, s, x in CASES])
 def test_swarm_run_equals_sim(tmp_path, condition, agreement, seed, extra):
     args = [*SMALL, "--episodes", "4", "--condition", condition, "--agreement", agreement,
             "--seed", str(seed), *extra]

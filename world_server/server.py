@@ -158,7 +158,7 @@ class WorldServer(Endpoint):
         T = cfg.steps
         alpha, beta = rates(cfg, e)
         start = start_positions(*cfg.shape)
-        lat = Lattice(start, T)
+        lat = Lattice(start, T, cfg.physics())
         orders = streams.orders(world_rng, n, T)
         dx, missed, links = np.zeros(n, dtype=np.int64), np.zeros(n, dtype=bool), [[]] * n
         self.e = e
@@ -199,7 +199,8 @@ class WorldServer(Endpoint):
 
     def _links(self, lat: Lattice) -> list[list[int]]:
         """Each module's links for its scheme: face neighbours, or pairwise partners."""
-        table, counts = exchange_table(lat.grid, lat.ox, lat.pos, self.scheme.links)
+        table, counts = exchange_table(lat.grid, lat.ox, lat.pos, self.scheme.links,
+                                       lat.phys.connectivity == 8)
         return [table[i, :counts[i]].tolist() for i in range(self.n)]
 
     def _collect_actions(self, e: int, t: int) -> np.ndarray:
@@ -292,7 +293,7 @@ def warm_up() -> None:
     lat.step(np.zeros(2, dtype=np.int64), np.arange(2))
     lat.observations(), local_rewards(lat.pos, lat.pos), mean_of(np.zeros(2))
     for links in (0, 1):
-        exchange_table(lat.grid, lat.ox, lat.pos, links)
+        exchange_table(lat.grid, lat.ox, lat.pos, links, False)
 
 
 def run_world(cfg: RunConfig, out: Path, *, name: str, connect: str | None, listen: str | None,
