@@ -12,6 +12,7 @@ from agreeswarm.experiments.arms import ARMS
 
 SPREAD = np.array([1.0, 2.0, 3.0, 4.0, 5.0]) - 3.0  # five runs, s.e. of a mean 0.71
 EPISODES = 400
+TIGHT = 3.0 + SPREAD * 0.1  # finals near 3: each run reaches 80% of 3 at its learning time
 
 
 def runs(mean, lt=100, stuck=5.0, used=None, tests=None, curve=None):
@@ -73,7 +74,8 @@ def test_step_estimates_below_the_true_reward():
 
 
 def test_later_learning_uses_the_learning_times():
-    slow, fast = runs(3.0, lt=[300, 310, 320, 330, 340]), runs(3.0, lt=[100, 110, 120, 130, 140])
+    slow = runs(TIGHT, lt=[300, 310, 320, 330, 340])
+    fast = runs(TIGHT, lt=[100, 110, 120, 130, 140])
     assert verdict(C.step_learns_later, fig2_agree_reward_step=slow,
                    fig2_agree_reward=fast) == C.REPRODUCED
     assert verdict(C.step_learns_later, fig2_agree_reward_step=fast,
@@ -129,9 +131,6 @@ def test_similar_stuck_counts_the_significant_pairs(n_different, want):
     assert C.similar_stuck(ev).verdict == want
 
 
-TIGHT = 3.0 + SPREAD * 0.1  # finals near 3: each run reaches 80% of 3 at its learning time
-
-
 def test_experience_earlier_needs_both_comparisons():
     early = runs(TIGHT, lt=[50, 55, 60, 65, 70])
     late = runs(TIGHT, lt=[300, 310, 320, 330, 340])
@@ -154,8 +153,9 @@ def test_scale_matters_compares_x10_with_x1():
 
 def test_agreement_matches_central_needs_final_and_learning_time():
     assert verdict(C.agreement_matches_central) == C.REPRODUCED  # all neutral
-    slow = runs(3.0, lt=[300, 310, 320, 330, 340])
-    assert verdict(C.agreement_matches_central, fig4a_agree_all=slow) == C.PARTLY
+    slow = runs(TIGHT, lt=[300, 310, 320, 330, 340])
+    assert verdict(C.agreement_matches_central, fig4a_agree_all=slow,
+                   fig4a_centralized=runs(TIGHT)) == C.PARTLY
     assert verdict(C.agreement_matches_central, fig4a_agree_all=runs(
         np.full(5, 90.0) + SPREAD * 0.01, lt=[300, 310, 320, 330, 340]),
         fig4a_centralized=runs(np.full(5, 3.0) + SPREAD * 0.01)) == C.NOT
@@ -207,6 +207,19 @@ def test_pairwise_closes_the_gap_cases():
     assert verdict(C.pairwise_closes_the_gap, fig4b_centralized=tight(6.0),
                    fig4b_agree_all=tight(9.0), fig4b_agree_all_pairwise=tight(1.0)) \
         == C.SUPPORTED[C.NOT]
+
+
+def test_flood_matches_neighbour_average_with_a_few_percent_of_its_rounds():
+    ev = evidence()
+    for g in ("fig4a", "fig4b"):
+        ev.D[f"{g}/agree-all"].rounds_final[:] = 400.0
+        ev.D[f"{g}/agree-all-flood"].rounds_final[:] = 12.0
+    assert C.flood_matches_neighbour_average(ev).verdict == C.SUPPORTED[C.REPRODUCED]
+    ev.D["fig4b/agree-all-flood"].rounds_final[:] = 40.0  # 10% of the rounds
+    assert C.flood_matches_neighbour_average(ev).verdict == C.SUPPORTED[C.PARTLY]
+    ev.D["fig4b/agree-all-flood"].rounds_final[:] = 12.0
+    ev.D["fig4a/agree-all-flood"].finals[:] = 30.0 + SPREAD * 0.01  # far off
+    assert C.flood_matches_neighbour_average(ev).verdict == C.SUPPORTED[C.PARTLY]
 
 
 def test_every_claim_is_judged_and_named_once():

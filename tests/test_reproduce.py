@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from agreeswarm.cli import main
-from agreeswarm.experiments import (ARMS, PROFILES, learning_time, plan, time_to)
+from agreeswarm.experiments import (ARMS, PROFILES, plan, shared_level, time_to)
 from agreeswarm.stats import betainc, mean_se, t_cdf, t_sf, welch
 
 TINY_RUNS = len(ARMS) * PROFILES["tiny"].seeds
@@ -54,6 +54,10 @@ def test_tiny_profile_writes_the_report_and_every_figure(tiny):
               "fig3b.csv", "verdicts.csv"):
         assert (tiny / f).stat().st_size > 0
     # every run folder is a normal run plus its eval.json
+    flood = json.loads((tiny / "runs" / "fig4a" / "agree-all-flood" / "seed0" /
+                        "config.json").read_text())
+    assert flood["agreement"] == "flood" and flood["modules"] == 15
+    assert "Beyond the paper: agree-all with flood agreement" in report
     run = tiny / "runs" / "fig4b" / "agree-all-pairwise" / "seed1"
     cfg = json.loads((run / "config.json").read_text())
     assert cfg["agreement"] == "pairwise" and cfg["modules"] == 20 and cfg["alpha_start"] == 0.2
@@ -104,9 +108,9 @@ def test_killed_midway_then_rerun_completes(tmp_path):
 
 def test_plan_shares_runs_between_figures():
     tasks = plan(Path("/x"), PROFILES["paper"])
-    assert len(tasks) == 13 * 10
+    assert len(tasks) == 15 * 10  # 13 arms of the paper, 2 of flood beside Fig. 4
     eq15 = sum(t.cfg.episodes * t.cfg.modules * t.cfg.steps for t in tasks) / 750
-    assert 7.0e6 < eq15 < 7.5e6  # the "about 7 million" 15-module episodes
+    assert 7.3e6 < eq15 < 7.9e6  # about 7 million 15-module episodes, and the flood arms
     by = {t.arm.key: t.cfg for t in tasks if t.seed == 0}
     assert by["fig2/agree-all-x10"].alpha_scale == 10 and by["fig2/agree-all-x1"].alpha_scale == 1
     assert by["fig4a/agree-all"].alpha_scale == 1 and by["fig4a/agree-all"].alpha_start == 0.1
@@ -191,11 +195,16 @@ def test_welch():
     assert welch(rng.normal(0, 1, 50), rng.normal(2, 1, 50)).p < 1e-6
 
 
-def test_learning_time_and_time_to():
+def test_learning_time_is_measured_against_one_shared_level():
     s = np.array([0.0, 1.0, 3.0, 7.9, 8.0, 9.0, 10.0])
-    assert learning_time(s, 10.0) == 4  # first value >= 8
-    assert math.isnan(learning_time(s, 0.0))
-    assert math.isnan(learning_time(s, 100.0))
-    assert time_to(s, 3.0) == 2
-    assert time_to(s, 11.0) == len(s)
+    assert time_to(s, 8.0) == 4  # first value >= 8
+    assert time_to(s, 11.0) == len(s)  # never: the run's length
+    assert math.isnan(time_to(s, math.nan))
+
+    class Arm:
+        def __init__(self, finals):
+            self.finals = np.array(finals)
+    # the lower of the two mean finals sets the level for both
+    assert shared_level([Arm([10.0, 10.0]), Arm([5.0, 3.0])]) == pytest.approx(0.8 * 4.0)
+    assert math.isnan(shared_level([Arm([10.0]), Arm([-1.0, 0.5])]))  # nothing learned
     assert mean_se([1.0, 3.0]) == (2.0, 1.0)

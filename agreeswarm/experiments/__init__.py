@@ -15,15 +15,15 @@ import textwrap
 import time
 from pathlib import Path
 
-from .analysis import (TESTS_PER_POLICY, analyse_run, gather, learning_time,
-                       random_policy_baseline, tables, time_to)
+from .analysis import (TESTS_PER_POLICY, analyse_run, gather, random_policy_baseline,
+                       shared_level, tables, time_to)
 from .arms import ARMS, PROFILES, Profile
 from .claims import Evidence, judge
 from .report import Report, example_fig3a, write
 from .sweep import (SweepError, check_marker, clean_partial, fmt_time, plan, pool, run_tasks,
                     take_lock)
 
-__all__ = ["ARMS", "PROFILES", "learning_time", "plan", "reproduce", "time_to"]
+__all__ = ["ARMS", "PROFILES", "plan", "reproduce", "shared_level", "time_to"]
 
 
 def analyse(out: Path, profile: Profile, seeds: int, jobs: int, timing: dict,

@@ -16,21 +16,23 @@ from ..stats import mean_se, welch
 from .arms import ARMS, PAPER_TABLE1, Arm, Profile
 
 SMOOTH_WINDOW = 100  # the paper's 100-point window
-LEARNED_FRACTION = 0.8  # learning time: first episode reaching 80% of the final value
+LEARNED_FRACTION = 0.8  # learning time: first episode reaching 80% of a shared final value
 TESTS_PER_POLICY = 10  # the paper's 10 test runs per learned policy
 
 
-def learning_time(smoothed: np.ndarray, final: float, fraction: float = LEARNED_FRACTION) -> float:
-    """First episode whose smoothed value reaches ``fraction`` of ``final``; NaN when the
-    final value is not positive (nothing learned) or it is never reached."""
-    if not final > 0:
-        return math.nan
-    hit = np.nonzero(smoothed >= fraction * final)[0]
-    return float(hit[0]) if len(hit) else math.nan
+def shared_level(arms) -> float:
+    """The learning-time threshold of arms that are compared: 80% of the lowest mean final
+    value among them, one level for all (NaN when that value is not positive: nothing
+    was learned)."""
+    low = min(float(np.mean(a.finals)) for a in arms)
+    return LEARNED_FRACTION * low if low > 0 else math.nan
 
 
 def time_to(smoothed: np.ndarray, level: float) -> float:
-    """First episode whose smoothed value reaches ``level``; the run length when never."""
+    """First episode whose smoothed value reaches ``level``; the run length when never;
+    NaN for a NaN level."""
+    if not math.isfinite(level):
+        return math.nan
     hit = np.nonzero(smoothed >= level)[0]
     return float(hit[0]) if len(hit) else float(len(smoothed))
 
@@ -73,10 +75,6 @@ class ArmData:
     @property
     def episodes(self) -> int:
         return self.smoothed.shape[1]
-
-    @property
-    def learning_times(self) -> np.ndarray:
-        return np.array([learning_time(s, f) for s, f in zip(self.smoothed, self.finals)])
 
     def times_to(self, level: float) -> np.ndarray:
         return np.array([time_to(s, level) for s in self.smoothed])
@@ -137,12 +135,27 @@ class Tables:
     fig3a: list[dict]
 
 
+def learning_times(D: dict[str, ArmData], keys) -> dict[str, np.ndarray]:
+    """Each arm's runs' learning times, against the one level these arms share."""
+    level = shared_level([D[k] for k in keys])
+    return {k: D[k].times_to(level) for k in keys}
+
+
+def group_levels(D: dict[str, ArmData]) -> dict[str, float]:
+    """The shared learning-time level of each group of arms (fig2, fig4a, fig4b)."""
+    groups: dict[str, list] = {}
+    for a in D.values():
+        groups.setdefault(a.arm.group, []).append(a)
+    return {g: shared_level(arms) for g, arms in groups.items()}
+
+
 def final_rows(D: dict[str, ArmData], profile: Profile) -> list[list]:
     rows = []
+    levels = group_levels(D)
     for key, a in D.items():
         c = a.arm.config(profile, 0)
         fm, fs = mean_se(a.finals)
-        lm, ls = mean_se(a.learning_times)
+        lm, ls = mean_se(a.times_to(levels[a.arm.group]))
         sm, ss = mean_se(a.stuck)
         rows.append([key, c.condition, c.agreement, c.modules, c.steps, a.episodes,
                      len(a.seeds), num(fm), num(fs), num(lm, 1), num(ls, 1), num(sm, 2),
@@ -171,11 +184,15 @@ def comparisons(D: dict[str, ArmData]) -> list[dict]:
                        for k, v in w.__dict__.items()}})
 
     fin = {k: v.finals for k, v in D.items()}
-    lt = {k: v.learning_times for k, v in D.items()}
+
+    def cmp_lt(exp, a, b, ka, kb):
+        lt = learning_times(D, (ka, kb))
+        cmp(exp, a, b, "learning_time", lt[ka], lt[kb])
+
     for exp, pairs in FIG2_PAIRS.items():
         for a, b in pairs:
             cmp(exp, a, b, "final", fin[f"fig2/{a}"], fin[f"fig2/{b}"])
-            cmp(exp, a, b, "learning_time", lt[f"fig2/{a}"], lt[f"fig2/{b}"])
+            cmp_lt(exp, a, b, f"fig2/{a}", f"fig2/{b}")
     level = LEARNED_FRACTION * float(np.mean(fin["fig2/common-reward"]))
     for a, b in FIG2_PAIRS["fig2b"][:3]:
         cmp("fig2b", a, b, "time_to_good", D[f"fig2/{a}"].times_to(level),
@@ -187,14 +204,20 @@ def comparisons(D: dict[str, ArmData]) -> list[dict]:
         for a, b in (("agree-all", "centralized"), ("dgaps", "centralized"),
                      ("dgaps", "agree-all")):
             cmp(g, a, b, "final", fin[f"{g}/{a}"], fin[f"{g}/{b}"])
-            cmp(g, a, b, "learning_time", lt[f"{g}/{a}"], lt[f"{g}/{b}"])
+            cmp_lt(g, a, b, f"{g}/{a}", f"{g}/{b}")
         cmp("table1", f"{g}/agree-all", f"{g}/centralized", "stuck", D[f"{g}/agree-all"].stuck,
             D[f"{g}/centralized"].stuck)
     for b in ("centralized", "agree-all"):
         p = "fig4b/agree-all-pairwise"
         cmp("beyond", "agree-all-pairwise", b, "final", fin[p], fin[f"fig4b/{b}"])
-        cmp("beyond", "agree-all-pairwise", b, "learning_time", lt[p], lt[f"fig4b/{b}"])
+        cmp_lt("beyond", "agree-all-pairwise", b, p, f"fig4b/{b}")
         cmp("beyond", "agree-all-pairwise", b, "stuck", D[p].stuck, D[f"fig4b/{b}"].stuck)
+    for g in ("fig4a", "fig4b"):
+        f, na = f"{g}/agree-all-flood", f"{g}/agree-all"
+        cmp("flood", f, na, "final", fin[f], fin[na])
+        cmp_lt("flood", f, na, f, na)
+        cmp("flood", f, na, "stuck", D[f].stuck, D[na].stuck)
+        cmp("flood", f, na, "agreement_rounds", D[f].rounds_final, D[na].rounds_final)
     for a in ("fig4b/agree-all", "fig4b/agree-all-pairwise"):
         cmp("fig5", a, "fig4b/centralized", "gait_neighbours", D[a].compactness(),
             D["fig4b/centralized"].compactness())

@@ -74,6 +74,10 @@ def _arms() -> dict[str, Arm]:
     arms.append(Arm("fig4b", "agree-all-pairwise", "agree-all, pairwise (beyond the paper)",
                     dict(modules=20, condition="agree-all", agreement="pairwise",
                          **fig4_schedule(0.2)), "fig4"))
+    for group, modules, alpha in (("fig4a", 15, 0.1), ("fig4b", 20, 0.2)):
+        arms.append(Arm(group, "agree-all-flood", "agree-all, flood (beyond the paper)",
+                        dict(modules=modules, condition="agree-all", agreement="flood",
+                             **fig4_schedule(alpha)), "fig4"))
     return {a.key: a for a in arms}
 
 
@@ -85,10 +89,11 @@ FIGURES = {
               ["fig2/dgaps", "fig2/common-reward", "fig2/agree-reward", "fig2/agree-reward-step"]),
     "fig2b": ("Fig. 2b: agreement on reward and experience, 15 modules (T=50)",
               ["fig2/dgaps", "fig2/common-reward", "fig2/agree-all-x1", "fig2/agree-all-x10"]),
-    "fig4a": ("Fig. 4a: 15 modules (T=50), alpha 0.1 -> 0.01",
-              ["fig4a/centralized", "fig4a/dgaps", "fig4a/agree-all"]),
+    "fig4a": ("Fig. 4a: 15 modules (T=50), alpha 0.1 -> 0.01 (dashed: beyond the paper)",
+              ["fig4a/centralized", "fig4a/dgaps", "fig4a/agree-all", "fig4a/agree-all-flood"]),
     "fig4b": ("Fig. 4b: 20 modules (T=100), alpha 0.2 -> 0.02 (dashed: beyond the paper)",
-              ["fig4b/centralized", "fig4b/dgaps", "fig4b/agree-all", "fig4b/agree-all-pairwise"]),
+              ["fig4b/centralized", "fig4b/dgaps", "fig4b/agree-all", "fig4b/agree-all-pairwise",
+               "fig4b/agree-all-flood"]),
 }
 
 # Table 1 of the paper: mean non-gait runs out of 10, +- s.e., over 10 policies
@@ -106,4 +111,5 @@ COST = {"dgaps": 1.0, "common-reward": 1.0, "centralized": 1.0, "agree-reward-st
 
 
 def episode_cost(cfg: RunConfig) -> float:
-    return COST.get(cfg.condition, 2.0) * cfg.modules * cfg.steps / 750.0
+    c = 1.2 if cfg.agreement.startswith("flood") else COST.get(cfg.condition, 2.0)
+    return c * cfg.modules * cfg.steps / 750.0

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..stats import mean_se, welch
-from .analysis import LEARNED_FRACTION, SMOOTH_WINDOW, ArmData
+from .analysis import LEARNED_FRACTION, SMOOTH_WINDOW, ArmData, learning_times
 
 ALPHA = 0.05  # significance level of every test
 REPRODUCED, PARTLY, NOT, NA = ("reproduced", "partly reproduced", "not reproduced",
@@ -44,8 +44,10 @@ class Evidence:
     def finals(self, key: str) -> np.ndarray:
         return self.D[key].finals
 
-    def lt(self, key: str) -> np.ndarray:
-        return self.D[key].learning_times
+    def lt(self, *keys: str) -> list[np.ndarray]:
+        """The learning times of these arms' runs, against the level they share."""
+        t = learning_times(self.D, keys)
+        return [t[k] for k in keys]
 
 
 def claim(cid, where, text, verdict, evidence, why_not="", why_yes="") -> Claim:
@@ -105,9 +107,11 @@ THRESHOLDS = [
     "'No difference between A and B': reproduced when p >= 0.05; partly when p < 0.05 but "
     "the means differ by at most 10% of the larger; not reproduced otherwise.",
     f"Final performance: mean CoM displacement of the last 1,000 episodes (the last 10% of "
-    f"a shorter run). Learning time: first episode at which the run's {SMOOTH_WINDOW}-episode "
-    f"smoothed curve reaches {LEARNED_FRACTION:.0%} of its own final value (undefined when "
-    f"the final value is not positive).",
+    f"a shorter run). Learning time: first episode at which a run's {SMOOTH_WINDOW}-episode "
+    f"smoothed curve reaches one level shared by the conditions compared, "
+    f"{LEARNED_FRACTION:.0%} of the lowest of their mean final values (of a pair in a test; "
+    f"of the figure's conditions in its table); a run that never does counts as its full "
+    f"length; undefined when that value is not positive.",
     f"Time to a good policy (Fig. 2b): first episode at which the smoothed curve reaches "
     f"{LEARNED_FRACTION:.0%} of the mean final value of common-reward (the paper's "
     f"reference); a run that never does counts as its full length.",
@@ -179,7 +183,7 @@ def agreement_matches_common(ev: Evidence) -> Claim:
 
 
 def step_learns_later(ev: Evidence) -> Claim:
-    a, b = ev.lt("fig2/agree-reward-step"), ev.lt("fig2/agree-reward")
+    a, b = ev.lt("fig2/agree-reward-step", "fig2/agree-reward")
     v, w = better(a, b)
     return claim(
         "2a-step-later", "Sect. 4.3, Fig. 2a",
@@ -330,7 +334,7 @@ def scale_matters(ev: Evidence) -> Claim:
 
 def agreement_matches_central(ev: Evidence) -> Claim:
     fa, fc = ev.finals("fig4a/agree-all"), ev.finals("fig4a/centralized")
-    la, lc = ev.lt("fig4a/agree-all"), ev.lt("fig4a/centralized")
+    la, lc = ev.lt("fig4a/agree-all", "fig4a/centralized")
     va, wa = same(fa, fc)
     vb, wb = same(la, lc)
     return claim(
@@ -454,10 +458,38 @@ def pairwise_closes_the_gap(ev: Evidence) -> Claim:
         "initial thetas and the agreement tolerance.")
 
 
+FEW_ROUNDS = 0.05  # "a few percent of neighbour-average's rounds"
+
+
+def flood_matches_neighbour_average(ev: Evidence) -> Claim:
+    parts, verdicts, ratios = [], [], []
+    for g, size in (("fig4a", 15), ("fig4b", 20)):
+        f, na = ev.D[f"{g}/agree-all-flood"], ev.D[f"{g}/agree-all"]
+        v, w = same(f.finals, na.finals)
+        ratio = float(np.mean(f.rounds_final)) / max(float(np.mean(na.rounds_final)), 1e-12)
+        verdicts.append(v)
+        ratios.append(ratio)
+        parts.append(f"{size} modules: final flood {ms(f.finals)} vs neighbour-average "
+                     f"{ms(na.finals)} (p = {p_text(w)}), rounds {np.mean(f.rounds_final):.1f} "
+                     f"vs {np.mean(na.rounds_final):.1f} ({ratio:.1%})")
+    v = both(*verdicts)
+    if v == REPRODUCED and max(ratios) > FEW_ROUNDS:
+        v = PARTLY
+    return Claim(
+        "beyond-flood", "beyond the paper (exact agreement in a few rounds)",
+        f"agree-all with flood agreement, which ends exactly at neighbour-average's limit, "
+        f"learns as neighbour-average agree-all does (no significant difference), with at "
+        f"most {FEW_ROUNDS:.0%} of its rounds.", SUPPORTED[v], "; ".join(parts),
+        "flood relays every module's record and takes the (n_i + 1)-weighted mean: the "
+        "value neighbour-average converges to, without its tolerance. The two differ only "
+        "where neighbour-average stops short of its limit.")
+
+
 CLAIMS = [step_beats_dgaps, step_reward_lower, agreement_matches_common, step_learns_later,
           dgaps_near_random, agreement_above_common, modified_reward, similar_stuck,
           experience_earlier, scale_matters, agreement_matches_central,
-          agreement_below_central_20, table1_nongait, compact_gaits, pairwise_closes_the_gap]
+          agreement_below_central_20, table1_nongait, compact_gaits, pairwise_closes_the_gap,
+          flood_matches_neighbour_average]
 
 
 def judge(ev: Evidence) -> list[Claim]:

@@ -15,7 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from ..outputs import final_window, provenance, write_json
-from .analysis import (COMPARISON_HEADER, FINAL_HEADER, SMOOTH_WINDOW, ArmData, Tables, num)
+from .analysis import (COMPARISON_HEADER, FINAL_HEADER, SMOOTH_WINDOW, ArmData, Tables,
+                       group_levels, num)
 from .arms import ARMS, FIGURES, TABLE1_NAMES, Profile
 from .claims import ALPHA, REPRODUCED, THRESHOLDS, Claim
 from .sweep import fmt_time
@@ -55,7 +56,7 @@ def plot(path: Path, title: str, arms: list[ArmData]) -> None:
     ax.set_ylabel(f"CoM displacement, {SMOOTH_WINDOW}-episode mean (cells)")
     ax.set_title(title, fontsize=10)
     ax.grid(alpha=0.3)
-    ax.legend(loc="upper left", fontsize=8)
+    ax.legend(loc="upper left", fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -106,6 +107,7 @@ def headline(r: Report) -> dict:
         "episodes": {"fig2": r.profile.fig2_episodes, "fig4": r.profile.fig4_episodes},
         "timing": r.timing,
         "compute_seconds": round(sum(a.wall for a in r.D.values()), 1),
+        "learning_levels": {g: num(v) for g, v in group_levels(r.D).items()},
         "random_policy": {str(m): {"mean": num(v[0]), "se": num(v[1])}
                           for m, v in r.random.items()},
         "final_performance": [dict(zip(FINAL_HEADER, row)) for row in t.final_rows],
@@ -149,7 +151,7 @@ def write(out: Path, r: Report) -> dict:
 def markdown(r: Report, h: dict) -> str:
     lines = []
     for section in (_title, _verdicts, _setup, _figures, _fig3a, _fig3b, _table1, _beyond,
-                    _details, _how):
+                    _flood, _details, _how):
         lines += section(r, h)
     return "\n".join(lines) + "\n"
 
@@ -197,10 +199,10 @@ SETUP = [
     "alpha_scale = 1. Beta 1 -> 3 over 1,500 episodes.",
     "centralized: one shared theta, updated with the mean reward and the mean counts "
     "(the mean form; equal to the paper's sum form with alpha / N).",
-    "Agreement: neighbour-average (Alg. 2) by default, to convergence "
+    "Agreement: neighbour-average (Alg. 2) in every figure, to convergence "
     "(max change <= 1e-6, at most 2,000 rounds); agree-reward-step keeps a running "
-    "estimate with two exchange rounds after every step. pairwise (Eq. 5) only in the "
-    "beyond-the-paper row.",
+    "estimate with two exchange rounds after every step. pairwise (Eq. 5) and flood only "
+    "in the beyond-the-paper rows.",
 ]
 
 
@@ -260,7 +262,9 @@ def _figures(r: Report, h: dict) -> list[str]:
         out += [f"## {title}\n", f"![{name}]({name}.png)\n",
                 f"Mean over runs of the {SMOOTH_WINDOW}-episode smoothed CoM displacement, "
                 f"with a standard-error band. Final performance is the mean of the last "
-                f"{final_window(r.D[keys[0]].episodes):,} episodes.\n",
+                f"{final_window(r.D[keys[0]].episodes):,} episodes. Learning time: episodes "
+                f"until the smoothed curve reaches {h['learning_levels'][keys[0].split('/')[0]]}"
+                f" (80% of the lowest mean final value of this group's conditions).\n",
                 perf_table(r, keys), "\nWelch t-tests:\n", cmp_table(r, name)]
         if name == "fig2b":
             out.append("\n`time_to_good`: episodes until the smoothed curve reaches 80% of "
@@ -337,12 +341,25 @@ def _beyond(r: Report, h: dict) -> list[str]:
             f"Finding: **{b.verdict}**. {b.evidence}.\n"]
 
 
+def _flood(r: Report, h: dict) -> list[str]:
+    b = next(c for c in r.claims if c.id == "beyond-flood")
+    return ["## Beyond the paper: agree-all with flood agreement\n",
+            "flood (MODEL.md) ends exactly where neighbour-average converges, the "
+            "(n_i + 1)-weighted mean, in about a diameter of rounds instead of hundreds. The "
+            "dashed `flood` curves in Fig. 4a and 4b are agree-all with it, otherwise as "
+            "there.\n",
+            perf_table(r, ["fig4a/agree-all", "fig4a/agree-all-flood", "fig4b/agree-all",
+                           "fig4b/agree-all-flood"]),
+            "\n" + cmp_table(r, "flood") + "\n",
+            f"Finding: **{b.verdict}**. {b.evidence}.\n"]
+
+
 def _details(r: Report, h: dict) -> list[str]:
     out = ["## Verdicts in detail\n"]
     for c in r.claims:
         out += [f"### {c.where}: {c.verdict}\n", f"*Claim.* {c.claim}\n",
                 f"*Evidence.* {c.evidence}.\n"]
-        if c.reason and c.id == "beyond-pairwise":
+        if c.reason and c.id.startswith("beyond"):
             out.append(f"*Note.* {c.reason}\n")
         elif c.reason and c.verdict != REPRODUCED:
             out.append(f"*Why we may differ.* {c.reason}\n")
