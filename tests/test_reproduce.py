@@ -66,6 +66,27 @@ def test_tiny_profile_writes_the_report_and_every_figure(tiny):
     assert ev["tests"] == 10 and ev["length"] == 300
 
 
+def test_tiny_sensitivity_profile_judges_each_setting(tmp_path):
+    from agreeswarm.experiments import sensitivity
+    out = tmp_path / "sens"
+    assert main(["reproduce", "--profile", "tiny-sensitivity", "--out", str(out), "--jobs",
+                 "2", "--quiet"]) == 0
+    h = json.loads((out / "headline.json").read_text())
+    assert set(h["verdicts"]) == set(sensitivity.SETTINGS)
+    assert "2a-agree-eq-common" not in h["verdicts"]["tether"]  # tether: no agreement
+    assert "4a-agree-eq-central" in h["verdicts"]["simultaneous-greedy"]
+    tether = json.loads((out / "runs" / "sens-tether" / "dgaps" / "seed0" / "config.json")
+                        .read_text())
+    assert tether["connectivity"] == "tether" and tether["alpha_start"] == 0.01
+    report = (out / "report.md").read_text()
+    for part in ("## Final performance per setting", "## Verdicts per setting",
+                 "## Which claims depend on which choice", "## What our DGAPS learns"):
+        assert part in report
+    assert (out / "dgaps_configurations.png").read_bytes()[:4] == b"\x89PNG"
+    assert len((out / "sensitivity.csv").read_text().splitlines()) == 1 + len(
+        sensitivity.SETTINGS)
+
+
 def test_rerun_resumes_without_redoing_finished_runs(tiny, capsys):
     before = _done(tiny)
     assert main(["reproduce", "--profile", "tiny", "--out", str(tiny), "--jobs", "2"]) == 0

@@ -17,6 +17,7 @@ from pathlib import Path
 
 from .analysis import (TESTS_PER_POLICY, analyse_run, gather, random_policy_baseline,
                        shared_level, tables, time_to)
+from . import sensitivity
 from .arms import ARMS, PROFILES, Profile
 from .claims import Evidence, judge
 from .report import Report, example_fig3a, write
@@ -26,20 +27,30 @@ from .sweep import (SweepError, check_marker, clean_partial, fmt_time, plan, poo
 __all__ = ["ARMS", "PROFILES", "plan", "reproduce", "shared_level", "time_to"]
 
 
-def analyse(out: Path, profile: Profile, seeds: int, jobs: int, timing: dict,
-            progress: bool = True) -> Report:
-    """Every finished run's curve and test episodes, the tables and the verdicts."""
-    tasks = plan(out, profile, seeds)
+def arms_of(profile: Profile):
+    return sensitivity.ARMS if profile.study == "sensitivity" else ARMS
+
+
+def analyse(out: Path, profile: Profile, seeds: int, jobs: int, progress: bool = True):
+    """Every finished run's curve and test episodes, gathered per arm."""
+    tasks = plan(out, profile, seeds, arms_of(profile))
     if progress:
         print(f"reproduce: analysing {len(tasks)} runs (curves, {TESTS_PER_POLICY} test "
               f"episodes each)", file=sys.stderr)
     with pool(jobs) as p:
         results = list(p.map(analyse_run, [str(t.final) for t in tasks],
                              [TESTS_PER_POLICY] * len(tasks)))
-    D = gather(tasks, results)
+    return gather(tasks, results)
+
+
+def write_report(out: Path, profile: Profile, seeds: int, D, timing: dict) -> None:
+    """The study's report, from the gathered runs."""
+    if profile.study == "sensitivity":
+        sensitivity.write(out, profile, seeds, D, timing)
+        return
     rnd = {m: random_policy_baseline(m) for m in (15, 20)}
-    return Report(profile, seeds, D, judge(Evidence(D, rnd)), tables(D, profile), rnd,
-                  example_fig3a(D, out), timing)
+    write(out, Report(profile, seeds, D, judge(Evidence(D, rnd)), tables(D, profile), rnd,
+                      example_fig3a(D, out), timing))
 
 
 def reproduce(profile: str | Profile, out: str | Path, jobs: int | None = None,
@@ -55,11 +66,11 @@ def reproduce(profile: str | Profile, out: str | Path, jobs: int | None = None,
     lock = take_lock(out)
     try:
         cleaned = clean_partial(out)
-        tasks = plan(out, prof, n_seeds)
+        tasks = plan(out, prof, n_seeds, arms_of(prof))
         done = [t for t in tasks if t.done()]
         todo = [t for t in tasks if not t.done()]
         if progress:
-            print(f"reproduce: profile {prof.name}, {len(tasks)} runs ({len(ARMS)} arms x "
+            print(f"reproduce: profile {prof.name}, {len(tasks)} runs ({len(arms_of(prof))} arms x "
                   f"{n_seeds} seeds): {len(done)} done already, {len(todo)} to run on {jobs} "
                   f"processes" + (f" ({cleaned} unfinished removed)" if cleaned else ""),
                   file=sys.stderr)
@@ -73,10 +84,10 @@ def reproduce(profile: str | Profile, out: str | Path, jobs: int | None = None,
         if report:
             timing = {"total_seconds": None, "run_seconds": round(t_runs, 1), "jobs": jobs,
                       "ran": len(todo), "skipped": len(done)}
-            r = analyse(out, prof, n_seeds, jobs, timing, progress)
-            # the report records this invocation's whole time: rendering it takes no more
+            D = analyse(out, prof, n_seeds, jobs, progress)
+            # the report records this invocation's whole time: writing it takes no more
             timing["total_seconds"] = round(time.perf_counter() - t0, 1)
-            write(out, r)
+            write_report(out, prof, n_seeds, D, timing)
         result["total_seconds"] = round(time.perf_counter() - t0, 1)
         return result
     finally:
@@ -116,10 +127,16 @@ def register(sub) -> None:
         "reproduce", help="run the paper's experiments and write a report",
         formatter_class=argparse.RawDescriptionHelpFormatter,
         description="\n\n".join([
-            para("Run every experiment of the paper (Fig. 2a, 2b, 3b, 4a, 4b, Table 1) and a "
-                 "beyond-the-paper row (agree-all with pairwise agreement, 20 modules) on the "
-                 "in-process engine, then write DIR/report.md with PNG figures, Welch t-tests, "
-                 "Table 1 beside the paper's, and a verdict per claim (also as JSON and CSV)."),
+            para("Run every experiment of the paper (Fig. 2a, 2b, 3b, 4a, 4b, Table 1) and "
+                 "beyond-the-paper rows (agree-all with pairwise agreement, and with flood "
+                 "agreement) on the in-process engine, then write DIR/report.md with PNG "
+                 "figures, Welch t-tests, Table 1 beside the paper's, and a verdict per claim "
+                 "(also as JSON and CSV)."),
+            para("The sensitivity profiles instead vary each of MODEL.md's open choices "
+                 "(arbitration, wall support, corners, connectivity, initial theta) alone, "
+                 "learn dgaps, common-reward and agree-reward at the Sect. 4.2 rates under "
+                 "each (and the Fig. 4a conditions under each arbitration rule), and report "
+                 "which claims depend on which choice."),
             "Profiles:\n" + "\n".join(lines),
             para("Each run is kept in DIR/runs/<group>/<arm>/seed<k>/ once complete; a rerun "
                  "skips finished runs, so an interrupted reproduction resumes."),

@@ -102,10 +102,13 @@ class ArmData:
         return self._per_policy_gaits("width_final")
 
 
-def random_policy_baseline(modules: int, tests: int = 200) -> tuple[float, float]:
-    """(mean, s.e.) CoM displacement after T steps of the uniform random policy."""
+def random_policy_baseline(modules: int, tests: int = 200,
+                           physics: dict | None = None) -> tuple[float, float]:
+    """(mean, s.e.) CoM displacement after T steps of the uniform random policy, under
+    the world's choices ``physics`` (RunConfig fields; MODEL.md's defaults if None)."""
     from ..evaluate import run_test_episode
-    cfg = RunConfig(modules=modules, condition="dgaps", episodes=1, seed=0).resolved()
+    cfg = RunConfig(modules=modules, condition="dgaps", episodes=1, seed=0,
+                    **(physics or {})).resolved()
     theta = np.zeros((modules, 256, 9))
     vals = [run_test_episode(theta, cfg, k, cfg.steps, beta=1.0).com[-1] for k in range(tests)]
     return mean_se(vals)

@@ -15,15 +15,18 @@ from ..config import RunConfig
 @dataclass(frozen=True)
 class Profile:
     name: str
-    fig2_episodes: int  # Fig. 2a, 2b and 3b
+    fig2_episodes: int  # Fig. 2a, 2b and 3b (the Sect. 4.2 rates)
     fig4_episodes: int  # Fig. 4a, 4b, Table 1 and the beyond-the-paper rows
     seeds: int
+    study: str = "paper"  # the paper's experiments, or the sensitivity study
 
 
 PROFILES = {
     "tiny": Profile("tiny", 30, 20, 2),
     "quick": Profile("quick", 10_000, 3_000, 10),
     "paper": Profile("paper", 100_000, 10_000, 10),
+    "sensitivity": Profile("sensitivity", 10_000, 3_000, 10, "sensitivity"),
+    "tiny-sensitivity": Profile("tiny-sensitivity", 30, 20, 2, "sensitivity"),
 }
 
 # The paper's Sect. 4.2 schedule (Fig. 2, 3b): alpha 0.01 -> 0.001, beta 1 -> 3, 7,000 episodes.
