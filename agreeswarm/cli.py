@@ -9,10 +9,12 @@ import argparse
 import dataclasses
 import importlib
 import math
+import signal
 import sys
 import time
 from pathlib import Path
 
+from .checkpoint import CheckpointError
 from .config import ConfigError, RunConfig, field_types, load_toml, parse_shape
 from .outputs import OutputError, result_line
 
@@ -104,6 +106,9 @@ def add_run_options(p: argparse.ArgumentParser, episodes_default: int | None = N
     g.add_argument("--force", action="store_true", help="write into a non-empty --out")
     g.add_argument("--trace", action="store_true", help="also write trace.jsonl")
     g.add_argument("--quiet", action="store_true", help="no progress bar")
+    g.add_argument("--resume", metavar="DIR",
+                   help="go on with the run in DIR from its last checkpoint (its settings; "
+                        "only --episodes may change, to extend it)")
 
 
 def run_fields() -> tuple[str, ...]:
@@ -129,10 +134,11 @@ def run_flags(cfg: RunConfig) -> list[str]:
 
 
 def config_from_args(args: argparse.Namespace, episodes_default: int | None = None,
-                     ignore_keys: tuple[str, ...] = ()) -> RunConfig:
-    """Defaults, then the --config file, then the flags; resolved and checked."""
-    settings: dict = {}
-    if episodes_default is not None:
+                     ignore_keys: tuple[str, ...] = (), base: dict | None = None) -> RunConfig:
+    """Defaults (or ``base``, a resumed run's settings), then the --config file, then the
+    flags; resolved and checked."""
+    settings: dict = dict(base or {})
+    if episodes_default is not None and base is None:
         settings["episodes"] = episodes_default
     if args.config:
         data = load_toml(args.config)
@@ -148,21 +154,75 @@ def default_out(cfg: RunConfig, kind: str = "") -> Path:
     return Path("runs") / f"{kind}{cfg.condition}-s{cfg.seed}-{time.strftime('%Y%m%d-%H%M%S')}"
 
 
+class StopOnSignals:
+    """SIGINT and SIGTERM ask for a clean stop at the next episode's end (a checkpoint is
+    written then); a second one stops at once."""
+
+    def __init__(self):
+        self.asked = False
+
+    def __call__(self) -> bool:
+        return self.asked
+
+    def _handler(self, signum, frame):
+        if self.asked:
+            raise KeyboardInterrupt
+        self.asked = True
+        print(f"\nswarm: {signal.Signals(signum).name}: stopping after this episode "
+              f"(again to stop at once)", file=sys.stderr)
+
+    def __enter__(self):
+        self.old = {s: signal.signal(s, self._handler) for s in (signal.SIGINT, signal.SIGTERM)}
+        return self
+
+    def __exit__(self, *exc):
+        for s, h in self.old.items():
+            signal.signal(s, h)
+
+
+def resume_config(args, episodes_default: int | None = None,
+                  ignore_keys: tuple[str, ...] = ()) -> tuple[RunConfig, Path]:
+    """For --resume DIR: the run's own settings, with only what the flags change."""
+    from .sim import saved_config
+    if args.out or args.force:
+        raise UsageError("--resume goes on in its own folder: give no --out and no --force")
+    out = Path(args.resume)
+    if not out.is_dir():
+        raise UsageError(f"--resume {out} is not a folder")
+    return config_from_args(args, episodes_default, ignore_keys, base=saved_config(out)), out
+
+
 def cmd_sim(args: argparse.Namespace) -> int:
     from .sim import simulate
-    cfg = config_from_args(args)
-    out = Path(args.out) if args.out else default_out(cfg)
-    res = simulate(cfg, out, trace=args.trace, force=args.force, progress=not args.quiet)
+    if args.resume:
+        cfg, out = resume_config(args)
+    else:
+        cfg = config_from_args(args)
+        out = Path(args.out) if args.out else default_out(cfg)
+    with StopOnSignals() as stop:
+        res = simulate(cfg, out, trace=args.trace, force=args.force, progress=not args.quiet,
+                       resume=bool(args.resume), checkpoint_every=args.checkpoint_every,
+                       should_stop=stop)
     print(result_line(cfg.condition, res.summary, out))
+    if res.summary["status"] == "interrupted":
+        print(f"swarm sim: interrupted; go on with: swarm sim --resume {out}", file=sys.stderr)
+        return 130
     return 0
 
 
 def register(sub) -> None:
+    from .sim import CHECKPOINT_EVERY
     p = sub.add_parser("sim", help="run a whole learning run in one process (fast)",
                        description="Run the learners and the world inside one process. "
                                    "Writes config.json, summary.json, curve.csv, curve.png, "
-                                   "policies.npz (and trace.jsonl with --trace) into --out.")
+                                   "policies.npz (and trace.jsonl with --trace) and "
+                                   "checkpoint.npz into --out. Ctrl-C stops after the "
+                                   "episode under way; --resume goes on.")
     add_run_options(p)
+    p.add_argument("--checkpoint-every", type=int_at_least("--checkpoint-every", 0),
+                   default=CHECKPOINT_EVERY, metavar="K",
+                   help=f"write a checkpoint every K episodes, and when the run stops "
+                        f"(default {CHECKPOINT_EVERY}; 0: only when it stops)")
     p.set_defaults(func=cmd_sim)
 
 
@@ -187,7 +247,7 @@ def main(argv: list[str] | None = None, parser: argparse.ArgumentParser | None =
         return 2
     try:
         return int(args.func(args) or 0)
-    except (ConfigError, OutputError, UsageError) as e:
+    except (ConfigError, OutputError, UsageError, CheckpointError) as e:
         print(f"swarm {args.command}: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -142,7 +142,12 @@ class EpisodeRecord:
 
 @dataclass
 class Engine:
-    """A learning run held in memory; ``episodes()`` yields one EpisodeRecord each."""
+    """A learning run held in memory; ``episodes()`` yields one EpisodeRecord each.
+
+    ``snapshot()`` and ``restore()`` take and give back everything that goes on bit for
+    bit: theta, and the streams' states at the start of the block of draws under way
+    with the episode to run next.
+    """
     cfg: RunConfig
     theta: np.ndarray = field(init=False)
 
@@ -160,25 +165,63 @@ class Engine:
         self.rules = rules_of(c)
         self.action_rngs = [streams.module_actions(c.seed, i) for i in range(n)]
         self.world_rng = streams.world(c.seed)
+        self.next = 0  # the episode to run next
+        self.block = None  # (first episode, states before it, u, orders) of the draws made
+
+    def _draw(self, e0: int):
+        """Draw the numbers of the episodes from e0 on, a block at a time."""
+        c, n, T = self.cfg, self.cfg.modules, self.cfg.steps
+        b = min(BLOCK, c.episodes - e0)
+        states = self._states()
+        u = np.stack([r.random(b * T) for r in self.action_rngs], axis=1).reshape(b, T, n)
+        orders = streams.orders(self.world_rng, n, b * T).reshape(b, T, n)
+        self.block = (e0, states, u, orders)
+
+    def _states(self) -> dict:
+        return {"actions": [r.bit_generator.state for r in self.action_rngs],
+                "world": self.world_rng.bit_generator.state}
 
     def episodes(self):
         c = self.cfg
-        n, T = c.modules, c.steps
-        trace = Trace.empty(T, n)
-        for e0 in range(0, c.episodes, BLOCK):
-            b = min(BLOCK, c.episodes - e0)
-            u = np.stack([r.random(b * T) for r in self.action_rngs], axis=1).reshape(b, T, n)
-            orders = streams.orders(self.world_rng, n, b * T).reshape(b, T, n)
-            for k in range(b):
-                e = e0 + k
-                alpha, beta = rates(c, e)
-                local, used, rounds = run_episode(self.robot, self.learners, self.counts,
-                                                  self.rules, Draws(u[k], orders[k]), alpha,
-                                                  beta, trace)
-                # copies: the buffers are reused by the next episode
-                yield EpisodeRecord(e, alpha, beta, local, used, int(rounds), trace.pos.copy(),
-                                    trace.obs.copy(), trace.act.copy(), orders[k],
-                                    trace.moved.copy(), self.robot.pos.copy())
+        trace = Trace.empty(c.steps, c.modules)
+        while self.next < c.episodes:
+            e = self.next
+            if self.block is None or not 0 <= e - self.block[0] < len(self.block[2]):
+                self._draw(e)
+            e0, _, u, orders = self.block
+            alpha, beta = rates(c, e)
+            local, used, rounds = run_episode(self.robot, self.learners, self.counts,
+                                              self.rules, Draws(u[e - e0], orders[e - e0]),
+                                              alpha, beta, trace)
+            self.next = e + 1
+            # copies: the buffers are reused by the next episode
+            yield EpisodeRecord(e, alpha, beta, local, used, int(rounds), trace.pos.copy(),
+                                trace.obs.copy(), trace.act.copy(), orders[e - e0],
+                                trace.moved.copy(), self.robot.pos.copy())
+
+    def snapshot(self) -> tuple[dict, dict]:
+        """(JSON-able stream state, arrays) to go on from episode ``self.next``."""
+        e = self.next
+        if self.block is not None and 0 <= e - self.block[0] < len(self.block[2]):
+            first, states = self.block[0], self.block[1]
+        else:  # the next block is not drawn yet
+            first, states = e, self._states()
+        return {"episode": e, "block": first, "streams": states}, {"theta": self.theta.copy()}
+
+    def restore(self, state: dict, arrays: dict) -> None:
+        """Go back to a snapshot: episode ``state['episode']`` runs next."""
+        if arrays["theta"].shape != self.theta.shape:
+            raise ValueError(f"theta has shape {arrays['theta'].shape}, this run's is "
+                             f"{self.theta.shape}")
+        self.theta[:] = arrays["theta"]
+        st = state["streams"]
+        for r, s in zip(self.action_rngs, st["actions"]):
+            r.bit_generator.state = s
+        self.world_rng.bit_generator.state = st["world"]
+        self.block = None
+        self.next = state["block"]
+        self._draw(state["block"])
+        self.next = state["episode"]
 
     def policies(self) -> np.ndarray:
         """(N, 256, 9), the shared table repeated when the modules share one."""

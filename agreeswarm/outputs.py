@@ -27,7 +27,7 @@ class OutputError(RuntimeError):
 
 # what a run writes, and what other commands derive from it: stale after a new run
 RUN_FILES = ("config.json", "summary.json", "curve.csv", "curve.png", "policies.npz",
-             "trace.jsonl", "eval.json")
+             "trace.jsonl", "eval.json", "checkpoint.npz")
 DERIVED_DIRS = ("render",)
 
 
@@ -111,12 +111,14 @@ def write_config(out: Path, config: dict, **extra) -> None:
 
 
 class CurveWriter:
-    """curve.csv, one row per episode, flushed as it goes so an interrupted run is readable."""
+    """curve.csv, one row per episode, flushed as it goes so an interrupted run is readable.
+    ``append`` goes on with a file cut back to a checkpoint."""
 
-    def __init__(self, path: Path):
-        self.f = open(path, "w", newline="")
+    def __init__(self, path: Path, append: bool = False):
+        self.f = open(path, "a" if append else "w", newline="")
         self.w = csv.writer(self.f)
-        self.w.writerow(CURVE_COLUMNS)
+        if not append:
+            self.w.writerow(CURVE_COLUMNS)
 
     def row(self, episode, local_rewards, rewards, alpha, beta, rounds):
         self.w.writerow([episode, repr(float(np.mean(local_rewards))),
@@ -127,45 +129,42 @@ class CurveWriter:
     def close(self):
         self.f.close()
 
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
-
 
 class TraceWriter:
-    """trace.jsonl: a line per timestep, then an ``end`` line per episode."""
+    """trace.jsonl: a line per timestep, then an ``end`` line per episode. An episode's
+    lines are written together when it ends, so the file always ends with a whole one."""
 
-    def __init__(self, path: Path):
-        self.f = open(path, "w")
+    def __init__(self, path: Path, append: bool = False):
+        self.f = open(path, "a" if append else "w")
+        self.lines: list[str] = []
 
     def step(self, episode, t, positions, observations, actions, order, moved):
-        self.f.write(json.dumps({
+        self.lines.append(json.dumps({
             "episode": int(episode), "t": int(t),
             "positions": np.asarray(positions).tolist(),
             "observations": np.asarray(observations).tolist(),
             "actions": np.asarray(actions).tolist(),
             "order": np.asarray(order).tolist(),
             "moved": [bool(m) for m in moved],
-        }) + "\n")
+        }))
 
     def end(self, episode, positions, local_rewards, rewards):
-        self.f.write(json.dumps({
+        self.lines.append(json.dumps({
             "episode": int(episode), "end": True,
             "positions": np.asarray(positions).tolist(),
             "local_rewards": [float(v) for v in local_rewards],
             "rewards": [float(v) for v in rewards],
-        }) + "\n")
+        }))
+        self.f.write("\n".join(self.lines) + "\n")
+        self.f.flush()
+        self.lines.clear()
+
+    def drop(self) -> None:
+        """Forget the episode under way (it will be run again)."""
+        self.lines.clear()
 
     def close(self):
         self.f.close()
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
 
 
 def read_trace(path: str | Path) -> list[dict]:
@@ -238,22 +237,39 @@ class RunRecorder:
 
     ``episode()`` adds a row to curve.csv (flushed, so an interrupted run stays
     readable) and moves the progress bar; ``trace`` is the TraceWriter or None.
+    ``offsets()`` are the files' sizes, for a checkpoint; given a checkpoint's
+    ``resume`` (episode, offsets) the files are cut back to it and appended to.
     ``finish()`` writes summary.json, curve.png and, given theta, policies.npz.
     """
 
     def __init__(self, out: Path | None, episodes: int, *, trace: bool, title: str,
-                 label: str = ""):
+                 label: str = "", resume: tuple[int, dict] | None = None):
         self.out, self.title, self.label = out, title, label
         self.cols = {c: np.empty(episodes) for c in CURVE_COLUMNS}
         self.episodes = episodes
         self.done = 0
-        self.curve = CurveWriter(out / "curve.csv") if out is not None else None
-        self.trace = TraceWriter(out / "trace.jsonl") if (out is not None and trace) else None
-        self.bar = None
+        self.curve = self.trace = self.bar = None
+        if out is None:
+            return
+        if resume is not None:
+            self.done, sizes = resume
+            from .checkpoint import truncate
+            truncate(out / "curve.csv", sizes["curve.csv"])
+            if trace:
+                truncate(out / "trace.jsonl", sizes.get("trace.jsonl", 0))
+            old = read_curve(out / "curve.csv")
+            if len(old["episode"]) != self.done:
+                raise OutputError(f"{out / 'curve.csv'} holds {len(old['episode'])} episodes at "
+                                  f"the checkpoint, which says {self.done}")
+            for c in CURVE_COLUMNS:
+                self.cols[c][:self.done] = old[c]
+        self.curve = CurveWriter(out / "curve.csv", append=resume is not None)
+        if trace:
+            self.trace = TraceWriter(out / "trace.jsonl", append=resume is not None)
 
     def start(self, progress: bool) -> None:
         from .progress import Progress
-        self.bar = Progress(self.episodes, label=self.label, enabled=progress)
+        self.bar = Progress(self.episodes, label=self.label, enabled=progress, done=self.done)
 
     def episode(self, e, local_rewards, rewards, alpha, beta, rounds) -> None:
         com = float(np.mean(local_rewards))
@@ -264,6 +280,15 @@ class RunRecorder:
         self.done = e + 1
         if self.bar:
             self.bar.update(1, com)
+
+    def offsets(self) -> dict:
+        """The output files' sizes now (every finished episode is in them)."""
+        out = {}
+        for name, w in (("curve.csv", self.curve), ("trace.jsonl", self.trace)):
+            if w:
+                w.f.flush()
+                out[name] = w.f.tell()
+        return out
 
     def curve_so_far(self) -> dict[str, np.ndarray]:
         return {c: v[:self.done] for c, v in self.cols.items()}

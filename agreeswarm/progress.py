@@ -7,10 +7,11 @@ from collections import deque
 
 
 class Progress:
-    def __init__(self, total: int, label: str = "", enabled: bool = True, every: float = 0.2):
+    def __init__(self, total: int, label: str = "", enabled: bool = True, every: float = 0.2,
+                 done: int = 0):
         self.total, self.label, self.enabled, self.every = total, label, enabled, every
         self.t0 = self.last = time.perf_counter()
-        self.done = 0
+        self.done = self.first = done  # a resumed run starts where it stopped
         self.recent = deque(maxlen=100)
 
     def update(self, n: int = 1, com: float | None = None) -> None:
@@ -24,7 +25,7 @@ class Progress:
 
     def _draw(self, now: float) -> None:
         el = now - self.t0
-        rate = self.done / el if el > 0 else 0.0
+        rate = (self.done - self.first) / el if el > 0 else 0.0
         left = (self.total - self.done) / rate if rate > 0 else float("nan")
         frac = self.done / self.total if self.total else 1.0
         bar = "#" * int(frac * 20)

@@ -1,10 +1,15 @@
-"""Run a learning run in one process and write its outputs; read a run back.
+"""Run a learning run in one process and write its outputs; resume one; read a run back.
 
 The Python API behind ``swarm sim``::
 
     from agreeswarm import RunConfig, simulate, load_run
     run = simulate(RunConfig(condition="agree-all", episodes=2000, seed=1), out="runs/a")
     run.curve["com_displacement"][-100:].mean(), run.theta.shape
+
+With an output folder, a checkpoint (``checkpoint.npz``) is written every
+``checkpoint_every`` episodes and when the run stops, early or not; ``resume=True``
+goes on from it, and the run that results is the same run, file for file, as one
+made without stopping.
 """
 from __future__ import annotations
 
@@ -15,9 +20,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import RunConfig
+from . import checkpoint as ck
+from .config import ConfigError, RunConfig
 from .engine import Engine
-from .outputs import RunRecorder, prepare_out, read_curve, write_config
+from .outputs import OutputError, RunRecorder, prepare_out, read_curve, write_config
+
+CHECKPOINT_EVERY = 2000  # episodes: a few milliseconds each, a second or so of learning
 
 
 @dataclass
@@ -29,18 +37,66 @@ class RunResult:
     out: Path | None = None
 
 
+def saved_config(run_dir: str | Path) -> dict:
+    """The resolved settings a run folder was made with (config.json)."""
+    d = Path(run_dir)
+    try:
+        conf = json.loads((d / "config.json").read_text())
+    except (OSError, ValueError) as e:
+        raise OutputError(f"{d} holds no readable config.json ({e})") from None
+    fields = set(RunConfig.__dataclass_fields__)
+    return {k: v for k, v in conf.items() if k in fields}
+
+
+def _resumable(cfg: RunConfig, out: Path) -> ck.Checkpoint:
+    """The checkpoint of ``out``, checked against the settings asked for; nothing is
+    touched when it does not fit."""
+    saved = ck.Checkpoint.load(out / ck.NAME)
+    diff = saved.differences(cfg.to_dict())
+    if diff:
+        raise ConfigError(f"cannot resume {out}: settings differ from the run's: "
+                          f"{'; '.join(diff)} (only --episodes may change)")
+    if saved.episode > cfg.episodes:
+        raise ConfigError(f"cannot resume {out} with --episodes {cfg.episodes}: its checkpoint "
+                          f"is at episode {saved.episode}")
+    return saved
+
+
 def simulate(cfg: RunConfig, out: str | Path | None = None, *, trace: bool = False,
-             force: bool = False, progress: bool = False) -> RunResult:
-    """Run ``cfg`` in process. With ``out``, write config/summary/curve/policies (and trace)."""
+             force: bool = False, progress: bool = False, resume: bool = False,
+             checkpoint_every: int = CHECKPOINT_EVERY, should_stop=None) -> RunResult:
+    """Run ``cfg`` in process. With ``out``, write config/summary/curve/policies (and trace)
+    and checkpoints; ``resume`` goes on from ``out``'s checkpoint. ``should_stop()`` is
+    asked after every episode (for a clean stop on a signal)."""
     cfg = cfg.resolved()
-    out_dir = prepare_out(out, force) if out is not None else None
+    engine = Engine(cfg)
+    saved = None
+    if resume:
+        out_dir = Path(out)
+        saved = _resumable(cfg, out_dir)
+        engine.restore(saved.meta["engine"], saved.arrays)
+        trace = saved.meta.get("trace", trace)
+    elif out is not None:
+        out_dir = prepare_out(out, force)
+    else:
+        out_dir = None
+    rec = RunRecorder(out_dir, cfg.episodes, trace=trace, label=f"{cfg.condition} ",
+                      title=f"{cfg.condition}, {cfg.modules} modules, T={cfg.steps}",
+                      resume=(saved.episode, saved.meta["outputs"]) if saved else None)
     if out_dir is not None:
         write_config(out_dir, cfg.to_dict(), engine="sim")
-    engine = Engine(cfg)
-    rec = RunRecorder(out_dir, cfg.episodes, trace=trace, label=f"{cfg.condition} ",
-                      title=f"{cfg.condition}, {cfg.modules} modules, T={cfg.steps}")
-    rec.start(progress)
+    wall0 = saved.meta["wall_time"] if saved else 0.0
     t0 = time.perf_counter()
+
+    def save_checkpoint():
+        if out_dir is not None:
+            state, arrays = engine.snapshot()
+            ck.Checkpoint(engine.next, cfg.to_dict(), {
+                "engine": state, "outputs": rec.offsets(), "trace": trace,
+                "wall_time": wall0 + time.perf_counter() - t0}, arrays).save(out_dir / ck.NAME)
+
+    rec.start(progress)
+    status = "complete"
     try:
         for ep in engine.episodes():
             rec.episode(ep.episode, ep.local_rewards, ep.rewards, ep.alpha, ep.beta, ep.rounds)
@@ -49,19 +105,24 @@ def simulate(cfg: RunConfig, out: str | Path | None = None, *, trace: bool = Fal
                     rec.trace.step(ep.episode, t, ep.positions[t], ep.observations[t],
                                    ep.actions[t], ep.orders[t], ep.moved[t])
                 rec.trace.end(ep.episode, ep.final_positions, ep.local_rewards, ep.rewards)
+            if checkpoint_every and engine.next % checkpoint_every == 0:
+                save_checkpoint()
+            if should_stop is not None and should_stop() and engine.next < cfg.episodes:
+                status = "interrupted"
+                break
+        save_checkpoint()
     finally:
         rec.close()
     theta = engine.policies()
-    summary = rec.finish(time.perf_counter() - t0, theta, condition=cfg.condition, engine="sim")
+    summary = rec.finish(wall0 + time.perf_counter() - t0, theta, condition=cfg.condition,
+                         engine="sim", status=status)
     return RunResult(cfg, rec.cols, theta, summary, out_dir)
 
 
 def load_run(run_dir: str | Path) -> RunResult:
     """Read a finished run folder (from ``swarm sim`` or ``swarm run``)."""
     d = Path(run_dir)
-    conf = json.loads((d / "config.json").read_text())
-    fields = set(RunConfig.__dataclass_fields__)
-    cfg = RunConfig.from_dict({k: v for k, v in conf.items() if k in fields}, str(d))
+    cfg = RunConfig.from_dict(saved_config(d), str(d))
     summary = json.loads((d / "summary.json").read_text()) if (d / "summary.json").exists() \
         else {}
     theta = np.load(d / "policies.npz")["theta"] if (d / "policies.npz").exists() else None
