@@ -46,11 +46,16 @@ from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
-from gymnasium import spaces
-from gymnasium.error import ResetNeeded
 from numba import njit
-from pettingzoo import ParallelEnv
-from pettingzoo.utils.conversions import parallel_to_aec
+
+try:
+    from gymnasium import spaces
+    from gymnasium.error import ResetNeeded
+    from pettingzoo import ParallelEnv
+    from pettingzoo.utils.conversions import parallel_to_aec
+except ImportError as e:  # the optional extra
+    raise ImportError(f"agreeswarm.env needs pettingzoo and gymnasium ({e.name} is missing): "
+                      f"pip install -e '.[env]'") from e
 
 from . import streams
 from .agreement import mean_of
@@ -78,6 +83,7 @@ def _timestep(grid, ox, pos, actions, order, moved, phys, obs, before):
 
 @njit(cache=True)
 def _restart(grid, ox, pos, start, phys, obs):
+    """Back to the start configuration, and its observations."""
     reset(grid, ox, pos, start)
     observe_all(grid, ox, pos, phys, obs)
 
@@ -134,8 +140,9 @@ class LatticeParallelEnv(ParallelEnv):
         self.possible_agents = [f"module_{i}" for i in range(self.n)]
         self.agents: list[str] = []
         self._agent_set = frozenset(self.possible_agents)
-        obs_space = spaces.Discrete(N_OBS) if observation == "discrete" else spaces.MultiBinary(8)
-        self.observation_spaces = {a: obs_space for a in self.possible_agents}
+        # a space per agent, so that seeding one agent's space leaves the others' alone
+        self.observation_spaces = {a: spaces.Discrete(N_OBS) if observation == "discrete"
+                                   else spaces.MultiBinary(8) for a in self.possible_agents}
         self.action_spaces = {a: spaces.Discrete(N_ACT) for a in self.possible_agents}
         self.t = 0
         self.world_rng: np.random.Generator | None = None

@@ -107,12 +107,14 @@ def test_orders_are_the_engines_block_draws():
 def test_replaying_a_sim_trace_gives_the_engines_episodes(tmp_path, world):
     """swarm sim's recorded actions, replayed through the env, give the recorded
     positions, observations, moves, orders and local rewards exactly."""
-    cfg = RunConfig(**SMALL, **world, episodes=5, condition="dgaps", seed=7,
+    cfg = RunConfig(**SMALL, **world, episodes=20, condition="dgaps", seed=7,
                     alpha_start=0.3, alpha_end=0.3, alpha_episodes=0)
     simulate(cfg, out=tmp_path / "run", trace=True)
     records = read_trace(tmp_path / "run" / "trace.jsonl")
     env = parallel_env(**SMALL, **world)
+    assert env.phys == cfg.resolved().physics()
     agents = env.possible_agents
+    moves = 0
     for e in range(cfg.episodes):
         steps = [r for r in records if r["episode"] == e and not r.get("end")]
         end = next(r for r in records if r["episode"] == e and r.get("end"))
@@ -125,11 +127,27 @@ def test_replaying_a_sim_trace_gives_the_engines_episodes(tmp_path, world):
             assert [int(obs[a]) for a in agents] == rec["observations"]
             obs, rewards, _, _, infos = env.step(dict(zip(agents, rec["actions"])))
             assert [infos[a]["moved"] for a in agents] == rec["moved"]
+            moves += sum(rec["moved"])
             assert env.order.tolist() == rec["order"]
             total += [rewards[a] for a in agents]
         assert env.agents == []
         assert infos[agents[0]]["positions"].tolist() == end["positions"]
         assert total.tolist() == end["local_rewards"]
+    assert moves > 50  # the replay met many moves, not a robot standing still
+
+
+def test_the_worlds_choices_reach_the_rules():
+    """Module 0 at (0, 0) slides west along the wall: only with wall support, and then
+    only with 8-connectivity, where it still touches module 3 at (0, 1) by a corner."""
+    for world, made in (({}, False), (dict(wall_support=True), False),
+                        (dict(wall_support=True, connectivity=8), True)):
+        env = parallel_env(**SMALL, **world)
+        env.reset(seed=0)
+        _, rewards, _, _, infos = env.step({a: 7 if a == "module_0" else 0
+                                            for a in env.agents})
+        assert infos["module_0"]["moved"] is made
+        assert infos["module_0"]["cell"] == ((-1, 0) if made else (0, 0))
+        assert rewards["module_0"] == (-1.0 if made else 0.0)
 
 
 # ------------------------------------------------------------------ bad input
