@@ -40,7 +40,7 @@ from dataclasses import dataclass
 import msgpack
 import numpy as np
 
-PROTOCOL = 2
+PROTOCOL = 3
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 DEFAULT_NAME = "default"
 MODES = ("peer", "client")
@@ -180,28 +180,31 @@ COMMON = {"v": INT, "run": STR}
 # displacement, whether the action missed its deadline, and the module's links for
 # the agreement to come (see ``links`` in the README; empty when none follows)
 OUTCOME = {"dx": INT, "missed": BOOL, "links": INTS}
+# Every message about an episode carries its generation ``g``: the world starts a new one
+# each time it sends everyone back to the start of an episode (a module came back
+# after dying), so that nothing of the attempt before can mix with the one after.
 SCHEMA: dict[str, dict[str, str]] = {
     # world -> module
-    "obs": {"e": INT, "t": INT, "o": INT, **OUTCOME},
-    "end": {"e": INT, "R": FLOAT, "mean": OPT_FLOAT, **OUTCOME},
-    "hello": {},
+    "obs": {"e": INT, "g": INT, "t": INT, "o": INT, **OUTCOME},
+    "end": {"e": INT, "g": INT, "R": FLOAT, "mean": OPT_FLOAT, **OUTCOME},
+    "hello": {"e": INT, "g": INT},  # be ready to run episode e, in generation g
     "abort": {"reason": STR},
     "bye": {},
     # module -> module
-    "agree": {"src": INT, "e": INT, "stage": STR, "t": INT, "round": INT, "phase": INT,
-              "R": FLOAT, "rows": BYTES, "vals": BYTES, "quiet": BYTES},
-    "relay": {"src": INT, "e": INT, "round": INT, "complete": BOOL, "have": BYTES,
+    "agree": {"src": INT, "e": INT, "g": INT, "stage": STR, "t": INT, "round": INT,
+              "phase": INT, "R": FLOAT, "rows": BYTES, "vals": BYTES, "quiet": BYTES},
+    "relay": {"src": INT, "e": INT, "g": INT, "round": INT, "complete": BOOL, "have": BYTES,
               "ids": INTS, "Rs": FLOATS, "ws": FLOATS, "rows": BYTES_LIST,
               "vals": BYTES_LIST},
-    "counts": {"src": INT, "e": INT, "rows": BYTES, "vals": BYTES},
-    "ping": {"src": INT},
+    "counts": {"src": INT, "e": INT, "g": INT, "rows": BYTES, "vals": BYTES},
+    "ping": {"src": INT, "g": INT},
     # module -> world
-    "ready": {"src": INT},
-    "act": {"src": INT, "e": INT, "t": INT, "a": INT},
-    "done": {"src": INT, "e": INT, "R": FLOAT, "rounds": INT},
-    "theta": {"src": INT, "theta": BYTES, "bad": MAP},
+    "ready": {"src": INT, "e": INT, "g": INT, "cause": STR},
+    "act": {"src": INT, "e": INT, "g": INT, "t": INT, "a": INT},
+    "done": {"src": INT, "e": INT, "g": INT, "R": FLOAT, "rounds": INT},
+    "theta": {"src": INT, "g": INT, "theta": BYTES, "bad": MAP},
     # the config queryable's reply
-    "config": {"config": MAP, "deadline": FLOAT, "timeout": FLOAT},
+    "config": {"config": MAP, "deadline": FLOAT, "timeout": FLOAT, "checkpoint_every": INT},
 }
 SENT_BY_WORLD = {"obs", "end", "hello", "abort", "bye"}
 SENT_BY_MODULE = {"agree", "relay", "counts", "ping"}
@@ -289,7 +292,7 @@ def _check_values(kind: str, m: dict, n: int | None) -> None:
         if v < 0 or (n is not None and v >= n):
             raise BadMessage(f"{what} {v} is not a module id")
 
-    for f in ("e", "t", "round", "rounds"):
+    for f in ("e", "g", "t", "round", "rounds", "checkpoint_every"):
         if m.get(f, 0) < 0:
             raise BadMessage(f"field {f!r} is negative")
     if "src" in m:

@@ -3,8 +3,11 @@
 ``swarm run`` is the whole swarm on this machine: an embedded Zenoh router (a
 session in router mode, in this process), the world server and N module
 processes, all in one process group of their own. It shows the world's progress
-and leaves the world's outputs. When a child dies, or on Ctrl-C, it names the
-child and why, stops the group and leaves the outputs written so far.
+and leaves the world's outputs. A module that dies is started again (``--restarts``
+times at most), from its own state folder; the world sends everyone back to the
+start of the episode under way, and the run goes on as if nothing had happened. When
+the world dies, or on Ctrl-C, it names the child and why, stops the group and leaves
+the outputs and the checkpoints: ``swarm run --resume DIR`` goes on.
 
 ``swarm world`` and ``swarm module`` start the parts one at a time, for swarms
 that span machines (``python -m agreeswarm.world_server`` and
@@ -22,21 +25,37 @@ import time
 from pathlib import Path
 
 from . import bus as wire
-from .cli import UsageError, add_run_options, config_from_args, default_out, run_flags
+from . import checkpoint as ck
+from .cli import (UsageError, add_run_options, config_from_args, default_out, resume_config,
+                  run_flags)
 from .config import load_toml
 from .endpoint import LOG_LEVELS, setup_logging
 from .outputs import prepare_out, result_line
 
-RUN_EPISODES = 200  # swarm run's default: learning shows within a few minutes (docs/swarm.md)
+RUN_EPISODES = 200  # swarm run's default
 DEADLINE = 5.0  # seconds for a module's action, each step
 TIMEOUT = 60.0  # seconds to assemble the swarm, or to wait for any other message
+REJOIN_TIMEOUT = 60.0  # seconds for a module that died to come back
+CHECKPOINT_EVERY = 10  # episodes between the world's checkpoints
+RESTARTS = 3  # restarts of each module, at most
 # keys of a launch file (TOML) that are for the launcher, not the run
-LAUNCH_KEYS = ("listen", "connect", "name", "deadline", "timeout", "mode")
+LAUNCH_KEYS = ("listen", "connect", "name", "deadline", "timeout", "mode", "rejoin_timeout",
+               "restarts", "checkpoint_every")
 STOP_GRACE = 3.0  # seconds between SIGTERM and SIGKILL for the children
 
 
+def _seconds(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of seconds, got {text!r}") from None
+    if not v > 0:
+        raise argparse.ArgumentTypeError(f"must be a positive number of seconds, got {text}")
+    return v
+
+
 def _launch_options(p: argparse.ArgumentParser, *, listen: bool, connect: bool,
-                    deadline: bool, mode: str | None) -> None:
+                    world: bool, mode: str | None) -> None:
     g = p.add_argument_group("the swarm")
     if listen:
         g.add_argument("--listen", metavar="ENDPOINT",
@@ -47,10 +66,16 @@ def _launch_options(p: argparse.ArgumentParser, *, listen: bool, connect: bool,
                             f"{wire.DEFAULT_ENDPOINT})")
     g.add_argument("--name", help=f"the swarm's name: its keys are swarm/<name>/... "
                                   f"(default {wire.DEFAULT_NAME})")
-    if deadline:
+    if world:
         g.add_argument("--deadline", type=float, metavar="SECONDS",
                        help=f"time for a module's action each step; a late module stays "
                             f"where it is (default {DEADLINE:g})")
+        g.add_argument("--rejoin-timeout", type=float, metavar="SECONDS",
+                       help=f"time for a module that died to come back; the episode under "
+                            f"way then runs again (default {REJOIN_TIMEOUT:g})")
+        g.add_argument("--checkpoint-every", type=int, metavar="K",
+                       help=f"the world's checkpoint every K episodes, and when it stops "
+                            f"(default {CHECKPOINT_EVERY})")
     g.add_argument("--timeout", type=float, metavar="SECONDS",
                    help=f"time to assemble the swarm, or for any other message "
                         f"(default {TIMEOUT:g})")
@@ -60,7 +85,7 @@ def _launch_options(p: argparse.ArgumentParser, *, listen: bool, connect: bool,
                             f"directly, or as clients of the router (default {mode})")
     g.add_argument("--log-level", choices=LOG_LEVELS, default="info",
                    help="what the processes log on stderr (default info: dropped messages, "
-                        "missed deadlines, failures)")
+                        "missed deadlines, restarts, failures)")
     g.add_argument("--parent", type=int, help=argparse.SUPPRESS)
 
 
@@ -78,9 +103,14 @@ def _settings(args, defaults: dict) -> dict:
                 wire.check_endpoint(out[k], f"--{k}")
     except ValueError as e:
         raise UsageError(str(e)) from None
-    for k in ("deadline", "timeout"):
+    for k in ("deadline", "timeout", "rejoin_timeout"):
         if k in out and not (isinstance(out[k], (int, float)) and out[k] > 0):
-            raise UsageError(f"--{k} must be a positive number of seconds, got {out[k]!r}")
+            raise UsageError(f"--{k.replace('_', '-')} must be a positive number of seconds, "
+                             f"got {out[k]!r}")
+    for k in ("restarts", "checkpoint_every"):
+        if k in out and not (isinstance(out[k], int) and out[k] >= 0):
+            raise UsageError(f"--{k.replace('_', '-')} must be a whole number >= 0, "
+                             f"got {out[k]!r}")
     if "mode" in out and out["mode"] not in wire.MODES:
         raise UsageError(f"--mode must be peer or client, got {out['mode']!r}")
     return out
@@ -106,27 +136,54 @@ def _sigterm_is_interrupt() -> None:
     signal.signal(signal.SIGTERM, handler)
 
 
+def _resumable(cfg, out: Path) -> ck.Checkpoint:
+    """The run's checkpoint, checked against the settings asked for."""
+    from .config import ConfigError
+    saved = ck.Checkpoint.load(out / ck.NAME)
+    diff = saved.differences(cfg.to_dict())
+    if diff:
+        raise ConfigError(f"cannot resume {out}: settings differ from the run's: "
+                          f"{'; '.join(diff)} (only --episodes may change)")
+    if saved.episode > cfg.episodes:
+        raise ConfigError(f"cannot resume {out} with --episodes {cfg.episodes}: its "
+                          f"checkpoint is at episode {saved.episode}")
+    return saved
+
+
 # --- swarm world ----------------------------------------------------------------------
+
+WORLD_DEFAULTS = {"listen": None, "connect": None, "name": wire.DEFAULT_NAME,
+                  "deadline": DEADLINE, "timeout": TIMEOUT, "rejoin_timeout": REJOIN_TIMEOUT,
+                  "checkpoint_every": CHECKPOINT_EVERY}
+
 
 def cmd_world(args) -> int:
     from .world_server.server import WorldError, run_world
     _die_with_parent(args.parent)
     _sigterm_is_interrupt()
     setup_logging(args.log_level)
-    cfg = config_from_args(args, RUN_EPISODES, LAUNCH_KEYS)
-    s = _settings(args, {"listen": None, "connect": None, "name": wire.DEFAULT_NAME,
-                         "deadline": DEADLINE, "timeout": TIMEOUT})
+    s = _settings(args, WORLD_DEFAULTS)
     if s["listen"] and s["connect"]:
         raise UsageError("give --listen (be the router) or --connect (use one), not both")
     if not s["listen"] and not s["connect"]:
         s["listen"] = wire.DEFAULT_ENDPOINT
-    out = prepare_out(Path(args.out) if args.out else default_out(cfg), args.force)
+    saved = None
+    if args.resume:
+        cfg, out = resume_config(args, RUN_EPISODES, LAUNCH_KEYS)
+        saved = _resumable(cfg, out)
+        trace = saved.meta["trace"]
+    else:
+        cfg = config_from_args(args, RUN_EPISODES, LAUNCH_KEYS)
+        out = prepare_out(Path(args.out) if args.out else default_out(cfg), args.force)
+        trace = args.trace
     try:
         summary = run_world(cfg, out, name=s["name"], connect=s["connect"], listen=s["listen"],
-                            trace=args.trace, progress=not args.quiet, deadline=s["deadline"],
-                            timeout=s["timeout"])
+                            trace=trace, progress=not args.quiet, deadline=s["deadline"],
+                            timeout=s["timeout"], rejoin_timeout=s["rejoin_timeout"],
+                            checkpoint_every=s["checkpoint_every"], resume=saved)
     except WorldError as e:
-        print(f"swarm world: {e}; outputs so far in {out}", file=sys.stderr)
+        print(f"swarm world: {e}; outputs so far in {out}; go on with --resume {out}",
+              file=sys.stderr)
         return 1
     if not args.parent:
         print(result_line(cfg.condition, summary, out))
@@ -144,7 +201,9 @@ def cmd_module(args) -> int:
                          "timeout": TIMEOUT, "mode": "client"})
     if args.id < 0:
         raise UsageError(f"--id must be a module id >= 0, got {args.id}")
-    return run_module(args.id, s["connect"], s["name"], s["mode"], s["timeout"])
+    state = args.state or str(Path("swarm-state") / s["name"] / f"module-{args.id}")
+    return run_module(args.id, s["connect"], s["name"], s["mode"], s["timeout"], state,
+                      args.cause or "")
 
 
 # --- swarm run --------------------------------------------------------------------------
@@ -163,6 +222,7 @@ class Swarm:
 
     def __init__(self):
         self.procs: dict[str, subprocess.Popen] = {}
+        self.argv: dict[str, list[str]] = {}
         self.pgid: int | None = None
 
     def start(self, name: str, argv: list[str]) -> None:
@@ -170,6 +230,11 @@ class Swarm:
                              process_group=0 if self.pgid is None else self.pgid)
         if self.pgid is None:
             self.pgid = p.pid
+        self.procs[name], self.argv[name] = p, argv
+
+    def restart(self, name: str, extra: list[str]) -> None:
+        p = subprocess.Popen(self.argv[name] + extra, stdin=subprocess.DEVNULL,
+                             process_group=self.pgid)
         self.procs[name] = p
 
     def dead(self) -> list[tuple[str, subprocess.Popen]]:
@@ -191,13 +256,37 @@ class Swarm:
             p.wait()
 
 
+RUN_DEFAULTS = {"listen": wire.DEFAULT_ENDPOINT, "name": wire.DEFAULT_NAME,
+                "deadline": DEADLINE, "timeout": TIMEOUT, "mode": "peer",
+                "rejoin_timeout": REJOIN_TIMEOUT, "restarts": RESTARTS,
+                "checkpoint_every": CHECKPOINT_EVERY}
+
+
+def _check_states(out: Path, n: int, saved: ck.Checkpoint) -> None:
+    """Before anything starts: each module's state folder holds this run's episode."""
+    from .module_node.state import ModuleStates, StateError
+    for i in range(n):
+        st = ModuleStates(out / "modules" / str(i), i)
+        try:
+            st.check(saved.meta["run"], saved.config)
+            st.load(saved.episode)
+        except StateError as e:
+            raise UsageError(f"cannot resume {out}: {e}") from None
+
+
 def cmd_run(args) -> int:
     import zenoh
     _sigterm_is_interrupt()  # stopped from outside: stop the swarm as on Ctrl-C
-    cfg = config_from_args(args, RUN_EPISODES, LAUNCH_KEYS)
-    s = _settings(args, {"listen": wire.DEFAULT_ENDPOINT, "name": wire.DEFAULT_NAME,
-                         "deadline": DEADLINE, "timeout": TIMEOUT, "mode": "peer"})
-    out = prepare_out(Path(args.out) if args.out else default_out(cfg), args.force)
+    s = _settings(args, RUN_DEFAULTS)
+    if args.resume:
+        cfg, out = resume_config(args, RUN_EPISODES, LAUNCH_KEYS)
+        saved = _resumable(cfg, out)
+        _check_states(out, cfg.modules, saved)
+        trace = saved.meta["trace"]
+    else:
+        cfg = config_from_args(args, RUN_EPISODES, LAUNCH_KEYS)
+        out = prepare_out(Path(args.out) if args.out else default_out(cfg), args.force)
+        trace = args.trace
     try:
         router = zenoh.open(wire.session_config("router", listen=[s["listen"]]))
     except Exception as e:
@@ -207,9 +296,14 @@ def cmd_run(args) -> int:
     common = ["--name", s["name"], "--timeout", repr(float(s["timeout"])), "--parent", me,
               "--log-level", args.log_level]
     connect = s["listen"].replace("/0.0.0.0:", "/127.0.0.1:")
-    world = [py, "-m", "agreeswarm.world_server", *run_flags(cfg), "--connect", connect,
-             "--out", str(out), "--force", "--deadline", repr(float(s["deadline"])), *common]
-    world += ["--trace"] if args.trace else []
+    world = [py, "-m", "agreeswarm.world_server", "--connect", connect,
+             "--deadline", repr(float(s["deadline"])),
+             "--rejoin-timeout", repr(float(s["rejoin_timeout"])),
+             "--checkpoint-every", str(s["checkpoint_every"]), *common]
+    if args.resume:
+        world += ["--resume", str(out), "--episodes", str(cfg.episodes)]
+    else:
+        world += [*run_flags(cfg), "--out", str(out), "--force"] + (["--trace"] if trace else [])
     world += ["--quiet"] if args.quiet else []
     swarm = Swarm()
     with router:
@@ -217,11 +311,12 @@ def cmd_run(args) -> int:
             swarm.start("the world server", world)
             for i in range(cfg.modules):
                 swarm.start(f"module {i}", [py, "-m", "agreeswarm.module_node", "--id", str(i),
-                                            "--connect", connect, "--mode", s["mode"], *common])
-            code = _watch(swarm, out)
+                                            "--connect", connect, "--mode", s["mode"],
+                                            "--state", str(out / "modules" / str(i)), *common])
+            code = _watch(swarm, out, s["restarts"])
         except KeyboardInterrupt:
-            print(f"\nswarm run: interrupted; stopping the swarm; outputs so far in {out}",
-                  file=sys.stderr)
+            print(f"\nswarm run: interrupted; stopping the swarm; outputs so far in {out}; go on "
+                  f"with: swarm run --resume {out}", file=sys.stderr)
             code = 130
         finally:
             swarm.stop()
@@ -231,27 +326,40 @@ def cmd_run(args) -> int:
     return code
 
 
-def _watch(swarm: Swarm, out: Path) -> int:
-    """Wait for the world to finish and the modules to follow; 1 if any child fails."""
+def _watch(swarm: Swarm, out: Path, restarts: int) -> int:
+    """Wait for the world to finish and the modules to follow; start again a module that
+    dies (``restarts`` times at most); 1 if the world fails, or a module for good."""
     world = swarm.procs["the world server"]
+    left = {n: restarts for n in swarm.procs if n.startswith("module")}
+    gone: set[str] = set()  # modules dead for good: the world ends the run without them
     finished_at = None
     while True:
-        dead = swarm.dead()
-        failed = [(n, p) for n, p in dead if p.returncode != 0]
-        if failed:
-            failed.sort(key=lambda np_: np_[0] == "the world server")  # modules first
-            for n, p in failed:
-                print(f"swarm run: {n} (pid {p.pid}) {_describe(p.returncode)}",
-                      file=sys.stderr)
-            print(f"swarm run: stopping the swarm; outputs so far in {out}", file=sys.stderr)
+        for n, p in swarm.dead():
+            if p.returncode == 0 or n == "the world server" or n in gone:
+                continue
+            how = _describe(p.returncode)
+            if world.poll() is None and left[n] > 0:
+                left[n] -= 1
+                print(f"swarm run: {n} (pid {p.pid}) {how}; starting it again "
+                      f"({restarts - left[n]} of {restarts})", file=sys.stderr)
+                swarm.restart(n, ["--cause", f"{n} (pid {p.pid}) {how}"])
+                continue
+            gone.add(n)
+            if world.poll() is None:
+                print(f"swarm run: {n} (pid {p.pid}) {how}; no restarts left: the world "
+                      f"ends the run when its rejoin timeout passes", file=sys.stderr)
+        if world.poll() is not None and world.returncode != 0:
+            print(f"swarm run: the world server (pid {world.pid}) "
+                  f"{_describe(world.returncode)}; stopping the swarm; outputs so far in "
+                  f"{out}; go on with: swarm run --resume {out}", file=sys.stderr)
             return 1
-        if len(dead) == len(swarm.procs):
+        if all(p.poll() is not None for p in swarm.procs.values()):
             return 0
         if world.returncode == 0:
             finished_at = finished_at or time.monotonic()
             if time.monotonic() - finished_at > TIMEOUT:
-                left = [n for n, p in swarm.procs.items() if p.poll() is None]
-                print(f"swarm run: {', '.join(left)} did not exit after the run",
+                waiting = [n for n, p in swarm.procs.items() if p.poll() is None]
+                print(f"swarm run: {', '.join(waiting)} did not exit after the run",
                       file=sys.stderr)
                 return 1
         time.sleep(0.05)
@@ -263,28 +371,36 @@ def register(sub) -> None:
         description="Run a learning run as a swarm on this machine: an embedded Zenoh router, "
                     "the world server and one OS process per module, learning over Zenoh. "
                     "Same options, defaults and outputs as `swarm sim`, except --episodes "
-                    f"(default {RUN_EPISODES}).")
+                    f"(default {RUN_EPISODES}). A module that dies is started again; "
+                    "--resume DIR goes on with a stopped run.")
     add_run_options(p, RUN_EPISODES)
-    _launch_options(p, listen=True, connect=False, deadline=True, mode="peer")
+    _launch_options(p, listen=True, connect=False, world=True, mode="peer")
+    p.add_argument("--restarts", type=int, metavar="N",
+                   help=f"times each module is started again after dying (default {RESTARTS})")
     p.set_defaults(func=cmd_run)
 
     w = sub.add_parser(
         "world", help="run the world server alone (modules join with `swarm module`)",
         description="Run the world server: it owns the lattice, runs the episodes and writes "
-                    "the outputs. It is the router (--listen, the default) or joins one "
-                    "(--connect). Start `swarm module --id I` for every id.")
+                    "the outputs and its checkpoints. It is the router (--listen, the default) "
+                    "or joins one (--connect). Start `swarm module --id I` for every id. "
+                    "--resume DIR goes on from the run's checkpoint.")
     add_run_options(w, RUN_EPISODES)
-    _launch_options(w, listen=True, connect=True, deadline=True, mode=None)
+    _launch_options(w, listen=True, connect=True, world=True, mode=None)
     w.set_defaults(func=cmd_world)
 
     m = sub.add_parser(
         "module", help="run one module of a swarm",
         description="Run module --id I: it learns the run's settings from the world server "
-                    "and takes part in every episode until the run ends.")
+                    "and takes part in every episode until the run ends. It keeps its own "
+                    "state in --state DIR, and comes back from it after a crash.")
     m.add_argument("--id", type=int, required=True, help="the module's id, 0 .. N-1")
+    m.add_argument("--state", metavar="DIR",
+                   help="the module's own state folder (default swarm-state/<name>/module-<id>)")
     m.add_argument("--config", metavar="FILE.toml",
                    help="a launch file: its connect/name/timeout/mode keys are used")
-    _launch_options(m, listen=False, connect=True, deadline=False, mode="client")
+    m.add_argument("--cause", help=argparse.SUPPRESS)  # how the process before died
+    _launch_options(m, listen=False, connect=True, world=False, mode="client")
     m.set_defaults(func=cmd_module)
 
 

@@ -54,6 +54,12 @@ class Learner:
         self.C[o, a] -= 1.0
         self.N_o[o] -= 1.0
 
+    def restore(self, theta: np.ndarray, rng_state: dict) -> None:
+        """Go back to a saved start of an episode: theta and my stream's state."""
+        self.theta[:] = theta
+        self.rng.bit_generator.state = rng_state
+        self.clear()
+
     def values(self, R: float, counts: bool) -> Values:
         """What I bring to an agreement: my reward, with my counts or without."""
         return Values.of_counts(R, self.C, self.N_o) if counts else Values.reward(R)

@@ -1,11 +1,18 @@
 """A module node: one robot module as its own process, talking over Zenoh.
 
-It knows its id and an endpoint. It learns the run's settings from the world
-server's queryable, holds its own theta and random stream (``learner.py``), and
-each episode: receives its observation, answers with an action, hears what its
-move did, runs its condition's exchange with its neighbours, and updates. How an
-agreement proceeds is ``agreeswarm/exchange.py``; the wire is ``agreeswarm/bus.py``;
-this file only sequences messages.
+It knows its id, an endpoint and its state folder. It learns the run's settings
+from the world server's queryable, holds its own theta and random stream
+(``learner.py``), and each episode: receives its observation, answers with an
+action, hears what its move did, runs its condition's exchange with its neighbours,
+and updates. How an agreement proceeds is ``agreeswarm/exchange.py``; the wire is
+``agreeswarm/bus.py``; this file only sequences messages.
+
+At the start of every episode it saves its state (``state.py``). The world says
+which episode to be ready for (``hello``: episode e, generation g): at the start of
+the run, after a resume, and whenever a module died and came back. Then every
+module goes back to its state at the start of e, checks that it hears every other
+module, and says ready; the episode runs again, exactly as before. Messages of an
+earlier generation are late and dropped.
 
 Messages are filed by the handlers below. An agreement message for the exchange
 under way goes to it; one for the exchange after it (a neighbour can be one ahead)
@@ -16,7 +23,7 @@ from __future__ import annotations
 import time
 
 from agreeswarm.agreement import LINK_PAIRS
-from agreeswarm.bus import BadMessage, Bus, Keys, decode, peer_listen, session_config
+from agreeswarm.bus import BadMessage, Bus, Keys, decode, encode, peer_listen, session_config
 from agreeswarm.conditions import condition
 from agreeswarm.config import ConfigError, RunConfig
 from agreeswarm.endpoint import Endpoint, EndpointError, open_session
@@ -25,6 +32,7 @@ from agreeswarm.gaps import rates
 from agreeswarm.schemes import scheme
 
 from .learner import Learner, central, warm_up
+from .state import ModuleStates, StateError
 
 PING_EVERY = 0.1  # seconds, while the swarm assembles
 WIRE_KIND = {"rounds": "agree", "flood": "relay"}  # the message kind of each scheme family
@@ -34,6 +42,13 @@ class NodeError(EndpointError):
     """The module cannot go on; the message says why."""
 
 
+class Rewind(Exception):
+    """The world asks everyone back to the start of episode ``e``, generation ``g``."""
+
+    def __init__(self, e: int, g: int):
+        self.e, self.g = e, g
+
+
 class ModuleNode(Endpoint):
     HANDLERS = {"obs": "_on_obs", "end": "_on_end", "agree": "_on_agree", "relay": "_on_relay",
                 "counts": "_on_counts", "ping": "_on_ping", "hello": "_on_hello",
@@ -41,24 +56,28 @@ class ModuleNode(Endpoint):
     ACCEPTS = ("*",)
     Error = NodeError
 
-    def __init__(self, bus: Bus, i: int, timeout: float):
+    def __init__(self, bus: Bus, i: int, timeout: float, states: ModuleStates,
+                 cause: str = ""):
         super().__init__(bus, f"module {i}", timeout)
-        self.i = i
+        self.i, self.states, self.cause = i, states, cause
         self.cfg: RunConfig | None = None
-        self.e = 0
-        self.started = False
+        self.e, self.g = 0, -1
         self.world_seen = False
-        self.hello = False
-        self.pings: set[int] = set()
+        self.world_gone: float | None = None  # when the world's token vanished
+        self.asked: tuple[int, int] | None = None  # the world's last hello (e, g)
+        self.pings: dict[int, set[int]] = {}  # generation -> modules heard
         self.bye = False
         self.finishing = False
-        self.want_obs = (0, 0)
+        self._reset_buffers()
+
+    def _reset_buffers(self) -> None:
+        self.want_obs = (self.e, 0)
         self.obs_buf: dict = {}
         self.end_buf: dict = {}
         self.counts_buf: dict = {}
         self.exchange = None  # (key, the exchange under way)
         self.next_x = None  # key of the exchange under way or next: (e, stage, t)
-        self.early: dict = {}  # key -> [(src, kind, message)] for the exchange after it
+        self.early: dict = {}  # key -> [(src, message)] for the exchange after it
 
     @property
     def address(self) -> str:
@@ -73,10 +92,16 @@ class ModuleNode(Endpoint):
         self.bus.watch(k.alive_world)
         self.bus.subscribe(k.module_inbox(self.i))
         self.bus.token(k.alive_module(self.i))
-        self._startup()
-        for e in range(self.cfg.episodes):
-            self._episode(e)
-        self._finish()
+        while True:
+            try:
+                self._join()
+                while self.e < self.cfg.episodes:
+                    self._episode(self.e)
+                    self.e += 1
+                self._finish()
+                return
+            except Rewind as r:
+                self.log.info(f"module {self.i}: back to episode {r.e} (generation {r.g})")
 
     def _fetch_config(self) -> None:
         limit = time.monotonic() + self.timeout
@@ -98,46 +123,76 @@ class ModuleNode(Endpoint):
                             f"(ids 0..{cfg.modules - 1})")
         self.run_id, self.cfg, self.n = msg["run"], cfg, cfg.modules
         self.timeout = max(self.timeout, float(msg["timeout"]))
+        self.every = msg["checkpoint_every"]
+        try:
+            self.states.check(self.run_id, cfg.to_dict())
+        except StateError as e:
+            raise NodeError(str(e)) from None
         self.cond, self.scheme = condition(cfg.condition), scheme(cfg.agreement)
         self.learner = Learner(cfg, self.i)
         self.k_act = self.keys.to_world("act", self.i)
-        self.next_x = self._first_exchange(0)
 
-    def _startup(self) -> None:
-        """Ping every other module until all of them have reached me and the world has
-        too; then say ready. The world's first observation starts the run."""
+    def _join(self) -> None:
+        """Wait for the world's hello; go back to my state at the start of its episode;
+        ping every other module until all have reached me; say ready. The episode's
+        first observation (of this generation) starts it."""
+        self.wait(lambda: self.asked is not None and self.asked[1] > self.g,
+                  "the world's hello")
+        self.e, self.g = self.asked
+        self.finishing = False
+        self._restore(self.e)
+        self._reset_buffers()
+        self.next_x = self._first_exchange(self.e)
         others = set(range(self.n)) - {self.i}
         limit = time.monotonic() + self.timeout
         next_ping = 0.0
-        while (0, 0) not in self.obs_buf:
+        while (self.e, 0) not in self.obs_buf:
             now = time.monotonic()
+            heard = self.pings.get(self.g, set())
             if now >= limit:
-                missing = sorted(others - self.pings)
-                raise NodeError(f"module {self.i}: the run did not start within "
-                                f"{self.timeout:g} s (world heard: {self.hello}; no ping from "
-                                f"modules {missing})")
+                raise NodeError(f"module {self.i}: episode {self.e} did not start within "
+                                f"{self.timeout:g} s (no ping from modules "
+                                f"{sorted(others - heard)})")
             if now >= next_ping:
-                self.put(self.keys.ping(self.i), "ping", src=self.i)
-                if self.hello and self.pings >= others:
-                    self.put(self.keys.to_world("ready", self.i), "ready", src=self.i)
+                self.put(self.keys.ping(self.i), "ping", src=self.i, g=self.g)
+                if heard >= others:
+                    self.put(self.keys.to_world("ready", self.i), "ready", src=self.i, e=self.e,
+                             g=self.g, cause=self.cause)
                 next_ping = now + PING_EVERY
             item = self.bus.next(min(next_ping, limit) - time.monotonic())
             if item is not None:
                 self.handle(item)
-        self.started = True
+        self.pings = {g: p for g, p in self.pings.items() if g > self.g}
+
+    def _restore(self, e: int) -> None:
+        if e == 0 and not self.states.episodes():
+            self.learner = Learner(self.cfg, self.i)  # a fresh run
+            self._save(0)
+            return
+        try:
+            theta, rng = self.states.load(e)
+        except StateError as err:
+            raise NodeError(str(err)) from None
+        self.learner.restore(theta, rng)
+
+    def _save(self, e: int) -> None:
+        """What episode e needs to run again, saved before the world can start it (after
+        the last episode: the final policy, to send again if I must)."""
+        self.states.save(e, self.run_id, self.cfg.to_dict(), self.learner.theta,
+                         self.learner.rng.bit_generator.state, self.every)
 
     def _episode(self, e: int) -> None:
         cfg, learner, cond = self.cfg, self.learner, self.cond
         T = cfg.steps
         alpha, beta = rates(cfg, e)
-        self.e = e
+        learner.clear()
         running = 0.0  # agree-reward-step's estimate
         for t in range(T):
             m = self._take_obs(e, t)
             if t > 0:
                 running = self._outcome(m, running)
             a = learner.choose(m["o"], beta)
-            self.put(self.k_act, "act", src=self.i, e=e, t=t, a=a)
+            self.put(self.k_act, "act", src=self.i, e=e, g=self.g, t=t, a=a)
             if t > 0 and cond.step_exchanges:
                 running = self._agree("step", t - 1, Values.reward(running), m["links"])[0].R
         self.wait(lambda: e in self.end_buf, f"the end of episode {e}")
@@ -147,9 +202,9 @@ class ModuleNode(Endpoint):
             running = self._agree("step", T - 1, Values.reward(running), m["links"])[0].R
         used, C, N_o, rounds = self._update_inputs(m, running)
         learner.update(used, alpha, beta, C, N_o)
-        self.put(self.keys.to_world("done", self.i), "done", src=self.i, e=e, R=float(used),
-                 rounds=rounds)
-        learner.clear()
+        self._save(e + 1)
+        self.put(self.keys.to_world("done", self.i), "done", src=self.i, e=e, g=self.g,
+                 R=float(used), rounds=rounds)
         self.counts_buf.clear()
 
     def _update_inputs(self, m: dict, running: float):
@@ -182,7 +237,7 @@ class ModuleNode(Endpoint):
 
     def _finish(self) -> None:
         self.finishing = True  # my policy is on its way: the world may now go
-        self.put(self.keys.to_world("theta", self.i), "theta", src=self.i,
+        self.put(self.keys.to_world("theta", self.i), "theta", src=self.i, g=self.g,
                  theta=self.learner.theta.astype("<f8").tobytes(), bad=dict(self.bad.counts))
         self.wait(lambda: self.bye or not self.world_seen, "the world's goodbye")
 
@@ -217,15 +272,15 @@ class ModuleNode(Endpoint):
             try:
                 ex.accept(src, m)
             except Refused as e:
-                self.bad.bad(self._key(WIRE_KIND[sch.family], self.i), str(e))
+                self.bad.bad(self._key(kind, self.i), str(e))
         extra = {"stage": stage, "t": t} if kind == "agree" else {}
         while not ex.done:
             sent = {}
             for dst, fields in ex.outgoing():
                 payload = sent.get(id(fields))  # the same message to every neighbour
                 if payload is None:
-                    payload = sent[id(fields)] = self._encode(kind, e=self.e, **extra,
-                                                              **fields)
+                    payload = sent[id(fields)] = encode(kind, self.run_id, src=self.i,
+                                                        e=self.e, g=self.g, **extra, **fields)
                 self.bus.put(self._key(kind, dst), payload)
             self.wait(lambda: ex.ready() or ex.done,
                       f"round {ex.round} ({stage} {t}) from modules {ex.partners()}")
@@ -233,10 +288,6 @@ class ModuleNode(Endpoint):
         self.exchange = None
         self.next_x = self._after(key)
         return ex.result()
-
-    def _encode(self, kind, **fields) -> bytes:
-        from agreeswarm.bus import encode
-        return encode(kind, self.run_id, src=self.i, **fields)
 
     def _key(self, kind: str, dst: int) -> str:
         return self.keys.agree(dst, self.i) if kind == "agree" else self.keys.relay(dst, self.i)
@@ -258,29 +309,57 @@ class ModuleNode(Endpoint):
 
     def _central(self, own: Values):
         rows, vals = own.wire()
-        self.put(self.keys.counts(self.i), "counts", src=self.i, e=self.e, rows=rows, vals=vals)
+        self.put(self.keys.counts(self.i), "counts", src=self.i, e=self.e, g=self.g, rows=rows,
+                 vals=vals)
         others = set(range(self.n)) - {self.i}
         self.wait(lambda: others <= set(self.counts_buf),
-                  lambda: f"module {self.i}: waited {self.timeout:g} s for the counts of "
-                          f"modules {sorted(others - set(self.counts_buf))}")
+                  fail=lambda: f"module {self.i}: waited {self.timeout:g} s for the counts of "
+                               f"modules {sorted(others - set(self.counts_buf))}")
         parts = [own if j == self.i else self.counts_buf[j] for j in range(self.n)]
         return central(parts, self.cfg.central_form == "sum")
 
     # --- the bus ------------------------------------------------------------------------
 
+    def wait(self, ready, what: str = "", timeout: float | None = None, fail=None) -> None:
+        """As Endpoint.wait; while the world is away, wait for it to come back instead."""
+        def ready_or_world_gone():
+            return ready() or self.world_gone is not None
+        while True:
+            super().wait(ready_or_world_gone, what, timeout, fail)
+            if self.world_gone is None or ready():
+                return
+            super().wait(lambda: self.world_gone is None, timeout=self.timeout,
+                         fail=lambda: f"module {self.i}: the world server left the swarm and "
+                                      f"did not come back within {self.timeout:g} s")
+
     def on_alive(self, key: str, alive: bool) -> None:
         if key != self.keys.alive_world:
             return
         if alive:
-            self.world_seen = True
+            self.world_seen, self.world_gone = True, None
         elif self.world_seen:
-            if not self.finishing:
-                raise NodeError(f"module {self.i}: the world server left the swarm")
             self.world_seen = False
+            if not self.finishing:
+                self.log.warning(f"module {self.i}: the world server left; waiting "
+                                 f"{self.timeout:g} s for it to come back")
+                self.world_gone = time.monotonic()
+
+    def _current(self, m, what: str) -> bool:
+        """Is this message of the generation under way? An older one is late (dropped
+        and counted as such); a newer one cannot be (the world starts none before all
+        are ready)."""
+        if m["g"] < self.g:
+            self.bad.late += 1
+            return False
+        if m["g"] > self.g:
+            raise BadMessage(f"{what} of generation {m['g']} during generation {self.g}")
+        return True
 
     # each _on_<kind> files a checked message, or raises BadMessage with the reason
 
     def _on_obs(self, m, src):
+        if not self._current(m, "an observation"):
+            return
         key = (m["e"], m["t"])
         e, t = self.want_obs
         nxt = (e, t + 1) if t + 1 < self.cfg.steps else (e + 1, 0)
@@ -291,21 +370,25 @@ class ModuleNode(Endpoint):
         self.obs_buf[key] = m
 
     def _on_end(self, m, src):
-        if m["e"] != self.e or not self.started:
+        if not self._current(m, "an episode's end"):
+            return
+        if m["e"] != self.e:
             raise BadMessage(f"end of episode {m['e']} during episode {self.e}")
         if m["e"] in self.end_buf:
             raise BadMessage("a second end of episode")
         self.end_buf[m["e"]] = m
 
     def _on_agree(self, m, src):
-        self._file((m["e"], m["stage"], m["t"]), src, m, "agree")
+        if self._current(m, "an agreement message"):
+            self._file((m["e"], m["stage"], m["t"]), src, m, "agree")
 
     def _on_relay(self, m, src):
-        self._file((m["e"], "end", self.cfg.steps), src, m, "relay")
+        if self._current(m, "a relay"):
+            self._file((m["e"], "end", self.cfg.steps), src, m, "relay")
 
-    def _file(self, key, src, m, kind=None):
+    def _file(self, key, src, m, kind):
         """Hand a message to the exchange under way, or keep it for the next one."""
-        if kind is not None and kind != WIRE_KIND[self.scheme.family]:
+        if kind != WIRE_KIND[self.scheme.family]:
             raise BadMessage(f"{kind} messages are not used by {self.scheme.name}")
         if self.exchange is not None and self.exchange[0] == key:
             self.exchange[1].accept(src, m)
@@ -317,13 +400,13 @@ class ModuleNode(Endpoint):
         queued = self.early.setdefault(key, [])
         if any(s == src and q == m for s, q in queued):
             raise BadMessage("a second message for the same exchange")
-        if len(queued) >= 8 * 4:  # no neighbour sends more than a round ahead
+        if len(queued) >= 8 * 8:  # no neighbour sends more than a round ahead
             raise BadMessage(f"too many early messages for the exchange {key}")
         queued.append((src, m))
 
     def _on_counts(self, m, src):
-        if src == self.i:
-            return  # my own broadcast, come back to me
+        if src == self.i or not self._current(m, "counts"):
+            return  # my own broadcast, come back to me; or a late one
         if self.cond.counts != "central" or m["e"] != self.e:
             raise BadMessage(f"counts of episode {m['e']} are not expected now")
         if src in self.counts_buf:
@@ -331,20 +414,30 @@ class ModuleNode(Endpoint):
         self.counts_buf[src] = Values.from_wire(0.0, m["rows"], m["vals"], True)
 
     def _on_hello(self, m, src):
-        self.hello = True
+        newest = max(self.g, self.asked[1] if self.asked else -1)
+        if m["g"] < newest:
+            self.bad.late += 1
+            return
+        self.asked = (m["e"], m["g"])
+        if m["g"] > self.g >= 0:  # the world goes back while I am in a generation
+            raise Rewind(m["e"], m["g"])
 
     def _on_ping(self, m, src):
-        if not self.started:
-            self.pings.add(src)
+        self.pings.setdefault(m["g"], set()).add(src)
 
     def _on_abort(self, m, src):
+        if self.cfg is not None and not self.finishing:  # my policy, for the outputs
+            self.put(self.keys.to_world("theta", self.i), "theta", src=self.i, g=self.g,
+                     theta=self.learner.theta.astype("<f8").tobytes(),
+                     bad=dict(self.bad.counts))
         raise NodeError(f"module {self.i}: the world server stopped the run: {m['reason']}")
 
     def _on_bye(self, m, src):
         self.bye = True
 
 
-def run_module(i: int, connect: str, name: str, mode: str, timeout: float) -> int:
+def run_module(i: int, connect: str, name: str, mode: str, timeout: float, state: str,
+               cause: str = "") -> int:
     """Open a session to ``connect`` and run module ``i`` of swarm ``name``; exit code."""
     import logging
     log = logging.getLogger("agreeswarm")
@@ -358,7 +451,7 @@ def run_module(i: int, connect: str, name: str, mode: str, timeout: float) -> in
     with session:
         b = Bus(session, Keys(name))
         try:
-            ModuleNode(b, i, timeout).run()
+            ModuleNode(b, i, timeout, ModuleStates(state, i), cause).run()
             return 0
         except NodeError as e:
             log.error(f"swarm module: {e}")

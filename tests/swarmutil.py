@@ -132,6 +132,24 @@ def our_processes(name: str) -> list[int]:
     return pids
 
 
+def kill_session(sid: int) -> None:
+    """SIGKILL every process group of session ``sid`` (a launcher started in a session of
+    its own keeps its children in a group of theirs, in the same session)."""
+    groups = set()
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                if os.getsid(int(d.name)) == sid:
+                    groups.add(os.getpgid(int(d.name)))
+            except OSError:
+                continue
+    for g in groups:
+        try:
+            os.killpg(g, signal.SIGKILL)
+        except OSError:
+            pass
+
+
 def module_pid(name: str, i: int) -> int | None:
     for pid in our_processes(name):
         try:

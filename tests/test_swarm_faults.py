@@ -12,6 +12,7 @@ import threading
 import time
 
 import msgpack
+import numpy as np
 import pytest
 import zenoh
 
@@ -30,27 +31,28 @@ def junk_payloads(run_id: str, rng: random.Random):
     yield "module/*/hello", b"\x93\x01\x02\x03"  # a msgpack list
     yield "world/done/4", msgpack.packb({"v": 99, "run": run_id})  # another protocol
     yield "world/act/2", msgpack.packb({**ok, "src": 2, "e": 0})  # missing fields
-    yield "world/act/3", msgpack.packb({**ok, "src": 3, "e": 0, "t": "x", "a": 1})  # a type
+    yield "world/act/3", msgpack.packb({**ok, "src": 3, "e": 0, "g": 0, "t": "x", "a": 1})
     for a in (9, -1, 100):  # actions outside 0..8
-        yield "world/act/4", msgpack.packb({**ok, "src": 4, "e": 0, "t": 0, "a": a})
-    yield "world/act/5", msgpack.packb({**ok, "src": 1, "e": 0, "t": 0, "a": 1})  # wrong sender
-    yield "world/act/0", msgpack.packb({**ok, "src": 0, "e": 10 ** 6, "t": 3, "a": 1})  # future
-    yield "module/1/obs", msgpack.packb({**ok, "e": 10 ** 6, "t": 0, "o": 3, "dx": 0,
+        yield "world/act/4", msgpack.packb({**ok, "src": 4, "e": 0, "g": 0, "t": 0, "a": a})
+    yield "world/act/5", msgpack.packb({**ok, "src": 1, "e": 0, "g": 0, "t": 0, "a": 1})
+    yield "world/act/0", msgpack.packb({**ok, "src": 0, "e": 10 ** 6, "g": 0, "t": 3,
+                                        "a": 1})  # a step of no episode under way
+    yield "module/1/obs", msgpack.packb({**ok, "e": 10 ** 6, "g": 0, "t": 0, "o": 3, "dx": 0,
                                          "missed": False, "links": []})
     yield "module/1/agree/0", msgpack.packb({
-        **ok, "src": 0, "e": 10 ** 6, "stage": "end", "t": 8, "round": 5, "phase": 0,
+        **ok, "src": 0, "e": 10 ** 6, "g": 0, "stage": "end", "t": 8, "round": 5, "phase": 0,
         "R": 1.0, "rows": b"", "vals": b"", "quiet": b""})  # a round of no episode under way
     yield "module/1/relay/0", msgpack.packb({
-        **ok, "src": 0, "e": 10 ** 6, "round": 2, "complete": False, "have": b"\0",
+        **ok, "src": 0, "e": 10 ** 6, "g": 0, "round": 2, "complete": False, "have": b"\0",
         "ids": [0], "Rs": [1.0], "ws": [2.0], "rows": [b""], "vals": [b""]})  # likewise
     yield "module/2/relay/1", msgpack.packb({
-        **ok, "src": 1, "e": 0, "round": 1, "complete": False, "have": b"\0",
+        **ok, "src": 1, "e": 0, "g": 0, "round": 1, "complete": False, "have": b"\0",
         "ids": [0, 1], "Rs": [1.0], "ws": [2.0], "rows": [b""], "vals": [b""]})  # lengths
     yield "module/5/end", msgpack.packb({**ok, "e": 0})
     yield "world/bogus/1", b"hello"  # not one of our keys
     yield "module/x/obs", b"hello"
     yield "world/act/2", msgpack.packb({"v": bus.PROTOCOL, "run": "someone-else", "src": 2,
-                                        "e": 0, "t": 0, "a": 1})  # another run
+                                        "e": 0, "g": 0, "t": 0, "a": 1})  # another run
 
 
 @pytest.mark.parametrize("agreement", ["neighbour-average", "flood", "flood-mean"])
@@ -127,13 +129,16 @@ def test_junk_and_duplicates_on_the_keys_change_nothing(tmp_path, agreement):
     assert s["missed_actions"] == 0
 
 
-def test_killed_module_ends_the_run_cleanly(tmp_path):
+def test_a_module_that_does_not_come_back_ends_the_run_cleanly(tmp_path):
+    """With no restarts left, the world waits its rejoin timeout, names the module, and
+    leaves every other module's theta and its last checkpoint."""
     name = unique_name("kill")
     out = tmp_path / "swarm"
     with Group() as g:
         p = g.start(swarm_cmd("run", *SMALL, "--episodes", "100000", "--condition", "agree-all",
                               "--quiet", "--out", str(out), "--listen",
-                              f"tcp/127.0.0.1:{free_port()}", "--name", name),
+                              f"tcp/127.0.0.1:{free_port()}", "--name", name, "--restarts",
+                              "0", "--rejoin-timeout", "3"),
                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         wait_for(lambda: (out / "curve.csv").exists() and
                  len((out / "curve.csv").read_text().splitlines()) > 3, 90, "episodes")
@@ -142,13 +147,17 @@ def test_killed_module_ends_the_run_cleanly(tmp_path):
         os.kill(victim, signal.SIGKILL)
         _, err = p.communicate(timeout=60)
         assert p.returncode == 1
-        assert "module 3" in err and "SIGKILL" in err, err
-        assert "stopping the swarm" in err
+        assert "module 3" in err and "SIGKILL" in err and "no restarts left" in err, err
+        assert "go on with: swarm run --resume" in err
         wait_for(lambda: not our_processes(name), 10, "no process left")
     s = summary(out)
-    assert s["status"].startswith("failed") and "module 3" in s["status"]
+    assert s["status"].startswith("failed") and "module 3 did not come back" in s["status"]
     curve = read_curve(out / "curve.csv")
     assert len(curve["episode"]) == s["episodes"] >= 3
+    theta = np.load(out / "policies.npz")["theta"]
+    assert np.isnan(theta[3]).all() and np.isfinite(np.delete(theta, 3, axis=0)).all()
+    from agreeswarm.checkpoint import NAME, Checkpoint
+    assert Checkpoint.load(out / NAME).episode == s["episodes"]
 
 
 def test_world_names_the_modules_that_never_came(tmp_path):

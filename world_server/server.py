@@ -9,6 +9,13 @@ Agreement itself, and deciding when it has converged, belong to the modules: the
 world sees none of it. Only the paper's idealised baselines (``common-reward``,
 ``centralized``) are handed the true mean, by definition. When every module has
 updated, the next episode starts. It writes the same files as ``swarm sim``.
+
+Faults: when a module dies during an episode, the world drops the episode, waits
+for the module to come back (``rejoin_timeout``), sends everyone back to the start
+of that episode (a new generation) and runs it again: every module starts it from
+its own saved state, the world from its stream's state, so the run stays the one
+it would have been. It writes a checkpoint every ``checkpoint_every`` episodes and
+when it stops; ``resume`` goes on from one.
 """
 from __future__ import annotations
 
@@ -17,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from agreeswarm import checkpoint as ck
 from agreeswarm import streams
 from agreeswarm.agreement import exchange_table, mean_of
 from agreeswarm.bus import PROTOCOL, BadMessage, Bus, Keys, encode, floats, new_run_id
@@ -36,6 +44,13 @@ class WorldError(EndpointError):
     """The run cannot go on; the message says why (and names the modules)."""
 
 
+class ModuleLost(Exception):
+    """A module's liveliness token vanished while the run needs it."""
+
+    def __init__(self, module: int):
+        self.module = module
+
+
 def _ids(ids) -> str:
     ids = sorted(ids)
     return ("module " if len(ids) == 1 else "modules ") + ", ".join(map(str, ids))
@@ -49,24 +64,33 @@ class WorldServer(Endpoint):
 
     def __init__(self, bus: Bus, cfg: RunConfig, out: Path, *, trace: bool = False,
                  progress: bool = True, deadline: float = 5.0, timeout: float = 60.0,
-                 endpoint: str = ""):
+                 endpoint: str = "", rejoin_timeout: float = 60.0, checkpoint_every: int = 10,
+                 resume: ck.Checkpoint | None = None):
         super().__init__(bus, "world", timeout)
         self.cfg = cfg.resolved()
         self.cond, self.scheme = condition(self.cfg.condition), scheme(self.cfg.agreement)
         self.out, self.trace, self.progress = Path(out), trace, progress
         self.deadline, self.endpoint = deadline, endpoint
+        self.rejoin_timeout, self.every, self.resumed = rejoin_timeout, checkpoint_every, resume
         self.n = self.cfg.modules
-        self.run_id = new_run_id()
+        self.run_id = resume.meta["run"] if resume else new_run_id()
+        self.g = resume.meta["g"] + 1 if resume else 0  # the generation under way
+        self.restarts: list[dict] = resume.meta["restarts"] if resume else []
         self.alive: set[int] = set()
         self.ready: set[int] = set()
         self.running = False
+        self.aborting = False
         self.e = -1
         self.t = -1
         self.acts: dict[int, int] = {}
         self.dones: dict[int, dict] = {}
         self.thetas: dict[int, dict] = {}
-        self.missed = 0
-        self.step_time = 0.0
+        if resume:
+            c = resume.meta["counts"]
+            self.missed, self.step_time = c["missed"], c["step_time"]
+            self.bad.counts, self.bad.late = dict(c["bad"]), c["late"]
+        else:
+            self.missed, self.step_time = 0, 0.0
 
     # --- the run ------------------------------------------------------------------------
 
@@ -74,39 +98,73 @@ class WorldServer(Endpoint):
         """Assemble the swarm, run every episode, write the outputs; return the summary."""
         cfg, k = self.cfg, self.keys
         warm_up()
+        rec = RunRecorder(self.out, cfg.episodes, trace=self.trace, label=f"{cfg.condition} ",
+                          title=f"{cfg.condition}, {cfg.modules} modules, T={cfg.steps} (swarm)",
+                          resume=(self.resumed.episode, self.resumed.meta["outputs"])
+                          if self.resumed else None)
         write_config(self.out, cfg.to_dict(), engine="swarm", swarm=k.name,
                      endpoint=self.endpoint, protocol=PROTOCOL)
         self.bus.serve(k.config)
         self.bus.subscribe(k.world_inbox)
         self.bus.watch(k.alive_modules)
         self.bus.token(k.alive_world)
-        rec = RunRecorder(self.out, cfg.episodes, trace=self.trace, label=f"{cfg.condition} ",
-                          title=f"{cfg.condition}, {cfg.modules} modules, T={cfg.steps} (swarm)")
-        theta = None
-        status, t0 = "complete", time.perf_counter()
+        world_rng = streams.world(cfg.seed)
+        e = rec.done
+        if self.resumed:
+            world_rng.bit_generator.state = self.resumed.meta["world"]
+        self.start = (e, world_rng.bit_generator.state)  # the episode under way, as it began
+        theta, status = None, "complete"
+        wall0 = self.resumed.meta["wall_time"] if self.resumed else 0.0
+        t0 = time.perf_counter()
         try:
-            self._assemble()
+            self._assemble(e, self.timeout, "did not appear")
             rec.start(self.progress)
             t0 = time.perf_counter()
-            world_rng = streams.world(cfg.seed)
-            for e in range(cfg.episodes):
-                rec.episode(e, *self._episode(e, world_rng, rec.trace))
-            theta = self._collect_thetas()
+            while e < cfg.episodes:
+                self.start = (e, world_rng.bit_generator.state)
+                if self.every and e % self.every == 0:
+                    self._checkpoint(rec, wall0 + time.perf_counter() - t0)
+                try:
+                    rec.episode(e, *self._episode(e, world_rng, rec.trace))
+                    e += 1
+                except ModuleLost as lost:
+                    world_rng.bit_generator.state = self.start[1]
+                    if rec.trace:
+                        rec.trace.drop()
+                    self._recover(e, lost.module)
+            self.start = (e, world_rng.bit_generator.state)
+            while theta is None:
+                try:
+                    theta = self._collect_thetas()
+                except ModuleLost as lost:  # before it sent its policy: back to the end
+                    self._recover(e, lost.module)
         except KeyboardInterrupt:
             status = "interrupted"
-            self._abort("the world server was interrupted")
+            theta = self._abort("the world server was interrupted")
             raise
-        except WorldError as e:
-            status = f"failed: {e}"
-            self._abort(str(e))
+        except WorldError as err:
+            status = f"failed: {err}"
+            theta = self._abort(str(err))
             raise
         finally:
+            wall = wall0 + time.perf_counter() - t0
+            self._checkpoint(rec, wall)
             rec.close()
-            summary = rec.finish(time.perf_counter() - t0, theta, condition=cfg.condition,
-                                 engine="swarm", status=status, **self._counts(rec.done))
+            summary = rec.finish(wall, theta, condition=cfg.condition, engine="swarm",
+                                 status=status, **self._counts(rec.done))
         self.put(k.bye, "bye")
         self._linger(5.0)
         return summary
+
+    def _checkpoint(self, rec: RunRecorder, wall: float) -> None:
+        """Everything the world needs to go on from the start of the episode under way."""
+        e, state = self.start
+        ck.Checkpoint(e, self.cfg.to_dict(), {
+            "run": self.run_id, "g": self.g, "world": state, "outputs": rec.offsets(),
+            "trace": self.trace, "restarts": self.restarts, "wall_time": wall,
+            "counts": {"missed": self.missed, "step_time": self.step_time,
+                       "bad": dict(self.bad.counts), "late": self.bad.late},
+        }).save(self.out / ck.NAME)
 
     def _linger(self, seconds: float) -> None:
         """Let the modules hear the last word before this session closes: wait (a while)
@@ -129,32 +187,47 @@ class WorldServer(Endpoint):
             "late_messages": self.bad.late,
             "missed_actions": self.missed,
             "mean_step_ms": round(1e3 * self.step_time / steps, 4),
+            "restarts": self.restarts,
         }
 
-    def _assemble(self) -> None:
-        """Wait for every module's token, then until each has heard all the others."""
+    def _assemble(self, e: int, timeout: float, missing: str) -> None:
+        """Say hello (episode e, generation g) until every module's token is there and
+        each says it is ready for it: back at the start of e, hearing all the others.
+        The modules that are there go back at once; those missing get ``timeout``."""
         everyone = set(range(self.n))
-        limit = time.monotonic() + self.timeout
-        self.wait(lambda: self.alive >= everyone, timeout=self.timeout,
-                  fail=lambda: f"{_ids(everyone - self.alive)} did not appear within "
-                               f"{self.timeout:g} s")
+        self.running, self.ready, self.e = False, set(), e
+        t0 = time.monotonic()
         next_hello = 0.0
         while self.ready < everyone:
             now = time.monotonic()
-            if now >= limit:
+            if everyone - self.alive and now >= t0 + timeout:
+                raise WorldError(f"{_ids(everyone - self.alive)} {missing} within "
+                                 f"{timeout:g} s")
+            if not everyone - self.alive and now >= t0 + timeout + self.timeout:
                 raise WorldError(f"{_ids(everyone - self.ready)} did not get ready within "
                                  f"{self.timeout:g} s")
             if now >= next_hello:
-                self.put(self.keys.hello, "hello")
+                self.put(self.keys.hello, "hello", e=e, g=self.g)
                 next_hello = now + HELLO_EVERY
-            item = self.bus.next(min(next_hello, limit) - time.monotonic())
+            item = self.bus.next(max(0.0, next_hello - time.monotonic()))
             if item is not None:
                 self.handle(item)
         self.running = True
 
+    def _recover(self, e: int, module: int) -> None:
+        """A module left during episode e: a new generation, everyone back to e."""
+        self.g += 1
+        self.thetas.clear()  # any sent belong to the attempt dropped
+        self.restarts.append({"module": module, "episode": e, "generation": self.g,
+                              "cause": "its liveliness token vanished"})
+        self.log.warning(f"world: module {module} left during episode {e}; waiting "
+                         f"{self.rejoin_timeout:g} s for it to come back, then episode {e} "
+                         f"runs again (generation {self.g})")
+        self._assemble(e, self.rejoin_timeout, "did not come back")
+
     def _episode(self, e: int, world_rng, trace):
         """One episode; returns what the run records of it."""
-        cfg, k, n, cond = self.cfg, self.keys, self.n, self.cond
+        cfg, k, n, cond, g = self.cfg, self.keys, self.n, self.cond, self.g
         T = cfg.steps
         alpha, beta = rates(cfg, e)
         start = start_positions(*cfg.shape)
@@ -168,7 +241,7 @@ class WorldServer(Endpoint):
             before = lat.pos.copy()
             self.t, self.acts = t, {}
             for i in range(n):
-                self.put(k.obs(i), "obs", e=e, t=t, o=int(obs[i]), dx=int(dx[i]),
+                self.put(k.obs(i), "obs", e=e, g=g, t=t, o=int(obs[i]), dx=int(dx[i]),
                          missed=bool(missed[i]), links=links[i])
             acts = self._collect_actions(e, t)
             moved = lat.step(acts, orders[t])
@@ -185,7 +258,7 @@ class WorldServer(Endpoint):
         links = self._links(lat) if cond.agrees_at_end or cond.step_exchanges else [[]] * n
         self.dones = {}
         for i in range(n):
-            self.put(k.end(i), "end", e=e, R=float(local[i]), mean=mean, dx=int(dx[i]),
+            self.put(k.end(i), "end", e=e, g=g, R=float(local[i]), mean=mean, dx=int(dx[i]),
                      missed=bool(missed[i]), links=links[i])
         self.wait(lambda: len(self.dones) == n,
                   fail=lambda: f"{_ids(set(range(n)) - set(self.dones))} did not finish "
@@ -198,7 +271,7 @@ class WorldServer(Endpoint):
         return local, used, alpha, beta, rounds
 
     def _links(self, lat: Lattice) -> list[list[int]]:
-        """Each module's links for its scheme: face neighbours, or pairwise partners."""
+        """Each module's links for its scheme: neighbours, or pairwise partners."""
         table, counts = exchange_table(lat.grid, lat.ox, lat.pos, self.scheme.links,
                                        lat.phys.connectivity == 8)
         return [table[i, :counts[i]].tolist() for i in range(self.n)]
@@ -230,21 +303,37 @@ class WorldServer(Endpoint):
         self.wait(lambda: len(self.thetas) == n,
                   fail=lambda: f"{_ids(set(range(n)) - set(self.thetas))} sent no policy "
                                f"within {self.timeout:g} s")
-        return np.stack([floats(self.thetas[i]["theta"]).reshape(256, 9) for i in range(n)])
+        return self._thetas()
+
+    def _thetas(self) -> np.ndarray:
+        """The policies heard; NaN for a module that sent none."""
+        out = np.full((self.n, 256, 9), np.nan)
+        for i, m in self.thetas.items():
+            out[i] = floats(m["theta"]).reshape(256, 9)
+        return out
 
     # --- the bus ----------------------------------------------------------------------
 
-    def _abort(self, reason: str) -> None:
+    def _abort(self, reason: str) -> np.ndarray | None:
+        """Stop the modules; keep the policies of those that answer."""
+        self.aborting, self.running = True, False
         try:
             self.put(self.keys.abort, "abort", reason=reason)
+            there = set(self.alive)  # their policies may come after their tokens go
+            limit = time.monotonic() + 3.0
+            while there - set(self.thetas) and time.monotonic() < limit:
+                item = self.bus.next(0.1)
+                if item is not None:
+                    self.handle(item)
             self._linger(2.0)
         except Exception:
             pass
+        return self._thetas() if self.thetas else None
 
     def on_query(self, query) -> None:
         self.bus.reply(query, self.keys.config, encode(
             "config", self.run_id, config=self.cfg.to_dict(), deadline=float(self.deadline),
-            timeout=float(self.timeout)))
+            timeout=float(self.timeout), checkpoint_every=int(self.every)))
 
     def on_alive(self, key: str, alive: bool) -> None:
         i = self.keys.module_of_token(key)
@@ -254,17 +343,26 @@ class WorldServer(Endpoint):
             self.alive.add(i)
         else:
             self.alive.discard(i)
-            if self.running and i not in self.thetas:
-                raise WorldError(f"module {i} left the swarm (its liveliness token "
-                                 f"vanished) during episode {self.e}")
+            self.ready.discard(i)  # a new process must say ready again
+            if self.running and not self.aborting and i not in self.thetas:
+                raise ModuleLost(i)
 
     def _on_ready(self, m, src):
-        if not self.running:
-            self.ready.add(src)
+        if self.running or (m["e"], m["g"]) != (self.e, self.g):
+            self.bad.late += 1  # a ready for an earlier hello
+            return
+        self.ready.add(src)
+        if m["cause"]:
+            for r in reversed(self.restarts):
+                if r["module"] == src:
+                    r["cause"] = m["cause"]
+                    break
 
     def _on_act(self, m, src):
         e, t = m["e"], m["t"]
-        if e == self.e and t == self.t:
+        if m["g"] != self.g:
+            self.bad.late += 1  # of a generation dropped
+        elif e == self.e and t == self.t:
             if src in self.acts:
                 raise BadMessage(f"a second action for episode {e} step {t}")
             self.acts[src] = m["a"]
@@ -275,6 +373,9 @@ class WorldServer(Endpoint):
                              f"step {self.t}")
 
     def _on_done(self, m, src):
+        if m["g"] != self.g:
+            self.bad.late += 1
+            return
         if m["e"] != self.e or self.t != self.cfg.steps:
             raise BadMessage(f"episode {m['e']} done during episode {self.e}")
         if src in self.dones:
@@ -282,7 +383,11 @@ class WorldServer(Endpoint):
         self.dones[src] = m
 
     def _on_theta(self, m, src):
-        if self.e != self.cfg.episodes - 1 or src in self.thetas:
+        if m["g"] != self.g and not self.aborting:
+            self.bad.late += 1  # sent before everyone went back to an episode
+            return
+        last = self.e == self.cfg.episodes - 1 and self.t == self.cfg.steps
+        if not (self.aborting or last) or src in self.thetas:
             raise BadMessage("a policy before the end of the run, or a second one")
         self.thetas[src] = m
 
@@ -297,7 +402,9 @@ def warm_up() -> None:
 
 
 def run_world(cfg: RunConfig, out: Path, *, name: str, connect: str | None, listen: str | None,
-              trace: bool, progress: bool, deadline: float, timeout: float) -> dict:
+              trace: bool, progress: bool, deadline: float, timeout: float,
+              rejoin_timeout: float, checkpoint_every: int,
+              resume: ck.Checkpoint | None = None) -> dict:
     """Open the session (a router when ``listen``, else a client of ``connect``) and run."""
     if listen:
         conf, what = session_config("router", listen=[listen]), f"listen on {listen}"
@@ -312,6 +419,8 @@ def run_world(cfg: RunConfig, out: Path, *, name: str, connect: str | None, list
         b = Bus(session, Keys(name))
         try:
             return WorldServer(b, cfg, out, trace=trace, progress=progress, deadline=deadline,
-                               timeout=timeout, endpoint=listen or connect).run()
+                               timeout=timeout, endpoint=listen or connect,
+                               rejoin_timeout=rejoin_timeout, checkpoint_every=checkpoint_every,
+                               resume=resume).run()
         finally:
             b.close()
