@@ -165,6 +165,7 @@ def test_world_names_the_modules_that_never_came(tmp_path):
     with Group() as g:
         # the modules wait for a world to answer; it waits 6 s for all six of them
         mods = [g.start(swarm_cmd("module", "--id", str(i), "--connect", ep, "--name", name,
+                                  "--state", str(tmp_path / "states" / str(i)),
                                   "--timeout", "30"),
                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
                 for i in (0, 2, 3, 5)]

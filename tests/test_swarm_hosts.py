@@ -71,6 +71,7 @@ def test_modules_in_other_namespaces_learn_as_the_engine(tmp_path, hosts):
             k = i // 3
             g.start(["ip", "netns", "exec", mods[k], *swarm_cmd(
                 "module", "--id", str(i), "--connect", f"tcp/10.77.{k}.1:{PORT}",
+                "--state", str(tmp_path / f"host{k}" / str(i)),
                 "--name", name, "--timeout", "60")],
                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         code, out, err = run(g, ["ip", "netns", "exec", world_ns, *swarm_cmd(
