@@ -55,18 +55,48 @@ class BadMessage(ValueError):
 
 # --- session settings, in one place ---------------------------------------------------
 
-def session_config(mode: str, connect=(), listen=()):
+ATOMIC = ("access_control",)  # config sections set whole, not key by key
+
+
+def _leaves(d: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in d.items():
+        path = f"{prefix}{k}"
+        if isinstance(v, dict) and path not in ATOMIC and v:
+            out.update(_leaves(v, path + "/"))
+        else:
+            out[path] = v
+    return out
+
+
+def session_config(mode: str, connect=(), listen=(), security: dict | None = None,
+                   user_config: str | None = None, collisions: list | None = None):
     """A Zenoh config: no multicast scouting, explicit endpoints only.
 
     ``mode`` is ``router``, ``peer`` or ``client``. A peer listens where it is told
-    (for direct peer-to-peer links), or nowhere.
+    (for direct peer-to-peer links), or nowhere. ``security`` (a nested dict of Zenoh
+    keys: authentication, TLS, the access list) is set on top. ``user_config`` is a
+    Zenoh config file (JSON5) of the user's, the base of everything: where it sets a
+    key that we set too, ours wins and the key is added to ``collisions``.
     """
     import zenoh
-    conf = zenoh.Config()
-    conf.insert_json5("mode", json.dumps(mode))
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
-    conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    if user_config:
+        try:
+            conf = zenoh.Config.from_file(user_config)
+        except Exception as e:
+            raise ValueError(f"--zenoh-config {user_config}: {str(e).splitlines()[0]}") from None
+    else:
+        conf = zenoh.Config()
+    default = zenoh.Config()
+    ours = {"mode": mode, "scouting/multicast/enabled": False,
+            "connect/endpoints": list(connect), "listen/endpoints": list(listen),
+            **_leaves(security or {})}
+    for key, value in ours.items():
+        given = conf.get_json(key)
+        if user_config and given != default.get_json(key) and json.loads(given) != value \
+                and collisions is not None:
+            collisions.append(key)
+        conf.insert_json5(key, json.dumps(value))
     return conf
 
 

@@ -9,12 +9,14 @@ import argparse
 import dataclasses
 import importlib
 import math
+import os
 import signal
 import sys
 import time
 from pathlib import Path
 
 from .checkpoint import CheckpointError
+from .security import SecurityError
 from .config import ConfigError, RunConfig, field_types, load_toml, parse_shape
 from .outputs import OutputError, result_line
 
@@ -242,12 +244,15 @@ def main(argv: list[str] | None = None, parser: argparse.ArgumentParser | None =
     importing the subcommands it does not need."""
     parser = parser or build_parser()
     args = parser.parse_args(argv)
+    if os.environ.get("RUST_LOG"):  # Zenoh's own log, e.g. the access list's denials
+        import zenoh
+        zenoh.try_init_log_from_env()
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
     try:
         return int(args.func(args) or 0)
-    except (ConfigError, OutputError, UsageError, CheckpointError) as e:
+    except (ConfigError, OutputError, UsageError, CheckpointError, SecurityError) as e:
         print(f"swarm {args.command}: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -24,19 +24,40 @@ class EndpointError(RuntimeError):
     """The process cannot go on; the message says why."""
 
 
-def open_session(conf, what: str, retry_for: float = 0.0):
+def _listening(endpoint: str) -> bool:
+    """Does something accept TCP connections at this tcp/ or tls/ endpoint?"""
+    import re
+    import socket
+    m = re.match(r"^(?:tcp|tls)/\[?([^\]]+?)\]?:(\d+)$", endpoint or "")
+    if not m:
+        return False
+    try:
+        with socket.create_connection((m.group(1), int(m.group(2))), timeout=1.0):
+            return True
+    except OSError:
+        return False
+
+
+def open_session(conf, what: str, retry_for: float = 0.0, connect: str | None = None,
+                 who: str = ""):
     """``zenoh.open(conf)``, tried again for ``retry_for`` seconds (a router may come up
-    after its clients). A failure is an EndpointError with Zenoh's first line."""
+    after its clients). A failure is an EndpointError with Zenoh's first line. When the
+    router at ``connect`` is up but the session cannot open, its credentials were
+    refused: that fails at once, naming ``who``, rather than after the wait."""
     import zenoh
     limit = time.monotonic() + retry_for
     while True:
         try:
             return zenoh.open(conf)
         except Exception as e:
+            first = str(e).split("  at ")[0].strip().splitlines()
+            why = first[0] if first else type(e).__name__
+            if connect and _listening(connect):
+                raise EndpointError(f"{who or 'this process'}: the router at {connect} refused "
+                                    f"the session (wrong user, password or certificate, or "
+                                    f"none given for a closed swarm): {why}") from None
             if time.monotonic() >= limit:
-                first = str(e).split("  at ")[0].strip().splitlines()
-                raise EndpointError(f"cannot {what}: {first[0] if first else type(e).__name__}"
-                                    ) from None
+                raise EndpointError(f"cannot {what}: {why}") from None
             time.sleep(0.5)
 
 

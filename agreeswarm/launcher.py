@@ -26,6 +26,7 @@ from pathlib import Path
 
 from . import bus as wire
 from . import checkpoint as ck
+from . import security
 from .cli import (UsageError, add_run_options, config_from_args, default_out, resume_config,
                   run_flags)
 from .config import load_toml
@@ -82,7 +83,12 @@ def _launch_options(p: argparse.ArgumentParser, *, listen: bool, connect: bool,
     if mode:
         g.add_argument("--mode", choices=wire.MODES,
                        help=f"how the module(s) join: as Zenoh peers, which also talk "
-                            f"directly, or as clients of the router (default {mode})")
+                            f"directly, or as clients of the router (default {mode}; a closed "
+                            f"swarm's are clients)")
+    g.add_argument("--zenoh-config", metavar="FILE",
+                   help="a Zenoh config (JSON5) merged into every session this command opens: "
+                        "your transports and limits; the swarm's own keys win where the two "
+                        "collide, and each collision is reported")
     g.add_argument("--log-level", choices=LOG_LEVELS, default="info",
                    help="what the processes log on stderr (default info: dropped messages, "
                         "missed deadlines, restarts, failures)")
@@ -111,7 +117,7 @@ def _settings(args, defaults: dict) -> dict:
         if k in out and not (isinstance(out[k], int) and out[k] >= 0):
             raise UsageError(f"--{k.replace('_', '-')} must be a whole number >= 0, "
                              f"got {out[k]!r}")
-    if "mode" in out and out["mode"] not in wire.MODES:
+    if out.get("mode") is not None and out["mode"] not in wire.MODES:
         raise UsageError(f"--mode must be peer or client, got {out['mode']!r}")
     return out
 
@@ -174,13 +180,15 @@ def cmd_world(args) -> int:
         trace = saved.meta["trace"]
     else:
         cfg = config_from_args(args, RUN_EPISODES, LAUNCH_KEYS)
-        out = prepare_out(Path(args.out) if args.out else default_out(cfg), args.force)
+        out = Path(args.out) if args.prepared else \
+            prepare_out(Path(args.out) if args.out else default_out(cfg), args.force)
         trace = args.trace
     try:
         summary = run_world(cfg, out, name=s["name"], connect=s["connect"], listen=s["listen"],
                             trace=trace, progress=not args.quiet, deadline=s["deadline"],
                             timeout=s["timeout"], rejoin_timeout=s["rejoin_timeout"],
-                            checkpoint_every=s["checkpoint_every"], resume=saved)
+                            checkpoint_every=s["checkpoint_every"], resume=saved,
+                            credentials=args.credentials, user_config=args.zenoh_config)
     except WorldError as e:
         print(f"swarm world: {e}; outputs so far in {out}; go on with --resume {out}",
               file=sys.stderr)
@@ -203,7 +211,7 @@ def cmd_module(args) -> int:
         raise UsageError(f"--id must be a module id >= 0, got {args.id}")
     state = args.state or str(Path("swarm-state") / s["name"] / f"module-{args.id}")
     return run_module(args.id, s["connect"], s["name"], s["mode"], s["timeout"], state,
-                      args.cause or "")
+                      args.cause or "", args.credentials, args.zenoh_config)
 
 
 # --- swarm run --------------------------------------------------------------------------
@@ -257,7 +265,7 @@ class Swarm:
 
 
 RUN_DEFAULTS = {"listen": wire.DEFAULT_ENDPOINT, "name": wire.DEFAULT_NAME,
-                "deadline": DEADLINE, "timeout": TIMEOUT, "mode": "peer",
+                "deadline": DEADLINE, "timeout": TIMEOUT, "mode": None,
                 "rejoin_timeout": REJOIN_TIMEOUT, "restarts": RESTARTS,
                 "checkpoint_every": CHECKPOINT_EVERY}
 
@@ -287,15 +295,38 @@ def cmd_run(args) -> int:
         cfg = config_from_args(args, RUN_EPISODES, LAUNCH_KEYS)
         out = prepare_out(Path(args.out) if args.out else default_out(cfg), args.force)
         trace = args.trace
+    connect = s["listen"].replace("/0.0.0.0:", "/127.0.0.1:")
+    creds = out / "credentials"
+    if args.open:
+        print(f"swarm run: --open: the bus is open; anyone who reaches {s['listen']} can "
+              f"publish as any module or as the world", file=sys.stderr)
+        router_keys = None
+        s["mode"] = s["mode"] or "peer"
+    else:
+        if s["mode"] == "peer":
+            raise UsageError("a closed swarm's modules join as clients of the router, which "
+                             "checks everyone: --mode peer needs --open")
+        s["mode"] = "client"
+        router_keys = security.make_passwords(creds, s["name"], cfg.modules, connect)
+        print(f"swarm run: a closed swarm; credentials in {creds}; to watch it:\n  "
+              f"{security.observer_command(creds / 'observer.json5', s['name'])}",
+              file=sys.stderr)
+    clash: list[str] = []
     try:
-        router = zenoh.open(wire.session_config("router", listen=[s["listen"]]))
+        router = zenoh.open(wire.session_config("router", listen=[s["listen"]],
+                                                security=router_keys,
+                                                user_config=args.zenoh_config,
+                                                collisions=clash))
     except Exception as e:
         print(f"swarm run: cannot start the router on {s['listen']}: {e}", file=sys.stderr)
         return 1
+    for key in clash:
+        print(f"swarm run: --zenoh-config sets {key}, which the swarm sets itself; the "
+              f"swarm's value is used", file=sys.stderr)
     py, me = sys.executable, str(os.getpid())
     common = ["--name", s["name"], "--timeout", repr(float(s["timeout"])), "--parent", me,
               "--log-level", args.log_level]
-    connect = s["listen"].replace("/0.0.0.0:", "/127.0.0.1:")
+    common += ["--zenoh-config", args.zenoh_config] if args.zenoh_config else []
     world = [py, "-m", "agreeswarm.world_server", "--connect", connect,
              "--deadline", repr(float(s["deadline"])),
              "--rejoin-timeout", repr(float(s["rejoin_timeout"])),
@@ -303,16 +334,20 @@ def cmd_run(args) -> int:
     if args.resume:
         world += ["--resume", str(out), "--episodes", str(cfg.episodes)]
     else:
-        world += [*run_flags(cfg), "--out", str(out), "--force"] + (["--trace"] if trace else [])
+        world += [*run_flags(cfg), "--out", str(out), "--prepared"] + (["--trace"] if trace
+                                                                        else [])
     world += ["--quiet"] if args.quiet else []
+    world += [] if args.open else ["--credentials", str(creds / "world.json")]
     swarm = Swarm()
     with router:
         try:
             swarm.start("the world server", world)
             for i in range(cfg.modules):
+                auth = [] if args.open else ["--credentials", str(creds / f"module-{i}.json")]
                 swarm.start(f"module {i}", [py, "-m", "agreeswarm.module_node", "--id", str(i),
                                             "--connect", connect, "--mode", s["mode"],
-                                            "--state", str(out / "modules" / str(i)), *common])
+                                            "--state", str(out / "modules" / str(i)), *auth,
+                                            *common])
             code = _watch(swarm, out, s["restarts"])
         except KeyboardInterrupt:
             print(f"\nswarm run: interrupted; stopping the swarm; outputs so far in {out}; go on "
@@ -374,9 +409,13 @@ def register(sub) -> None:
                     f"(default {RUN_EPISODES}). A module that dies is started again; "
                     "--resume DIR goes on with a stopped run.")
     add_run_options(p, RUN_EPISODES)
-    _launch_options(p, listen=True, connect=False, world=True, mode="peer")
+    _launch_options(p, listen=True, connect=False, world=True, mode="client, or peer with "
+                                                                    "--open")
     p.add_argument("--restarts", type=int, metavar="N",
                    help=f"times each module is started again after dying (default {RESTARTS})")
+    p.add_argument("--open", action="store_true",
+                   help="an open bus, as before credentials: anyone who reaches the router may "
+                        "speak as any process (for tests that inject messages)")
     p.set_defaults(func=cmd_run)
 
     w = sub.add_parser(
@@ -387,7 +426,32 @@ def register(sub) -> None:
                     "--resume DIR goes on from the run's checkpoint.")
     add_run_options(w, RUN_EPISODES)
     _launch_options(w, listen=True, connect=True, world=True, mode=None)
+    w.add_argument("--prepared", action="store_true", help=argparse.SUPPRESS)  # by swarm run
+    w.add_argument("--credentials", metavar="FILE",
+                   help="the world's credentials (from swarm run, or swarm keys): as the router "
+                        "(--listen) it checks everyone's and enforces the access list; "
+                        "otherwise it proves who it is to the router")
     w.set_defaults(func=cmd_world)
+
+    k = sub.add_parser(
+        "keys", help="make the certificates and credentials of a closed swarm across machines",
+        description="Write a certificate authority and, for the world, each module and the "
+                    "observer, a certificate (its common name is the process's role) and its "
+                    "credentials file, for mutual TLS: each process proves who it is, and the "
+                    "world, the router, lets each speak only as itself. Files are readable by "
+                    "their owner only; copy each process's to its machine.")
+    k.add_argument("dir", metavar="DIR", help="where to write them")
+    k.add_argument("--modules", type=int, required=True, help="N, the number of modules")
+    k.add_argument("--name", default=wire.DEFAULT_NAME, help="the swarm's name (default "
+                                                             f"{wire.DEFAULT_NAME})")
+    k.add_argument("--host", action="append", metavar="HOST",
+                   help="a name or address the world is reached at (repeat; default 127.0.0.1 "
+                        "and localhost)")
+    k.add_argument("--connect", default="tls/127.0.0.1:7447", metavar="ENDPOINT",
+                   help="the world's endpoint, for the observer's zenoh-cli config (default "
+                        "tls/127.0.0.1:7447)")
+    k.add_argument("--force", action="store_true", help="write into a non-empty DIR")
+    k.set_defaults(func=cmd_keys)
 
     m = sub.add_parser(
         "module", help="run one module of a swarm",
@@ -399,9 +463,26 @@ def register(sub) -> None:
                    help="the module's own state folder (default swarm-state/<name>/module-<id>)")
     m.add_argument("--config", metavar="FILE.toml",
                    help="a launch file: its connect/name/timeout/mode keys are used")
+    m.add_argument("--credentials", metavar="FILE",
+                   help="this module's credentials (from swarm run, or swarm keys): it joins "
+                        "as a client of the router and proves its id")
     m.add_argument("--cause", help=argparse.SUPPRESS)  # how the process before died
     _launch_options(m, listen=False, connect=True, world=False, mode="client")
     m.set_defaults(func=cmd_module)
+
+
+def cmd_keys(args) -> int:
+    d = Path(args.dir)
+    if d.exists() and any(d.iterdir()) and not args.force:
+        raise UsageError(f"{d} exists and is not empty; give --force to write new keys there")
+    hosts = [h.strip() for h in (args.host or []) if h.strip()] or ["127.0.0.1", "localhost"]
+    security.make_keys(d, args.name, args.modules, hosts, args.connect)
+    print(f"wrote a certificate authority and the credentials of the world, {args.modules} "
+          f"modules and the observer in {d} (valid for the world at {', '.join(hosts)})")
+    print(f"  swarm world --listen tls/0.0.0.0:7447 --credentials {d / 'world.json'} ...")
+    print(f"  swarm module --id I --connect {args.connect} --credentials {d}/module-I.json")
+    print(f"  {security.observer_command(d / 'observer.json5', args.name)}")
+    return 0
 
 
 def entry(command: str) -> None:

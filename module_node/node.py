@@ -437,17 +437,35 @@ class ModuleNode(Endpoint):
 
 
 def run_module(i: int, connect: str, name: str, mode: str, timeout: float, state: str,
-               cause: str = "") -> int:
-    """Open a session to ``connect`` and run module ``i`` of swarm ``name``; exit code."""
+               cause: str = "", credentials: str | None = None,
+               user_config: str | None = None) -> int:
+    """Open a session to ``connect`` and run module ``i`` of swarm ``name``; exit code.
+    With ``credentials`` (module i's, a closed swarm) it joins as a client of the router."""
     import logging
+
+    from agreeswarm import security
     log = logging.getLogger("agreeswarm")
+    auth = None
+    if credentials:
+        try:
+            auth = security.load(credentials, security.role_of_module(i))
+        except security.SecurityError as e:
+            log.error(f"swarm module: module {i}: {e}")
+            return 1
+        mode = "client"  # through the router, which enforces the access list
     listen = peer_listen(connect) if mode == "peer" else []
+    clash: list[str] = []
     try:  # the router or world may come up after the module
-        session = open_session(session_config(mode, connect=[connect], listen=listen),
-                               f"reach {connect} within {timeout:g} s", retry_for=timeout)
-    except EndpointError as e:
+        conf = session_config(mode, connect=[connect], listen=listen, security=auth,
+                              user_config=user_config, collisions=clash)
+        session = open_session(conf, f"reach {connect} within {timeout:g} s", retry_for=timeout,
+                               connect=connect if auth else None, who=f"module {i}")
+    except (EndpointError, ValueError) as e:
         log.error(f"swarm module: module {i}: {e}")
         return 1
+    for key in clash:
+        log.warning(f"swarm module: module {i}: --zenoh-config sets {key}, which the swarm "
+                    f"sets itself; the swarm's value is used")
     with session:
         b = Bus(session, Keys(name))
         try:

@@ -132,6 +132,15 @@ def our_processes(name: str) -> list[int]:
     return pids
 
 
+def observer_config(out: Path, timeout: float = 90):
+    """The observer's Zenoh config of a closed swarm run into ``out`` (once written)."""
+    import zenoh
+    path = out / "credentials" / "observer.json5"
+    wait_for(path.exists, timeout, f"{path}")
+    time.sleep(0.2)  # written whole: it is small, but let the launcher finish it
+    return zenoh.Config.from_file(str(path))
+
+
 def kill_session(sid: int) -> None:
     """SIGKILL every process group of session ``sid`` (a launcher started in a session of
     its own keeps its children in a group of theirs, in the same session)."""

@@ -8,13 +8,15 @@ import time
 import zenoh
 
 from agreeswarm import bus
-from swarmutil import SMALL, Group, assert_same_run, free_port, run, sim, swarm_cmd, unique_name
+from swarmutil import (SMALL, Group, assert_same_run, free_port, observer_config, run, sim,
+                       swarm_cmd, unique_name)
 
 AGREEMENT_KINDS = {"agree", "relay", "counts"}
 
 
-def listen(ep: str, name: str, stop: threading.Event, seen: "queue.SimpleQueue"):
-    conf = bus.session_config("client", connect=[ep])
+def listen(out, name: str, stop: threading.Event, seen: "queue.SimpleQueue"):
+    """The swarm's observer (a closed swarm: read-only credentials) hears every key."""
+    conf = observer_config(out)
     while not stop.is_set():  # the router comes up with the launcher
         try:
             session = zenoh.open(conf)
@@ -38,7 +40,8 @@ def test_no_agreement_message_goes_to_or_from_the_world(tmp_path):
     sim(tmp_path / "sim", args)
     seen: queue.SimpleQueue = queue.SimpleQueue()
     stop = threading.Event()
-    t = threading.Thread(target=listen, args=(ep, name, stop, seen), daemon=True)
+    t = threading.Thread(target=listen, args=(tmp_path / "swarm", name, stop, seen),
+                         daemon=True)
     t.start()
     try:
         with Group() as g:

@@ -2,6 +2,7 @@
 and what zenoh-cli shows of a live swarm."""
 import json
 import os
+import shlex
 import shutil
 import signal
 import subprocess
@@ -41,14 +42,16 @@ def test_keys_name_each_kind_and_parse_back():
 
 def test_every_kind_round_trips():
     samples = {
-        "obs": dict(e=1, t=2, o=255, dx=-1, missed=False, links=[0, 4]),
-        "end": dict(e=1, R=2.0, mean=None, dx=0, missed=True, links=[-1, 2, -1, 3]),
-        "agree": dict(src=2, e=0, stage="end", t=8, round=3, phase=0, R=0.5,
+        "obs": dict(e=1, g=0, t=2, o=255, dx=-1, missed=False, links=[0, 4]),
+        "end": dict(e=1, g=2, R=2.0, mean=None, dx=0, missed=True, links=[-1, 2, -1, 3]),
+        "agree": dict(src=2, e=0, g=0, stage="end", t=8, round=3, phase=0, R=0.5,
                       rows=bytes([3, 9]), vals=b"\0" * 160, quiet=b"\x05"),
-        "relay": dict(src=2, e=0, round=1, complete=False, have=b"\x04", ids=[1, 2],
+        "relay": dict(src=2, e=0, g=1, round=1, complete=False, have=b"\x04", ids=[1, 2],
                       Rs=[1.0, 0.0], ws=[3.0, 2.0], rows=[b"", b""], vals=[b"", b""]),
-        "act": dict(src=1, e=0, t=0, a=8),
-        "done": dict(src=1, e=0, R=0.5, rounds=12),
+        "act": dict(src=1, e=0, g=0, t=0, a=8),
+        "done": dict(src=1, e=0, g=0, R=0.5, rounds=12),
+        "hello": dict(e=3, g=1),
+        "ready": dict(src=1, e=3, g=1, cause=""),
     }
     for kind, fields in samples.items():
         msg = decode(kind, encode(kind, RUN, **fields), RUN, 6, fields.get("src"))
@@ -59,33 +62,33 @@ def test_every_kind_round_trips():
     ("act", b"\xc1", "not msgpack"),
     ("act", msgpack.packb([1, 2]), "not a msgpack map"),
     ("act", msgpack.packb({"v": 99, "run": RUN}), "protocol version"),
-    ("act", encode("act", RUN, src=1, e=0, t=0), "missing field 'a'"),
-    ("act", encode("act", RUN, src=1, e=0, t=0, a=True), "field 'a' must be int"),
-    ("act", encode("act", RUN, src=1, e=0, t=0, a=9), "outside 0..8"),
-    ("act", encode("act", RUN, src=1, e=0, t=0, a=-1), "outside 0..8"),
-    ("act", encode("act", RUN, src=2, e=0, t=0, a=1), "does not match the key"),
-    ("act", encode("act", RUN, src=1, e=-1, t=0, a=1), "negative"),
-    ("act", encode("act", "other", src=1, e=0, t=0, a=1), "another run"),
-    ("act", encode("act", RUN, src=1, e=0, t=0, a=1, x=1), "unknown field"),
-    ("done", encode("done", RUN, src=1, e=0, R=float("nan")), "field 'R' must be float"),
-    ("obs", encode("obs", RUN, e=0, t=0, o=256, dx=0, missed=False, links=[]),
+    ("act", encode("act", RUN, src=1, e=0, g=0, t=0), "missing field 'a'"),
+    ("act", encode("act", RUN, src=1, e=0, g=0, t=0, a=True), "field 'a' must be int"),
+    ("act", encode("act", RUN, src=1, e=0, g=0, t=0, a=9), "outside 0..8"),
+    ("act", encode("act", RUN, src=1, e=0, g=0, t=0, a=-1), "outside 0..8"),
+    ("act", encode("act", RUN, src=2, e=0, g=0, t=0, a=1), "does not match the key"),
+    ("act", encode("act", RUN, src=1, e=-1, g=0, t=0, a=1), "negative"),
+    ("act", encode("act", "other", src=1, e=0, g=0, t=0, a=1), "another run"),
+    ("act", encode("act", RUN, src=1, e=0, g=0, t=0, a=1, x=1), "unknown field"),
+    ("done", encode("done", RUN, src=1, e=0, g=0, R=float("nan"), rounds=0), "field 'R' must be float"),
+    ("obs", encode("obs", RUN, e=0, g=0, t=0, o=256, dx=0, missed=False, links=[]),
      "outside 0..255"),
-    ("obs", encode("obs", RUN, e=0, t=0, o=1, dx=0, missed=False, links=[1, 2, 3, 4, 5]),
-     "at most 4"),
-    ("obs", encode("obs", RUN, e=0, t=0, o=1, dx=0, missed=False, links=[9]),
+    ("obs", encode("obs", RUN, e=0, g=0, t=0, o=1, dx=0, missed=False, links=list(range(9))),
+     "at most 8"),
+    ("obs", encode("obs", RUN, e=0, g=0, t=0, o=1, dx=0, missed=False, links=[9]),
      "not a module id"),
-    ("agree", encode("agree", RUN, src=1, e=0, stage="end", t=8, round=1, phase=0, R=0.0,
+    ("agree", encode("agree", RUN, src=1, e=0, g=0, stage="end", t=8, round=1, phase=0, R=0.0,
                      rows=bytes([1]), vals=b"\0" * 8, quiet=b""), "vals holds"),
-    ("agree", encode("agree", RUN, src=1, e=0, stage="end", t=8, round=1, phase=0, R=0.0,
+    ("agree", encode("agree", RUN, src=1, e=0, g=0, stage="end", t=8, round=1, phase=0, R=0.0,
                      rows=bytes([5, 2]), vals=b"\0" * 160, quiet=b""), "ascending"),
-    ("agree", encode("agree", RUN, src=1, e=0, stage="later", t=8, round=1, phase=0, R=0.0,
+    ("agree", encode("agree", RUN, src=1, e=0, g=0, stage="later", t=8, round=1, phase=0, R=0.0,
                      rows=b"", vals=b"", quiet=b""), "stage"),
-    ("relay", encode("relay", RUN, src=1, e=0, round=1, complete=True, have=b"", ids=[0, 2],
+    ("relay", encode("relay", RUN, src=1, e=0, g=0, round=1, complete=True, have=b"", ids=[0, 2],
                      Rs=[1.0], ws=[1.0], rows=[b""], vals=[b""]), "lists of one length"),
-    ("relay", encode("relay", RUN, src=1, e=0, round=1, complete=True, have=b"", ids=[2, 0],
+    ("relay", encode("relay", RUN, src=1, e=0, g=0, round=1, complete=True, have=b"", ids=[2, 0],
                      Rs=[1.0, 1.0], ws=[1.0, 1.0], rows=[b"", b""], vals=[b"", b""]),
      "ascending"),
-    ("relay", encode("relay", RUN, src=1, e=0, round=1, complete=True, have=b"", ids=[0],
+    ("relay", encode("relay", RUN, src=1, e=0, g=0, round=1, complete=True, have=b"", ids=[0],
                      Rs=[1.0], ws=[0.0], rows=[b""], vals=[b""]), "not positive"),
 ])
 def test_malformed_payloads_are_refused_with_the_reason(kind, payload, why):
@@ -94,13 +97,13 @@ def test_malformed_payloads_are_refused_with_the_reason(kind, payload, why):
 
 
 def test_decoder_prints_one_json_line():
-    out = bus.zenoh_cli_decoder("swarm/x/world/act/1", encode("act", RUN, src=1, e=0, t=3, a=4))
+    out = bus.zenoh_cli_decoder("swarm/x/world/act/1", encode("act", RUN, src=1, e=0, g=0, t=3, a=4))
     assert "\n" not in out
-    assert json.loads(out) == {"kind": "act", "v": bus.PROTOCOL, "run": RUN, "src": 1, "e": 0, "t": 3,
-                               "a": 4}
+    assert json.loads(out) == {"kind": "act", "v": bus.PROTOCOL, "run": RUN, "src": 1, "e": 0,
+                               "g": 0, "t": 3, "a": 4}
     msg = json.loads(bus.zenoh_cli_decoder(
         "swarm/x/module/2/agree/1",
-        encode("agree", RUN, src=1, e=0, stage="end", t=8, round=1, phase=0, R=0.5,
+        encode("agree", RUN, src=1, e=0, g=0, stage="end", t=8, round=1, phase=0, R=0.5,
                rows=bytes([7]), vals=bytes(80), quiet=b"\x01")))
     assert msg["rows"] == [7] and msg["vals"] == [[0.0] * 10] and msg["quiet"][0] == 1
     bad = json.loads(bus.zenoh_cli_decoder("swarm/x/world/act/1", b"\xc1"))
@@ -114,21 +117,24 @@ def test_decoder_is_registered_for_zenoh_cli():
 
 
 @pytest.mark.skipif(shutil.which("zenoh") is None, reason="zenoh-cli is not installed")
-def test_zenoh_cli_shows_a_live_swarm(tmp_path):
+def test_the_observer_command_shows_a_live_swarm_and_may_not_publish(tmp_path):
+    """The command swarm run prints, zenoh-cli with the observer's read-only credentials,
+    shows decoded messages; what the observer publishes reaches nobody."""
     name, ep = unique_name("cli"), f"tcp/127.0.0.1:{free_port()}"
     out = tmp_path / "swarm"
     with Group() as g:
-        g.start(swarm_cmd("run", *SMALL, "--episodes", "100000", "--condition", "agree-reward",
-                          "--quiet", "--out", str(out), "--listen", ep, "--name", name),
-                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        wait_for(lambda: (out / "curve.csv").exists() and
-                 len((out / "curve.csv").read_text().splitlines()) > 1, 90, "the first episode")
-        cli = g.start([shutil.which("zenoh"), "--connect", ep, "--cfg",
-                       "scouting/multicast/enabled:false", "subscribe", "-k",
-                       f"swarm/{name}/**", "--decoder", "swarm", "--line", "{key} {value}"],
+        run = g.start(swarm_cmd("run", *SMALL, "--episodes", "40", "--condition",
+                                "agree-reward", "--quiet", "--out", str(out), "--listen", ep,
+                                "--name", name),
+                      stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        first = run.stderr.readline() + run.stderr.readline()
+        command = next(ln.strip() for ln in first.splitlines() if ln.strip().startswith("zenoh "))
+        argv = shlex.split(command)
+        assert argv[:3] == ["zenoh", "--mode", "client"] and "--decoder" in argv
+        cli = g.start([shutil.which("zenoh"), *argv[1:], "--line", "{key} {value}"],
                       stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         kinds = {}
-        want = {"obs", "act", "end", "agree", "done"}
+        want = {"obs", "act", "end", "relay", "done"}  # relay: the default scheme, flood
 
         def read():
             for line in cli.stdout:  # zenoh-cli flushes every line it prints
@@ -139,12 +145,22 @@ def test_zenoh_cli_shows_a_live_swarm(tmp_path):
 
         reader = threading.Thread(target=read, daemon=True)
         reader.start()
-        wait_for(lambda: want <= set(kinds) or not reader.is_alive(), 60,
+        wait_for(lambda: want <= set(kinds) or not reader.is_alive(), 90,
                  f"zenoh-cli to show every kind of message (so far {sorted(kinds)})")
+        conf = argv[argv.index("--config") + 1]
+        for key in (f"swarm/{name}/module/3/obs", f"swarm/{name}/world/act/2"):
+            put = subprocess.run([shutil.which("zenoh"), "--mode", "client", "--config", conf,
+                                  "put", "-k", key, "-v", "junk"],
+                                 capture_output=True, text=True, timeout=30)
+            assert put.returncode == 0, put.stderr  # it is sent, and dropped by the router
+        _, err = run.communicate(timeout=240)
+        assert run.returncode == 0, err
         os.killpg(cli.pid, signal.SIGKILL)
         reader.join(timeout=10)
     assert want <= set(kinds), sorted(kinds)
     assert 0 <= kinds["act"]["a"] <= 8 and 0 <= kinds["obs"]["o"] <= 255
+    s = json.loads((out / "summary.json").read_text())
+    assert s["bad_messages"]["total"] == 0  # nobody heard the observer's junk
 
 
 @pytest.mark.parametrize("args,why", [

@@ -57,8 +57,8 @@ def junk_payloads(run_id: str, rng: random.Random):
 
 @pytest.mark.parametrize("agreement", ["neighbour-average", "flood", "flood-mean"])
 def test_junk_and_duplicates_on_the_keys_change_nothing(tmp_path, agreement):
-    """An open bus (the default of these tests' swarms): a client with no part in the run
-    sprays junk on every kind of key, and sends every agreement message it sees a
+    """An open bus (--open: junk must get in to be refused): a client with no part in the
+    run sprays junk on every kind of key, and sends every agreement message it sees a
     second time."""
     name, port = unique_name("junk"), free_port()
     ep = f"tcp/127.0.0.1:{port}"
@@ -111,7 +111,7 @@ def test_junk_and_duplicates_on_the_keys_change_nothing(tmp_path, agreement):
         with Group() as g:
             code, out, err = run(g, swarm_cmd(
                 "run", *args, "--trace", "--quiet", "--out", str(tmp_path / "swarm"),
-                "--listen", ep, "--name", name), timeout=180)
+                "--listen", ep, "--name", name, "--open"), timeout=180)
     finally:
         stop.set()
         t.join(timeout=10)

@@ -62,21 +62,30 @@ def hosts():
 
 
 def test_modules_in_other_namespaces_learn_as_the_engine(tmp_path, hosts):
+    """A closed swarm across hosts: mutual TLS with certificates from swarm keys, each
+    module proving its id; the world, the router, enforces the access list."""
     world_ns, mods = hosts
     args = [*SMALL, "--episodes", "4", "--condition", "agree-all", "--seed", "21"]
     sim(tmp_path / "sim", args)
     name = unique_name("hosts")
+    keys = tmp_path / "keys"
+    r = subprocess.run(swarm_cmd("keys", str(keys), "--modules", "6", "--name", name,
+                                 "--host", "10.77.0.1", "--host", "10.77.1.1"),
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
     with Group() as g:
         for i in range(6):  # modules 0-2 on one host, 3-5 on the other
             k = i // 3
             g.start(["ip", "netns", "exec", mods[k], *swarm_cmd(
-                "module", "--id", str(i), "--connect", f"tcp/10.77.{k}.1:{PORT}",
+                "module", "--id", str(i), "--connect", f"tls/10.77.{k}.1:{PORT}",
+                "--credentials", str(keys / f"module-{i}.json"),
                 "--state", str(tmp_path / f"host{k}" / str(i)),
                 "--name", name, "--timeout", "60")],
                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         code, out, err = run(g, ["ip", "netns", "exec", world_ns, *swarm_cmd(
-            "world", *args, "--trace", "--quiet", "--listen", f"tcp/0.0.0.0:{PORT}",
-            "--name", name, "--out", str(tmp_path / "swarm"))], timeout=120)
+            "world", *args, "--trace", "--quiet", "--listen", f"tls/0.0.0.0:{PORT}",
+            "--credentials", str(keys / "world.json"), "--name", name,
+            "--out", str(tmp_path / "swarm"))], timeout=120)
         assert code == 0, err
         for p in g.procs[:-1]:
             assert p.wait(timeout=30) == 0

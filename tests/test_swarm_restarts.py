@@ -4,8 +4,8 @@ are refused by name and touch nothing.
 
 Each test compares with `swarm sim` of the same settings: the integer fields of the
 traces identical, floats within 1e-9 (swarmutil.assert_same_run). The kills are timed
-by a listener on the swarm's keys (these swarms run with an open bus), and every
-process is ended by its process group."""
+by the swarm's observer (a closed swarm, read-only credentials), and every process is
+ended by its process group."""
 import json
 import os
 import queue
@@ -22,17 +22,18 @@ import zenoh
 from agreeswarm import bus
 from agreeswarm.checkpoint import NAME, Checkpoint
 from swarmutil import (SMALL, Group, assert_same_run, free_port, kill_session, module_pid,
-                       our_processes, sim, summary, swarm_cmd, unique_name, wait_for)
+                       observer_config, our_processes, sim, summary, swarm_cmd, unique_name,
+                       wait_for)
 
 T = 8  # SMALL's episode length
 
 
 class Killer:
-    """Listens on a swarm's keys; kills module ``who`` when ``when(kind, key, msg)`` first
-    holds (the kill is made from this thread, not from Zenoh's)."""
+    """Listens on a swarm's keys as its observer; kills module ``who`` when
+    ``when(kind, key, msg)`` first holds (from this thread, not from Zenoh's)."""
 
-    def __init__(self, ep: str, name: str, plans):
-        self.ep, self.name, self.plans = ep, name, list(plans)
+    def __init__(self, out, name: str, plans):
+        self.out, self.name, self.plans = out, name, list(plans)
         self.q: queue.SimpleQueue = queue.SimpleQueue()
         self.stop = threading.Event()
         self.killed: list[tuple[int, str]] = []
@@ -51,7 +52,7 @@ class Killer:
             t.join(timeout=10)
 
     def _listen(self):
-        conf = bus.session_config("client", connect=[self.ep])
+        conf = observer_config(self.out)
         while not self.stop.is_set():
             try:
                 session = zenoh.open(conf)
@@ -113,7 +114,7 @@ def test_modules_killed_mid_episode_and_in_agreement_come_back(tmp_path, conditi
     out = tmp_path / "swarm"
     # dgaps agrees on nothing: its second module dies as it reports the end of episode 6
     plans = [(2, mid_episode(3), "mid-episode"), (4, in_agreement(6, 4), "in agreement")]
-    with Group() as g, Killer(ep, name, plans) as k:
+    with Group() as g, Killer(out, name, plans) as k:
         p = g.start(swarm_cmd("run", *args, "--trace", "--quiet", "--out", str(out),
                               "--listen", ep, "--name", name),
                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

@@ -404,17 +404,34 @@ def warm_up() -> None:
 def run_world(cfg: RunConfig, out: Path, *, name: str, connect: str | None, listen: str | None,
               trace: bool, progress: bool, deadline: float, timeout: float,
               rejoin_timeout: float, checkpoint_every: int,
-              resume: ck.Checkpoint | None = None) -> dict:
-    """Open the session (a router when ``listen``, else a client of ``connect``) and run."""
-    if listen:
-        conf, what = session_config("router", listen=[listen]), f"listen on {listen}"
-    else:
-        conf = session_config("peer", connect=[connect], listen=peer_listen(connect))
-        what = f"connect to {connect}"
+              resume: ck.Checkpoint | None = None, credentials: str | None = None,
+              user_config: str | None = None) -> dict:
+    """Open the session (a router when ``listen``, else a client of ``connect``) and run.
+    With ``credentials`` (the world's, a closed swarm), a client of the router; or, as
+    the router itself, the one that checks everyone's."""
+    import logging
+
+    from agreeswarm import security
+    auth = security.load(credentials, "world") if credentials else None
+    clash: list[str] = []
     try:
-        session = open_session(conf, what)
-    except EndpointError as e:
+        if listen:
+            conf = session_config("router", listen=[listen], security=auth,
+                                  user_config=user_config, collisions=clash)
+            what = f"listen on {listen}"
+        else:
+            mode = "client" if auth else "peer"
+            conf = session_config(mode, connect=[connect], listen=[] if auth else
+                                  peer_listen(connect), security=auth,
+                                  user_config=user_config, collisions=clash)
+            what = f"connect to {connect}"
+        session = open_session(conf, what, connect=connect if auth else None, who="the world")
+    except (EndpointError, ValueError) as e:
         raise WorldError(str(e)) from None
+    for key in clash:
+        logging.getLogger("agreeswarm").warning(
+            f"swarm world: --zenoh-config sets {key}, which the swarm sets itself; the "
+            f"swarm's value is used")
     with session:
         b = Bus(session, Keys(name))
         try:

@@ -1,0 +1,249 @@
+"""The closed swarm: who each process is, and what it may say and hear (Zenoh 1.x).
+
+Every process proves who it is to the router: with a user name and password
+(``transport/auth/usrpwd``) on one machine, or with a certificate signed by the
+swarm's own authority (mutual TLS) across machines. The router enforces an access
+list that denies by default (``access_control``): module i may publish only what
+module i sends and subscribe only to what it receives; the world only the world's
+keys; the observer may subscribe to everything and query the settings, and publish
+nothing. Everyone talks through the router (client mode), so no direct link goes
+around the list.
+
+A process's credentials are a Zenoh config file (JSON) holding just those keys, and
+``metadata.swarm_role`` naming whose they are; the observer's is a whole config for
+zenoh-cli. The files are readable by their owner only.
+"""
+from __future__ import annotations
+
+import datetime
+import ipaddress
+import json
+import os
+import secrets
+import stat
+from pathlib import Path
+
+DECLARATIONS = ["declare_subscriber", "declare_queryable", "liveliness_token",
+                "declare_liveliness_subscriber", "liveliness_query"]
+
+
+class SecurityError(ValueError):
+    """Credentials that cannot be used; the message names the file and why."""
+
+
+def role_of_module(i: int) -> str:
+    return f"module-{i}"
+
+
+def access_list(name: str, n: int, subject_key: str = "usernames") -> dict:
+    """The router's ``access_control`` for swarm ``name`` of ``n`` modules.
+
+    Zenoh matches a rule's key expression by inclusion: the rule's must include the
+    message's. A subscriber's router needs egress rules too (put to the subscriber,
+    query to the queryable, reply to the querier), and every session needs the
+    egress of declarations, which tell a declared publisher who listens. ``subject_key``
+    is ``usernames`` (passwords) or ``cert_common_names`` (mutual TLS).
+    """
+    S = f"swarm/{name}"
+    rules, subjects, policies = [], [], []
+
+    def role(who: str, ingress: list, egress: list) -> None:
+        ids = []
+        for flow, grants in (("ingress", ingress), ("egress", egress)):
+            for k, (messages, keys) in enumerate(grants):
+                rid = f"{who}-{flow}-{k}"
+                rules.append({"id": rid, "permission": "allow", "flows": [flow],
+                              "messages": messages, "key_exprs": keys})
+                ids.append(rid)
+        subjects.append({"id": who, subject_key: [who]})
+        policies.append({"id": f"{who}-policy", "rules": ids, "subjects": [who]})
+
+    broadcast = [f"{S}/module/*/{k}" for k in ("hello", "abort", "bye")]
+    role("world",
+         ingress=[(["put", "delete"], [f"{S}/module/*/obs", f"{S}/module/*/end", *broadcast]),
+                  (["declare_subscriber"], [f"{S}/world/**"]),
+                  (["declare_queryable", "reply"], [f"{S}/config"]),
+                  (["liveliness_token"], [f"{S}/alive/world"]),
+                  (["declare_liveliness_subscriber", "liveliness_query"], [f"{S}/alive/**"])],
+         egress=[(["put", "delete"], [f"{S}/world/**"]),
+                 (["query"], [f"{S}/config"]),
+                 (DECLARATIONS, [f"{S}/**"])])
+    for i in range(n):
+        sent = [f"{S}/world/{k}/{i}" for k in ("ready", "act", "done", "theta")]
+        sent += [f"{S}/module/*/{k}/{i}" for k in ("agree", "relay", "counts", "ping")]
+        role(role_of_module(i),
+             ingress=[(["put", "delete"], sent),
+                      (["declare_subscriber"], [f"{S}/module/{i}/**"]),
+                      (["query"], [f"{S}/config"]),
+                      (["liveliness_token"], [f"{S}/alive/module/{i}"]),
+                      (["declare_liveliness_subscriber", "liveliness_query"], [f"{S}/alive/**"])],
+             # module/<i>/** does not include the literal keys module/*/... of broadcasts
+             egress=[(["put", "delete"], [f"{S}/module/{i}/**", *broadcast,
+                                          f"{S}/module/*/counts/*", f"{S}/module/*/ping/*"]),
+                     (["reply"], [f"{S}/config"]),
+                     (DECLARATIONS, [f"{S}/**"])])
+    role("observer",
+         ingress=[(["declare_subscriber"], [f"{S}/**"]),
+                  (["query"], [f"{S}/config"]),
+                  (["declare_liveliness_subscriber", "liveliness_query"], [f"{S}/alive/**"])],
+         egress=[(["put", "delete"], [f"{S}/**"]),
+                 (["reply"], [f"{S}/config"]),
+                 (DECLARATIONS, [f"{S}/**"])])
+    return {"enabled": True, "default_permission": "deny", "rules": rules,
+            "subjects": subjects, "policies": policies}
+
+
+def _private_dir(d: Path) -> Path:
+    d.mkdir(parents=True, exist_ok=True)
+    os.chmod(d, stat.S_IRWXU)
+    return d
+
+
+def _write_private(path: Path, text: str) -> Path:
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, stat.S_IRUSR | stat.S_IWUSR)
+    with os.fdopen(fd, "w") as f:
+        f.write(text)
+    os.chmod(path, stat.S_IRUSR | stat.S_IWUSR)
+    return path
+
+
+def _config_file(path: Path, role: str, keys: dict) -> Path:
+    return _write_private(path, json.dumps({**keys, "metadata": {"swarm_role": role}},
+                                           indent=2) + "\n")
+
+
+def observer_config(endpoint: str, auth: dict) -> dict:
+    """A whole Zenoh config for zenoh-cli: a client of ``endpoint``, who it is."""
+    return {"mode": "client", "connect": {"endpoints": [endpoint]},
+            "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
+            **auth}
+
+
+def observer_command(path: Path, name: str) -> str:
+    return (f"zenoh --mode client --config {path} subscribe -k 'swarm/{name}/**' "
+            f"--decoder swarm")
+
+
+# --- passwords, for a swarm on one machine ----------------------------------------------
+
+def make_passwords(folder: str | Path, name: str, n: int, endpoint: str) -> dict:
+    """A user and password for the world, each module and the observer, in ``folder``:
+    one credentials file each, and the router's users and access list. Returns the
+    router's security keys."""
+    d = _private_dir(Path(folder))
+    users = {}
+    for role in ["world", *(role_of_module(i) for i in range(n)), "observer"]:
+        users[role] = secrets.token_urlsafe(18)
+        auth = {"transport": {"auth": {"usrpwd": {"user": role, "password": users[role]}}}}
+        if role == "observer":
+            _config_file(d / "observer.json5", role, observer_config(endpoint, auth))
+        else:
+            _config_file(d / f"{role}.json", role, auth)
+    table = _write_private(d / "users.txt", "".join(f"{u}:{p}\n" for u, p in users.items()))
+    router = {"transport": {"auth": {"usrpwd": {"dictionary_file": str(table)}}},
+              "access_control": access_list(name, n)}
+    _write_private(d / "router.json", json.dumps(router, indent=2) + "\n")
+    return router
+
+
+# --- certificates, for a swarm across machines ------------------------------------------
+
+def _key():
+    from cryptography.hazmat.primitives.asymmetric import ec
+    return ec.generate_private_key(ec.SECP256R1())
+
+
+def _pem(key=None, cert=None) -> str:
+    from cryptography.hazmat.primitives import serialization
+    if key is not None:
+        return key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8,
+                                 serialization.NoEncryption()).decode()
+    return cert.public_bytes(serialization.Encoding.PEM).decode()
+
+
+def _certificate(cn: str, key, issuer, issuer_key, sans=(), ca=False, days=365):
+    from cryptography import x509
+    from cryptography.hazmat.primitives import hashes
+    from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
+    now = datetime.datetime.now(datetime.timezone.utc)
+    subject = x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, cn)])
+    b = (x509.CertificateBuilder().subject_name(subject)
+         .issuer_name(subject if issuer is None else issuer.subject)
+         .public_key(key.public_key()).serial_number(x509.random_serial_number())
+         .not_valid_before(now - datetime.timedelta(minutes=5))
+         .not_valid_after(now + datetime.timedelta(days=days))
+         .add_extension(x509.BasicConstraints(ca=ca, path_length=0 if ca else None),
+                        critical=True))
+    if ca:
+        b = b.add_extension(x509.KeyUsage(
+            digital_signature=True, key_cert_sign=True, crl_sign=True, content_commitment=False,
+            key_encipherment=False, data_encipherment=False, key_agreement=False,
+            encipher_only=False, decipher_only=False), critical=True)
+    else:
+        names = []
+        for h in sans:
+            try:
+                names.append(x509.IPAddress(ipaddress.ip_address(h)))
+            except ValueError:
+                names.append(x509.DNSName(h))
+        b = (b.add_extension(x509.SubjectAlternativeName(names), critical=False)
+             .add_extension(x509.ExtendedKeyUsage([ExtendedKeyUsageOID.SERVER_AUTH,
+                                                   ExtendedKeyUsageOID.CLIENT_AUTH]),
+                            critical=False))
+    return b.sign(issuer_key, hashes.SHA256())
+
+
+def make_keys(folder: str | Path, name: str, n: int, hosts=("127.0.0.1", "localhost"),
+              connect: str = "tls/127.0.0.1:7447") -> Path:
+    """A certificate authority and a certificate (CN = the role) for the world, each
+    module and the observer, with each process's credentials file: the world's makes it
+    the router, enforcing the access list by certificate name; ``hosts`` are the names
+    and addresses the world's certificate is valid for; ``connect`` goes into the
+    observer's zenoh-cli config."""
+    d = _private_dir(Path(folder))
+    ca_key = _key()
+    ca = _certificate(f"swarm-{name}-ca", ca_key, None, ca_key, ca=True)
+    _write_private(d / "ca.pem", _pem(cert=ca))
+    _write_private(d / "ca.key", _pem(key=ca_key))
+    for role in ["world", *(role_of_module(i) for i in range(n)), "observer"]:
+        k = _key()
+        cert = _certificate(role, k, ca, ca_key, sans=[role, *hosts])
+        _write_private(d / f"{role}.pem", _pem(cert=cert))
+        _write_private(d / f"{role}.key", _pem(key=k))
+        tls = {"root_ca_certificate": str(d / "ca.pem"), "enable_mtls": True}
+        if role == "world":  # the router: the listening side, and the access list
+            tls.update(listen_private_key=str(d / f"{role}.key"),
+                       listen_certificate=str(d / f"{role}.pem"))
+            keys = {"transport": {"link": {"tls": tls}},
+                    "access_control": access_list(name, n, "cert_common_names")}
+        else:
+            tls.update(connect_private_key=str(d / f"{role}.key"),
+                       connect_certificate=str(d / f"{role}.pem"), verify_name_on_connect=True)
+            keys = {"transport": {"link": {"tls": tls}}}
+        if role == "observer":
+            _config_file(d / "observer.json5", role, observer_config(connect, keys))
+        else:
+            _config_file(d / f"{role}.json", role, keys)
+    return d
+
+
+# --- reading a process's credentials ------------------------------------------------------
+
+def load(path: str | Path, role: str | None = None) -> dict:
+    """A credentials file's Zenoh keys (without its metadata); with ``role``, refuse
+    the file of another process."""
+    p = Path(path)
+    try:
+        data = json.loads(p.read_text())
+    except OSError as e:
+        raise SecurityError(f"cannot read credentials {p}: {e.strerror}") from None
+    except ValueError as e:
+        raise SecurityError(f"credentials {p} are not JSON: {e}") from None
+    meta = data.pop("metadata", {}) if isinstance(data, dict) else {}
+    have = meta.get("swarm_role") if isinstance(meta, dict) else None
+    if not isinstance(data, dict) or not have:
+        raise SecurityError(f"{p} holds no swarm credentials (no metadata.swarm_role)")
+    if role is not None and have != role:
+        raise SecurityError(f"{p} holds the credentials of {have.replace('-', ' ')}, not of "
+                            f"{role.replace('-', ' ')}")
+    return data
