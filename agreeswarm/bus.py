@@ -32,6 +32,7 @@ between modules only: the world never sees it.
 from __future__ import annotations
 
 import json
+import os
 import queue
 import re
 import secrets
@@ -40,7 +41,7 @@ from dataclasses import dataclass
 import msgpack
 import numpy as np
 
-PROTOCOL = 3
+PROTOCOL = 4
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 DEFAULT_NAME = "default"
 MODES = ("peer", "client")
@@ -56,6 +57,17 @@ class BadMessage(ValueError):
 # --- session settings, in one place ---------------------------------------------------
 
 ATOMIC = ("access_control",)  # config sections set whole, not key by key
+# Zenoh's runtime in one thread (its pools handed over to it), for the world and the
+# modules: many processes share the cores, and every thread more is a handoff and a
+# context switch per message (benchmarks/swarm.py). The router, which carries
+# everyone's messages, keeps Zenoh's default. A ZENOH_RUNTIME of the user's is kept.
+RUNTIME = ("(app: (worker_threads: 1), acc: (handover: app), tx: (handover: app), "
+           "rx: (handover: app), net: (handover: app))")
+
+
+def use_lean_runtime() -> None:
+    """Before this process's first session: Zenoh's runtime in one thread."""
+    os.environ.setdefault("ZENOH_RUNTIME", RUNTIME)
 
 
 def _leaves(d: dict, prefix: str = "") -> dict:
@@ -258,40 +270,55 @@ CHECK = {
     BYTES_LIST: lambda v: type(v) is list and all(type(x) is bytes for x in v),
     MAP: lambda v: type(v) is dict,
 }
-# per kind: the fields with their checks, common ones first
+# per kind: the fields in their order on the wire, with their checks, common ones first
 FIELDS = {kind: tuple((name, t, CHECK[t]) for name, t in {**COMMON, **schema}.items())
           for kind, schema in SCHEMA.items()}
+NAMES = {kind: tuple(f[0] for f in fields) for kind, fields in FIELDS.items()}
+# the fast check: every field's Python type at once; then what a type cannot say
+TYPE_OF = {INT: int, FLOAT: float, BOOL: bool, STR: str, INTS: list, FLOATS: list,
+           BYTES: bytes, BYTES_LIST: list, MAP: dict}
+TYPES = {kind: tuple(TYPE_OF.get(f[1]) for f in fields) for kind, fields in FIELDS.items()}
+DEEP = {kind: tuple((i, f[2]) for i, f in enumerate(fields)
+                    if f[1] in (FLOAT, OPT_FLOAT, INTS, FLOATS, BYTES_LIST))
+        for kind, fields in FIELDS.items()}
 
 
 def encode(kind: str, run: str, **fields) -> bytes:
-    """A payload of ``kind``: a msgpack map with the protocol version and the run id."""
-    return msgpack.packb({"v": PROTOCOL, "run": run, **fields}, use_bin_type=True)
+    """A payload of ``kind``: a msgpack array of its fields in the schema's order, the
+    protocol version and the run id first (an array packs and checks faster than a map,
+    and each timestep sends two per module)."""
+    return msgpack.packb([PROTOCOL, run, *(fields[n] for n in NAMES[kind][2:])],
+                         use_bin_type=True)
 
 
 def decode(kind: str, payload: bytes, run: str | None = None, n_modules: int | None = None,
            src: int | None = None) -> dict:
-    """Check a payload of ``kind`` and return its fields; raise BadMessage with the reason.
+    """Check a payload of ``kind`` and return its fields by name; raise BadMessage with
+    the reason.
 
     ``run`` and ``n_modules`` are checked when given; ``src`` is the sender id of
     the key, which must equal the payload's.
     """
     try:
-        msg = msgpack.unpackb(payload)
+        values = msgpack.unpackb(payload)
     except Exception as e:  # msgpack raises several kinds
         raise BadMessage(f"not msgpack ({type(e).__name__})") from None
-    if type(msg) is not dict:
-        raise BadMessage("not a msgpack map")
-    if msg.get("v") != PROTOCOL:
-        raise BadMessage(f"protocol version {msg.get('v')!r}, expected {PROTOCOL}")
-    fields = FIELDS[kind]
-    for name, t, ok in fields:
-        if name not in msg:
-            raise BadMessage(f"missing field {name!r}")
-        if not ok(msg[name]):
-            raise BadMessage(f"field {name!r} must be {t}, got {type(msg[name]).__name__}")
-    if len(msg) != len(fields):
-        extra = set(msg) - {f[0] for f in fields}
-        raise BadMessage(f"unknown field(s) {', '.join(sorted(map(str, extra)))}")
+    if type(values) is not list:
+        raise BadMessage("not a msgpack array")
+    if not values or values[0] != PROTOCOL:
+        raise BadMessage(f"protocol version {values[0] if values else None!r}, expected "
+                         f"{PROTOCOL}")
+    names = NAMES[kind]
+    if len(values) != len(names):
+        if len(values) < len(names):
+            raise BadMessage(f"missing field {names[len(values)]!r}")
+        raise BadMessage(f"unknown field(s): {len(values) - len(names)} more than {kind} has")
+    types = TYPES[kind]
+    if tuple(map(type, values)) != types or not all(ok(values[i]) for i, ok in DEEP[kind]):
+        for (name, t, ok), v in zip(FIELDS[kind], values):
+            if not ok(v):
+                raise BadMessage(f"field {name!r} must be {t}, got {type(v).__name__}")
+    msg = dict(zip(names, values))
     if run is not None and msg["run"] != run:
         raise BadMessage("from another run (run id differs)")
     if src is not None and msg.get("src") != src:
@@ -400,16 +427,21 @@ class Bus:
         self._decls: list = []
         self._pubs: dict[str, object] = {}
 
+    def _handler(self):
+        # called on Zenoh's own thread (not a Python thread of zenoh-python's between):
+        # it only hands the sample over
+        return self._zenoh.handlers.Callback(self.q.put, indirect=False)
+
     def subscribe(self, key: str) -> None:
-        self._decls.append(self.session.declare_subscriber(key, self.q.put))
+        self._decls.append(self.session.declare_subscriber(key, self._handler()))
 
     def watch(self, key: str) -> None:
         """Liveliness of the tokens on ``key``, including those that exist already."""
         self._decls.append(self.session.liveliness().declare_subscriber(
-            key, self.q.put, history=True))
+            key, self._handler(), history=True))
 
     def serve(self, key: str) -> None:
-        self._decls.append(self.session.declare_queryable(key, self.q.put))
+        self._decls.append(self.session.declare_queryable(key, self._handler()))
 
     def token(self, key: str) -> None:
         self._decls.append(self.session.liveliness().declare_token(key))

@@ -36,7 +36,9 @@ class Checkpoint:
     meta: dict = field(default_factory=dict)  # JSON-able: stream states, offsets, counters
     arrays: dict = field(default_factory=dict)  # name -> array
 
-    def save(self, path: str | Path) -> None:
+    def save(self, path: str | Path, durable: bool = True) -> None:
+        """Write atomically; ``durable`` also waits for the disk (a crash of the machine,
+        not only of the process, leaves it whole)."""
         path = Path(path)
         body = {"format": FORMAT, "episode": self.episode, "config": self.config,
                 "meta": self.meta}
@@ -47,7 +49,8 @@ class Checkpoint:
         with open(tmp, "wb") as f:
             np.savez(f, __meta__=np.array(text), __digest__=np.array(digest), **arrays)
             f.flush()
-            os.fsync(f.fileno())
+            if durable:
+                os.fsync(f.fileno())
         os.replace(tmp, path)
 
     @classmethod

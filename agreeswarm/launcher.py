@@ -225,13 +225,38 @@ def _describe(code: int) -> str:
     return f"exited with code {code}"
 
 
+class Forked:
+    """A module the zygote forked: what the launcher uses of a Popen."""
+
+    def __init__(self, pid: int, swarm: "Swarm"):
+        self.pid, self.swarm, self.returncode = pid, swarm, None
+
+    def poll(self):
+        self.swarm.pump()
+        return self.returncode
+
+    def wait(self, timeout: float = STOP_GRACE):
+        limit = time.monotonic() + timeout
+        while self.poll() is None and time.monotonic() < limit:
+            if not os.path.exists(f"/proc/{self.pid}"):  # reaped by another, after the zygote
+                self.returncode = -signal.SIGKILL
+                break
+            time.sleep(0.02)
+        return self.returncode
+
+
 class Swarm:
-    """The children of ``swarm run``, in one process group that is always stopped whole."""
+    """The children of ``swarm run``, in one process group that is always stopped whole.
+
+    Modules are forked by a zygote (``agreeswarm.zygote``) that has imported and
+    compiled everything once; without one they start as processes of their own."""
 
     def __init__(self):
-        self.procs: dict[str, subprocess.Popen] = {}
+        self.procs: dict[str, subprocess.Popen | Forked] = {}
         self.argv: dict[str, list[str]] = {}
         self.pgid: int | None = None
+        self.zygote: subprocess.Popen | None = None
+        self._zr, self._buf, self._forked = None, b"", {}
 
     def start(self, name: str, argv: list[str]) -> None:
         p = subprocess.Popen(argv, stdin=subprocess.DEVNULL,
@@ -240,28 +265,95 @@ class Swarm:
             self.pgid = p.pid
         self.procs[name], self.argv[name] = p, argv
 
+    def start_zygote(self, py: str, label: str, timeout: float = 60.0) -> None:
+        """``label`` is only shown: in ps, for the zygote and every module it forks."""
+        r, w = os.pipe()
+        self.zygote = subprocess.Popen([py, "-m", "agreeswarm.zygote", str(w), str(os.getpid()),
+                                        label],
+                                       stdin=subprocess.PIPE, pass_fds=(w,),
+                                       process_group=self.pgid)
+        os.close(w)
+        self._zr = r
+        os.set_blocking(r, False)
+        limit = time.monotonic() + timeout
+        while not any(m.get("ready") for m in self._messages()):
+            if self.zygote.poll() is not None or time.monotonic() > limit:
+                raise UsageError("swarm run: the module zygote did not start")
+            time.sleep(0.01)
+
+    def _messages(self) -> list[dict]:
+        try:
+            self._buf += os.read(self._zr, 65536)
+        except BlockingIOError:
+            pass
+        out = []
+        while b"\n" in self._buf:
+            line, self._buf = self._buf.split(b"\n", 1)
+            out.append(json.loads(line))
+        return out
+
+    def pump(self) -> None:
+        """The zygote's news: children started and exited."""
+        if self._zr is None:
+            return
+        for m in self._messages():
+            if "exited" in m and m["exited"] in self._forked:
+                self._forked[m["exited"]].returncode = m["code"]
+            elif "started" in m:
+                self._started[m["started"]] = m["pid"]
+
+    def start_module(self, name: str, argv: list[str]) -> None:
+        """``argv``: the arguments of ``swarm module`` (``--parent`` set here)."""
+        if self.zygote is None or self.zygote.poll() is not None:
+            self.start(name, [sys.executable, "-m", "agreeswarm.module_node", *argv,
+                              "--parent", str(os.getpid())])
+            self.argv[name] = argv
+            return
+        self._started = getattr(self, "_started", {})
+        self._started.pop(name, None)
+        self.zygote.stdin.write(json.dumps({"start": name, "argv": [
+            *argv, "--parent", str(self.zygote.pid)]}).encode() + b"\n")
+        self.zygote.stdin.flush()
+        limit = time.monotonic() + 10
+        while name not in self._started:
+            if time.monotonic() > limit:
+                raise RuntimeError(f"the zygote did not start {name}")
+            self.pump()
+            time.sleep(0.002)
+        f = Forked(self._started.pop(name), self)
+        self._forked[f.pid] = f
+        self.procs[name], self.argv[name] = f, argv
+
     def restart(self, name: str, extra: list[str]) -> None:
+        if name.startswith("module"):
+            self.start_module(name, self.argv[name] + extra)
+            self.argv[name] = self.argv[name][:len(self.argv[name]) - len(extra)]
+            return
         p = subprocess.Popen(self.argv[name] + extra, stdin=subprocess.DEVNULL,
                              process_group=self.pgid)
         self.procs[name] = p
 
-    def dead(self) -> list[tuple[str, subprocess.Popen]]:
+    def dead(self) -> list[tuple[str, subprocess.Popen | Forked]]:
         return [(n, p) for n, p in self.procs.items() if p.poll() is not None]
 
     def stop(self) -> None:
         """SIGTERM to the group, then SIGKILL after a grace period; reap every child."""
         if self.pgid is None:
             return
+        everyone = [*self.procs.values(), *([self.zygote] if self.zygote else [])]
         for sig in (signal.SIGTERM, signal.SIGKILL):
             try:
                 os.killpg(self.pgid, sig)
             except ProcessLookupError:
                 break  # nobody is left in the group
             limit = time.monotonic() + STOP_GRACE
-            while time.monotonic() < limit and any(p.poll() is None for p in self.procs.values()):
+            while time.monotonic() < limit and any(p.poll() is None for p in everyone):
                 time.sleep(0.02)
-        for p in self.procs.values():
+        for p in everyone:
             p.wait()
+        if self._zr is not None:
+            os.close(self._zr)
+            self._zr = None
 
 
 RUN_DEFAULTS = {"listen": wire.DEFAULT_ENDPOINT, "name": wire.DEFAULT_NAME,
@@ -324,13 +416,13 @@ def cmd_run(args) -> int:
         print(f"swarm run: --zenoh-config sets {key}, which the swarm sets itself; the "
               f"swarm's value is used", file=sys.stderr)
     py, me = sys.executable, str(os.getpid())
-    common = ["--name", s["name"], "--timeout", repr(float(s["timeout"])), "--parent", me,
+    common = ["--name", s["name"], "--timeout", repr(float(s["timeout"])),
               "--log-level", args.log_level]
     common += ["--zenoh-config", args.zenoh_config] if args.zenoh_config else []
     world = [py, "-m", "agreeswarm.world_server", "--connect", connect,
              "--deadline", repr(float(s["deadline"])),
              "--rejoin-timeout", repr(float(s["rejoin_timeout"])),
-             "--checkpoint-every", str(s["checkpoint_every"]), *common]
+             "--checkpoint-every", str(s["checkpoint_every"]), *common, "--parent", me]
     if args.resume:
         world += ["--resume", str(out), "--episodes", str(cfg.episodes)]
     else:
@@ -342,12 +434,12 @@ def cmd_run(args) -> int:
     with router:
         try:
             swarm.start("the world server", world)
+            swarm.start_zygote(py, f"--name {s['name']}")
             for i in range(cfg.modules):
                 auth = [] if args.open else ["--credentials", str(creds / f"module-{i}.json")]
-                swarm.start(f"module {i}", [py, "-m", "agreeswarm.module_node", "--id", str(i),
-                                            "--connect", connect, "--mode", s["mode"],
-                                            "--state", str(out / "modules" / str(i)), *auth,
-                                            *common])
+                swarm.start_module(f"module {i}", [
+                    "--id", str(i), "--connect", connect, "--mode", s["mode"],
+                    "--state", str(out / "modules" / str(i)), *auth, *common])
             code = _watch(swarm, out, s["restarts"])
         except KeyboardInterrupt:
             print(f"\nswarm run: interrupted; stopping the swarm; outputs so far in {out}; go on "

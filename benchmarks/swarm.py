@@ -1,65 +1,71 @@
-"""Speed of the swarm: 15 module processes, T = 50, over Zenoh on this machine.
+"""Speed of the swarm beside the floors of its messages, measured in one run.
 
-    python benchmarks/swarm.py [--episodes-dgaps 40] [--episodes-agree 8] [--modules 15]
+    python benchmarks/swarm.py [--sizes 15,20,40] [--episodes 30] [--quick]
 
-Prints, for `dgaps` and `agree-all`: episodes per second (after the swarm has
-assembled), the mean time of one timestep and of one agreement round (both as the
-world server measures them); the Zenoh round-trip floor between two plain
-processes (via a router, and peer to peer), measured in the same run; and what
-serialising one message costs, to show where the time goes. Issue 3's goal is a
-mean timestep within 3 times the router round trip. This is a report, not a test.
+Prints:
+- the fan-out floor: one process sends a 40-byte message to each of N processes and
+  waits for their N replies (the messages of a timestep, with no work), and the round
+  floor: every module exchanges a message with each lattice neighbour of the start
+  rectangle (the messages of an agreement round, with no work); both with the
+  swarm's own session settings and Bus, through the router, open;
+- for each N, `dgaps` and `agree-all` with each scheme in the open swarm: episodes
+  per second, the mean timestep and its ratio to the fan-out floor, the mean
+  agreement round and its ratio to the round floor, and the agreement bytes sent per
+  episode (every agree/relay payload, heard by the observer);
+- the closed swarm (passwords and the access list) beside the open one at N = 15.
+
+A report, not a test: it asserts nothing.
 """
 from __future__ import annotations
 
 import argparse
 import json
 import os
-import resource
+import queue
 import signal
 import socket
+import statistics
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
 ECHO = r"""
-import sys, queue, zenoh
+import sys
 from agreeswarm import bus
-ep, mode = sys.argv[1], sys.argv[2]
-listen = bus.peer_listen(ep) if mode == "peer" else []
-with zenoh.open(bus.session_config(mode, connect=[ep], listen=listen)) as s:
-    q = queue.SimpleQueue()
-    sub = s.declare_subscriber("bench/ping", q.put)
-    pub = s.declare_publisher("bench/pong", congestion_control=zenoh.CongestionControl.BLOCK)
+from agreeswarm.endpoint import open_session
+ep, name, i, peers = sys.argv[1], sys.argv[2], int(sys.argv[3]), sys.argv[4]
+peers = [int(p) for p in peers.split(",") if p]
+bus.use_lean_runtime()
+with open_session(bus.session_config("client", connect=[ep]), "connect") as s:
+    b = bus.Bus(s, bus.Keys(name))
+    b.subscribe(f"swarm/{name}/module/{i}/**")
     print("ready", flush=True)
+    early = {}
     while True:
-        x = q.get().payload.to_bytes()
-        if x == b"stop":
+        item = b.next(None)
+        kind = item.key.split("/")[4]
+        if kind == "stop":
             break
-        pub.put(x)
+        if kind == "obs":  # a timestep: answer the world
+            b.put(f"swarm/{name}/world/act/{i}", item.payload)
+        elif kind == "agree":  # a neighbour ahead of me
+            early[item.payload[0]] = early.get(item.payload[0], 0) + 1
+        elif kind == "go":  # K rounds: a message to each neighbour, one from each
+            for r in range(item.payload[0]):
+                msg = bytes([r]) + bytes(39)
+                for j in peers:
+                    b.put(f"swarm/{name}/module/{j}/agree/{i}", msg)
+                while early.get(r, 0) < len(peers):
+                    x = b.next(None)
+                    early[x.payload[0]] = early.get(x.payload[0], 0) + 1
+                early.pop(r)
+            b.put(f"swarm/{name}/world/done/{i}", item.payload)
+    b.close()
 """
-
-PING = r"""
-import sys, queue, time, statistics, zenoh
-from agreeswarm import bus
-ep, mode, n = sys.argv[1], sys.argv[2], int(sys.argv[3])
-listen = bus.peer_listen(ep) if mode == "peer" else []
-with zenoh.open(bus.session_config(mode, connect=[ep], listen=listen)) as s:
-    q = queue.SimpleQueue()
-    sub = s.declare_subscriber("bench/pong", q.put)
-    pub = s.declare_publisher("bench/ping", congestion_control=zenoh.CongestionControl.BLOCK)
-    time.sleep(1.0)  # let the declarations reach each other
-    rtts = []
-    for i in range(n + 100):
-        t0 = time.perf_counter()
-        pub.put(b"x" * 48)
-        q.get(timeout=5)
-        rtts.append(time.perf_counter() - t0)
-    pub.put(b"stop")
-    time.sleep(0.2)
-    print(statistics.median(rtts[100:]) * 1e3, flush=True)
-"""
+ROUNDS_PER_GO = 20
 
 
 def free_port() -> int:
@@ -81,111 +87,160 @@ def stop(*procs) -> None:
         p.wait()
 
 
-def round_trip(mode: str, n: int = 2000) -> float:
-    """Median ms of a 48-byte ping-pong between two plain processes (via a router)."""
-    import zenoh
+def neighbours(w: int, h: int) -> dict[int, list[int]]:
+    out = {}
+    for i in range(w * h):
+        x, y = i % w, i // w
+        out[i] = [j for j, ok in ((i - 1, x > 0), (i + 1, x < w - 1), (i - w, y > 0),
+                                  (i + w, y < h - 1)) if ok]
+    return out
+
+
+PINGER = r"""
+import json, statistics, sys, time
+from agreeswarm import bus
+from agreeswarm.endpoint import open_session
+ep, name, n, rounds, k = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4]), int(sys.argv[5])
+bus.use_lean_runtime()
+with open_session(bus.session_config("client", connect=[ep]), "connect") as s:
+    b = bus.Bus(s, bus.Keys(name))
+    b.subscribe(f"swarm/{name}/world/**")
+    time.sleep(1.0)
+    msg = b"x" * 40
+    def fan(kind, payload):
+        t0 = time.perf_counter()
+        for i in range(n):
+            b.put(f"swarm/{name}/module/{i}/{kind}", payload)
+        for _ in range(n):
+            b.next(30.0)
+        return time.perf_counter() - t0
+    out = [fan("obs", msg) for _ in range(rounds + 50)][50:]
+    go = [fan("go", bytes([k])) for _ in range(rounds // 10 + 5)][5:]
+    for i in range(n):
+        b.put(f"swarm/{name}/module/{i}/stop", b"")
+    b.close()
+print(json.dumps([statistics.median(out), statistics.median(go)]))
+"""
+
+
+def floors(n: int, shape: tuple[int, int], rounds: int = 400) -> tuple[float, float]:
+    """(fan-out floor ms, round floor ms), medians: processes as the swarm's, the router
+    in this one (as swarm run's), each other process with the swarm's session settings."""
     from agreeswarm import bus
-    ep = f"tcp/127.0.0.1:{free_port()}"
-    with zenoh.open(bus.session_config("router", listen=[ep])):
-        echo = start([sys.executable, "-c", ECHO, ep, mode], stdout=subprocess.PIPE, text=True)
+    from agreeswarm.endpoint import open_session
+    name, ep = f"floor{os.getpid()}", f"tcp/127.0.0.1:{free_port()}"
+    nb = neighbours(*shape)
+    with open_session(bus.session_config("router", listen=[ep]), "listen"):
+        echoes = [start([sys.executable, "-c", ECHO, ep, name, str(i),
+                         ",".join(map(str, nb[i]))], stdout=subprocess.PIPE, text=True)
+                  for i in range(n)]
         try:
-            echo.stdout.readline()
-            ping = start([sys.executable, "-c", PING, ep, mode, str(n)], stdout=subprocess.PIPE,
-                         text=True)
-            try:
-                out, _ = ping.communicate(timeout=120)
-                return float(out.strip())
-            finally:
-                stop(ping)
+            for p in echoes:
+                p.stdout.readline()
+            ping = start([sys.executable, "-c", PINGER, ep, name, str(n), str(rounds),
+                          str(ROUNDS_PER_GO)], stdout=subprocess.PIPE, text=True)
+            out, _ = ping.communicate(timeout=600)
+            fan, go = json.loads(out)
         finally:
-            stop(echo)
+            stop(*echoes)
+    return fan * 1e3, (go - fan) * 1e3 / ROUNDS_PER_GO
 
 
-def swarm(condition: str, episodes: int, modules: int) -> dict:
-    """summary.json of a `swarm run` (its own process group, always stopped), with the CPU
-    time all its processes used (``cpu_s``) and the wall time of the whole command."""
-    before = resource.getrusage(resource.RUSAGE_CHILDREN)
-    t0 = time.perf_counter()
+def agreement_bytes(out: Path, name: str, ep: str, closed: bool, stop_ev, total: list) -> None:
+    """Sum the payloads of the agreement messages, as the observer hears them."""
+    import zenoh
+
+    from agreeswarm import bus
+    path = out / "credentials" / "observer.json5"
+    deadline = time.monotonic() + 120
+    while closed and not path.exists() and time.monotonic() < deadline:
+        time.sleep(0.1)
+    conf = zenoh.Config.from_file(str(path)) if closed else \
+        bus.session_config("client", connect=[ep])
+    while True:  # the router comes up with the launcher
+        try:
+            session = zenoh.open(conf)
+            break
+        except Exception:
+            if stop_ev.is_set():
+                return
+            time.sleep(0.1)
+    with session as s:
+        def count(sample):
+            total[0] += len(sample.payload.to_bytes())
+        subs = [s.declare_subscriber(f"swarm/{name}/module/*/{k}/*", count)
+                for k in ("agree", "relay", "counts")]
+        stop_ev.wait()
+        for x in subs:
+            x.undeclare()
+
+
+def swarm(n: int, condition: str, agreement: str, episodes: int, closed: bool) -> dict:
+    """summary.json of a `swarm run`, the command's wall time, and the agreement bytes."""
+    shape = {15: "5x3", 20: "5x4", 40: "8x5"}[n]
+    name, ep = f"bench{os.getpid()}{n}", f"tcp/127.0.0.1:{free_port()}"
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "run"
-        p = start([sys.executable, "-m", "agreeswarm.cli", "run", "--modules", str(modules),
-                   "--episodes", str(episodes), "--condition", condition, "--quiet", "--out",
-                   str(out), "--listen", f"tcp/127.0.0.1:{free_port()}", "--name",
-                   f"bench{os.getpid()}"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                  text=True)
+        argv = [sys.executable, "-m", "agreeswarm.cli", "run", "--modules", str(n), "--shape",
+                shape, "--steps", "50", "--episodes", str(episodes), "--condition", condition,
+                "--agreement", agreement, "--quiet", "--out", str(out), "--listen", ep,
+                "--name", name, "--checkpoint-every", "0"] + ([] if closed else ["--open",
+                                                                                 "--mode",
+                                                                                 "client"])
+        stop_ev, total = threading.Event(), [0]
+        t = threading.Thread(target=agreement_bytes,
+                             args=(out, name, ep, closed, stop_ev, total), daemon=True)
+        t0 = time.perf_counter()
+        p = start(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        t.start()
         try:
             _, err = p.communicate(timeout=3600)
         finally:
             stop(p)
+            stop_ev.set()
+            t.join(timeout=10)
         if p.returncode != 0:
-            raise SystemExit(f"swarm run {condition} failed:\n{err}")
+            raise SystemExit(f"swarm run {condition} {agreement} failed:\n{err}")
         s = json.loads((out / "summary.json").read_text())
-    after = resource.getrusage(resource.RUSAGE_CHILDREN)
-    s["cpu_s"] = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     s["command_s"] = time.perf_counter() - t0
+    s["agreement_bytes_per_episode"] = total[0] / episodes
     return s
-
-
-def serialisation() -> dict[str, float]:
-    """Microseconds to encode and check one message of each busy kind (one core)."""
-    import numpy as np
-    from agreeswarm.bus import decode, encode
-    from agreeswarm.module_node.learner import Values
-    rng = np.random.default_rng(0)
-    C = np.zeros((256, 9))
-    N = np.zeros(256)
-    for o in rng.choice(256, 40, replace=False):  # a typical end of episode: ~40 rows seen
-        C[o, rng.integers(9)] += 3
-        N[o] = C[o].sum()
-    rows, vals = Values.of_counts(1.0, C, N).wire()
-    run = "0123456789abcdef"
-    kinds = {
-        "obs": ("obs", dict(e=1, t=2, o=17, dx=1, missed=False, nbrs=[2, 6, 8], partners=[]), None),
-        "act": ("act", dict(src=3, e=1, t=2, a=5), 3),
-        "agree (reward)": ("agree", dict(src=3, e=1, stage="end", t=50, round=7, phase=0, R=0.5,
-                                         rows=b"", vals=b""), 3),
-        "agree (40 rows of counts)": ("agree", dict(src=3, e=1, stage="end", t=50, round=7,
-                                                    phase=0, R=0.5, rows=rows, vals=vals), 3),
-    }
-    out = {}
-    for label, (kind, fields, src) in kinds.items():
-        n = 20000
-        t0 = time.perf_counter()
-        for _ in range(n):
-            decode(kind, encode(kind, run, **fields), run, 15, src)
-        out[label] = (time.perf_counter() - t0) / n * 1e6
-    return out
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--episodes-dgaps", type=int, default=40)
-    ap.add_argument("--episodes-agree", type=int, default=8)
-    ap.add_argument("--modules", type=int, default=15, choices=(15, 20))
+    ap.add_argument("--sizes", default="15,20,40")
+    ap.add_argument("--episodes", type=int, default=30)
+    ap.add_argument("--quick", action="store_true", help="15 modules, fewer schemes")
     a = ap.parse_args()
-    print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} at start")
-    rtt = {m: round_trip(m) for m in ("client", "peer")}
-    print(f"Zenoh round trip, two plain processes: {rtt['client']:.3f} ms via the router, "
-          f"{rtt['peer']:.3f} ms peer to peer (median of 2,000)")
-    for cond, eps in (("dgaps", a.episodes_dgaps), ("agree-all", a.episodes_agree)):
-        s = swarm(cond, eps, a.modules)
-        line = (f"{cond:10s} {a.modules} modules: {s['episodes_per_second']:6.2f} episodes/s, "
-                f"timestep {s['mean_step_ms']:.2f} ms "
-                f"({s['mean_step_ms'] / rtt['client']:.1f} x the router round trip)")
-        if s.get("mean_round_ms"):
-            line += (f", agreement round {s['mean_round_ms']:.2f} ms "
-                     f"({s['agreement_rounds_mean']:.0f} rounds an episode)")
-        print(line)
-        print(f"{'':10s} CPU: the swarm's processes used {s['cpu_s']:.1f} core-seconds in "
-              f"{s['command_s']:.1f} s ({s['cpu_s'] / s['command_s']:.2f} cores, start-up "
-              f"included)")
-    ser = serialisation()
-    print("serialising (encode + decode with every check), per message: " +
-          ", ".join(f"{k} {v:.1f} us" for k, v in ser.items()))
-    print(f"per timestep the world server encodes {a.modules} observations and decodes "
-          f"{a.modules} actions: {a.modules * (ser['obs'] + ser['act']) / 1e3:.2f} ms of its "
-          f"time; the rest is waiting on the modules and on Zenoh")
-    print(f"load average {os.getloadavg()[0]:.1f} at the end")
+    sizes = [15] if a.quick else [int(x) for x in a.sizes.split(",")]
+    schemes = ["flood"] if a.quick else ["neighbour-average", "pairwise", "flood",
+                                         "flood-mean"]
+    print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} at start; "
+          f"ZENOH_RUNTIME={os.environ.get('ZENOH_RUNTIME', '(the swarm default)')}")
+    for n in sizes:
+        shape = {15: (5, 3), 20: (5, 4), 40: (8, 5)}[n]
+        fan, rnd = floors(n, shape)
+        print(f"\n{n} modules: fan-out floor {fan:.3f} ms, round floor {rnd:.3f} ms "
+              f"(medians; Bus through the router, open)")
+        runs = [("dgaps", "neighbour-average", False)]
+        runs += [("agree-all", sch, False) for sch in schemes]
+        if n == 15:
+            runs += [("dgaps", "neighbour-average", True), ("agree-all", "flood", True)]
+        for cond, sch, closed in runs:
+            eps = a.episodes if sch not in ("neighbour-average", "pairwise") or \
+                cond == "dgaps" else max(4, a.episodes // 5)
+            s = swarm(n, cond, sch, eps, closed)
+            label = f"{cond}{'' if cond == 'dgaps' else ' ' + sch}{' (closed)' if closed else ''}"
+            line = (f"  {label:30s} {s['episodes_per_second']:6.2f} ep/s; step "
+                    f"{s['mean_step_ms']:.2f} ms ({s['mean_step_ms'] / fan:.2f}x floor)")
+            if s.get("mean_round_ms"):
+                line += (f"; round {s['mean_round_ms']:.2f} ms ({s['mean_round_ms'] / rnd:.2f}x "
+                         f"floor), {s['agreement_rounds_mean']:.1f} rounds, "
+                         f"{s['agreement_bytes_per_episode'] / 1e3:.1f} kB an episode")
+            line += f"; command {s['command_s']:.1f} s"
+            print(line, flush=True)
+    print(f"\nload average {os.getloadavg()[0]:.1f} at the end")
 
 
 if __name__ == "__main__":

@@ -20,10 +20,13 @@ waits until that exchange starts; anything else is dropped, counted and logged.
 """
 from __future__ import annotations
 
+import os
 import time
+from pathlib import Path
 
 from agreeswarm.agreement import LINK_PAIRS
-from agreeswarm.bus import BadMessage, Bus, Keys, decode, encode, peer_listen, session_config
+from agreeswarm.bus import (BadMessage, Bus, Keys, decode, encode, peer_listen, session_config,
+                            use_lean_runtime)
 from agreeswarm.conditions import condition
 from agreeswarm.config import ConfigError, RunConfig
 from agreeswarm.endpoint import Endpoint, EndpointError, open_session
@@ -34,7 +37,7 @@ from agreeswarm.schemes import scheme
 from .learner import Learner, central, warm_up
 from .state import ModuleStates, StateError
 
-PING_EVERY = 0.1  # seconds, while the swarm assembles
+PING_EVERY, PING_MAX = 0.1, 1.0  # seconds between pings while the swarm assembles
 WIRE_KIND = {"rounds": "agree", "flood": "relay"}  # the message kind of each scheme family
 
 
@@ -145,7 +148,7 @@ class ModuleNode(Endpoint):
         self.next_x = self._first_exchange(self.e)
         others = set(range(self.n)) - {self.i}
         limit = time.monotonic() + self.timeout
-        next_ping = 0.0
+        next_ping, last_ping, every, heard_before = 0.0, -1.0, PING_EVERY, 0
         while (self.e, 0) not in self.obs_buf:
             now = time.monotonic()
             heard = self.pings.get(self.g, set())
@@ -153,12 +156,16 @@ class ModuleNode(Endpoint):
                 raise NodeError(f"module {self.i}: episode {self.e} did not start within "
                                 f"{self.timeout:g} s (no ping from modules "
                                 f"{sorted(others - heard)})")
+            if len(heard) > heard_before:  # a newcomer: let it hear me soon
+                heard_before = len(heard)
+                next_ping = min(next_ping, max(now, last_ping + PING_EVERY / 2))
             if now >= next_ping:
                 self.put(self.keys.ping(self.i), "ping", src=self.i, g=self.g)
                 if heard >= others:
                     self.put(self.keys.to_world("ready", self.i), "ready", src=self.i, e=self.e,
                              g=self.g, cause=self.cause)
-                next_ping = now + PING_EVERY
+                # pings back off: N modules pinging N - 1 others, often, cost N squared
+                last_ping, next_ping, every = now, now + every, min(every * 1.5, PING_MAX)
             item = self.bus.next(min(next_ping, limit) - time.monotonic())
             if item is not None:
                 self.handle(item)
@@ -455,6 +462,13 @@ def run_module(i: int, connect: str, name: str, mode: str, timeout: float, state
         mode = "client"  # through the router, which enforces the access list
     listen = peer_listen(connect) if mode == "peer" else []
     clash: list[str] = []
+    use_lean_runtime()
+    try:  # who I am now, for whoever looks after this module
+        Path(state).mkdir(parents=True, exist_ok=True)
+        (Path(state) / "pid").write_text(f"{os.getpid()}\n")
+    except OSError as e:
+        log.error(f"swarm module: module {i}: cannot use its state folder {state}: {e.strerror}")
+        return 1
     try:  # the router or world may come up after the module
         conf = session_config(mode, connect=[connect], listen=listen, security=auth,
                               user_config=user_config, collisions=clash)

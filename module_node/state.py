@@ -51,8 +51,9 @@ class ModuleStates:
     def save(self, e: int, run_id: str, config: dict, theta: np.ndarray, rng_state: dict,
              every: int) -> None:
         self.dir.mkdir(parents=True, exist_ok=True)
+        # every episode: atomic against a crash of this process, not of the machine
         Checkpoint(e, config, {"run": run_id, "module": self.i, "actions": rng_state},
-                   {"theta": theta}).save(self.dir / f"ep-{e}.npz")
+                   {"theta": theta}).save(self.dir / f"ep-{e}.npz", durable=False)
         keep = (e // every - 1) * every if every else e
         for old in self.episodes():
             if old < keep:

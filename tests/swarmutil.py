@@ -159,15 +159,13 @@ def kill_session(sid: int) -> None:
             pass
 
 
-def module_pid(name: str, i: int) -> int | None:
-    for pid in our_processes(name):
-        try:
-            cmd = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
-        except OSError:
-            continue
-        if b"agreeswarm.module_node" in cmd and cmd[cmd.index(b"--id") + 1] == str(i).encode():
-            return pid
-    return None
+def module_pid(out: Path, i: int) -> int | None:
+    """The pid of module i of the swarm run into ``out`` (each module writes its own)."""
+    try:
+        pid = int((out / "modules" / str(i) / "pid").read_text())
+    except (OSError, ValueError):
+        return None
+    return pid if Path(f"/proc/{pid}").exists() else None
 
 
 def wait_for(pred, timeout: float, what: str, every: float = 0.05) -> None:

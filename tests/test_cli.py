@@ -24,7 +24,8 @@ def test_sim_writes_every_output_well_formed(tmp_path):
               "--out", str(out))
     assert r.returncode == 0, r.stderr
     assert {p.name for p in out.iterdir()} == {"config.json", "summary.json", "curve.csv",
-                                               "curve.png", "policies.npz", "trace.jsonl"}
+                                               "curve.png", "policies.npz", "trace.jsonl",
+                                               "checkpoint.npz"}
     conf = json.loads((out / "config.json").read_text())
     assert conf["modules"] == 6 and conf["shape"] == [3, 2] and conf["steps"] == 10
     assert conf["seed"] == 3 and conf["condition"] == "agree-all"

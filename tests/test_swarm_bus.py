@@ -58,37 +58,49 @@ def test_every_kind_round_trips():
         assert {k: msg[k] for k in fields} == fields
 
 
+def pack(kind, run, **fields):
+    """A payload in the wire's layout with the fields given (junk: some left out, some
+    extra, some of the wrong type)."""
+    values = [bus.PROTOCOL, run]
+    for name in bus.NAMES[kind][2:]:
+        if name in fields:
+            values.append(fields.pop(name))
+        else:
+            break
+    return msgpack.packb([*values, *fields.values()])
+
+
 @pytest.mark.parametrize("kind,payload,why", [
     ("act", b"\xc1", "not msgpack"),
-    ("act", msgpack.packb([1, 2]), "not a msgpack map"),
-    ("act", msgpack.packb({"v": 99, "run": RUN}), "protocol version"),
-    ("act", encode("act", RUN, src=1, e=0, g=0, t=0), "missing field 'a'"),
-    ("act", encode("act", RUN, src=1, e=0, g=0, t=0, a=True), "field 'a' must be int"),
-    ("act", encode("act", RUN, src=1, e=0, g=0, t=0, a=9), "outside 0..8"),
-    ("act", encode("act", RUN, src=1, e=0, g=0, t=0, a=-1), "outside 0..8"),
-    ("act", encode("act", RUN, src=2, e=0, g=0, t=0, a=1), "does not match the key"),
-    ("act", encode("act", RUN, src=1, e=-1, g=0, t=0, a=1), "negative"),
-    ("act", encode("act", "other", src=1, e=0, g=0, t=0, a=1), "another run"),
-    ("act", encode("act", RUN, src=1, e=0, g=0, t=0, a=1, x=1), "unknown field"),
-    ("done", encode("done", RUN, src=1, e=0, g=0, R=float("nan"), rounds=0), "field 'R' must be float"),
-    ("obs", encode("obs", RUN, e=0, g=0, t=0, o=256, dx=0, missed=False, links=[]),
+    ("act", msgpack.packb({"v": 4}), "not a msgpack array"),
+    ("act", msgpack.packb([99, RUN]), "protocol version"),
+    ("act", pack("act", RUN, src=1, e=0, g=0, t=0), "missing field 'a'"),
+    ("act", pack("act", RUN, src=1, e=0, g=0, t=0, a=True), "field 'a' must be int"),
+    ("act", pack("act", RUN, src=1, e=0, g=0, t=0, a=9), "outside 0..8"),
+    ("act", pack("act", RUN, src=1, e=0, g=0, t=0, a=-1), "outside 0..8"),
+    ("act", pack("act", RUN, src=2, e=0, g=0, t=0, a=1), "does not match the key"),
+    ("act", pack("act", RUN, src=1, e=-1, g=0, t=0, a=1), "negative"),
+    ("act", pack("act", "other", src=1, e=0, g=0, t=0, a=1), "another run"),
+    ("act", pack("act", RUN, src=1, e=0, g=0, t=0, a=1, x=1), "unknown field"),
+    ("done", pack("done", RUN, src=1, e=0, g=0, R=float("nan"), rounds=0), "field 'R' must be float"),
+    ("obs", pack("obs", RUN, e=0, g=0, t=0, o=256, dx=0, missed=False, links=[]),
      "outside 0..255"),
-    ("obs", encode("obs", RUN, e=0, g=0, t=0, o=1, dx=0, missed=False, links=list(range(9))),
+    ("obs", pack("obs", RUN, e=0, g=0, t=0, o=1, dx=0, missed=False, links=list(range(9))),
      "at most 8"),
-    ("obs", encode("obs", RUN, e=0, g=0, t=0, o=1, dx=0, missed=False, links=[9]),
+    ("obs", pack("obs", RUN, e=0, g=0, t=0, o=1, dx=0, missed=False, links=[9]),
      "not a module id"),
-    ("agree", encode("agree", RUN, src=1, e=0, g=0, stage="end", t=8, round=1, phase=0, R=0.0,
+    ("agree", pack("agree", RUN, src=1, e=0, g=0, stage="end", t=8, round=1, phase=0, R=0.0,
                      rows=bytes([1]), vals=b"\0" * 8, quiet=b""), "vals holds"),
-    ("agree", encode("agree", RUN, src=1, e=0, g=0, stage="end", t=8, round=1, phase=0, R=0.0,
+    ("agree", pack("agree", RUN, src=1, e=0, g=0, stage="end", t=8, round=1, phase=0, R=0.0,
                      rows=bytes([5, 2]), vals=b"\0" * 160, quiet=b""), "ascending"),
-    ("agree", encode("agree", RUN, src=1, e=0, g=0, stage="later", t=8, round=1, phase=0, R=0.0,
+    ("agree", pack("agree", RUN, src=1, e=0, g=0, stage="later", t=8, round=1, phase=0, R=0.0,
                      rows=b"", vals=b"", quiet=b""), "stage"),
-    ("relay", encode("relay", RUN, src=1, e=0, g=0, round=1, complete=True, have=b"", ids=[0, 2],
+    ("relay", pack("relay", RUN, src=1, e=0, g=0, round=1, complete=True, have=b"", ids=[0, 2],
                      Rs=[1.0], ws=[1.0], rows=[b""], vals=[b""]), "lists of one length"),
-    ("relay", encode("relay", RUN, src=1, e=0, g=0, round=1, complete=True, have=b"", ids=[2, 0],
+    ("relay", pack("relay", RUN, src=1, e=0, g=0, round=1, complete=True, have=b"", ids=[2, 0],
                      Rs=[1.0, 1.0], ws=[1.0, 1.0], rows=[b"", b""], vals=[b"", b""]),
      "ascending"),
-    ("relay", encode("relay", RUN, src=1, e=0, g=0, round=1, complete=True, have=b"", ids=[0],
+    ("relay", pack("relay", RUN, src=1, e=0, g=0, round=1, complete=True, have=b"", ids=[0],
                      Rs=[1.0], ws=[0.0], rows=[b""], vals=[b""]), "not positive"),
 ])
 def test_malformed_payloads_are_refused_with_the_reason(kind, payload, why):

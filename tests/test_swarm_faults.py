@@ -22,37 +22,45 @@ from swarmutil import (SMALL, Group, assert_same_run, free_port, module_pid, our
                        run, sim, summary, swarm_cmd, unique_name, wait_for)
 
 
+def pack(kind: str, run_id: str, **fields) -> bytes:
+    """A payload as the wire lays it out (an array in the schema's order), with whatever
+    fields are given: leave some out, or give a wrong one, to make junk."""
+    values = [bus.PROTOCOL, run_id]
+    for name in bus.NAMES[kind][2:]:
+        if name not in fields:
+            break
+        values.append(fields[name])
+    return msgpack.packb(values)
+
+
 def junk_payloads(run_id: str, rng: random.Random):
     """Payloads that are not ours, each with the reason it must be refused."""
-    ok = {"v": bus.PROTOCOL, "run": run_id}
-    yield "world/act/1", rng.randbytes(rng.randint(0, 40))  # not msgpack, or not a map
+    yield "world/act/1", rng.randbytes(rng.randint(0, 40))  # not msgpack, or not an array
     yield "module/2/obs", rng.randbytes(rng.randint(1, 40))
     yield "module/3/agree/2", rng.randbytes(rng.randint(1, 40))
-    yield "module/*/hello", b"\x93\x01\x02\x03"  # a msgpack list
-    yield "world/done/4", msgpack.packb({"v": 99, "run": run_id})  # another protocol
-    yield "world/act/2", msgpack.packb({**ok, "src": 2, "e": 0})  # missing fields
-    yield "world/act/3", msgpack.packb({**ok, "src": 3, "e": 0, "g": 0, "t": "x", "a": 1})
+    yield "module/*/hello", msgpack.packb({"v": bus.PROTOCOL})  # a msgpack map
+    yield "world/done/4", msgpack.packb([99, run_id])  # another protocol
+    yield "world/act/2", pack("act", run_id, src=2, e=0)  # missing fields
+    yield "world/act/3", pack("act", run_id, src=3, e=0, g=0, t="x", a=1)  # a type
     for a in (9, -1, 100):  # actions outside 0..8
-        yield "world/act/4", msgpack.packb({**ok, "src": 4, "e": 0, "g": 0, "t": 0, "a": a})
-    yield "world/act/5", msgpack.packb({**ok, "src": 1, "e": 0, "g": 0, "t": 0, "a": 1})
-    yield "world/act/0", msgpack.packb({**ok, "src": 0, "e": 10 ** 6, "g": 0, "t": 3,
-                                        "a": 1})  # a step of no episode under way
-    yield "module/1/obs", msgpack.packb({**ok, "e": 10 ** 6, "g": 0, "t": 0, "o": 3, "dx": 0,
-                                         "missed": False, "links": []})
-    yield "module/1/agree/0", msgpack.packb({
-        **ok, "src": 0, "e": 10 ** 6, "g": 0, "stage": "end", "t": 8, "round": 5, "phase": 0,
-        "R": 1.0, "rows": b"", "vals": b"", "quiet": b""})  # a round of no episode under way
-    yield "module/1/relay/0", msgpack.packb({
-        **ok, "src": 0, "e": 10 ** 6, "g": 0, "round": 2, "complete": False, "have": b"\0",
-        "ids": [0], "Rs": [1.0], "ws": [2.0], "rows": [b""], "vals": [b""]})  # likewise
-    yield "module/2/relay/1", msgpack.packb({
-        **ok, "src": 1, "e": 0, "g": 0, "round": 1, "complete": False, "have": b"\0",
-        "ids": [0, 1], "Rs": [1.0], "ws": [2.0], "rows": [b""], "vals": [b""]})  # lengths
-    yield "module/5/end", msgpack.packb({**ok, "e": 0})
+        yield "world/act/4", pack("act", run_id, src=4, e=0, g=0, t=0, a=a)
+    yield "world/act/5", pack("act", run_id, src=1, e=0, g=0, t=0, a=1)  # wrong sender
+    yield "world/act/0", pack("act", run_id, src=0, e=10 ** 6, g=0, t=3, a=1)  # no such step
+    yield "module/1/obs", pack("obs", run_id, e=10 ** 6, g=0, t=0, o=3, dx=0, missed=False,
+                               links=[])
+    yield "module/1/agree/0", pack("agree", run_id, src=0, e=10 ** 6, g=0, stage="end", t=8,
+                                   round=5, phase=0, R=1.0, rows=b"", vals=b"",
+                                   quiet=b"")  # a round of no episode under way
+    yield "module/1/relay/0", pack("relay", run_id, src=0, e=10 ** 6, g=0, round=2,
+                                   complete=False, have=b"\0", ids=[0], Rs=[1.0], ws=[2.0],
+                                   rows=[b""], vals=[b""])  # likewise
+    yield "module/2/relay/1", pack("relay", run_id, src=1, e=0, g=0, round=1, complete=False,
+                                   have=b"\0", ids=[0, 1], Rs=[1.0], ws=[2.0], rows=[b""],
+                                   vals=[b""])  # lengths
+    yield "module/5/end", pack("end", run_id, e=0)
     yield "world/bogus/1", b"hello"  # not one of our keys
     yield "module/x/obs", b"hello"
-    yield "world/act/2", msgpack.packb({"v": bus.PROTOCOL, "run": "someone-else", "src": 2,
-                                        "e": 0, "g": 0, "t": 0, "a": 1})  # another run
+    yield "world/act/2", pack("act", "someone-else", src=2, e=0, g=0, t=0, a=1)  # another run
 
 
 @pytest.mark.parametrize("agreement", ["neighbour-average", "flood", "flood-mean"])
@@ -62,7 +70,7 @@ def test_junk_and_duplicates_on_the_keys_change_nothing(tmp_path, agreement):
     second time."""
     name, port = unique_name("junk"), free_port()
     ep = f"tcp/127.0.0.1:{port}"
-    args = [*SMALL, "--episodes", "12", "--condition", "agree-all", "--agreement", agreement,
+    args = [*SMALL, "--episodes", "80", "--condition", "agree-all", "--agreement", agreement,
             "--seed", "11"]
     sim(tmp_path / "sim", args)
     sent = [0]
@@ -85,7 +93,7 @@ def test_junk_and_duplicates_on_the_keys_change_nothing(tmp_path, agreement):
             while not stop.is_set() and run_id is None:
                 for reply in session.get(f"swarm/{name}/config", timeout=0.5):
                     if reply.ok is not None:
-                        run_id = msgpack.unpackb(reply.ok.payload.to_bytes())["run"]
+                        run_id = bus.decode("config", reply.ok.payload.to_bytes())["run"]
             seen: queue.SimpleQueue = queue.SimpleQueue()
             copied: set = set()
             subs = [session.declare_subscriber(f"swarm/{name}/module/*/{kind}/*", seen.put)
@@ -142,7 +150,7 @@ def test_a_module_that_does_not_come_back_ends_the_run_cleanly(tmp_path):
                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         wait_for(lambda: (out / "curve.csv").exists() and
                  len((out / "curve.csv").read_text().splitlines()) > 3, 90, "episodes")
-        victim = module_pid(name, 3)
+        victim = module_pid(out, 3)
         assert victim is not None
         os.kill(victim, signal.SIGKILL)
         _, err = p.communicate(timeout=60)
@@ -192,7 +200,7 @@ def test_a_module_that_misses_the_deadline_stays_put(tmp_path):
                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         wait_for(lambda: (out / "curve.csv").exists() and
                  len((out / "curve.csv").read_text().splitlines()) > 2, 90, "episodes")
-        victim = module_pid(name, 2)
+        victim = module_pid(out, 2)
         assert victim is not None and p.poll() is None
         # A freeze that starts after the module's last action of an episode finds the
         # world waiting for its update, not for an action (that wait has no deadline);

@@ -9,7 +9,6 @@ import subprocess
 import threading
 import time
 
-import msgpack
 import zenoh
 
 from agreeswarm import bus, security
@@ -40,28 +39,29 @@ def rogue(ep, name, conf_path, stop, sent, refused):
         while not stop.is_set() and run_id is None:
             for reply in session.get(f"swarm/{name}/config", timeout=0.5):
                 if reply.ok is not None:
-                    run_id = msgpack.unpackb(reply.ok.payload.to_bytes())["run"]
-        base = {"v": bus.PROTOCOL, "run": run_id or "", "src": 3, "g": 0}
+                    run_id = bus.decode("config", reply.ok.payload.to_bytes())["run"]
+        base = {"src": 3, "g": 0}
         while not stop.is_set():
             for e in range(0, 12):
-                for key, m in ((f"world/act/3", {"e": e, "t": 0, "a": 0}),
-                               (f"world/done/3", {"e": e, "R": 9.0, "rounds": 1}),
-                               (f"world/theta/3", {"theta": bytes(8 * 256 * 9), "bad": {}}),
-                               (f"module/2/agree/3", {
-                                   "e": e, "stage": "end", "t": 8, "round": 1, "phase": 0,
-                                   "R": 9.0, "rows": b"", "vals": b"", "quiet": b""}),
-                               (f"module/4/relay/3", {
-                                   "e": e, "round": 1, "complete": True, "have": b"\0",
-                                   "ids": [3], "Rs": [9.0], "ws": [1.0], "rows": [b""],
-                                   "vals": [b""]})):
-                    session.put(f"swarm/{name}/{key}", msgpack.packb({**base, **m}))
+                for kind, key, m in (
+                        ("act", "world/act/3", {"e": e, "t": 0, "a": 0}),
+                        ("done", "world/done/3", {"e": e, "R": 9.0, "rounds": 1}),
+                        ("theta", "world/theta/3", {"theta": bytes(8 * 256 * 9), "bad": {}}),
+                        ("agree", "module/2/agree/3", {
+                            "e": e, "stage": "end", "t": 8, "round": 1, "phase": 0,
+                            "R": 9.0, "rows": b"", "vals": b"", "quiet": b""}),
+                        ("relay", "module/4/relay/3", {
+                            "e": e, "round": 1, "complete": True, "have": b"\0", "ids": [3],
+                            "Rs": [9.0], "ws": [1.0], "rows": [b""], "vals": [b""]})):
+                    session.put(f"swarm/{name}/{key}", bus.encode(kind, run_id or "", **base,
+                                                                   **m))
                     sent[0] += 1
             time.sleep(0.01)
 
 
 def _with_rogue(tmp_path, creds_of):
     name, ep = unique_name("sec"), f"tcp/127.0.0.1:{free_port()}"
-    args = [*SMALL, "--episodes", "12", "--condition", "agree-all", "--seed", "51"]
+    args = [*SMALL, "--episodes", "60", "--condition", "agree-all", "--seed", "51"]
     sim(tmp_path / "sim", args)
     out = tmp_path / "swarm"
     conf = None if creds_of is None else out / "credentials" / f"{creds_of}.json"

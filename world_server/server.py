@@ -28,7 +28,7 @@ from agreeswarm import checkpoint as ck
 from agreeswarm import streams
 from agreeswarm.agreement import exchange_table, mean_of
 from agreeswarm.bus import PROTOCOL, BadMessage, Bus, Keys, encode, floats, new_run_id
-from agreeswarm.bus import peer_listen, session_config
+from agreeswarm.bus import peer_listen, session_config, use_lean_runtime
 from agreeswarm.conditions import condition
 from agreeswarm.config import RunConfig
 from agreeswarm.endpoint import Endpoint, EndpointError, open_session
@@ -83,14 +83,16 @@ class WorldServer(Endpoint):
         self.e = -1
         self.t = -1
         self.acts: dict[int, int] = {}
+        self.phases = [0.0, 0.0, 0.0]  # of the timesteps: send, wait for actions, arbitrate
         self.dones: dict[int, dict] = {}
         self.thetas: dict[int, dict] = {}
         if resume:
             c = resume.meta["counts"]
             self.missed, self.step_time = c["missed"], c["step_time"]
+            self.end_time, self.end_rounds = c.get("end_time", 0.0), c.get("end_rounds", 0)
             self.bad.counts, self.bad.late = dict(c["bad"]), c["late"]
         else:
-            self.missed, self.step_time = 0, 0.0
+            self.missed, self.step_time, self.end_time, self.end_rounds = 0, 0.0, 0.0, 0
 
     # --- the run ------------------------------------------------------------------------
 
@@ -138,9 +140,9 @@ class WorldServer(Endpoint):
                     theta = self._collect_thetas()
                 except ModuleLost as lost:  # before it sent its policy: back to the end
                     self._recover(e, lost.module)
-        except KeyboardInterrupt:
+        except KeyboardInterrupt:  # the modules are being stopped too: no policies to wait for
             status = "interrupted"
-            theta = self._abort("the world server was interrupted")
+            theta = self._abort("the world server was interrupted", collect=False)
             raise
         except WorldError as err:
             status = f"failed: {err}"
@@ -163,6 +165,7 @@ class WorldServer(Endpoint):
             "run": self.run_id, "g": self.g, "world": state, "outputs": rec.offsets(),
             "trace": self.trace, "restarts": self.restarts, "wall_time": wall,
             "counts": {"missed": self.missed, "step_time": self.step_time,
+                       "end_time": self.end_time, "end_rounds": self.end_rounds,
                        "bad": dict(self.bad.counts), "late": self.bad.late},
         }).save(self.out / ck.NAME)
 
@@ -187,6 +190,14 @@ class WorldServer(Endpoint):
             "late_messages": self.bad.late,
             "missed_actions": self.missed,
             "mean_step_ms": round(1e3 * self.step_time / steps, 4),
+            # where a timestep's time goes, as the world sees it
+            "step_phases_ms": {k: round(1e3 * v / steps, 4) for k, v in
+                               zip(("observe_and_send", "wait_for_actions", "arbitrate"),
+                                   self.phases)},
+            # from the episode's end to every module's update: agreement, and the update
+            "mean_end_ms": round(1e3 * self.end_time / max(episodes, 1), 4),
+            "mean_round_ms": round(1e3 * self.end_time / self.end_rounds, 4)
+            if self.end_rounds else None,
             "restarts": self.restarts,
         }
 
@@ -236,20 +247,28 @@ class WorldServer(Endpoint):
         dx, missed, links = np.zeros(n, dtype=np.int64), np.zeros(n, dtype=bool), [[]] * n
         self.e = e
         t_steps = time.perf_counter()
+        clock = self.phases
         for t in range(T):
+            t0 = time.perf_counter()
             obs = lat.observations()
             before = lat.pos.copy()
             self.t, self.acts = t, {}
             for i in range(n):
                 self.put(k.obs(i), "obs", e=e, g=g, t=t, o=int(obs[i]), dx=int(dx[i]),
                          missed=bool(missed[i]), links=links[i])
+            t1 = time.perf_counter()
             acts = self._collect_actions(e, t)
+            t2 = time.perf_counter()
             moved = lat.step(acts, orders[t])
             if trace is not None:
                 trace.step(e, t, before, obs, acts, orders[t], moved)
             dx, missed = lat.pos[:, 0] - before[:, 0], acts < 0
             if cond.step_exchanges:
                 links = self._links(lat)
+            t3 = time.perf_counter()
+            clock[0] += t1 - t0  # observing and sending
+            clock[1] += t2 - t1  # until every action is in
+            clock[2] += t3 - t2  # arbitrating and the rest
         self.t = T
         self.step_time += time.perf_counter() - t_steps
 
@@ -257,6 +276,7 @@ class WorldServer(Endpoint):
         mean = float(mean_of(local)) if cond.needs_mean else None
         links = self._links(lat) if cond.agrees_at_end or cond.step_exchanges else [[]] * n
         self.dones = {}
+        t_end = time.perf_counter()
         for i in range(n):
             self.put(k.end(i), "end", e=e, g=g, R=float(local[i]), mean=mean, dx=int(dx[i]),
                      missed=bool(missed[i]), links=links[i])
@@ -266,6 +286,8 @@ class WorldServer(Endpoint):
         used = np.array([self.dones[i]["R"] for i in range(n)])
         # the rounds of the module that finished last (MODEL.md)
         rounds = max(d["rounds"] for d in self.dones.values())
+        self.end_time += time.perf_counter() - t_end
+        self.end_rounds += rounds - cond.step_exchanges * T
         if trace is not None:
             trace.end(e, lat.pos, local, used)
         return local, used, alpha, beta, rounds
@@ -314,18 +336,18 @@ class WorldServer(Endpoint):
 
     # --- the bus ----------------------------------------------------------------------
 
-    def _abort(self, reason: str) -> np.ndarray | None:
-        """Stop the modules; keep the policies of those that answer."""
+    def _abort(self, reason: str, collect: bool = True) -> np.ndarray | None:
+        """Stop the modules; keep the policies of those that answer (``collect``)."""
         self.aborting, self.running = True, False
         try:
             self.put(self.keys.abort, "abort", reason=reason)
-            there = set(self.alive)  # their policies may come after their tokens go
+            there = set(self.alive) if collect else set()  # policies may come after tokens go
             limit = time.monotonic() + 3.0
             while there - set(self.thetas) and time.monotonic() < limit:
                 item = self.bus.next(0.1)
                 if item is not None:
                     self.handle(item)
-            self._linger(2.0)
+            self._linger(2.0 if collect else 0.5)
         except Exception:
             pass
         return self._thetas() if self.thetas else None
@@ -419,7 +441,8 @@ def run_world(cfg: RunConfig, out: Path, *, name: str, connect: str | None, list
             conf = session_config("router", listen=[listen], security=auth,
                                   user_config=user_config, collisions=clash)
             what = f"listen on {listen}"
-        else:
+        else:  # not the router: a lean runtime (a router carries everyone's messages)
+            use_lean_runtime()
             mode = "client" if auth else "peer"
             conf = session_config(mode, connect=[connect], listen=[] if auth else
                                   peer_listen(connect), security=auth,
