@@ -59,22 +59,24 @@ class RunConfig:
         None, "start rectangle WxH (default: 5x3 for 15 modules, 5x4 for 20)", metavar="WxH")
     steps: int | None = setting(None, "episode length T (default: 50 for 15 modules, 100 "
                                       "for 20)", metavar="T")
-    episodes: int = setting(3000, "episodes to run", metavar="E")
+    episodes: int = setting(2000, "episodes to run", metavar="E")
     condition: str = setting("agree-all", "learning condition", metavar="NAME",
                              choices=conditions.names)
     agreement: str | None = setting(
         None, "agreement scheme (default flood; neighbour-average for a condition that "
               "exchanges after every step)", metavar="NAME", choices=schemes.names)
     seed: int = setting(0, "run seed S: it names every random stream", metavar="S")
-    # the paper's Sect. 4.2 schedules
-    alpha_start: float = setting(0.01, "learning rate of episode 0", RATES, "A")
-    alpha_end: float = setting(0.001, "learning rate from --alpha-episodes on", RATES, "A")
-    alpha_episodes: int = setting(7000, "episodes to reach --alpha-end", RATES, "K")
+    # the paper's Fig. 4a setup as MODEL.md reads it: a gait in a couple of thousand
+    # episodes (the Sect. 4.2 schedules are 0.01 -> 0.001 and 1 -> 3 over 7,000, scale 10)
+    alpha_start: float = setting(0.1, "learning rate of episode 0 (Fig. 4 uses 0.2 for 20 "
+                                             "modules)", RATES, "A")
+    alpha_end: float = setting(0.01, "learning rate from --alpha-episodes on", RATES, "A")
+    alpha_episodes: int = setting(1500, "episodes to reach --alpha-end", RATES, "K")
     beta_start: float = setting(1.0, "inverse temperature of episode 0", RATES, "B")
     beta_end: float = setting(3.0, "inverse temperature from --beta-episodes on", RATES, "B")
-    beta_episodes: int = setting(7000, "episodes to reach --beta-end", RATES, "K")
-    alpha_scale: float = setting(10.0, "factor on alpha for the conditions that scale it "
-                                       "(agree-all; the paper's 10)", RATES, "X")
+    beta_episodes: int = setting(1500, "episodes to reach --beta-end", RATES, "K")
+    alpha_scale: float = setting(1.0, "factor on alpha for the conditions that scale it "
+                                      "(agree-all; the paper's Sect. 4.4 used 10)", RATES, "X")
     agree_tol: float = setting(1e-6, "rounds stop when no reward changes by more than this",
                                AGREEMENT, "TOL")
     agree_max_rounds: int = setting(2000, "round cap of agreement to convergence", AGREEMENT,

@@ -33,7 +33,6 @@ from .config import load_toml
 from .endpoint import LOG_LEVELS, setup_logging
 from .outputs import prepare_out, result_line
 
-RUN_EPISODES = 200  # swarm run's default
 DEADLINE = 5.0  # seconds for a module's action, each step
 TIMEOUT = 60.0  # seconds to assemble the swarm, or to wait for any other message
 REJOIN_TIMEOUT = 60.0  # seconds for a module that died to come back
@@ -175,11 +174,11 @@ def cmd_world(args) -> int:
         s["listen"] = wire.DEFAULT_ENDPOINT
     saved = None
     if args.resume:
-        cfg, out = resume_config(args, RUN_EPISODES, LAUNCH_KEYS)
+        cfg, out = resume_config(args, None, LAUNCH_KEYS)
         saved = _resumable(cfg, out)
         trace = saved.meta["trace"]
     else:
-        cfg = config_from_args(args, RUN_EPISODES, LAUNCH_KEYS)
+        cfg = config_from_args(args, None, LAUNCH_KEYS)
         out = Path(args.out) if args.prepared else \
             prepare_out(Path(args.out) if args.out else default_out(cfg), args.force)
         trace = args.trace
@@ -379,12 +378,12 @@ def cmd_run(args) -> int:
     _sigterm_is_interrupt()  # stopped from outside: stop the swarm as on Ctrl-C
     s = _settings(args, RUN_DEFAULTS)
     if args.resume:
-        cfg, out = resume_config(args, RUN_EPISODES, LAUNCH_KEYS)
+        cfg, out = resume_config(args, None, LAUNCH_KEYS)
         saved = _resumable(cfg, out)
         _check_states(out, cfg.modules, saved)
         trace = saved.meta["trace"]
     else:
-        cfg = config_from_args(args, RUN_EPISODES, LAUNCH_KEYS)
+        cfg = config_from_args(args, None, LAUNCH_KEYS)
         out = prepare_out(Path(args.out) if args.out else default_out(cfg), args.force)
         trace = args.trace
     connect = s["listen"].replace("/0.0.0.0:", "/127.0.0.1:")
@@ -497,10 +496,10 @@ def register(sub) -> None:
         "run", help="run the swarm: a router, the world server and one process per module",
         description="Run a learning run as a swarm on this machine: an embedded Zenoh router, "
                     "the world server and one OS process per module, learning over Zenoh. "
-                    "Same options, defaults and outputs as `swarm sim`, except --episodes "
-                    f"(default {RUN_EPISODES}). A module that dies is started again; "
-                    "--resume DIR goes on with a stopped run.")
-    add_run_options(p, RUN_EPISODES)
+                    "Same options, defaults and outputs as `swarm sim`: the same seed is the "
+                    "same run. A module that dies is started again; --resume DIR goes on "
+                    "with a stopped run.")
+    add_run_options(p)
     _launch_options(p, listen=True, connect=False, world=True, mode="client, or peer with "
                                                                     "--open")
     p.add_argument("--restarts", type=int, metavar="N",
@@ -516,7 +515,7 @@ def register(sub) -> None:
                     "the outputs and its checkpoints. It is the router (--listen, the default) "
                     "or joins one (--connect). Start `swarm module --id I` for every id. "
                     "--resume DIR goes on from the run's checkpoint.")
-    add_run_options(w, RUN_EPISODES)
+    add_run_options(w)
     _launch_options(w, listen=True, connect=True, world=True, mode=None)
     w.add_argument("--prepared", action="store_true", help=argparse.SUPPRESS)  # by swarm run
     w.add_argument("--credentials", metavar="FILE",

@@ -127,9 +127,9 @@ def test_bad_resumes_are_refused_by_name_and_touch_nothing(tmp_path):
     r = swarm("sim", *SMALL, "--episodes", "100", "--seed", "1", "--quiet", "--out", str(out))
     assert r.returncode == 0, r.stderr
     before = _snapshot(out)
-    r = swarm("sim", "--resume", str(out), "--seed", "2", "--alpha-start", "0.2")
+    r = swarm("sim", "--resume", str(out), "--seed", "2", "--alpha-start", "0.3")
     assert r.returncode == 2 and "seed (1 in the run, 2 given)" in r.stderr
-    assert "alpha_start (0.01 in the run, 0.2 given)" in r.stderr
+    assert "alpha_start (0.1 in the run, 0.3 given)" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
     r = swarm("sim", "--resume", str(out), "--episodes", "50")
     assert r.returncode == 2 and "checkpoint is at episode 100" in r.stderr

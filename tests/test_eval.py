@@ -128,7 +128,7 @@ def test_eval_command_writes_json_and_prints_summary(tmp_path, capsys):
     assert "0 stuck, 2 gaits" in out
     res = json.loads((d / "eval.json").read_text())
     assert res["tests"] == 2 and res["gaits"] == 2 and len(res["per_test"]) == 2
-    assert res["beta"] == pytest.approx(1.0 + 2.0 * 99 / 7000)  # the final beta
+    assert res["beta"] == pytest.approx(1.0 + 2.0 * 99 / CFG.beta_episodes)  # the final beta
     assert main(["eval", str(d), "--tests", "1", "--length", "20", "--window", "5",
                  "--min-advance", "100", "--beta", "3", "--json", str(tmp_path / "e.json"),
                  "--quiet"]) == 0
