@@ -69,7 +69,7 @@ class RunConfig:
     # the paper's Fig. 4a setup as MODEL.md reads it: a gait in a couple of thousand
     # episodes (the Sect. 4.2 schedules are 0.01 -> 0.001 and 1 -> 3 over 7,000, scale 10)
     alpha_start: float = setting(0.1, "learning rate of episode 0 (Fig. 4 uses 0.2 for 20 "
-                                             "modules)", RATES, "A")
+                                          "modules)", RATES, "A")
     alpha_end: float = setting(0.01, "learning rate from --alpha-episodes on", RATES, "A")
     alpha_episodes: int = setting(1500, "episodes to reach --alpha-end", RATES, "K")
     beta_start: float = setting(1.0, "inverse temperature of episode 0", RATES, "B")
