@@ -8,11 +8,11 @@ The Python API, for notebooks::
 """
 __version__ = "0.1.0"
 
-from .conditions import names as _names  # noqa: E402
+from .conditions import TABLE as _TABLE  # noqa: E402
 from .config import ConfigError, RunConfig  # noqa: E402
 from .sim import RunResult, load_run, simulate  # noqa: E402
 
-CONDITIONS = _names()  # the table of conditions.py, with any plugin's rows
+CONDITIONS = tuple(_TABLE)  # the paper's conditions (conditions.names() adds plugins')
 
 __all__ = ["CONDITIONS", "ConfigError", "RunConfig", "RunResult", "load_run", "simulate",
            "__version__"]

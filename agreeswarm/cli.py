@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 from .checkpoint import CheckpointError
+from .conditions import ConditionError
 from .security import SecurityError
 from .config import ConfigError, RunConfig, field_types, load_toml, parse_shape
 from .outputs import OutputError, result_line
@@ -242,7 +243,11 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None, parser: argparse.ArgumentParser | None = None) -> int:
     """Run a command; ``parser`` (default: every subcommand) lets an entry point skip
     importing the subcommands it does not need."""
-    parser = parser or build_parser()
+    try:
+        parser = parser or build_parser()  # the choices of --condition load the plugins
+    except ConditionError as e:
+        print(f"swarm: error: {e}", file=sys.stderr)
+        return 2
     args = parser.parse_args(argv)
     if os.environ.get("RUST_LOG"):  # Zenoh's own log, e.g. the access list's denials
         import zenoh

@@ -7,9 +7,10 @@ and from nothing else, so a new condition is one new row here. Rows that mix
 existing kinds (say the true mean reward with agreed counts) run everywhere at
 once; a new *kind* of reward or count needs code in each of the three.
 
-To add conditions without editing this file, name a module in the environment
-variable ``AGREESWARM_PLUGINS`` (comma-separated) that calls ``register``; every
-process of a swarm imports it, since children inherit the environment.
+To add conditions (or schemes) without editing this file, name a module in the
+environment variable ``AGREESWARM_PLUGINS`` (comma-separated) that calls
+``register``. It is imported the first time a name is looked up; every process of a
+swarm imports it, since children inherit the environment.
 """
 from __future__ import annotations
 
@@ -65,11 +66,6 @@ class Condition:
     def needs_mean(self) -> bool:
         return self.reward == "mean"
 
-    @property
-    def code(self) -> tuple[int, int]:
-        """(reward, counts) as the integers the compiled engine branches on."""
-        return REWARDS.index(self.reward), COUNTS.index(self.counts)
-
 
 TABLE: dict[str, Condition] = {}
 
@@ -95,24 +91,31 @@ for _c in (
     register(_c)
 
 
-def _load_plugins() -> None:
+_plugins: list[str] = []  # the AGREESWARM_PLUGINS imported so far
+
+
+def load_plugins() -> None:
+    """Import the modules AGREESWARM_PLUGINS names (once each): they register rows."""
     for name in filter(None, (s.strip() for s in os.environ.get("AGREESWARM_PLUGINS", "")
                               .split(","))):
+        if name in _plugins:
+            continue
+        _plugins.append(name)  # before the import, which looks names up itself
         try:
             importlib.import_module(name)
         except ImportError as e:
+            _plugins.remove(name)
             raise ConditionError(f"AGREESWARM_PLUGINS: cannot import {name!r}: {e}") from None
 
 
-_load_plugins()
-
-
 def names() -> tuple[str, ...]:
+    load_plugins()
     return tuple(TABLE)
 
 
 def condition(name: str) -> Condition:
     """The record of ``name``; an unknown name is an error naming the choices."""
+    load_plugins()
     try:
         return TABLE[name]
     except (KeyError, TypeError):

@@ -137,6 +137,7 @@ class RunConfig:
             sch = schemes.scheme(c.agreement)
         except ValueError as e:
             raise ConfigError(str(e)) from None
+        check_dispatch(cond, sch)
         if cond.step_exchanges and not sch.in_steps:
             raise ConfigError(f"--condition {c.condition} exchanges after every step, which "
                               f"--agreement {c.agreement} cannot do (a {sch.family} has no "
@@ -222,6 +223,22 @@ def _coerce(name: str, v, want: type, source: str):
     if not isinstance(v, want) or (want is not bool and isinstance(v, bool)):
         raise ConfigError(f"{source}: setting {name} must be {want.__name__}, got {v!r}")
     return v
+
+
+def check_dispatch(cond, sch) -> None:
+    """Refuse, before anything runs, a condition or scheme whose reward, counts or
+    agreement family has no code in the engine or the module node (each names the
+    kinds it handles in its ``HANDLES``)."""
+    from .engine import HANDLES as engine
+    from .module_node.node import HANDLES as node
+    for where, handles in (("the engine (agreeswarm/engine.py)", engine),
+                           ("the module node (module_node/node.py)", node)):
+        for what, kind, whose in (("reward", cond.reward, f"condition {cond.name!r}"),
+                                  ("counts", cond.counts, f"condition {cond.name!r}"),
+                                  ("family", sch.family, f"agreement {sch.name!r}")):
+            if kind not in handles[what]:
+                raise ConfigError(f"{whose}: {what} {kind!r} has no code in {where} "
+                                  f"(it handles {', '.join(handles[what])})")
 
 
 def _check_types(c: RunConfig) -> None:

@@ -19,6 +19,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from .agreement import LINK_NEIGHBOURS, LINK_PAIRS
+from .conditions import load_plugins  # plugins may add schemes too
 
 FAMILIES = ("rounds", "flood")
 
@@ -55,10 +56,6 @@ class Scheme:
         averaging is one exchange; a flood has no such unit."""
         return self.family == "rounds"
 
-    @property
-    def code(self) -> int:
-        return FAMILIES.index(self.family)
-
 
 TABLE: dict[str, Scheme] = {}
 
@@ -88,10 +85,12 @@ for _s in (
 
 
 def names() -> tuple[str, ...]:
+    load_plugins()
     return tuple(TABLE)
 
 
 def scheme(name: str) -> Scheme:
+    load_plugins()
     try:
         return TABLE[name]
     except (KeyError, TypeError):

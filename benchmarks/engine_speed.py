@@ -11,7 +11,7 @@ import time
 import numpy as np
 
 from agreeswarm import RunConfig
-from agreeswarm.config import CONDITIONS
+from agreeswarm import CONDITIONS
 from agreeswarm.engine import Engine
 
 

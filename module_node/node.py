@@ -39,6 +39,9 @@ from .state import ModuleStates, StateError
 
 PING_EVERY, PING_MAX = 0.1, 1.0  # seconds between pings while the swarm assembles
 WIRE_KIND = {"rounds": "agree", "flood": "relay"}  # the message kind of each scheme family
+# the kinds this node has code for (_update_inputs, _agree); see config.check_dispatch
+HANDLES = {"reward": ("own", "mean", "running", "agreed"),
+           "counts": ("own", "agreed", "central"), "family": tuple(WIRE_KIND)}
 
 
 class NodeError(EndpointError):
@@ -233,7 +236,7 @@ class ModuleNode(Endpoint):
             R = m["mean"]
         elif cond.reward == "running":
             R = running
-        else:
+        else:  # agreed
             R = agreed.R
         C = N_o = None
         if cond.counts == "agreed":
