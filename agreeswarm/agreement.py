@@ -25,7 +25,8 @@ from numba import njit
 
 from .lattice import OFFSETS, neighbours, occupant, pair_partner
 
-# who a module exchanges with: its face neighbours, or one partner per pairwise phase
+# who a module exchanges with: its lattice neighbours (faces; faces and corners with
+# --connectivity 8), or one partner per pairwise phase
 LINK_NEIGHBOURS, LINK_PAIRS = 0, 1
 MAX_LINKS = 8  # neighbours with 8-connectivity; pairwise phases likewise
 

@@ -220,7 +220,7 @@ INT, FLOAT, OPT_FLOAT, BOOL, STR, INTS, FLOATS, BYTES, BYTES_LIST, MAP = (
 COMMON = {"v": INT, "run": STR}
 # the outcome of the step before (t - 1), carried by obs(t) and by end: the move's
 # displacement, whether the action missed its deadline, and the module's links for
-# the agreement to come (see ``links`` in the README; empty when none follows)
+# the agreement to come (see ``links`` in docs/protocol.md; empty when none follows)
 OUTCOME = {"dx": INT, "missed": BOOL, "links": INTS}
 # Every message about an episode carries its generation ``g``: the world starts a new one
 # each time it sends everyone back to the start of an episode (a module came back
@@ -333,7 +333,7 @@ def _check_counts(rows: bytes, vals: bytes) -> None:
         if vals:
             raise BadMessage("vals without rows")
         return
-    if any(a >= b for a, b in zip(rows, rows[1:])):
+    if rows != bytes(sorted(set(rows))):  # strictly ascending, checked in C
         raise BadMessage("rows must be ascending observations (uint8)")
     if len(vals) != 8 * ROW_WIDTH * len(rows):
         raise BadMessage(f"vals holds {len(vals)} bytes, expected "

@@ -18,7 +18,7 @@ from pathlib import Path
 from .checkpoint import CheckpointError
 from .conditions import ConditionError
 from .security import SecurityError
-from .config import ConfigError, RunConfig, field_types, load_toml, parse_shape
+from .config import LAUNCH_KEYS, ConfigError, RunConfig, field_types, load_toml, parse_shape
 from .outputs import OutputError, result_line
 
 # modules with a register(subparsers) function, one per group of subcommands
@@ -137,9 +137,10 @@ def run_flags(cfg: RunConfig) -> list[str]:
 
 
 def config_from_args(args: argparse.Namespace, episodes_default: int | None = None,
-                     ignore_keys: tuple[str, ...] = (), base: dict | None = None) -> RunConfig:
-    """Defaults (or ``base``, a resumed run's settings), then the --config file, then the
-    flags; resolved and checked."""
+                     ignore_keys: tuple[str, ...] = LAUNCH_KEYS,
+                     base: dict | None = None) -> RunConfig:
+    """Defaults (or ``base``, a resumed run's settings), then the --config file (but its
+    launch keys), then the flags; resolved and checked."""
     settings: dict = dict(base or {})
     if episodes_default is not None and base is None:
         settings["episodes"] = episodes_default
@@ -184,7 +185,7 @@ class StopOnSignals:
 
 
 def resume_config(args, episodes_default: int | None = None,
-                  ignore_keys: tuple[str, ...] = ()) -> tuple[RunConfig, Path]:
+                  ignore_keys: tuple[str, ...] = LAUNCH_KEYS) -> tuple[RunConfig, Path]:
     """For --resume DIR: the run's own settings, with only what the flags change."""
     from .sim import saved_config
     if args.out or args.force:

@@ -261,6 +261,12 @@ def parse_shape(text: str) -> tuple[int, int]:
         raise ConfigError(f"--shape must look like 5x3, got {text!r}") from None
 
 
+# keys of a launch file (launch/*.toml) for the swarm's processes, not for the run: the
+# learning commands (swarm sim, reproduce) read the same files and pass over them
+LAUNCH_KEYS = ("listen", "connect", "name", "deadline", "timeout", "mode", "rejoin_timeout",
+               "restarts", "checkpoint_every")
+
+
 def load_toml(path: str | Path) -> dict:
     """Settings from a TOML file, keys as in RunConfig (dashes or underscores)."""
     try:

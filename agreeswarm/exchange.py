@@ -155,9 +155,10 @@ class Rounds:
             raise Refused(f"phase {p} outside 0..{self.phases - 1}")
         if src not in (self.links if not self.pairwise else [self.links[p]]):
             raise Refused(f"module {src} is not my partner in phase {p}")
-        if bool(m["rows"]) != self.v.has_counts:
-            raise Refused("counts where only a reward is agreed on" if m["rows"] else
-                          "no counts where counts are agreed on")
+        # (no rows where counts are agreed on is a module that counted nothing: all its
+        # actions missed their deadlines)
+        if m["rows"] and not self.v.has_counts:
+            raise Refused("counts where only a reward is agreed on")
         if len(m["quiet"]) != (self.W + 7) // 8:
             raise Refused(f"quiet holds {len(m['quiet'])} bytes, expected {(self.W + 7) // 8}")
         if (r, p, src) in self.inbox:
@@ -237,7 +238,7 @@ def _mix(rule, own: Values, others: list[Values]) -> Values:
 
 
 class Flood:
-    """Module ``i``'s relay of records to its face neighbours ``links`` (ascending ids).
+    """Module ``i``'s relay of records to its lattice neighbours ``links`` (ascending ids).
 
     A record is ``(R_j, w_j, counts_j)``; ``w_j`` is n_j + 1, or 1 with ``unit``. Every
     message of round k to a neighbour carries the ids I knew entering round k
@@ -251,7 +252,9 @@ class Flood:
         self.i, self.n = i, n_modules
         self.links = list(links)
         w = 1.0 if unit else len(self.links) + 1.0
-        self.known: dict[int, tuple[float, float, Values]] = {i: (values.R, w, values)}
+        # records as they travel (R, w, rows, vals): relayed as received, unpacked once
+        self.known: dict[int, tuple[float, float, bytes, bytes]] = {i: (values.R, w,
+                                                                         *values.wire())}
         self.counts = values.has_counts
         self.has: dict[int, set[int]] = {j: set() for j in self.links}  # what j has, I know
         self.open = set(self.links)
@@ -271,11 +274,10 @@ class Flood:
             send = sorted(set(self.known) - self.has[j])
             self.has[j].update(send)
             recs = [self.known[k] for k in send]
-            wires = [v.wire() for _, _, v in recs]
             out.append((j, {"round": self.round, "complete": complete, "have": have,
                             "ids": send, "Rs": [r[0] for r in recs],
-                            "ws": [r[1] for r in recs], "rows": [w[0] for w in wires],
-                            "vals": [w[1] for w in wires]}))
+                            "ws": [r[1] for r in recs], "rows": [r[2] for r in recs],
+                            "vals": [r[3] for r in recs]}))
         return out
 
     def accept(self, src: int, m: dict) -> None:
@@ -288,9 +290,8 @@ class Flood:
             raise Refused(f"have holds {len(m['have'])} bytes, expected {(self.n + 7) // 8}")
         if any(k >= self.n for k in m["ids"]):
             raise Refused("a record of a module that is not in this run")
-        if any(bool(rw) != self.counts for rw in m["rows"]):
-            raise Refused("a record without counts where counts are agreed on" if self.counts
-                          else "counts where only a reward is agreed on")
+        if not self.counts and any(m["rows"]):  # (no rows with counts: nothing counted)
+            raise Refused("counts where only a reward is agreed on")
         if (r, src) in self.inbox:
             raise Refused("a second message for the same round")
         self.inbox[(r, src)] = m
@@ -305,7 +306,7 @@ class Flood:
             m = self.inbox.pop((self.round, j))
             for k, R, w, rows, vals in zip(m["ids"], m["Rs"], m["ws"], m["rows"], m["vals"]):
                 if k not in self.known:
-                    self.known[k] = (R, w, Values.from_wire(R, rows, vals, self.counts))
+                    self.known[k] = (R, w, rows, vals)
             self.has[j].update(np.flatnonzero(_unbits(m["have"], self.n)).tolist())
             self.has[j].update(m["ids"])
             if complete and m["complete"]:
@@ -323,10 +324,13 @@ class Flood:
         w = np.array([self.known[j][1] for j in ids])
         if not self.counts:
             return Values.reward(float(weighted_mean(R, w))), self.rounds
-        C = np.empty((len(ids), N_OBS, N_ACT))
-        N_o = np.empty((len(ids), N_OBS))
+        C = np.zeros((len(ids), N_OBS, N_ACT))
+        N_o = np.zeros((len(ids), N_OBS))
         for k, j in enumerate(ids):
-            C[k], N_o[k] = self.known[j][2].dense()
+            _, _, rows, vals = self.known[j]
+            r = np.frombuffer(rows, np.uint8)
+            v = np.frombuffer(vals, "<f8").reshape(len(r), ROW_WIDTH)
+            N_o[k, r], C[k, r] = v[:, 0], v[:, 1:]
         rows = np.flatnonzero(N_o.sum(axis=0)).astype(np.int64)
         out_C, out_N = np.zeros((N_OBS, N_ACT)), np.zeros(N_OBS)
         weighted_counts(C, N_o, w, rows, flood_scale(w), out_C, out_N)

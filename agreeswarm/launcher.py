@@ -38,9 +38,6 @@ TIMEOUT = 60.0  # seconds to assemble the swarm, or to wait for any other messag
 REJOIN_TIMEOUT = 60.0  # seconds for a module that died to come back
 CHECKPOINT_EVERY = 10  # episodes between the world's checkpoints
 RESTARTS = 3  # restarts of each module, at most
-# keys of a launch file (TOML) that are for the launcher, not the run
-LAUNCH_KEYS = ("listen", "connect", "name", "deadline", "timeout", "mode", "rejoin_timeout",
-               "restarts", "checkpoint_every")
 STOP_GRACE = 3.0  # seconds between SIGTERM and SIGKILL for the children
 
 
@@ -174,11 +171,11 @@ def cmd_world(args) -> int:
         s["listen"] = wire.DEFAULT_ENDPOINT
     saved = None
     if args.resume:
-        cfg, out = resume_config(args, None, LAUNCH_KEYS)
+        cfg, out = resume_config(args)
         saved = _resumable(cfg, out)
         trace = saved.meta["trace"]
     else:
-        cfg = config_from_args(args, None, LAUNCH_KEYS)
+        cfg = config_from_args(args)
         out = Path(args.out) if args.prepared else \
             prepare_out(Path(args.out) if args.out else default_out(cfg), args.force)
         trace = args.trace
@@ -378,12 +375,12 @@ def cmd_run(args) -> int:
     _sigterm_is_interrupt()  # stopped from outside: stop the swarm as on Ctrl-C
     s = _settings(args, RUN_DEFAULTS)
     if args.resume:
-        cfg, out = resume_config(args, None, LAUNCH_KEYS)
+        cfg, out = resume_config(args)
         saved = _resumable(cfg, out)
         _check_states(out, cfg.modules, saved)
         trace = saved.meta["trace"]
     else:
-        cfg = config_from_args(args, None, LAUNCH_KEYS)
+        cfg = config_from_args(args)
         out = prepare_out(Path(args.out) if args.out else default_out(cfg), args.force)
         trace = args.trace
     connect = s["listen"].replace("/0.0.0.0:", "/127.0.0.1:")
@@ -519,9 +516,10 @@ def register(sub) -> None:
     _launch_options(w, listen=True, connect=True, world=True, mode=None)
     w.add_argument("--prepared", action="store_true", help=argparse.SUPPRESS)  # by swarm run
     w.add_argument("--credentials", metavar="FILE",
-                   help="the world's credentials (from swarm run, or swarm keys): as the router "
-                        "(--listen) it checks everyone's and enforces the access list; "
-                        "otherwise it proves who it is to the router")
+                   help="the world's credentials: world.json from swarm keys makes it the "
+                        "router (--listen) that checks everyone's certificate and enforces the "
+                        "access list; swarm run's world.json (a user and password) proves who "
+                        "it is to swarm run's router (--connect)")
     w.set_defaults(func=cmd_world)
 
     k = sub.add_parser(

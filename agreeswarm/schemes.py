@@ -43,7 +43,8 @@ class Scheme:
         if self.links not in (LINK_NEIGHBOURS, LINK_PAIRS):
             raise SchemeError(f"scheme {self.name!r}: unknown links {self.links!r}")
         if self.family == "flood" and self.links != LINK_NEIGHBOURS:
-            raise SchemeError(f"scheme {self.name!r}: a flood relays to face neighbours")
+            raise SchemeError(f"scheme {self.name!r}: a flood relays to its neighbours, not "
+                              f"to pairwise partners")
 
     @property
     def pairwise(self) -> bool:

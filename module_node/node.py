@@ -282,7 +282,7 @@ class ModuleNode(Endpoint):
             try:
                 ex.accept(src, m)
             except Refused as e:
-                self.bad.bad(self._key(kind, self.i), str(e))
+                self.bad.bad(self._key(kind, self.i, src), str(e))
         extra = {"stage": stage, "t": t} if kind == "agree" else {}
         while not ex.done:
             sent = {}
@@ -291,7 +291,7 @@ class ModuleNode(Endpoint):
                 if payload is None:
                     payload = sent[id(fields)] = encode(kind, self.run_id, src=self.i,
                                                         e=self.e, g=self.g, **extra, **fields)
-                self.bus.put(self._key(kind, dst), payload)
+                self.bus.put(self._key(kind, dst, self.i), payload)
             self.wait(lambda: ex.ready() or ex.done,
                       f"round {ex.round} ({stage} {t}) from modules {ex.partners()}")
             ex.advance()
@@ -299,8 +299,8 @@ class ModuleNode(Endpoint):
         self.next_x = self._after(key)
         return ex.result()
 
-    def _key(self, kind: str, dst: int) -> str:
-        return self.keys.agree(dst, self.i) if kind == "agree" else self.keys.relay(dst, self.i)
+    def _key(self, kind: str, dst: int, src: int) -> str:
+        return self.keys.agree(dst, src) if kind == "agree" else self.keys.relay(dst, src)
 
     def _first_exchange(self, e: int):
         if self.cond.step_exchanges:

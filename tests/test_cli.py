@@ -3,6 +3,8 @@ import csv
 import json
 import subprocess
 import sys
+import tomllib
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -79,6 +81,19 @@ def test_config_file_and_flags_override_it(tmp_path):
                  "--out", str(tmp_path / "r")]) == 0
     c = json.loads((tmp_path / "r" / "config.json").read_text())
     assert (c["condition"], c["episodes"], c["seed"], c["alpha_start"]) == ("dgaps", 12, 8, 0.5)
+
+
+LAUNCH_FILES = sorted((Path(__file__).parent.parent / "launch").glob("*.toml"))
+
+
+@pytest.mark.parametrize("launch", LAUNCH_FILES, ids=[f.stem for f in LAUNCH_FILES])
+def test_sim_reads_every_launch_file_passing_over_the_swarm_keys(tmp_path, launch):
+    assert main(["sim", "--config", str(launch), "--episodes", "2", "--quiet", "--out",
+                 str(tmp_path / "r")]) == 0
+    c = json.loads((tmp_path / "r" / "config.json").read_text())
+    toml = tomllib.loads(launch.read_text())
+    assert c["condition"] == toml["condition"] and c["agreement"] == toml["agreement"]
+    assert "name" not in c
 
 
 @pytest.mark.parametrize("args, needle", [

@@ -124,6 +124,22 @@ def test_modules_reach_the_engines_values_and_rounds(shape, family, links, unit,
         assert len(set(rounds)) == 1  # every module found the same last round
 
 
+@pytest.mark.parametrize("family,links,unit", CASES,
+                         ids=["neighbour-average", "pairwise", "flood", "flood-mean"])
+def test_a_module_that_counted_nothing_takes_part(family, links, unit):
+    """All of module 2's actions missed their deadlines: it brings zero counts (no rows on
+    the wire), and everyone still reaches the engine's values."""
+    lat, R, C, N_o = robot_counts(SHAPES["rectangle"], seed=3)
+    C[2], N_o[2] = 0.0, 0.0
+    want_R, want_C, _, _ = engine(lat, R, C, N_o, family, links, unit, True, 1e-6, 2000)
+    ms = machines_for(lat, R, C, N_o, family, links, unit, True, 1e-6, 2000)
+    drive(ms, random.Random(5))
+    for i, m in ms.items():
+        v, _ = m.result()
+        assert v.R == want_R[i]
+        assert np.abs(v.dense()[0] - want_C[i]).max() < 1e-9
+
+
 def test_the_round_cap_is_found_without_an_observer():
     lat, R, C, N_o = robot_counts(ARM, seed=3)
     ms = machines_for(lat, R, C, N_o, "rounds", LINK_NEIGHBOURS, False, False, 1e-12, 9)

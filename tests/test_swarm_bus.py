@@ -200,7 +200,7 @@ def test_launch_files_resolve():
     from pathlib import Path
 
     from agreeswarm.config import RunConfig, load_toml
-    from agreeswarm.launcher import LAUNCH_KEYS
+    from agreeswarm.config import LAUNCH_KEYS
     files = sorted((Path(__file__).parent.parent / "launch").glob("*.toml"))
     assert {f.stem for f in files} >= {"fig2a-dgaps", "fig2b-agree-all-x10", "fig4a-agree-all",
                                        "fig4b-centralized"}

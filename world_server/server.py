@@ -3,7 +3,7 @@
 Each timestep it publishes every module's observation on that module's key,
 collects the actions (each within the deadline), and arbitrates with the
 lattice's rules in the world's random order. Each module then hears its
-displacement and, when an agreement follows, who it is linked to (its face
+displacement and, when an agreement follows, who it is linked to (its lattice
 neighbours, or its pairwise partners); after the last step, its local reward.
 Agreement itself, and deciding when it has converged, belong to the modules: the
 world sees none of it. Only the paper's idealised baselines (``common-reward``,
@@ -408,7 +408,9 @@ class WorldServer(Endpoint):
         if m["g"] != self.g and not self.aborting:
             self.bad.late += 1  # sent before everyone went back to an episode
             return
-        last = self.e == self.cfg.episodes - 1 and self.t == self.cfg.steps
+        E = self.cfg.episodes
+        # after the last episode's end, or after everyone went back to the end of the run
+        last = (self.e == E - 1 and self.t == self.cfg.steps) or self.e == E
         if not (self.aborting or last) or src in self.thetas:
             raise BadMessage("a policy before the end of the run, or a second one")
         self.thetas[src] = m
