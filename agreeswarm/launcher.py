@@ -133,9 +133,12 @@ def _die_with_parent(pid: int | None) -> None:
 
 
 def _sigterm_is_interrupt() -> None:
+    """SIGTERM and SIGINT stop the process as Ctrl-C does, even where SIGINT came in
+    ignored (a job started in the background by a script inherits that)."""
     def handler(signum, frame):
         raise KeyboardInterrupt
     signal.signal(signal.SIGTERM, handler)
+    signal.signal(signal.SIGINT, handler)
 
 
 def _resumable(cfg, out: Path) -> ck.Checkpoint:
@@ -436,7 +439,7 @@ def cmd_run(args) -> int:
                 swarm.start_module(f"module {i}", [
                     "--id", str(i), "--connect", connect, "--mode", s["mode"],
                     "--state", str(out / "modules" / str(i)), *auth, *common])
-            code = _watch(swarm, out, s["restarts"])
+            code = _watch(swarm, out, s["restarts"], s["timeout"])
         except KeyboardInterrupt:
             print(f"\nswarm run: interrupted; stopping the swarm; outputs so far in {out}; go on "
                   f"with: swarm run --resume {out}", file=sys.stderr)
@@ -449,17 +452,18 @@ def cmd_run(args) -> int:
     return code
 
 
-def _watch(swarm: Swarm, out: Path, restarts: int) -> int:
+def _watch(swarm: Swarm, out: Path, restarts: int, timeout: float) -> int:
     """Wait for the world to finish and the modules to follow; start again a module that
     dies (``restarts`` times at most); 1 if the world fails, or a module for good."""
+    from .module_node.node import EXIT_STOPPED
     world = swarm.procs["the world server"]
     left = {n: restarts for n in swarm.procs if n.startswith("module")}
     gone: set[str] = set()  # modules dead for good: the world ends the run without them
     finished_at = None
     while True:
         for n, p in swarm.dead():
-            if p.returncode == 0 or n == "the world server" or n in gone:
-                continue
+            if p.returncode in (0, EXIT_STOPPED) or n == "the world server" or n in gone:
+                continue  # done, or stopped by the world: nothing to start again
             how = _describe(p.returncode)
             if world.poll() is None and left[n] > 0:
                 left[n] -= 1
@@ -480,7 +484,7 @@ def _watch(swarm: Swarm, out: Path, restarts: int) -> int:
             return 0
         if world.returncode == 0:
             finished_at = finished_at or time.monotonic()
-            if time.monotonic() - finished_at > TIMEOUT:
+            if time.monotonic() - finished_at > timeout:
                 waiting = [n for n, p in swarm.procs.items() if p.poll() is None]
                 print(f"swarm run: {', '.join(waiting)} did not exit after the run",
                       file=sys.stderr)
@@ -536,9 +540,9 @@ def register(sub) -> None:
     k.add_argument("--host", action="append", metavar="HOST",
                    help="a name or address the world is reached at (repeat; default 127.0.0.1 "
                         "and localhost)")
-    k.add_argument("--connect", default="tls/127.0.0.1:7447", metavar="ENDPOINT",
-                   help="the world's endpoint, for the observer's zenoh-cli config (default "
-                        "tls/127.0.0.1:7447)")
+    k.add_argument("--connect", metavar="ENDPOINT",
+                   help="the world's endpoint, for the observer's zenoh-cli config and the "
+                        "commands printed (default tls/<first --host>:7447)")
     k.add_argument("--force", action="store_true", help="write into a non-empty DIR")
     k.set_defaults(func=cmd_keys)
 
@@ -565,6 +569,7 @@ def cmd_keys(args) -> int:
     if d.exists() and any(d.iterdir()) and not args.force:
         raise UsageError(f"{d} exists and is not empty; give --force to write new keys there")
     hosts = [h.strip() for h in (args.host or []) if h.strip()] or ["127.0.0.1", "localhost"]
+    args.connect = args.connect or f"tls/{hosts[0]}:7447"
     security.make_keys(d, args.name, args.modules, hosts, args.connect)
     print(f"wrote a certificate authority and the credentials of the world, {args.modules} "
           f"modules and the observer in {d} (valid for the world at {', '.join(hosts)})")

@@ -48,6 +48,13 @@ class NodeError(EndpointError):
     """The module cannot go on; the message says why."""
 
 
+class Stopped(NodeError):
+    """The world server stopped the run: nothing to start again for."""
+
+
+EXIT_STOPPED = 3  # the exit code of a module whose world stopped the run
+
+
 class Rewind(Exception):
     """The world asks everyone back to the start of episode ``e``, generation ``g``."""
 
@@ -440,7 +447,7 @@ class ModuleNode(Endpoint):
             self.put(self.keys.to_world("theta", self.i), "theta", src=self.i, g=self.g,
                      theta=self.learner.theta.astype("<f8").tobytes(),
                      bad=dict(self.bad.counts))
-        raise NodeError(f"module {self.i}: the world server stopped the run: {m['reason']}")
+        raise Stopped(f"module {self.i}: the world server stopped the run: {m['reason']}")
 
     def _on_bye(self, m, src):
         self.bye = True
@@ -478,7 +485,8 @@ def run_module(i: int, connect: str, name: str, mode: str, timeout: float, state
         session = open_session(conf, f"reach {connect} within {timeout:g} s", retry_for=timeout,
                                connect=connect if auth else None, who=f"module {i}")
     except (EndpointError, ValueError) as e:
-        log.error(f"swarm module: module {i}: {e}")
+        who = "" if str(e).startswith(f"module {i}:") else f"module {i}: "
+        log.error(f"swarm module: {who}{e}")
         return 1
     for key in clash:
         log.warning(f"swarm module: module {i}: --zenoh-config sets {key}, which the swarm "
@@ -488,6 +496,9 @@ def run_module(i: int, connect: str, name: str, mode: str, timeout: float, state
         try:
             ModuleNode(b, i, timeout, ModuleStates(state, i), cause).run()
             return 0
+        except Stopped as e:
+            log.error(f"swarm module: {e}")
+            return EXIT_STOPPED
         except NodeError as e:
             log.error(f"swarm module: {e}")
             return 1

@@ -1,8 +1,9 @@
 """Faults: junk on the swarm's keys, a killed module, modules that never come.
 
 Junk is dropped, counted and logged, and the run's results stay exactly the clean
-run's. A dead module ends the run cleanly, names the module, and leaves no process.
-"""
+run's. A module that dies with no restarts left (``--restarts 0``) ends the run
+cleanly, names the module, and leaves no process (tests/test_swarm_restarts.py has the
+modules that come back)."""
 import os
 import queue
 import random
@@ -17,6 +18,7 @@ import pytest
 import zenoh
 
 from agreeswarm import bus
+from agreeswarm.module_node.node import EXIT_STOPPED
 from agreeswarm.outputs import read_curve, read_trace
 from swarmutil import (SMALL, Group, assert_same_run, free_port, module_pid, our_processes,
                        run, sim, summary, swarm_cmd, unique_name, wait_for)
@@ -138,7 +140,8 @@ def test_junk_and_duplicates_on_the_keys_change_nothing(tmp_path, agreement):
 
 
 def test_a_module_that_does_not_come_back_ends_the_run_cleanly(tmp_path):
-    """With no restarts left, the world waits its rejoin timeout, names the module, and
+    """Killed again after its one restart, the module is gone: the world waits its rejoin
+    timeout, names the module, stops the others (which are not started again), and
     leaves every other module's theta and its last checkpoint."""
     name = unique_name("kill")
     out = tmp_path / "swarm"
@@ -146,16 +149,19 @@ def test_a_module_that_does_not_come_back_ends_the_run_cleanly(tmp_path):
         p = g.start(swarm_cmd("run", *SMALL, "--episodes", "100000", "--condition", "agree-all",
                               "--quiet", "--out", str(out), "--listen",
                               f"tcp/127.0.0.1:{free_port()}", "--name", name, "--restarts",
-                              "0", "--rejoin-timeout", "3"),
+                              "1", "--rejoin-timeout", "3"),
                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         wait_for(lambda: (out / "curve.csv").exists() and
                  len((out / "curve.csv").read_text().splitlines()) > 3, 90, "episodes")
         victim = module_pid(out, 3)
         assert victim is not None
         os.kill(victim, signal.SIGKILL)
+        wait_for(lambda: module_pid(out, 3) not in (None, victim), 30, "module 3 back")
+        os.kill(module_pid(out, 3), signal.SIGKILL)
         _, err = p.communicate(timeout=60)
         assert p.returncode == 1
         assert "module 3" in err and "SIGKILL" in err and "no restarts left" in err, err
+        assert err.count("starting it again") == 1, err  # only module 3, once
         assert "go on with: swarm run --resume" in err
         wait_for(lambda: not our_processes(name), 10, "no process left")
     s = summary(out)
@@ -186,7 +192,7 @@ def test_world_names_the_modules_that_never_came(tmp_path):
         assert "modules 1, 4 did not appear within 6 s" in err, err
         for m in mods:  # told by the world, they stop too
             _, merr = m.communicate(timeout=30)
-            assert m.returncode == 1 and "stopped the run" in merr, merr
+            assert m.returncode == EXIT_STOPPED and "stopped the run" in merr, merr
 
 
 def test_a_module_that_misses_the_deadline_stays_put(tmp_path):

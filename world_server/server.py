@@ -368,6 +368,10 @@ class WorldServer(Endpoint):
             self.ready.discard(i)  # a new process must say ready again
             if self.running and not self.aborting and i not in self.thetas:
                 raise ModuleLost(i)
+            if not self.running and not self.aborting:  # while the swarm (re)assembles
+                self.restarts.append({"module": i, "episode": self.e, "generation": self.g,
+                                      "cause": "its liveliness token vanished while the "
+                                               "swarm assembled"})
 
     def _on_ready(self, m, src):
         if self.running or (m["e"], m["g"]) != (self.e, self.g):
