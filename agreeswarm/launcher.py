@@ -30,6 +30,7 @@ from . import security
 from .cli import (UsageError, add_run_options, config_from_args, default_out, resume_config,
                   run_flags)
 from .config import load_toml
+from .sim import resumable
 from .endpoint import LOG_LEVELS, setup_logging
 from .outputs import prepare_out, result_line
 
@@ -141,20 +142,6 @@ def _sigterm_is_interrupt() -> None:
     signal.signal(signal.SIGINT, handler)
 
 
-def _resumable(cfg, out: Path) -> ck.Checkpoint:
-    """The run's checkpoint, checked against the settings asked for."""
-    from .config import ConfigError
-    saved = ck.Checkpoint.load(out / ck.NAME)
-    diff = saved.differences(cfg.to_dict())
-    if diff:
-        raise ConfigError(f"cannot resume {out}: settings differ from the run's: "
-                          f"{'; '.join(diff)} (only --episodes may change)")
-    if saved.episode > cfg.episodes:
-        raise ConfigError(f"cannot resume {out} with --episodes {cfg.episodes}: its "
-                          f"checkpoint is at episode {saved.episode}")
-    return saved
-
-
 # --- swarm world ----------------------------------------------------------------------
 
 WORLD_DEFAULTS = {"listen": None, "connect": None, "name": wire.DEFAULT_NAME,
@@ -175,7 +162,7 @@ def cmd_world(args) -> int:
     saved = None
     if args.resume:
         cfg, out = resume_config(args)
-        saved = _resumable(cfg, out)
+        saved = resumable(cfg, out)
         trace = saved.meta["trace"]
     else:
         cfg = config_from_args(args)
@@ -379,7 +366,7 @@ def cmd_run(args) -> int:
     s = _settings(args, RUN_DEFAULTS)
     if args.resume:
         cfg, out = resume_config(args)
-        saved = _resumable(cfg, out)
+        saved = resumable(cfg, out)
         _check_states(out, cfg.modules, saved)
         trace = saved.meta["trace"]
     else:

@@ -48,7 +48,7 @@ def saved_config(run_dir: str | Path) -> dict:
     return {k: v for k, v in conf.items() if k in fields}
 
 
-def _resumable(cfg: RunConfig, out: Path) -> ck.Checkpoint:
+def resumable(cfg: RunConfig, out: Path) -> ck.Checkpoint:
     """The checkpoint of ``out``, checked against the settings asked for; nothing is
     touched when it does not fit."""
     saved = ck.Checkpoint.load(out / ck.NAME)
@@ -73,7 +73,7 @@ def simulate(cfg: RunConfig, out: str | Path | None = None, *, trace: bool = Fal
     saved = None
     if resume:
         out_dir = Path(out)
-        saved = _resumable(cfg, out_dir)
+        saved = resumable(cfg, out_dir)
         engine.restore(saved.meta["engine"], saved.arrays)
         trace = saved.meta.get("trace", trace)
     elif out is not None:
