@@ -73,7 +73,7 @@ def _launch_options(p: argparse.ArgumentParser, *, listen: bool, connect: bool,
                             f"way then runs again (default {REJOIN_TIMEOUT:g})")
         g.add_argument("--checkpoint-every", type=int, metavar="K",
                        help=f"the world's checkpoint every K episodes, and when it stops "
-                            f"(default {CHECKPOINT_EVERY})")
+                            f"(default {CHECKPOINT_EVERY}; 0: only when it stops)")
     g.add_argument("--timeout", type=float, metavar="SECONDS",
                    help=f"time to assemble the swarm, or for any other message "
                         f"(default {TIMEOUT:g})")
@@ -104,6 +104,8 @@ def _settings(args, defaults: dict) -> dict:
         for k in ("listen", "connect"):
             if k in out and out[k] is not None:
                 wire.check_endpoint(out[k], f"--{k}")
+        if getattr(args, "zenoh_config", None):  # unreadable: refused before anything is written
+            wire.session_config("peer", user_config=args.zenoh_config)
     except ValueError as e:
         raise UsageError(str(e)) from None
     for k in ("deadline", "timeout", "rejoin_timeout"):

@@ -183,4 +183,10 @@ def test_a_zenoh_config_of_the_users_is_merged_and_collisions_named(tmp_path):
     r = subprocess.run(swarm_cmd("module", "--id", "0", "--zenoh-config", str(bad),
                                  "--connect", ep, "--state", str(tmp_path / "s")),
                        capture_output=True, text=True, timeout=60)
-    assert r.returncode == 1 and "--zenoh-config" in r.stderr and "Traceback" not in r.stderr
+    assert r.returncode == 2 and "--zenoh-config" in r.stderr and "Traceback" not in r.stderr
+    # refused before anything is written: no credentials in a run folder
+    r = subprocess.run(swarm_cmd("run", *SMALL, "--zenoh-config", str(bad), "--listen", ep,
+                                 "--out", str(tmp_path / "refused")),
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "--zenoh-config" in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "refused").exists()
