@@ -75,7 +75,8 @@ def _launch_options(p: argparse.ArgumentParser, *, listen: bool, connect: bool,
                        help=f"the world's checkpoint every K episodes, and when it stops "
                             f"(default {CHECKPOINT_EVERY}; 0: only when it stops)")
     g.add_argument("--timeout", type=float, metavar="SECONDS",
-                   help=f"time to assemble the swarm, or for any other message "
+                   help=f"time to assemble the swarm, or for any other message; an "
+                        f"episode that has not ended this long after its end runs again "
                         f"(default {TIMEOUT:g})")
     if mode:
         g.add_argument("--mode", choices=wire.MODES,

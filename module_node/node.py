@@ -212,7 +212,7 @@ class ModuleNode(Endpoint):
             self.put(self.k_act, "act", src=self.i, e=e, g=self.g, t=t, a=a)
             if t > 0 and cond.step_exchanges:
                 running = self._agree("step", t - 1, Values.reward(running), m["links"])[0].R
-        self.wait(lambda: e in self.end_buf, f"the end of episode {e}")
+        self.wait(lambda: e in self.end_buf, f"the end of episode {e}", self.patience)
         m = self.end_buf.pop(e)
         running = self._outcome(m, running)
         if cond.step_exchanges:
@@ -261,7 +261,8 @@ class ModuleNode(Endpoint):
     # --- pieces of an episode ----------------------------------------------------------
 
     def _take_obs(self, e: int, t: int) -> dict:
-        self.wait(lambda: (e, t) in self.obs_buf, f"the observation of episode {e} step {t}")
+        self.wait(lambda: (e, t) in self.obs_buf, f"the observation of episode {e} step {t}",
+                  self.patience)
         self.want_obs = (e, t + 1) if t + 1 < self.cfg.steps else (e + 1, 0)
         return self.obs_buf.pop((e, t))
 
@@ -300,7 +301,8 @@ class ModuleNode(Endpoint):
                                                         e=self.e, g=self.g, **extra, **fields)
                 self.bus.put(self._key(kind, dst, self.i), payload)
             self.wait(lambda: ex.ready() or ex.done,
-                      f"round {ex.round} ({stage} {t}) from modules {ex.partners()}")
+                      f"round {ex.round} ({stage} {t}) from modules {ex.partners()}",
+                      self.patience)
             ex.advance()
         self.exchange = None
         self.next_x = self._after(key)
@@ -329,13 +331,20 @@ class ModuleNode(Endpoint):
         self.put(self.keys.counts(self.i), "counts", src=self.i, e=self.e, g=self.g, rows=rows,
                  vals=vals)
         others = set(range(self.n)) - {self.i}
-        self.wait(lambda: others <= set(self.counts_buf),
-                  fail=lambda: f"module {self.i}: waited {self.timeout:g} s for the counts of "
+        self.wait(lambda: others <= set(self.counts_buf), timeout=self.patience,
+                  fail=lambda: f"module {self.i}: waited {self.patience:g} s for the counts of "
                                f"modules {sorted(others - set(self.counts_buf))}")
         parts = [own if j == self.i else self.counts_buf[j] for j in range(self.n)]
         return central(parts, self.cfg.central_form == "sum")
 
     # --- the bus ------------------------------------------------------------------------
+
+    @property
+    def patience(self) -> float:
+        """How long I wait for a message during an episode. The world, which hears every
+        module, gives up on a stalled episode first, after its --timeout, and runs it
+        again (a lost message, a module that hung); I give up only after twice that."""
+        return 2 * self.timeout
 
     def wait(self, ready, what: str = "", timeout: float | None = None, fail=None) -> None:
         """As Endpoint.wait; while the world is away, wait for it to come back instead."""

@@ -54,7 +54,9 @@ class ModuleStates:
         # every episode: atomic against a crash of this process, not of the machine
         Checkpoint(e, config, {"run": run_id, "module": self.i, "actions": rng_state},
                    {"theta": theta}).save(self.dir / f"ep-{e}.npz", durable=False)
-        keep = (e // every - 1) * every if every else e
+        # the world may go back to the episode under way (e - 1, if I have finished it),
+        # or to one of its last two checkpoints
+        keep = (e // every - 1) * every if every else e - 1
         for old in self.episodes():
             if old < keep:
                 (self.dir / f"ep-{old}.npz").unlink(missing_ok=True)

@@ -159,3 +159,19 @@ def test_a_checkpoint_is_replaced_atomically(tmp_path):
     assert not list(tmp_path.glob("*.tmp"))
     assert c.differences({"seed": 1, "episodes": 9}) == []
     assert c.differences({"seed": 2}) == ["seed (1 in the run, 2 given)"]
+
+
+@pytest.mark.parametrize("every,kept", [(0, [11, 12]), (5, [5, 6, 7, 8, 9, 10, 11, 12]),
+                                        (3, [9, 10, 11, 12])])
+def test_a_module_keeps_the_states_the_world_may_go_back_to(tmp_path, every, kept):
+    """The episode under way (12, or 11 if the module has finished it and saved 12), and
+    the world's last two checkpoints; with --checkpoint-every 0, only the first."""
+    from agreeswarm.module_node.state import ModuleStates
+    cfg = RunConfig(modules=2, shape=(2, 1), steps=2).resolved().to_dict()
+    states = ModuleStates(tmp_path, 0)
+    rng = np.random.default_rng(0)
+    for e in range(13):
+        states.save(e, "run", cfg, np.full((256, 9), float(e)), rng.bit_generator.state, every)
+    assert states.episodes() == kept
+    theta, _ = states.load(11)
+    assert theta[0, 0] == 11.0

@@ -28,12 +28,17 @@ from swarmutil import (SMALL, Group, assert_same_run, free_port, kill_session, m
 T = 8  # SMALL's episode length
 
 
+def sigkill(pid: int) -> None:
+    os.kill(pid, signal.SIGKILL)
+
+
 class Killer:
     """Listens on a swarm's keys as its observer; kills module ``who`` when
-    ``when(kind, key, msg)`` first holds (from this thread, not from Zenoh's)."""
+    ``when(kind, key, msg)`` first holds (from this thread, not from Zenoh's), or does
+    ``action(pid)`` to it instead."""
 
-    def __init__(self, out, name: str, plans):
-        self.out, self.name, self.plans = out, name, list(plans)
+    def __init__(self, out, name: str, plans, action=sigkill):
+        self.out, self.name, self.plans, self.action = out, name, list(plans), action
         self.q: queue.SimpleQueue = queue.SimpleQueue()
         self.stop = threading.Event()
         self.killed: list[tuple[int, str]] = []
@@ -86,7 +91,7 @@ class Killer:
                 if when(kind, key, msg):
                     pid = module_pid(self.out, who)
                     if pid:
-                        os.kill(pid, signal.SIGKILL)
+                        self.action(pid)
                         self.killed.append((who, label))
                         self.plans.remove(plan)
 
@@ -134,6 +139,42 @@ def test_modules_killed_mid_episode_and_in_agreement_come_back(tmp_path, conditi
     assert 3 <= restarts[0]["episode"] <= restarts[1]["episode"]
     assert all("killed by SIGKILL" in r["cause"] for r in restarts)
     assert "module 2" in err and "starting it again" in err
+
+
+def test_an_episode_that_stalls_runs_again_as_it_would_have_been(tmp_path):
+    """Module 4 hangs (SIGSTOP) in the agreement of episode 6 for longer than the world's
+    --timeout, but not so long that Zenoh drops its session: nobody left, yet the episode
+    cannot end, as when a message is lost. The world runs the episode again."""
+    name, ep = unique_name("stall"), f"tcp/127.0.0.1:{free_port()}"
+    args = [*SMALL, "--episodes", "10", "--condition", "agree-all", "--agreement", "flood",
+            "--seed", "45"]
+    sim(tmp_path / "sim", args)
+    out = tmp_path / "swarm"
+    timers: list[threading.Timer] = []
+
+    def hang(pid: int) -> None:
+        os.kill(pid, signal.SIGSTOP)
+        timers.append(threading.Timer(7.0, os.kill, (pid, signal.SIGCONT)))
+        timers[-1].start()
+
+    with Group() as g, Killer(out, name, [(4, in_agreement(6, 4), "hung")], hang) as k:
+        p = g.start(swarm_cmd("run", *args, "--trace", "--quiet", "--out", str(out),
+                              "--listen", ep, "--name", name, "--timeout", "5"),
+                    stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            _, err = p.communicate(timeout=240)
+        finally:
+            for t in timers:
+                t.join()
+        assert p.returncode == 0, err
+        wait_for(lambda: not our_processes(name), 10, "no process left")
+    assert k.killed == [(4, "hung")]
+    assert_same_run(out, tmp_path / "sim")
+    s = summary(out)
+    assert s["status"] == "complete" and s["restarts"] == []
+    [replay] = s["replays"]
+    assert replay["episode"] >= 6 and "did not finish" in replay["cause"]
+    assert "runs again" in err
 
 
 def test_chaos_random_kills_leave_the_run_as_it_would_have_been(tmp_path):

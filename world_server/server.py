@@ -51,6 +51,14 @@ class ModuleLost(Exception):
         self.module = module
 
 
+class Stalled(Exception):
+    """Every module is there, but some did not finish the episode in time: a message
+    was lost, or a module hung. The episode can run again, as after a restart."""
+
+
+MAX_REPLAYS = 3  # of one episode; a stall that comes back each time is not transient
+
+
 def _ids(ids) -> str:
     ids = sorted(ids)
     return ("module " if len(ids) == 1 else "modules ") + ", ".join(map(str, ids))
@@ -76,6 +84,7 @@ class WorldServer(Endpoint):
         self.run_id = resume.meta["run"] if resume else new_run_id()
         self.g = resume.meta["g"] + 1 if resume else 0  # the generation under way
         self.restarts: list[dict] = resume.meta["restarts"] if resume else []
+        self.replays: list[dict] = resume.meta.get("replays", []) if resume else []
         self.alive: set[int] = set()
         self.ready: set[int] = set()
         self.running = False
@@ -129,11 +138,14 @@ class WorldServer(Endpoint):
                 try:
                     rec.episode(e, *self._episode(e, world_rng, rec.trace))
                     e += 1
-                except ModuleLost as lost:
+                except (ModuleLost, Stalled) as fault:
                     world_rng.bit_generator.state = self.start[1]
                     if rec.trace:
                         rec.trace.drop()
-                    self._recover(e, lost.module)
+                    if isinstance(fault, ModuleLost):
+                        self._recover(e, fault.module)
+                    else:
+                        self._replay(e, str(fault))
             self.start = (e, world_rng.bit_generator.state)
             while theta is None:
                 try:
@@ -163,7 +175,8 @@ class WorldServer(Endpoint):
         e, state = self.start
         ck.Checkpoint(e, self.cfg.to_dict(), {
             "run": self.run_id, "g": self.g, "world": state, "outputs": rec.offsets(),
-            "trace": self.trace, "restarts": self.restarts, "wall_time": wall,
+            "trace": self.trace, "restarts": self.restarts, "replays": self.replays,
+            "wall_time": wall,
             "counts": {"missed": self.missed, "step_time": self.step_time,
                        "end_time": self.end_time, "end_rounds": self.end_rounds,
                        "bad": dict(self.bad.counts), "late": self.bad.late},
@@ -199,6 +212,7 @@ class WorldServer(Endpoint):
             "mean_round_ms": round(1e3 * self.end_time / self.end_rounds, 4)
             if self.end_rounds else None,
             "restarts": self.restarts,
+            "replays": self.replays,
         }
 
     def _assemble(self, e: int, timeout: float, missing: str) -> None:
@@ -226,14 +240,25 @@ class WorldServer(Endpoint):
         self.running = True
 
     def _recover(self, e: int, module: int) -> None:
-        """A module left during episode e: a new generation, everyone back to e."""
+        """A module left during episode e: everyone back to e, once it is back."""
+        self.restarts.append({"module": module, "episode": e, "generation": self.g + 1,
+                              "cause": "its liveliness token vanished"})
+        self._go_back(e, f"module {module} left during episode {e}; waiting "
+                         f"{self.rejoin_timeout:g} s for it to come back, then episode {e} "
+                         f"runs again (generation {self.g + 1})")
+
+    def _replay(self, e: int, cause: str) -> None:
+        """Episode e stalled with everyone there: everyone back to e at once."""
+        if sum(r["episode"] == e for r in self.replays) >= MAX_REPLAYS:
+            raise WorldError(f"{cause} ({MAX_REPLAYS} times)")
+        self.replays.append({"episode": e, "generation": self.g + 1, "cause": cause})
+        self._go_back(e, f"{cause}; episode {e} runs again (generation {self.g + 1})")
+
+    def _go_back(self, e: int, why: str) -> None:
+        """A new generation: the attempt at e is dropped, and everyone goes back to e."""
         self.g += 1
         self.thetas.clear()  # any sent belong to the attempt dropped
-        self.restarts.append({"module": module, "episode": e, "generation": self.g,
-                              "cause": "its liveliness token vanished"})
-        self.log.warning(f"world: module {module} left during episode {e}; waiting "
-                         f"{self.rejoin_timeout:g} s for it to come back, then episode {e} "
-                         f"runs again (generation {self.g})")
+        self.log.warning(f"world: {why}")
         self._assemble(e, self.rejoin_timeout, "did not come back")
 
     def _episode(self, e: int, world_rng, trace):
@@ -280,9 +305,12 @@ class WorldServer(Endpoint):
         for i in range(n):
             self.put(k.end(i), "end", e=e, g=g, R=float(local[i]), mean=mean, dx=int(dx[i]),
                      missed=bool(missed[i]), links=links[i])
-        self.wait(lambda: len(self.dones) == n,
-                  fail=lambda: f"{_ids(set(range(n)) - set(self.dones))} did not finish "
-                               f"episode {e} within {self.timeout:g} s")
+        try:
+            self.wait(lambda: len(self.dones) == n,
+                      fail=lambda: f"{_ids(set(range(n)) - set(self.dones))} did not finish "
+                                   f"episode {e} within {self.timeout:g} s")
+        except WorldError as err:
+            raise Stalled(str(err)) from None
         used = np.array([self.dones[i]["R"] for i in range(n)])
         # the rounds of the module that finished last (MODEL.md)
         rounds = max(d["rounds"] for d in self.dones.values())
