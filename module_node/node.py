@@ -148,7 +148,9 @@ class ModuleNode(Endpoint):
     def _join(self) -> None:
         """Wait for the world's hello; go back to my state at the start of its episode;
         ping every other module until all have reached me; say ready. The episode's
-        first observation (of this generation) starts it."""
+        first observation (of this generation) starts it. Back at the end of the run
+        (e = E, the world lost a module before it had every policy), saying ready is
+        all: what is left is to send my policy again."""
         self.wait(lambda: self.asked is not None and self.asked[1] > self.g,
                   "the world's hello")
         self.e, self.g = self.asked
@@ -174,6 +176,8 @@ class ModuleNode(Endpoint):
                 if heard >= others:
                     self.put(self.keys.to_world("ready", self.i), "ready", src=self.i, e=self.e,
                              g=self.g, cause=self.cause)
+                    if self.e == self.cfg.episodes:
+                        break
                 # pings back off: N modules pinging N - 1 others, often, cost N squared
                 last_ping, next_ping, every = now, now + every, min(every * 1.5, PING_MAX)
             item = self.bus.next(min(next_ping, limit) - time.monotonic())
@@ -449,7 +453,11 @@ class ModuleNode(Endpoint):
             raise Rewind(m["e"], m["g"])
 
     def _on_ping(self, m, src):
-        self.pings.setdefault(m["g"], set()).add(src)
+        heard = self.pings.setdefault(m["g"], set())
+        if self.finishing and m["g"] == self.g and src not in heard:
+            # back at the end, I ping no more: a module that joins late must hear me too
+            self.put(self.keys.ping(self.i), "ping", src=self.i, g=self.g)
+        heard.add(src)
 
     def _on_abort(self, m, src):
         if self.cfg is not None and not self.finishing:  # my policy, for the outputs

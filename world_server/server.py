@@ -152,6 +152,8 @@ class WorldServer(Endpoint):
                     theta = self._collect_thetas()
                 except ModuleLost as lost:  # before it sent its policy: back to the end
                     self._recover(e, lost.module)
+                except Stalled as stall:  # a policy lost on the way: back to the end
+                    self._replay(e, str(stall))
         except KeyboardInterrupt:  # the modules are being stopped too: no policies to wait for
             status = "interrupted"
             theta = self._abort("the world server was interrupted", collect=False)
@@ -350,9 +352,12 @@ class WorldServer(Endpoint):
 
     def _collect_thetas(self) -> np.ndarray:
         n = self.n
-        self.wait(lambda: len(self.thetas) == n,
-                  fail=lambda: f"{_ids(set(range(n)) - set(self.thetas))} sent no policy "
-                               f"within {self.timeout:g} s")
+        try:
+            self.wait(lambda: len(self.thetas) == n,
+                      fail=lambda: f"{_ids(set(range(n)) - set(self.thetas))} sent no policy "
+                                   f"within {self.timeout:g} s")
+        except WorldError as err:
+            raise Stalled(str(err)) from None
         return self._thetas()
 
     def _thetas(self) -> np.ndarray:
