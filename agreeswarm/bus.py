@@ -81,6 +81,11 @@ def _leaves(d: dict, prefix: str = "") -> dict:
     return out
 
 
+def collided(key: str) -> str:
+    """What a process says of a key in --zenoh-config that the swarm sets itself."""
+    return f"--zenoh-config sets {key}, which the swarm sets itself; the swarm's value is used"
+
+
 def session_config(mode: str, connect=(), listen=(), security: dict | None = None,
                    user_config: str | None = None, collisions: list | None = None):
     """A Zenoh config: no multicast scouting, explicit endpoints only.

@@ -42,16 +42,6 @@ RESTARTS = 3  # restarts of each module, at most
 STOP_GRACE = 3.0  # seconds between SIGTERM and SIGKILL for the children
 
 
-def _seconds(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number of seconds, got {text!r}") from None
-    if not v > 0:
-        raise argparse.ArgumentTypeError(f"must be a positive number of seconds, got {text}")
-    return v
-
-
 def _launch_options(p: argparse.ArgumentParser, *, listen: bool, connect: bool,
                     world: bool, mode: str | None) -> None:
     g = p.add_argument_group("the swarm")
@@ -246,6 +236,7 @@ class Swarm:
         self.pgid: int | None = None
         self.zygote: subprocess.Popen | None = None
         self._zr, self._buf, self._forked = None, b"", {}
+        self._started: dict[str, int] = {}  # module name -> pid, as the zygote reports it
 
     def start(self, name: str, argv: list[str]) -> None:
         p = subprocess.Popen(argv, stdin=subprocess.DEVNULL,
@@ -291,17 +282,18 @@ class Swarm:
             elif "started" in m:
                 self._started[m["started"]] = m["pid"]
 
-    def start_module(self, name: str, argv: list[str]) -> None:
-        """``argv``: the arguments of ``swarm module`` (``--parent`` set here)."""
+    def start_module(self, name: str, argv: list[str], extra: tuple[str, ...] = ()) -> None:
+        """``argv``: the arguments of ``swarm module``, kept for a restart; ``extra``:
+        more for this start only (``--parent`` is set here)."""
         if self.zygote is None or self.zygote.poll() is not None:
-            self.start(name, [sys.executable, "-m", "agreeswarm.module_node", *argv,
+            self.start(name, [sys.executable, "-m", "agreeswarm.module_node", *argv, *extra,
                               "--parent", str(os.getpid())])
             self.argv[name] = argv
             return
-        self._started = getattr(self, "_started", {})
+        self.argv[name] = argv
         self._started.pop(name, None)
         self.zygote.stdin.write(json.dumps({"start": name, "argv": [
-            *argv, "--parent", str(self.zygote.pid)]}).encode() + b"\n")
+            *argv, *extra, "--parent", str(self.zygote.pid)]}).encode() + b"\n")
         self.zygote.stdin.flush()
         limit = time.monotonic() + 10
         while name not in self._started:
@@ -311,16 +303,11 @@ class Swarm:
             time.sleep(0.002)
         f = Forked(self._started.pop(name), self)
         self._forked[f.pid] = f
-        self.procs[name], self.argv[name] = f, argv
+        self.procs[name] = f
 
     def restart(self, name: str, extra: list[str]) -> None:
-        if name.startswith("module"):
-            self.start_module(name, self.argv[name] + extra)
-            self.argv[name] = self.argv[name][:len(self.argv[name]) - len(extra)]
-            return
-        p = subprocess.Popen(self.argv[name] + extra, stdin=subprocess.DEVNULL,
-                             process_group=self.pgid)
-        self.procs[name] = p
+        """A module again, with its own arguments and ``extra`` (why it is restarted)."""
+        self.start_module(name, self.argv[name], tuple(extra))
 
     def dead(self) -> list[tuple[str, subprocess.Popen | Forked]]:
         return [(n, p) for n, p in self.procs.items() if p.poll() is not None]
@@ -402,8 +389,7 @@ def cmd_run(args) -> int:
         print(f"swarm run: cannot start the router on {s['listen']}: {e}", file=sys.stderr)
         return 1
     for key in clash:
-        print(f"swarm run: --zenoh-config sets {key}, which the swarm sets itself; the "
-              f"swarm's value is used", file=sys.stderr)
+        print(f"swarm run: {wire.collided(key)}", file=sys.stderr)
     py, me = sys.executable, str(os.getpid())
     common = ["--name", s["name"], "--timeout", repr(float(s["timeout"])),
               "--log-level", args.log_level]

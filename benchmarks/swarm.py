@@ -21,10 +21,8 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import queue
 import signal
 import socket
-import statistics
 import subprocess
 import sys
 import tempfile

@@ -9,10 +9,10 @@ and updates. How an agreement proceeds is ``agreeswarm/exchange.py``; the wire i
 
 At the start of every episode it saves its state (``state.py``). The world says
 which episode to be ready for (``hello``: episode e, generation g): at the start of
-the run, after a resume, and whenever a module died and came back. Then every
-module goes back to its state at the start of e, checks that it hears every other
-module, and says ready; the episode runs again, exactly as before. Messages of an
-earlier generation are late and dropped.
+the run, after a resume, whenever a module died and came back, and when an episode
+stalled (a message lost). Then every module goes back to its state at the start of
+e, checks that it hears every other module, and says ready; the episode runs again,
+exactly as before. Messages of an earlier generation are late and dropped.
 
 Messages are filed by the handlers below. An agreement message for the exchange
 under way goes to it; one for the exchange after it (a neighbour can be one ahead)
@@ -25,8 +25,8 @@ import time
 from pathlib import Path
 
 from agreeswarm.agreement import LINK_PAIRS
-from agreeswarm.bus import (BadMessage, Bus, Keys, decode, encode, peer_listen, session_config,
-                            use_lean_runtime)
+from agreeswarm.bus import (BadMessage, Bus, Keys, collided, decode, encode, peer_listen,
+                            session_config, use_lean_runtime)
 from agreeswarm.conditions import condition
 from agreeswarm.config import ConfigError, RunConfig
 from agreeswarm.endpoint import Endpoint, EndpointError, open_session
@@ -258,9 +258,12 @@ class ModuleNode(Endpoint):
 
     def _finish(self) -> None:
         self.finishing = True  # my policy is on its way: the world may now go
+        self._send_policy()
+        self.wait(lambda: self.bye or not self.world_seen, "the world's goodbye")
+
+    def _send_policy(self) -> None:
         self.put(self.keys.to_world("theta", self.i), "theta", src=self.i, g=self.g,
                  theta=self.learner.theta.astype("<f8").tobytes(), bad=dict(self.bad.counts))
-        self.wait(lambda: self.bye or not self.world_seen, "the world's goodbye")
 
     # --- pieces of an episode ----------------------------------------------------------
 
@@ -461,9 +464,7 @@ class ModuleNode(Endpoint):
 
     def _on_abort(self, m, src):
         if self.cfg is not None and not self.finishing:  # my policy, for the outputs
-            self.put(self.keys.to_world("theta", self.i), "theta", src=self.i, g=self.g,
-                     theta=self.learner.theta.astype("<f8").tobytes(),
-                     bad=dict(self.bad.counts))
+            self._send_policy()
         raise Stopped(f"module {self.i}: the world server stopped the run: {m['reason']}")
 
     def _on_bye(self, m, src):
@@ -506,8 +507,7 @@ def run_module(i: int, connect: str, name: str, mode: str, timeout: float, state
         log.error(f"swarm module: {who}{e}")
         return 1
     for key in clash:
-        log.warning(f"swarm module: module {i}: --zenoh-config sets {key}, which the swarm "
-                    f"sets itself; the swarm's value is used")
+        log.warning(f"swarm module: module {i}: {collided(key)}")
     with session:
         b = Bus(session, Keys(name))
         try:

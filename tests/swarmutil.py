@@ -141,6 +141,29 @@ def observer_config(out: Path, timeout: float = 90):
     return zenoh.Config.from_file(str(path))
 
 
+def open_when_up(conf, stop, every: float = 0.1):
+    """A Zenoh session to a swarm whose router may not be up yet, tried every ``every``
+    seconds; None if ``stop`` (a threading.Event) is set first."""
+    import zenoh
+    while not stop.is_set():
+        try:
+            return zenoh.open(conf)
+        except Exception:
+            time.sleep(every)
+    return None
+
+
+def run_id_of(session, name: str, stop) -> str | None:
+    """The run id, from the world's config queryable once it answers; None if ``stop``
+    is set first."""
+    from agreeswarm import bus
+    while not stop.is_set():
+        for reply in session.get(f"swarm/{name}/config", timeout=0.5):
+            if reply.ok is not None:
+                return bus.decode("config", reply.ok.payload.to_bytes())["run"]
+    return None
+
+
 def kill_session(sid: int) -> None:
     """SIGKILL every process group of session ``sid`` (a launcher started in a session of
     its own keeps its children in a group of theirs, in the same session)."""

@@ -3,27 +3,19 @@ messages pass between modules only, never to or from the world server, and the r
 still equals the engine's, round counts included."""
 import queue
 import threading
-import time
 
-import zenoh
 
 from agreeswarm import bus
-from swarmutil import (SMALL, Group, assert_same_run, free_port, observer_config, run, sim,
-                       swarm_cmd, unique_name)
+from swarmutil import (SMALL, Group, assert_same_run, free_port, observer_config,
+                       open_when_up, run, sim, swarm_cmd, unique_name)
 
 AGREEMENT_KINDS = {"agree", "relay", "counts"}
 
 
 def listen(out, name: str, stop: threading.Event, seen: "queue.SimpleQueue"):
     """The swarm's observer (a closed swarm: read-only credentials) hears every key."""
-    conf = observer_config(out)
-    while not stop.is_set():  # the router comes up with the launcher
-        try:
-            session = zenoh.open(conf)
-            break
-        except Exception:
-            time.sleep(0.1)
-    else:
+    session = open_when_up(observer_config(out), stop)
+    if session is None:
         return
     with session:
         sub = session.declare_subscriber(f"swarm/{name}/**",

@@ -15,13 +15,13 @@ import time
 import msgpack
 import numpy as np
 import pytest
-import zenoh
 
 from agreeswarm import bus
 from agreeswarm.module_node.node import EXIT_STOPPED
 from agreeswarm.outputs import read_curve, read_trace
-from swarmutil import (SMALL, Group, assert_same_run, free_port, module_pid, our_processes,
-                       run, sim, summary, swarm_cmd, unique_name, wait_for)
+from swarmutil import (SMALL, Group, assert_same_run, free_port, module_pid, open_when_up,
+                       our_processes, run, run_id_of, sim, summary, swarm_cmd, unique_name,
+                       wait_for)
 
 
 def pack(kind: str, run_id: str, **fields) -> bytes:
@@ -81,21 +81,11 @@ def test_junk_and_duplicates_on_the_keys_change_nothing(tmp_path, agreement):
 
     def spam():
         rng = random.Random(5)
-        conf = bus.session_config("client", connect=[ep])
-        while not stop.is_set():  # the router comes up with the launcher
-            try:
-                session = zenoh.open(conf)
-                break
-            except Exception:
-                time.sleep(0.1)
-        else:
+        session = open_when_up(bus.session_config("client", connect=[ep]), stop)
+        if session is None:
             return
         with session:
-            run_id = None
-            while not stop.is_set() and run_id is None:
-                for reply in session.get(f"swarm/{name}/config", timeout=0.5):
-                    if reply.ok is not None:
-                        run_id = bus.decode("config", reply.ok.payload.to_bytes())["run"]
+            run_id = run_id_of(session, name, stop)
             seen: queue.SimpleQueue = queue.SimpleQueue()
             copied: set = set()
             subs = [session.declare_subscriber(f"swarm/{name}/module/*/{kind}/*", seen.put)

@@ -17,13 +17,12 @@ import time
 
 import numpy as np
 import pytest
-import zenoh
 
 from agreeswarm import bus
 from agreeswarm.checkpoint import NAME, Checkpoint
 from swarmutil import (SMALL, Group, assert_same_run, free_port, kill_session, module_pid,
-                       observer_config, our_processes, sim, summary, swarm_cmd, unique_name,
-                       wait_for)
+                       observer_config, open_when_up, our_processes, sim, summary, swarm_cmd,
+                       unique_name, wait_for)
 
 T = 8  # SMALL's episode length
 
@@ -57,14 +56,8 @@ class Killer:
             t.join(timeout=10)
 
     def _listen(self):
-        conf = observer_config(self.out)
-        while not self.stop.is_set():
-            try:
-                session = zenoh.open(conf)
-                break
-            except Exception:
-                time.sleep(0.1)
-        else:
+        session = open_when_up(observer_config(self.out), self.stop)
+        if session is None:
             return
         with session:  # only the keys the plans watch: a listener that keeps up
             subs = [session.declare_subscriber(f"swarm/{self.name}/{k}", self.q.put)
@@ -142,12 +135,13 @@ def test_modules_killed_mid_episode_and_in_agreement_come_back(tmp_path, conditi
 
 
 def test_an_episode_that_stalls_runs_again_as_it_would_have_been(tmp_path):
-    """Module 4 hangs (SIGSTOP) in the agreement of episode 6 for longer than the world's
+    """Module 4 hangs (SIGSTOP) in the agreement of episode 5 for longer than the world's
     --timeout, but not so long that Zenoh drops its session: nobody left, yet the episode
-    cannot end, as when a message is lost. The world runs the episode again."""
+    cannot end, as when a message is lost. The world runs the episode again.
+    neighbour-average: its 65 rounds there leave the stop time to land in the agreement."""
     name, ep = unique_name("stall"), f"tcp/127.0.0.1:{free_port()}"
-    args = [*SMALL, "--episodes", "10", "--condition", "agree-all", "--agreement", "flood",
-            "--seed", "45"]
+    args = [*SMALL, "--episodes", "10", "--condition", "agree-all", "--agreement",
+            "neighbour-average", "--seed", "45"]
     sim(tmp_path / "sim", args)
     out = tmp_path / "swarm"
     timers: list[threading.Timer] = []
@@ -157,7 +151,7 @@ def test_an_episode_that_stalls_runs_again_as_it_would_have_been(tmp_path):
         timers.append(threading.Timer(7.0, os.kill, (pid, signal.SIGCONT)))
         timers[-1].start()
 
-    with Group() as g, Killer(out, name, [(4, in_agreement(6, 4), "hung")], hang) as k:
+    with Group() as g, Killer(out, name, [(4, in_agreement(5, 4), "hung")], hang) as k:
         p = g.start(swarm_cmd("run", *args, "--trace", "--quiet", "--out", str(out),
                               "--listen", ep, "--name", name, "--timeout", "5"),
                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -173,7 +167,7 @@ def test_an_episode_that_stalls_runs_again_as_it_would_have_been(tmp_path):
     s = summary(out)
     assert s["status"] == "complete" and s["restarts"] == []
     [replay] = s["replays"]
-    assert replay["episode"] >= 6 and "did not finish" in replay["cause"]
+    assert replay["episode"] >= 5 and "did not finish" in replay["cause"]
     assert "runs again" in err
 
 

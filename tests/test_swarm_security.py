@@ -12,8 +12,8 @@ import time
 import zenoh
 
 from agreeswarm import bus, security
-from swarmutil import (SMALL, Group, assert_same_run, free_port, run, sim, summary, swarm_cmd,
-                       unique_name, wait_for)
+from swarmutil import (SMALL, Group, assert_same_run, free_port, run, run_id_of, sim, summary,
+                       swarm_cmd, unique_name, wait_for)
 
 
 def rogue(ep, name, conf_path, stop, sent, refused):
@@ -35,11 +35,7 @@ def rogue(ep, name, conf_path, stop, sent, refused):
     else:
         return
     with session:
-        run_id = None
-        while not stop.is_set() and run_id is None:
-            for reply in session.get(f"swarm/{name}/config", timeout=0.5):
-                if reply.ok is not None:
-                    run_id = bus.decode("config", reply.ok.payload.to_bytes())["run"]
+        run_id = run_id_of(session, name, stop)
         base = {"src": 3, "g": 0}
         while not stop.is_set():
             for e in range(0, 12):

@@ -14,8 +14,10 @@ Faults: when a module dies during an episode, the world drops the episode, waits
 for the module to come back (``rejoin_timeout``), sends everyone back to the start
 of that episode (a new generation) and runs it again: every module starts it from
 its own saved state, the world from its stream's state, so the run stays the one
-it would have been. It writes a checkpoint every ``checkpoint_every`` episodes and
-when it stops; ``resume`` goes on from one.
+it would have been. An episode that has not ended ``timeout`` after its end, with
+every module there (a message lost, a module that hung), runs again the same way.
+It writes a checkpoint every ``checkpoint_every`` episodes and when it stops;
+``resume`` goes on from one.
 """
 from __future__ import annotations
 
@@ -28,7 +30,7 @@ from agreeswarm import checkpoint as ck
 from agreeswarm import streams
 from agreeswarm.agreement import exchange_table, mean_of
 from agreeswarm.bus import PROTOCOL, BadMessage, Bus, Keys, encode, floats, new_run_id
-from agreeswarm.bus import peer_listen, session_config, use_lean_runtime
+from agreeswarm.bus import collided, peer_listen, session_config, use_lean_runtime
 from agreeswarm.conditions import condition
 from agreeswarm.config import RunConfig
 from agreeswarm.endpoint import Endpoint, EndpointError, open_session
@@ -142,18 +144,13 @@ class WorldServer(Endpoint):
                     world_rng.bit_generator.state = self.start[1]
                     if rec.trace:
                         rec.trace.drop()
-                    if isinstance(fault, ModuleLost):
-                        self._recover(e, fault.module)
-                    else:
-                        self._replay(e, str(fault))
+                    self._run_again(e, fault)
             self.start = (e, world_rng.bit_generator.state)
             while theta is None:
                 try:
                     theta = self._collect_thetas()
-                except ModuleLost as lost:  # before it sent its policy: back to the end
-                    self._recover(e, lost.module)
-                except Stalled as stall:  # a policy lost on the way: back to the end
-                    self._replay(e, str(stall))
+                except (ModuleLost, Stalled) as fault:  # a policy not in: back to the end
+                    self._run_again(e, fault)
         except KeyboardInterrupt:  # the modules are being stopped too: no policies to wait for
             status = "interrupted"
             theta = self._abort("the world server was interrupted", collect=False)
@@ -241,6 +238,12 @@ class WorldServer(Endpoint):
                 self.handle(item)
         self.running = True
 
+    def _run_again(self, e: int, fault: ModuleLost | Stalled) -> None:
+        if isinstance(fault, ModuleLost):
+            self._recover(e, fault.module)
+        else:
+            self._replay(e, str(fault))
+
     def _recover(self, e: int, module: int) -> None:
         """A module left during episode e: everyone back to e, once it is back."""
         self.restarts.append({"module": module, "episode": e, "generation": self.g + 1,
@@ -307,12 +310,7 @@ class WorldServer(Endpoint):
         for i in range(n):
             self.put(k.end(i), "end", e=e, g=g, R=float(local[i]), mean=mean, dx=int(dx[i]),
                      missed=bool(missed[i]), links=links[i])
-        try:
-            self.wait(lambda: len(self.dones) == n,
-                      fail=lambda: f"{_ids(set(range(n)) - set(self.dones))} did not finish "
-                                   f"episode {e} within {self.timeout:g} s")
-        except WorldError as err:
-            raise Stalled(str(err)) from None
+        self._wait_all(self.dones, f"did not finish episode {e}")
         used = np.array([self.dones[i]["R"] for i in range(n)])
         # the rounds of the module that finished last (MODEL.md)
         rounds = max(d["rounds"] for d in self.dones.values())
@@ -351,14 +349,19 @@ class WorldServer(Endpoint):
         return acts
 
     def _collect_thetas(self) -> np.ndarray:
-        n = self.n
+        self._wait_all(self.thetas, "sent no policy")
+        return self._thetas()
+
+    def _wait_all(self, heard: dict, missing: str) -> None:
+        """Until every module is in ``heard``; after the timeout, with every module
+        there, the attempt has stalled (Stalled names those missing)."""
+        everyone = set(range(self.n))
         try:
-            self.wait(lambda: len(self.thetas) == n,
-                      fail=lambda: f"{_ids(set(range(n)) - set(self.thetas))} sent no policy "
-                                   f"within {self.timeout:g} s")
+            self.wait(lambda: len(heard) == self.n,
+                      fail=lambda: f"{_ids(everyone - set(heard))} {missing} within "
+                                   f"{self.timeout:g} s")
         except WorldError as err:
             raise Stalled(str(err)) from None
-        return self._thetas()
 
     def _thetas(self) -> np.ndarray:
         """The policies heard; NaN for a module that sent none."""
@@ -375,11 +378,10 @@ class WorldServer(Endpoint):
         try:
             self.put(self.keys.abort, "abort", reason=reason)
             there = set(self.alive) if collect else set()  # policies may come after tokens go
-            limit = time.monotonic() + 3.0
-            while there - set(self.thetas) and time.monotonic() < limit:
-                item = self.bus.next(0.1)
-                if item is not None:
-                    self.handle(item)
+            try:
+                self.wait(lambda: there <= set(self.thetas), timeout=3.0)
+            except WorldError:
+                pass
             self._linger(2.0 if collect else 0.5)
         except Exception:
             pass
@@ -491,9 +493,7 @@ def run_world(cfg: RunConfig, out: Path, *, name: str, connect: str | None, list
     except (EndpointError, ValueError) as e:
         raise WorldError(str(e)) from None
     for key in clash:
-        logging.getLogger("agreeswarm").warning(
-            f"swarm world: --zenoh-config sets {key}, which the swarm sets itself; the "
-            f"swarm's value is used")
+        logging.getLogger("agreeswarm").warning(f"swarm world: {collided(key)}")
     with session:
         b = Bus(session, Keys(name))
         try:

@@ -13,7 +13,7 @@ import numpy as np
 from ..config import RunConfig
 from ..outputs import final_window, read_curve, smooth, write_json
 from ..stats import mean_se, welch
-from .arms import ARMS, PAPER_TABLE1, Arm, Profile
+from .arms import PAPER_TABLE1, Arm, Profile
 
 SMOOTH_WINDOW = 100  # the paper's 100-point window
 LEARNED_FRACTION = 0.8  # learning time: first episode reaching 80% of a shared final value
