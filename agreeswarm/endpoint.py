@@ -43,21 +43,30 @@ def open_session(conf, what: str, retry_for: float = 0.0, connect: str | None = 
     """``zenoh.open(conf)``, tried again for ``retry_for`` seconds (a router may come up
     after its clients). A failure is an EndpointError with Zenoh's first line. When the
     router at ``connect`` is up but the session cannot open, its credentials were
-    refused: that fails at once, naming ``who``, rather than after the wait."""
+    refused: that fails at once, naming ``who``, rather than after the wait.
+
+    Refused means refused twice in a row with the router up: a router that comes up
+    while an attempt is under way is found listening after that attempt failed."""
     import zenoh
     limit = time.monotonic() + retry_for
+    was_up = False
     while True:
         try:
             return zenoh.open(conf)
         except Exception as e:
             first = str(e).split("  at ")[0].strip().splitlines()
             why = first[0] if first else type(e).__name__
-            if connect and _listening(connect):
+            up = bool(connect) and _listening(connect)
+            if up and was_up:
                 raise EndpointError(f"{who or 'this process'}: the router at {connect} refused "
                                     f"the session (wrong user, password or certificate, or "
                                     f"none given for a closed swarm): {why}") from None
+            if up:  # once more at once, however long we were told to try
+                was_up = True
+                continue
             if time.monotonic() >= limit:
                 raise EndpointError(f"cannot {what}: {why}") from None
+            was_up = False
             time.sleep(0.5)
 
 

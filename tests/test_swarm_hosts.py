@@ -73,6 +73,7 @@ def test_modules_in_other_namespaces_learn_as_the_engine(tmp_path, hosts):
                                  "--host", "10.77.0.1", "--host", "10.77.1.1"),
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr
+    logs = [tmp_path / f"module-{i}.err" for i in range(6)]
     with Group() as g:
         for i in range(6):  # modules 0-2 on one host, 3-5 on the other
             k = i // 3
@@ -81,14 +82,15 @@ def test_modules_in_other_namespaces_learn_as_the_engine(tmp_path, hosts):
                 "--credentials", str(keys / f"module-{i}.json"),
                 "--state", str(tmp_path / f"host{k}" / str(i)),
                 "--name", name, "--timeout", "60")],
-                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                stdout=subprocess.DEVNULL, stderr=logs[i].open("w"))
         code, out, err = run(g, ["ip", "netns", "exec", world_ns, *swarm_cmd(
             "world", *args, "--trace", "--quiet", "--listen", f"tls/0.0.0.0:{PORT}",
             "--credentials", str(keys / "world.json"), "--name", name,
             "--out", str(tmp_path / "swarm"))], timeout=120)
-        assert code == 0, err
+        said = "".join(f"module {i}: {f.read_text()}" for i, f in enumerate(logs))
+        assert code == 0, err + said
         for p in g.procs[:-1]:
-            assert p.wait(timeout=30) == 0
+            assert p.wait(timeout=30) == 0, said
     assert "4 episodes" in out
     assert_same_run(tmp_path / "swarm", tmp_path / "sim")
     assert summary(tmp_path / "swarm")["bad_messages"]["total"] == 0
