@@ -11,6 +11,7 @@ import threading
 
 import msgpack
 import pytest
+import zenoh
 
 from agreeswarm import bus
 from agreeswarm.bus import BadMessage, Keys, decode, encode
@@ -131,11 +132,15 @@ def test_decoder_is_registered_for_zenoh_cli():
 @pytest.mark.skipif(shutil.which("zenoh") is None, reason="zenoh-cli is not installed")
 def test_the_observer_command_shows_a_live_swarm_and_may_not_publish(tmp_path):
     """The command swarm run prints, zenoh-cli with the observer's read-only credentials,
-    shows decoded messages; what the observer publishes reaches nobody."""
+    shows decoded messages; what the observer publishes reaches nobody.
+
+    The junk goes from a session of the observer's own config file, in this process: a
+    `zenoh put` process takes seconds to start on a loaded machine, and could miss the
+    run it is meant to disturb."""
     name, ep = unique_name("cli"), f"tcp/127.0.0.1:{free_port()}"
     out = tmp_path / "swarm"
     with Group() as g:
-        run = g.start(swarm_cmd("run", *SMALL, "--episodes", "40", "--condition",
+        run = g.start(swarm_cmd("run", *SMALL, "--episodes", "60", "--condition",
                                 "agree-reward", "--quiet", "--out", str(out), "--listen", ep,
                                 "--name", name),
                       stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -157,15 +162,14 @@ def test_the_observer_command_shows_a_live_swarm_and_may_not_publish(tmp_path):
 
         reader = threading.Thread(target=read, daemon=True)
         reader.start()
-        wait_for(lambda: want <= set(kinds) or not reader.is_alive(), 90,
-                 f"zenoh-cli to show every kind of message (so far {sorted(kinds)})")
-        conf = argv[argv.index("--config") + 1]
-        for key in (f"swarm/{name}/module/3/obs", f"swarm/{name}/world/act/2"):
-            put = subprocess.run([shutil.which("zenoh"), "--mode", "client", "--config", conf,
-                                  "put", "-k", key, "-v", "junk"],
-                                 capture_output=True, text=True, timeout=30)
-            assert put.returncode == 0, put.stderr  # it is sent, and dropped by the router
-        _, err = run.communicate(timeout=240)
+        wait_for(lambda: kinds or not reader.is_alive(), 90, "zenoh-cli to show a message")
+        with zenoh.open(zenoh.Config.from_file(argv[argv.index("--config") + 1])) as observer:
+            for key in (f"swarm/{name}/module/3/obs", f"swarm/{name}/world/act/2"):
+                observer.put(key, b"junk")  # it is sent, and dropped by the router
+            assert run.poll() is None, "the run ended before the observer's junk was sent"
+            wait_for(lambda: want <= set(kinds) or not reader.is_alive(), 90,
+                     f"zenoh-cli to show every kind of message (so far {sorted(kinds)})")
+            _, err = run.communicate(timeout=240)
         assert run.returncode == 0, err
         os.killpg(cli.pid, signal.SIGKILL)
         reader.join(timeout=10)
