@@ -61,13 +61,11 @@ def open_session(conf, what: str, retry_for: float = 0.0, connect: str | None = 
                 raise EndpointError(f"{who or 'this process'}: the router at {connect} refused "
                                     f"the session (wrong user, password or certificate, or "
                                     f"none given for a closed swarm): {why}") from None
-            if up:  # once more at once, however long we were told to try
-                was_up = True
-                continue
-            if time.monotonic() >= limit:
-                raise EndpointError(f"cannot {what}: {why}") from None
-            was_up = False
-            time.sleep(0.5)
+            was_up = up
+            if not up:  # a router that is up gets its second attempt at once, wait or not
+                if time.monotonic() >= limit:
+                    raise EndpointError(f"cannot {what}: {why}") from None
+                time.sleep(0.5)
 
 
 class Endpoint:

@@ -77,12 +77,13 @@ def test_modules_in_other_namespaces_learn_as_the_engine(tmp_path, hosts):
     with Group() as g:
         for i in range(6):  # modules 0-2 on one host, 3-5 on the other
             k = i // 3
-            g.start(["ip", "netns", "exec", mods[k], *swarm_cmd(
-                "module", "--id", str(i), "--connect", f"tls/10.77.{k}.1:{PORT}",
-                "--credentials", str(keys / f"module-{i}.json"),
-                "--state", str(tmp_path / f"host{k}" / str(i)),
-                "--name", name, "--timeout", "60")],
-                stdout=subprocess.DEVNULL, stderr=logs[i].open("w"))
+            with logs[i].open("w") as log:  # the module writes to its own copy
+                g.start(["ip", "netns", "exec", mods[k], *swarm_cmd(
+                    "module", "--id", str(i), "--connect", f"tls/10.77.{k}.1:{PORT}",
+                    "--credentials", str(keys / f"module-{i}.json"),
+                    "--state", str(tmp_path / f"host{k}" / str(i)),
+                    "--name", name, "--timeout", "60")],
+                    stdout=subprocess.DEVNULL, stderr=log)
         code, out, err = run(g, ["ip", "netns", "exec", world_ns, *swarm_cmd(
             "world", *args, "--trace", "--quiet", "--listen", f"tls/0.0.0.0:{PORT}",
             "--credentials", str(keys / "world.json"), "--name", name,
