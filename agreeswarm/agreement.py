@@ -290,8 +290,7 @@ def flood_rounds(grid, ox, pos, diag):
 
 # --- the engine's kernel: a whole robot's agreement at the end of an episode --------------
 
-ROUNDS, FLOOD = 0, 1
-FAMILY_CODES = {"rounds": ROUNDS, "flood": FLOOD}  # schemes.FAMILIES, as agree_end reads them
+ROUNDS, FLOOD = 0, 1  # the families of schemes.FAMILIES, as agree_end reads them
 
 
 @njit(cache=True)

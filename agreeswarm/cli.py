@@ -1,7 +1,7 @@
 """The ``swarm`` command. Each subcommand module adds itself through ``register``.
 
-Exit codes: 0 done, 2 a bad argument or config (one line names it), 1 a run that
-failed.
+Exit codes (``exits.py``): 0 done, 1 a run that failed or a part that could not start,
+2 a bad argument, setting or file (one line names it), 130 interrupted.
 """
 from __future__ import annotations
 
@@ -15,14 +15,17 @@ import sys
 import time
 from pathlib import Path
 
+from . import exits
 from .checkpoint import CheckpointError
 from .conditions import ConditionError
-from .security import SecurityError
-from .config import LAUNCH_KEYS, ConfigError, RunConfig, field_types, load_toml, parse_shape
+from .config import ConfigError, RunConfig, field_types, load_toml, parse_shape
 from .outputs import OutputError, result_line
+from .security import SecurityError
+from .swarm_settings import LAUNCH_KEYS, SettingError
+from .zygote import StartError
 
 # modules with a register(subparsers) function, one per group of subcommands
-SUBCOMMAND_MODULES = ["agreeswarm.cli", "agreeswarm.launcher", "agreeswarm.experiments",
+SUBCOMMAND_MODULES = ["agreeswarm.cli", "agreeswarm.swarm_cli", "agreeswarm.experiments",
                       "agreeswarm.evaluate", "agreeswarm.render"]
 
 
@@ -248,22 +251,26 @@ def main(argv: list[str] | None = None, parser: argparse.ArgumentParser | None =
         parser = parser or build_parser()  # the choices of --condition load the plugins
     except ConditionError as e:
         print(f"swarm: error: {e}", file=sys.stderr)
-        return 2
+        return exits.USAGE
     args = parser.parse_args(argv)
     if os.environ.get("RUST_LOG"):  # Zenoh's own log, e.g. the access list's denials
         import zenoh
         zenoh.try_init_log_from_env()
     if not getattr(args, "func", None):
         parser.print_help()
-        return 2
+        return exits.USAGE
     try:
         return int(args.func(args) or 0)
-    except (ConfigError, OutputError, UsageError, CheckpointError, SecurityError) as e:
+    except (ConfigError, OutputError, UsageError, CheckpointError, SecurityError,
+            SettingError) as e:
         print(f"swarm {args.command}: error: {e}", file=sys.stderr)
-        return 2
+        return exits.USAGE
+    except StartError as e:  # a part that could not start: not the user's argument
+        print(f"{e}", file=sys.stderr)
+        return exits.FAILED
     except KeyboardInterrupt:
         print(f"swarm {args.command}: interrupted", file=sys.stderr)
-        return 130
+        return exits.INTERRUPTED
 
 
 if __name__ == "__main__":

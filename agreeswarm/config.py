@@ -103,33 +103,11 @@ class RunConfig:
                                 choices=lambda: CONNECTIVITIES)
 
     def resolved(self) -> "RunConfig":
-        """A copy with shape and T filled in and every setting checked."""
+        """A copy with shape, T and the scheme filled in and every setting checked."""
         c = dataclasses.replace(self)
         _check_types(c)
-        if c.modules < 1:
-            raise ConfigError(f"--modules must be a positive integer, got {c.modules!r}")
-        if c.shape is not None and len(c.shape) == 2 and c.shape[0] * c.shape[1] != c.modules:
-            raise ConfigError(f"--modules {c.modules} does not match --shape "
-                              f"{c.shape[0]}x{c.shape[1]} ({c.shape[0] * c.shape[1]} cells)")
-        if c.shape is None or c.steps is None:
-            if c.modules not in DEFAULT_SETUPS:
-                missing = " and ".join(
-                    n for n, v in (("--shape", c.shape), ("--steps", c.steps)) if v is None)
-                raise ConfigError(f"--modules {c.modules} has no default setup (only 15 and "
-                                  f"20 do): give {missing}")
-            shape, steps = DEFAULT_SETUPS[c.modules]
-            c.shape = tuple(c.shape) if c.shape is not None else shape
-            c.steps = c.steps if c.steps is not None else steps
-        c.shape = tuple(int(v) for v in c.shape)
-        if len(c.shape) != 2 or min(c.shape) < 1:
-            raise ConfigError(f"--shape must be WxH with W, H >= 1, got {c.shape!r}")
-        for name, low, what in (("steps", 1, "--steps (T)"), ("episodes", 1, "--episodes"),
-                                ("agree_max_rounds", 1, "--agree-max-rounds"),
-                                ("alpha_episodes", 0, "--alpha-episodes"),
-                                ("beta_episodes", 0, "--beta-episodes"),
-                                ("seed", 0, "--seed (numpy seeds are non-negative)")):
-            if getattr(c, name) < low:
-                raise ConfigError(f"{what} must be at least {low}, got {getattr(c, name)}")
+        _fill_setup(c)
+        _check_numbers(c)
         try:
             cond = conditions.condition(c.condition)
             if c.agreement is None:
@@ -138,7 +116,7 @@ class RunConfig:
         except ValueError as e:
             raise ConfigError(str(e)) from None
         check_dispatch(cond, sch)
-        if cond.step_exchanges and not sch.in_steps:
+        if cond.step_exchanges and not sch.fam.in_steps:
             raise ConfigError(f"--condition {c.condition} exchanges after every step, which "
                               f"--agreement {c.agreement} cannot do (a {sch.family} has no "
                               f"rounds to stop after); use neighbour-average or pairwise")
@@ -152,22 +130,6 @@ class RunConfig:
                               f"{c.condition} agrees with neighbours, which a split robot "
                               f"cannot: use --connectivity 4 or 8, or a condition that does "
                               f"not agree (dgaps, common-reward, centralized)")
-        if not (math.isfinite(c.init_scale) and c.init_scale >= 0):
-            raise ConfigError(f"--init-scale must be a finite number >= 0, got {c.init_scale}")
-        for name in ("alpha_start", "alpha_end", "beta_start", "beta_end", "alpha_scale",
-                     "agree_tol"):
-            if not math.isfinite(getattr(c, name)):
-                raise ConfigError(f"{_flag(name)} must be a finite number, "
-                                  f"got {getattr(c, name)}")
-        if not c.agree_tol >= 0:
-            raise ConfigError(f"--agree-tol must be >= 0, got {c.agree_tol}")
-        if not (c.beta_start > 0 and c.beta_end > 0):
-            raise ConfigError("--beta-start and --beta-end must be positive")
-        for name, cap in (("episodes", MAX_EPISODES), ("agree_max_rounds", MAX_ROUNDS),
-                          ("steps", MAX_STEPS), ("modules", MAX_MODULES)):
-            if getattr(c, name) > cap:
-                raise ConfigError(f"{_flag(name)} must be at most {cap:,}, "
-                                  f"got {getattr(c, name):,}")
         return c
 
     def physics(self) -> Physics:
@@ -225,20 +187,75 @@ def _coerce(name: str, v, want: type, source: str):
     return v
 
 
+def _fill_setup(c: RunConfig) -> None:
+    """The shape and T: given, or MODEL.md's default setup for N."""
+    if c.modules < 1:
+        raise ConfigError(f"--modules must be a positive integer, got {c.modules!r}")
+    if c.shape is not None and len(c.shape) == 2 and c.shape[0] * c.shape[1] != c.modules:
+        raise ConfigError(f"--modules {c.modules} does not match --shape "
+                          f"{c.shape[0]}x{c.shape[1]} ({c.shape[0] * c.shape[1]} cells)")
+    if c.shape is None or c.steps is None:
+        if c.modules not in DEFAULT_SETUPS:
+            missing = " and ".join(
+                n for n, v in (("--shape", c.shape), ("--steps", c.steps)) if v is None)
+            raise ConfigError(f"--modules {c.modules} has no default setup (only 15 and "
+                              f"20 do): give {missing}")
+        shape, steps = DEFAULT_SETUPS[c.modules]
+        c.shape = tuple(c.shape) if c.shape is not None else shape
+        c.steps = c.steps if c.steps is not None else steps
+    c.shape = tuple(int(v) for v in c.shape)
+    if len(c.shape) != 2 or min(c.shape) < 1:
+        raise ConfigError(f"--shape must be WxH with W, H >= 1, got {c.shape!r}")
+
+
+def _check_numbers(c: RunConfig) -> None:
+    """Counts, rates and bounds: each in its range, naming the flag."""
+    for name, low, what in (("steps", 1, "--steps (T)"), ("episodes", 1, "--episodes"),
+                            ("agree_max_rounds", 1, "--agree-max-rounds"),
+                            ("alpha_episodes", 0, "--alpha-episodes"),
+                            ("beta_episodes", 0, "--beta-episodes"),
+                            ("seed", 0, "--seed (numpy seeds are non-negative)")):
+        if getattr(c, name) < low:
+            raise ConfigError(f"{what} must be at least {low}, got {getattr(c, name)}")
+    if not (math.isfinite(c.init_scale) and c.init_scale >= 0):
+        raise ConfigError(f"--init-scale must be a finite number >= 0, got {c.init_scale}")
+    for name in ("alpha_start", "alpha_end", "beta_start", "beta_end", "alpha_scale",
+                 "agree_tol"):
+        if not math.isfinite(getattr(c, name)):
+            raise ConfigError(f"{_flag(name)} must be a finite number, "
+                              f"got {getattr(c, name)}")
+    if not c.agree_tol >= 0:
+        raise ConfigError(f"--agree-tol must be >= 0, got {c.agree_tol}")
+    if not (c.beta_start > 0 and c.beta_end > 0):
+        raise ConfigError("--beta-start and --beta-end must be positive")
+    for name, cap in (("episodes", MAX_EPISODES), ("agree_max_rounds", MAX_ROUNDS),
+                      ("steps", MAX_STEPS), ("modules", MAX_MODULES)):
+        if getattr(c, name) > cap:
+            raise ConfigError(f"{_flag(name)} must be at most {cap:,}, "
+                              f"got {getattr(c, name):,}")
+
+
 def check_dispatch(cond, sch) -> None:
     """Refuse, before anything runs, a condition or scheme whose reward, counts or
-    agreement family has no code in the engine or the module node (each names the
-    kinds it handles in its ``HANDLES``)."""
+    agreement family has no code in the engine or in a module: the engine names the
+    kinds it compiles in its ``HANDLES``, a module in ``inputs.py``, and a family's
+    record names its code in both (schemes.FAMILIES)."""
+    from . import inputs
     from .engine import HANDLES as engine
-    from .module_node.node import HANDLES as node
-    for where, handles in (("the engine (agreeswarm/engine.py)", engine),
-                           ("the module node (module_node/node.py)", node)):
-        for what, kind, whose in (("reward", cond.reward, f"condition {cond.name!r}"),
-                                  ("counts", cond.counts, f"condition {cond.name!r}"),
-                                  ("family", sch.family, f"agreement {sch.name!r}")):
-            if kind not in handles[what]:
-                raise ConfigError(f"{whose}: {what} {kind!r} has no code in {where} "
-                                  f"(it handles {', '.join(handles[what])})")
+    fam = sch.fam
+    for where, reward, counts, family in (
+            ("the engine (agreeswarm/engine.py)", engine["reward"], engine["counts"],
+             fam.engine is not None),
+            ("the module node (agreeswarm/inputs.py)", inputs.REWARD, inputs.COUNTS,
+             fam.protocol is not None)):
+        for what, kind, whose, handled in (
+                ("reward", cond.reward, f"condition {cond.name!r}", reward),
+                ("counts", cond.counts, f"condition {cond.name!r}", counts),
+                ("family", sch.family, f"agreement {sch.name!r}",
+                 (sch.family,) if family else ())):
+            if kind not in handled:
+                which = f" (it handles {', '.join(handled)})" if what != "family" else ""
+                raise ConfigError(f"{whose}: {what} {kind!r} has no code in {where}{which}")
 
 
 def _check_types(c: RunConfig) -> None:
@@ -259,12 +276,6 @@ def parse_shape(text: str) -> tuple[int, int]:
         return int(w), int(h)
     except ValueError:
         raise ConfigError(f"--shape must look like 5x3, got {text!r}") from None
-
-
-# keys of a launch file (launch/*.toml) for the swarm's processes, not for the run: the
-# learning commands (swarm sim, reproduce) read the same files and pass over them
-LAUNCH_KEYS = ("listen", "connect", "name", "deadline", "timeout", "mode", "rejoin_timeout",
-               "restarts", "checkpoint_every")
 
 
 def load_toml(path: str | Path) -> dict:

@@ -1,20 +1,24 @@
-"""What the world server and a module node share: a session, publishing, waiting with a
-timeout, dispatching each message to its declared handler, and logging.
+"""What the world server and a module node share: sending, the loop that handles what
+arrives and decides what happens next, and the count of dropped messages.
 
 Each process declares ``HANDLERS``, the kinds it takes and the method for each; the
-map is checked when the process starts, so a missing handler is an error at once,
-not in the middle of a run. Everything that arrives comes through ``handle`` on the
-process's own thread: it is decoded and checked (``bus.decode``), then handed to the
-handler. A message that is not one of ours, or that a handler refuses, is dropped,
-counted and logged, and changes nothing.
+map is checked when the process starts. A handler only records what arrived (or
+refuses it with BadMessage); it never changes the flow. The process's ``decide``
+holds every transition: the loop calls it after each arrival and whenever the time it
+asked to be woken at comes, until it says the process is done. A message that is not
+one of ours, or that a handler refuses, is dropped, counted and logged, and changes
+nothing.
 """
 from __future__ import annotations
 
+import enum
 import logging
 import time
-from typing import ClassVar
+from dataclasses import dataclass
+from typing import Callable, ClassVar
 
-from .bus import SCHEMA, BadCounter, BadMessage, Bus, encode
+from .bus import BadMessage, Bus, decode, encode
+from .bus import kinds as K
 from .exchange import Refused
 
 LOG_LEVELS = ("debug", "info", "warning", "error")
@@ -24,48 +28,37 @@ class EndpointError(RuntimeError):
     """The process cannot go on; the message says why."""
 
 
-def _listening(endpoint: str) -> bool:
-    """Does something accept TCP connections at this tcp/ or tls/ endpoint?"""
-    import re
-    import socket
-    m = re.match(r"^(?:tcp|tls)/\[?([^\]]+?)\]?:(\d+)$", endpoint or "")
-    if not m:
-        return False
-    try:
-        with socket.create_connection((m.group(1), int(m.group(2))), timeout=1.0):
-            return True
-    except OSError:
-        return False
+class BadCounter:
+    """Counts and logs dropped messages: every one is counted, the first ``limit`` logged."""
+
+    def __init__(self, who: str, log, limit: int = 50):
+        self.who, self.log, self.limit = who, log, limit
+        self.counts: dict[str, int] = {}
+        self.late = 0
+
+    @property
+    def total(self) -> int:
+        return sum(self.counts.values())
+
+    def bad(self, key: str, reason: str) -> None:
+        kind = reason.split(" (")[0]
+        self.counts[kind] = self.counts.get(kind, 0) + 1
+        n = self.total
+        if n <= self.limit:
+            self.log(f"{self.who}: dropped a message on {key}: {reason}")
+        elif n == self.limit + 1:
+            self.log(f"{self.who}: more bad messages; from now on they are only counted")
 
 
-def open_session(conf, what: str, retry_for: float = 0.0, connect: str | None = None,
-                 who: str = ""):
-    """``zenoh.open(conf)``, tried again for ``retry_for`` seconds (a router may come up
-    after its clients). A failure is an EndpointError with Zenoh's first line. When the
-    router at ``connect`` is up but the session cannot open, its credentials were
-    refused: that fails at once, naming ``who``, rather than after the wait.
-
-    Refused means refused twice in a row with the router up: a router that comes up
-    while an attempt is under way is found listening after that attempt failed."""
-    import zenoh
-    limit = time.monotonic() + retry_for
-    was_up = False
-    while True:
-        try:
-            return zenoh.open(conf)
-        except Exception as e:
-            first = str(e).split("  at ")[0].strip().splitlines()
-            why = first[0] if first else type(e).__name__
-            up = bool(connect) and _listening(connect)
-            if up and was_up:
-                raise EndpointError(f"{who or 'this process'}: the router at {connect} refused "
-                                    f"the session (wrong user, password or certificate, or "
-                                    f"none given for a closed swarm): {why}") from None
-            was_up = up
-            if not up:  # a router that is up gets its second attempt at once, wait or not
-                if time.monotonic() >= limit:
-                    raise EndpointError(f"cannot {what}: {why}") from None
-                time.sleep(0.5)
+@dataclass
+class Where:
+    """Where a process is: episode e (E at the end of the run), generation g, its phase,
+    the step of that phase, and when the phase began (monotonic seconds)."""
+    e: int
+    g: int
+    phase: enum.Enum
+    t: int = 0
+    since: float = 0.0
 
 
 class Endpoint:
@@ -74,42 +67,84 @@ class Endpoint:
     ACCEPTS: ClassVar[tuple[str, ...]] = ()  # destinations in a key that are ours
     Error: ClassVar[type[EndpointError]] = EndpointError
 
-    def __init__(self, bus: Bus, who: str, timeout: float):
+    def __init__(self, bus: Bus, who: str, timeout: float, src: int | None = None):
         self.bus, self.keys, self.who = bus, bus.keys, who
         self.timeout = timeout
+        self.src = src  # my module id, which every kind I send carries; None: the world
         self.log = logging.getLogger(f"agreeswarm.{type(self).__name__}")
         self.bad = BadCounter(who, self.log.warning)
         self.run_id: str | None = None
         self.n: int | None = None
+        self.where: Where | None = None
+        self.moves = 0  # transitions made: decide goes on while they change
         self._dispatch = self._bind_handlers()
 
     def _bind_handlers(self) -> dict:
-        unknown = sorted(set(self.HANDLERS) - set(SCHEMA))
-        missing = sorted(k for k, m in self.HANDLERS.items() if not callable(getattr(self, m,
-                                                                                       None)))
+        unknown = sorted(set(self.HANDLERS) - set(K.TABLE))
+        missing = sorted(k for k, m in self.HANDLERS.items()
+                         if not callable(getattr(self, m, None)))
         if unknown or missing:
             raise TypeError(f"{type(self).__name__}: handlers for unknown kinds {unknown}, "
                             f"or without a method {missing}")
         return {k: getattr(self, m) for k, m in self.HANDLERS.items()}
 
-    # --- sending and waiting ------------------------------------------------------------
+    # --- sending -------------------------------------------------------------------------
 
-    def put(self, key: str, kind: str, **fields) -> None:
-        self.bus.put(key, encode(kind, self.run_id, **fields))
+    def send(self, kind: str, dst: int | None = None, **fields) -> None:
+        """A message of ``kind`` to module ``dst`` (or to whoever the kind goes to)."""
+        if self.src is not None:
+            fields["src"] = self.src
+        self.bus.put(self.keys.of(kind, dst=dst, src=self.src), encode(kind, self.run_id,
+                                                                       **fields))
 
-    def wait(self, ready, what: str = "", timeout: float | None = None, fail=None) -> None:
-        """Handle arrivals until ``ready()``. After the timeout, fail: with ``fail()``'s
-        message when given (it can say who is missing), else naming ``what``."""
-        timeout = self.timeout if timeout is None else timeout
-        limit = time.monotonic() + timeout
-        while not ready():
+    # --- the loop ------------------------------------------------------------------------
+
+    def transition(self, now: float) -> None:
+        """One pass over the process's transitions: make the one that is due, if any."""
+        raise NotImplementedError
+
+    def wake(self, now: float) -> float | None:
+        """When to decide again if nothing arrives; None when the process is done."""
+        raise NotImplementedError
+
+    def to(self, phase: enum.Enum, **where) -> None:
+        """A transition: to ``phase``, with ``where``'s fields changed (e, t, ...)."""
+        self.where.phase, self.where.since = phase, time.monotonic()
+        for k, v in where.items():
+            setattr(self.where, k, v)
+        self.moves += 1
+
+    def decide(self, now: float) -> float | None:
+        """Make every transition that is due, one after another, until none is; then
+        when to be woken."""
+        moves = None
+        while moves != self.moves:
+            moves = self.moves
+            self.transition(now)
+            now = time.monotonic()
+        return self.wake(now)
+
+    def loop(self) -> None:
+        """Handle what arrives, and decide after each arrival, until ``decide`` is done."""
+        while True:
+            wake = self.decide(time.monotonic())
+            if wake is None:
+                return
+            item = self.bus.next(max(0.0, wake - time.monotonic()))
+            if item is not None:
+                self.handle(item)
+
+    def pump(self, until: Callable[[], bool], seconds: float) -> bool:
+        """Handle arrivals until ``until()`` or for ``seconds``; whether it came true."""
+        limit = time.monotonic() + seconds
+        while not until():
             left = limit - time.monotonic()
             if left <= 0:
-                raise self.Error(fail() if fail else
-                                 f"{self.who}: waited {timeout:g} s for {what}")
+                return False
             item = self.bus.next(left)
             if item is not None:
                 self.handle(item)
+        return True
 
     # --- what arrives -------------------------------------------------------------------
 
@@ -126,18 +161,14 @@ class Endpoint:
                 handler = self._dispatch.get(kind)
                 if handler is None:
                     raise BadMessage(f"{self.who} takes no {kind} messages")
-                handler(self.decode(kind, item.payload, src), src)
+                handler(decode(kind, item.payload, self.run_id, self.n, src), src)
             except (BadMessage, Refused) as e:
                 self.bad.bad(item.key, str(e))
-
-    def decode(self, kind: str, payload: bytes, src):
-        from .bus import decode
-        return decode(kind, payload, self.run_id, self.n, src)
 
     @property
     def address(self) -> str:
         """The destination in a key that means this process ('world' or its id)."""
-        return "world"
+        return "world" if self.src is None else str(self.src)
 
     def on_query(self, query) -> None:
         """A query on one of our queryables (none by default)."""

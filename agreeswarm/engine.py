@@ -17,8 +17,7 @@ import numpy as np
 from numba import njit
 
 from . import streams
-from .agreement import (FAMILY_CODES, agree_end, agreement_round, central_counts,
-                        exchange_table, mean_of)
+from .agreement import agree_end, agreement_round, central_counts, exchange_table, mean_of
 from .conditions import condition
 from .config import RunConfig
 from .gaps import choose_action, gaps_update, initial_thetas, rates
@@ -27,14 +26,14 @@ from .lattice import (N_ACT, N_OBS, arbitrate, grid_for, local_rewards, observe_
 from .schemes import scheme
 from .state import Counts, Draws, Learners, Robot, Rules, Trace
 
-# the kinds of conditions.REWARDS / COUNTS and schemes.FAMILIES that the compiled code
-# has a branch for, as the integers it reads; a run whose condition or scheme needs a
-# kind missing here is refused when it is configured (config.check_dispatch)
+# the kinds of conditions.REWARDS / COUNTS that the compiled code has a branch for, as
+# the integers it reads (a scheme family's is its record's ``engine``); a run whose
+# condition needs a kind missing here is refused when it is configured
+# (config.check_dispatch)
 R_OWN, R_MEAN, R_RUNNING, R_AGREED = range(4)
 C_OWN, C_AGREED, C_CENTRAL = range(3)
 HANDLES = {"reward": {"own": R_OWN, "mean": R_MEAN, "running": R_RUNNING, "agreed": R_AGREED},
-           "counts": {"own": C_OWN, "agreed": C_AGREED, "central": C_CENTRAL},
-           "family": FAMILY_CODES}
+           "counts": {"own": C_OWN, "agreed": C_AGREED, "central": C_CENTRAL}}
 BLOCK = 64  # episodes of random numbers drawn per numpy call
 
 
@@ -123,7 +122,8 @@ def rules_of(cfg: RunConfig) -> Rules:
     """The run's condition and scheme as the compiled code reads them."""
     cond, sch = condition(cfg.condition), scheme(cfg.agreement)
     return Rules(reward=HANDLES["reward"][cond.reward], counts=HANDLES["counts"][cond.counts],
-                 step_exchanges=cond.step_exchanges, family=HANDLES["family"][sch.family], links=sch.links, unit_weights=sch.unit_weights,
+                 step_exchanges=cond.step_exchanges, family=sch.fam.engine, links=sch.links,
+                 unit_weights=sch.unit_weights,
                  tol=float(cfg.agree_tol), max_rounds=int(cfg.agree_max_rounds),
                  central_sum=cfg.central_form == "sum")
 

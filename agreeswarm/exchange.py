@@ -24,11 +24,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from .agreement import (flood_scale, neighbour_average, pair_average, weighted_counts,
-                        weighted_mean)
+from .agreement import (LINK_PAIRS, flood_scale, neighbour_average, pair_average,
+                        weighted_counts, weighted_mean)
+from .bus.kinds import ROW_WIDTH
 from .lattice import N_ACT, N_OBS
 
-ROW_WIDTH = 1 + N_ACT  # a row of counts on the wire: N_o(o), then C(o, 0..8)
+assert ROW_WIDTH == 1 + N_ACT  # a row of counts: N_o(o), then C(o, 0..8)
 WIDTH = 1 + N_OBS * ROW_WIDTH  # R, then per observation o its row
 
 
@@ -129,6 +130,14 @@ class Rounds:
         self.done = False
         self.last: int | None = None  # the last round, once known
         self._skip_empty_phases()
+
+    @classmethod
+    def begin(cls, i: int, values: Values, links: list[int], scheme, cfg,
+              fixed: int = 0) -> "Rounds":
+        """Module i's exchange of ``scheme`` (schemes.Scheme) in a run of ``cfg``:
+        ``fixed`` rounds after a step, or to convergence at the end."""
+        return cls(i, values, links, scheme.links == LINK_PAIRS, n_modules=cfg.modules,
+                   tol=cfg.agree_tol, max_rounds=cfg.agree_max_rounds, fixed=fixed)
 
     # -- what the node asks ---------------------------------------------------------------
 
@@ -263,6 +272,14 @@ class Flood:
         self.done = not self.links
         self.rounds = 0
 
+    @classmethod
+    def begin(cls, i: int, values: Values, links: list[int], scheme, cfg,
+              fixed: int = 0) -> "Flood":
+        """Module i's flood of ``scheme`` (schemes.Scheme) in a run of ``cfg``."""
+        if fixed:
+            raise ValueError("a flood has no rounds to stop after")
+        return cls(i, values, links, n_modules=cfg.modules, unit=scheme.unit_weights)
+
     def partners(self) -> list[int]:
         return sorted(self.open)
 
@@ -335,10 +352,5 @@ class Flood:
         out_C, out_N = np.zeros((N_OBS, N_ACT)), np.zeros(N_OBS)
         weighted_counts(C, N_o, w, rows, flood_scale(w), out_C, out_N)
         return Values.of_counts(float(weighted_mean(R, w)), out_C, out_N), self.rounds
-
-
-def protocol_for(family: str):
-    """The exchange class of a scheme family (schemes.FAMILIES)."""
-    return {"rounds": Rounds, "flood": Flood}[family]
 
 

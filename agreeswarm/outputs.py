@@ -239,7 +239,8 @@ class RunRecorder:
     readable) and moves the progress bar; ``trace`` is the TraceWriter or None.
     ``offsets()`` are the files' sizes, for a checkpoint; given a checkpoint's
     ``resume`` (episode, offsets) the files are cut back to it and appended to.
-    ``finish()`` writes summary.json, curve.png and, given theta, policies.npz.
+    ``finish()`` writes summary.json, curve.png (unless ``plot`` is false) and, given
+    theta, policies.npz.
     """
 
     def __init__(self, out: Path | None, episodes: int, *, trace: bool, title: str,
@@ -301,14 +302,15 @@ class RunRecorder:
             if w:
                 w.close()
 
-    def finish(self, wall_time: float, theta: np.ndarray | None = None, **extra) -> dict:
+    def finish(self, wall_time: float, theta: np.ndarray | None = None, plot: bool = True,
+               **extra) -> dict:
         part = self.curve_so_far()
         summary = summarize(part, wall_time, **extra)
         if self.out is not None:
             if theta is not None:
                 write_policies(self.out, theta)
             write_json(self.out / "summary.json", summary)
-            if self.done:
+            if self.done and plot:
                 plot_curve(self.out, part, self.title)
         return summary
 

@@ -1,31 +1,48 @@
-"""The agreement schemes of MODEL.md: one record each, the table everything dispatches from.
+"""The agreement schemes of MODEL.md, and their families: the tables everything dispatches from.
 
 A scheme says who a module exchanges with (its neighbours, or one partner per
-pairwise phase, a phase per class of lattice edge), and which family of
-arithmetic it uses, which names its engine kernel (``agreement.agree_end``) and its
-module-side protocol (``exchange.py``):
+pairwise phase, a phase per class of lattice edge) and which family of arithmetic
+it uses. A family is one record of everything that runs it, read by the engine, the
+module node and the configuration check alike:
 
-- ``rounds``: synchronous rounds of averaging, until MODEL.md's rule says the last
-  round (``agreement.agree_rewards`` in the engine, ``exchange.Rounds`` in a module);
+- ``rounds``: synchronous rounds of averaging until MODEL.md's rule says the last
+  round; ``agreement.agree_rewards`` in the engine, ``exchange.Rounds`` in a module,
+  ``agree`` messages on the wire;
 - ``flood``: every module relays the records it knows until all hold all of them,
-  then takes the weighted mean (``agreement.weighted_mean`` and ``flood_rounds``,
-  ``exchange.Flood``).
+  then takes the weighted mean; ``agreement.weighted_mean`` and ``flood_rounds``,
+  ``exchange.Flood``, ``relay`` messages.
 
-A new scheme of an existing family is one new row here; a new family adds its
-kernel and its protocol beside the others.
+A new scheme of an existing family is one row here. A new family is one ``Family``
+record, with its engine kernel, its module protocol and its message kind.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .agreement import LINK_NEIGHBOURS, LINK_PAIRS
+from .agreement import FLOOD, LINK_NEIGHBOURS, LINK_PAIRS, ROUNDS
 from .conditions import load_plugins  # plugins may add schemes too
-
-FAMILIES = ("rounds", "flood")
+from .exchange import Flood, Rounds
 
 
 class SchemeError(ValueError):
     """A scheme record that cannot run, or a name that is not in the table."""
+
+
+@dataclass(frozen=True)
+class Family:
+    name: str
+    wire: str  # the message kind its exchanges travel in (bus/kinds.py)
+    engine: int | None  # its code in agreement.agree_end (None: the engine has none)
+    protocol: type | None  # a module's share of one exchange (None: the node has none)
+    in_steps: bool  # usable for the exchanges after every step (agree-reward-step)
+
+
+FAMILIES: dict[str, Family] = {
+    # a round of averaging is one exchange: it can run after a step
+    "rounds": Family("rounds", "agree", ROUNDS, Rounds, in_steps=True),
+    # a flood has no such unit
+    "flood": Family("flood", "relay", FLOOD, Flood, in_steps=False),
+}
 
 
 @dataclass(frozen=True)
@@ -47,15 +64,9 @@ class Scheme:
                               f"to pairwise partners")
 
     @property
-    def pairwise(self) -> bool:
-        """One partner per phase (a round has a phase per class of lattice edge)."""
-        return self.links == LINK_PAIRS
-
-    @property
-    def in_steps(self) -> bool:
-        """Usable for the exchanges after every step (agree-reward-step): a round of
-        averaging is one exchange; a flood has no such unit."""
-        return self.family == "rounds"
+    def fam(self) -> Family:
+        """The record of its family: what runs it in the engine and in a module."""
+        return FAMILIES[self.family]
 
 
 TABLE: dict[str, Scheme] = {}

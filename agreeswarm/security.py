@@ -23,6 +23,8 @@ import secrets
 import stat
 from pathlib import Path
 
+from .bus import kinds
+
 DECLARATIONS = ["declare_subscriber", "declare_queryable", "liveliness_token",
                 "declare_liveliness_subscriber", "liveliness_query"]
 
@@ -58,28 +60,32 @@ def access_list(name: str, n: int, subject_key: str = "usernames") -> dict:
         subjects.append({"id": who, subject_key: [who]})
         policies.append({"id": f"{who}-policy", "rules": ids, "subjects": [who]})
 
-    broadcast = [f"{S}/module/*/{k}" for k in ("hello", "abort", "bye")]
+    # what each may publish, and what is delivered to it, from the table of kinds
+    world_sends = kinds.sent_by_world()
+    module_sends = kinds.sent_by_modules()
+
+    def key(k, dst="*", src="*"):
+        return f"{S}/" + k.key.replace("<dst>", str(dst)).replace("<src>", str(src))
+
+    to_modules = [k for k in kinds.TABLE.values() if k.to_modules]
     role("world",
-         ingress=[(["put", "delete"], [f"{S}/module/*/obs", f"{S}/module/*/end", *broadcast]),
+         ingress=[(["put", "delete"], [key(k) for k in world_sends]),
                   (["declare_subscriber"], [f"{S}/world/**"]),
                   (["declare_queryable", "reply"], [f"{S}/config"]),
                   (["liveliness_token"], [f"{S}/alive/world"]),
                   (["declare_liveliness_subscriber", "liveliness_query"], [f"{S}/alive/**"])],
-         egress=[(["put", "delete"], [f"{S}/world/**"]),
+         egress=[(["put", "delete"], [key(k) for k in module_sends if not k.to_modules]),
                  (["query"], [f"{S}/config"]),
                  (DECLARATIONS, [f"{S}/**"])])
     for i in range(n):
-        sent = [f"{S}/world/{k}/{i}" for k in ("ready", "act", "done", "theta")]
-        sent += [f"{S}/module/*/{k}/{i}" for k in ("agree", "relay", "counts", "ping")]
         role(role_of_module(i),
-             ingress=[(["put", "delete"], sent),
+             ingress=[(["put", "delete"], [key(k, src=i) for k in module_sends]),
                       (["declare_subscriber"], [f"{S}/module/{i}/**"]),
                       (["query"], [f"{S}/config"]),
                       (["liveliness_token"], [f"{S}/alive/module/{i}"]),
                       (["declare_liveliness_subscriber", "liveliness_query"], [f"{S}/alive/**"])],
-             # module/<i>/** does not include the literal keys module/*/... of broadcasts
-             egress=[(["put", "delete"], [f"{S}/module/{i}/**", *broadcast,
-                                          f"{S}/module/*/counts/*", f"{S}/module/*/ping/*"]),
+             # a broadcast's key is the literal module/*/...: module/<i>/** does not include it
+             egress=[(["put", "delete"], [key(k, dst=i) for k in to_modules]),
                      (["reply"], [f"{S}/config"]),
                      (DECLARATIONS, [f"{S}/**"])])
     role("observer",

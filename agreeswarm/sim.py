@@ -64,10 +64,12 @@ def resumable(cfg: RunConfig, out: Path) -> ck.Checkpoint:
 
 def simulate(cfg: RunConfig, out: str | Path | None = None, *, trace: bool = False,
              force: bool = False, progress: bool = False, resume: bool = False,
-             checkpoint_every: int = CHECKPOINT_EVERY, should_stop=None) -> RunResult:
+             checkpoint_every: int = CHECKPOINT_EVERY, should_stop=None,
+             plot: bool = True) -> RunResult:
     """Run ``cfg`` in process. With ``out``, write config/summary/curve/policies (and trace)
     and checkpoints; ``resume`` goes on from ``out``'s checkpoint. ``should_stop()`` is
-    asked after every episode (for a clean stop on a signal)."""
+    asked after every episode (for a clean stop on a signal). ``plot``: draw curve.png
+    (a sweep's runs leave their curves to its report)."""
     cfg = cfg.resolved()
     engine = Engine(cfg)
     saved = None
@@ -114,8 +116,8 @@ def simulate(cfg: RunConfig, out: str | Path | None = None, *, trace: bool = Fal
     finally:
         rec.close()
     theta = engine.policies()
-    summary = rec.finish(wall0 + time.perf_counter() - t0, theta, condition=cfg.condition,
-                         engine="sim", status=status)
+    summary = rec.finish(wall0 + time.perf_counter() - t0, theta, plot=plot,
+                         condition=cfg.condition, engine="sim", status=status)
     return RunResult(cfg, rec.cols, theta, summary, out_dir)
 
 

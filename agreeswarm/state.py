@@ -52,7 +52,7 @@ class Rules(NamedTuple):
     reward: int  # conditions.REWARDS index
     counts: int  # conditions.COUNTS index
     step_exchanges: int
-    family: int  # schemes.FAMILIES index
+    family: int  # the family's engine code (schemes.FAMILIES: agreement.ROUNDS or FLOOD)
     links: int  # agreement.LINK_NEIGHBOURS or LINK_PAIRS
     unit_weights: bool  # flood: plain mean
     tol: float

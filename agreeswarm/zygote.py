@@ -9,7 +9,8 @@ own, in the swarm's process group, that opens its own session.
 The protocol, one JSON object a line: on stdin ``{"start": NAME, "argv": [...]}``
 (the arguments of ``swarm module``); on the file descriptor given, ``{"ready": true}``
 once, then ``{"started": NAME, "pid": PID}`` and ``{"exited": PID, "code": CODE}``
-(CODE as subprocess gives it: negative for a signal).
+(CODE as subprocess gives it: negative for a signal). ``Zygote`` is the launcher's
+side of it.
 """
 from __future__ import annotations
 
@@ -17,8 +18,39 @@ import json
 import os
 import select
 import signal
+import subprocess
 import sys
+import time
 
+
+class StartError(RuntimeError):
+    """A part of the swarm could not be started; the message says which and why."""
+
+
+def die_with_parent(pid: int | None) -> None:
+    """A child of ``swarm run`` ends when its parent does, however it ends."""
+    if not pid:
+        return
+    try:
+        import ctypes
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+    if os.getppid() != pid:
+        sys.exit(1)  # the parent is already gone
+
+
+def set_title(title: str) -> None:
+    """What ps and top show for this process (setproctitle, where installed)."""
+    try:
+        import setproctitle
+    except ImportError:
+        return
+    setproctitle.setproctitle(title)
+
+
+# --- the fork server ------------------------------------------------------------------
 
 def _child(argv: list[str], out_fd: int) -> None:
     """In the forked child: become ``swarm module ARGV``, and never return."""
@@ -27,9 +59,10 @@ def _child(argv: list[str], out_fd: int) -> None:
     os.dup2(fd, 0)
     os.close(fd)
     signal.signal(signal.SIGCHLD, signal.SIG_DFL)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
     code = 1
     try:
-        from .launcher import entry
+        from .swarm_cli import entry
         sys.argv = ["swarm", *argv]
         entry("module")
     except SystemExit as e:
@@ -46,8 +79,8 @@ def _child(argv: list[str], out_fd: int) -> None:
 def main() -> None:
     out_fd = int(sys.argv[1])
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # no threads to lose in a fork
-    from .launcher import _die_with_parent
-    _die_with_parent(int(sys.argv[2]))
+    die_with_parent(int(sys.argv[2]))
+    set_title(f"swarm zygote [{sys.argv[3] if len(sys.argv) > 3 else ''}]")
     from .module_node import node  # noqa: F401  (imported once, for every child)
     from .module_node.learner import warm_up
     warm_up()
@@ -82,6 +115,74 @@ def main() -> None:
                 break
             code = -os.WTERMSIG(status) if os.WIFSIGNALED(status) else os.WEXITSTATUS(status)
             say(exited=pid, code=code)
+
+
+# --- the launcher's side --------------------------------------------------------------
+
+class Zygote:
+    """The fork server, as the launcher drives it: ``fork`` a module, hear who exited.
+
+    Every exit it reports is kept by pid, whenever it comes: a module that dies at
+    once may be reported before the launcher has heard it was started."""
+
+    def __init__(self, py: str, label: str, pgid: int | None, timeout: float = 60.0):
+        r, w = os.pipe()
+        self.proc = subprocess.Popen([py, "-m", "agreeswarm.zygote", str(w), str(os.getpid()),
+                                      label], stdin=subprocess.PIPE, pass_fds=(w,),
+                                     process_group=pgid)
+        os.close(w)
+        self._r, self._buf = r, b""
+        os.set_blocking(r, False)
+        self.started: dict[str, int] = {}  # name -> pid, as reported
+        self.exited: dict[int, int] = {}  # pid -> exit code, as reported
+        limit = time.monotonic() + timeout
+        while not any(m.get("ready") for m in self._messages()):
+            if self.proc.poll() is not None or time.monotonic() > limit:
+                raise StartError(f"swarm run: the module zygote did not start "
+                                 f"({'it exited' if self.proc.poll() is not None else 'timeout'})")
+            time.sleep(0.01)
+
+    @property
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def _messages(self) -> list[dict]:
+        try:
+            self._buf += os.read(self._r, 65536)
+        except BlockingIOError:
+            pass
+        out = []
+        while b"\n" in self._buf:
+            line, self._buf = self._buf.split(b"\n", 1)
+            out.append(json.loads(line))
+        return out
+
+    def pump(self) -> None:
+        """The zygote's news: children started and exited."""
+        for m in self._messages():
+            if "exited" in m:
+                self.exited[m["exited"]] = m["code"]
+            elif "started" in m:
+                self.started[m["started"]] = m["pid"]
+
+    def fork(self, name: str, argv: list[str], timeout: float = 10.0) -> int:
+        """Module ``name`` as ``swarm module ARGV``; its pid."""
+        self.started.pop(name, None)
+        try:
+            self.proc.stdin.write(json.dumps({"start": name, "argv": argv}).encode() + b"\n")
+            self.proc.stdin.flush()
+        except OSError as e:
+            raise StartError(f"swarm run: the module zygote is gone: {e.strerror}") from None
+        limit = time.monotonic() + timeout
+        while name not in self.started:
+            if time.monotonic() > limit or not self.alive:
+                raise StartError(f"swarm run: the module zygote did not start {name}")
+            self.pump()
+            time.sleep(0.002)
+        return self.started.pop(name)
+
+    def close(self) -> None:
+        os.close(self._r)
 
 
 if __name__ == "__main__":

@@ -5,7 +5,7 @@
 Each pair runs the run twice in this process, in turn: with a checkpoint every
 ``--every`` episodes (the default of ``swarm sim``), and with checkpoints only at the
 end (``--checkpoint-every 0``). It prints each pair's wall times, the median
-overhead, and the checkpoint's size and the time one save takes. The goal (issue 9)
+overhead, and the checkpoint's size and the time one save takes. The goal
 is an overhead under 2%.
 """
 import argparse

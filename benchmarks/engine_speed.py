@@ -2,7 +2,7 @@
 
     python benchmarks/engine_speed.py [--episodes 3000] [--modules 15]
 
-The goal (issue 2) is at least 1,000 episodes per second for 15 modules, T = 50.
+The goal is at least 1,000 episodes per second for 15 modules, T = 50.
 The first call of each condition compiles (or loads Numba's cache) and is not timed.
 """
 import argparse

@@ -33,7 +33,7 @@ from pathlib import Path
 ECHO = r"""
 import sys
 from agreeswarm import bus
-from agreeswarm.endpoint import open_session
+from agreeswarm.bus.session import open_session
 ep, name, i, peers = sys.argv[1], sys.argv[2], int(sys.argv[3]), sys.argv[4]
 peers = [int(p) for p in peers.split(",") if p]
 bus.use_lean_runtime()
@@ -97,7 +97,7 @@ def neighbours(w: int, h: int) -> dict[int, list[int]]:
 PINGER = r"""
 import json, statistics, sys, time
 from agreeswarm import bus
-from agreeswarm.endpoint import open_session
+from agreeswarm.bus.session import open_session
 ep, name, n, rounds, k = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4]), int(sys.argv[5])
 bus.use_lean_runtime()
 with open_session(bus.session_config("client", connect=[ep]), "connect") as s:
@@ -125,7 +125,7 @@ def floors(n: int, shape: tuple[int, int], rounds: int = 400) -> tuple[float, fl
     """(fan-out floor ms, round floor ms), medians: processes as the swarm's, the router
     in this one (as swarm run's), each other process with the swarm's session settings."""
     from agreeswarm import bus
-    from agreeswarm.endpoint import open_session
+    from agreeswarm.bus.session import open_session
     name, ep = f"floor{os.getpid()}", f"tcp/127.0.0.1:{free_port()}"
     nb = neighbours(*shape)
     with open_session(bus.session_config("router", listen=[ep]), "listen"):
@@ -159,7 +159,7 @@ def agreement_bytes(out: Path, name: str, ep: str, closed: bool, stop_ev, total:
         try:
             session = zenoh.open(conf)
             break
-        except Exception:
+        except zenoh.ZError:
             if stop_ev.is_set():
                 return
             time.sleep(0.1)

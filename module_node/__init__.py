@@ -1,1 +1,1 @@
-"""A module node: one process per module, with a private learner (issue 3)."""
+"""A module node: one process per module, with a private learner."""

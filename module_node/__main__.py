@@ -1,4 +1,4 @@
 """``python -m agreeswarm.module_node``: the same as ``swarm module``."""
-from agreeswarm.launcher import entry
+from agreeswarm.swarm_cli import entry
 
 entry("module")

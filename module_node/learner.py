@@ -1,7 +1,7 @@
 """A module's private learner (no I/O): its theta, its own random stream and its counts.
 
 Everything it computes calls the one implementation of each rule: ``choose_action``
-and ``gaps_update`` (gaps.py) and ``central_counts`` (agreement.py). So a module in
+and ``gaps_update`` (gaps.py), and the update's inputs (inputs.py). So a module in
 its own process makes the same numbers as the engine makes for it.
 """
 from __future__ import annotations
@@ -9,24 +9,10 @@ from __future__ import annotations
 import numpy as np
 
 from agreeswarm import streams
-from agreeswarm.agreement import central_counts
 from agreeswarm.config import RunConfig
 from agreeswarm.exchange import Values
 from agreeswarm.gaps import choose_action, gaps_update, initial_theta
 from agreeswarm.lattice import N_ACT, N_OBS
-
-
-def central(parts: list[Values], summed: bool) -> tuple[np.ndarray, np.ndarray]:
-    """The central learner's counts from every module's (``parts`` in id order)."""
-    n = len(parts)
-    C = np.empty((n, N_OBS, N_ACT))
-    N_o = np.empty((n, N_OBS))
-    for j, p in enumerate(parts):
-        C[j], N_o[j] = p.dense()
-    rows = np.flatnonzero(N_o.sum(axis=0)).astype(np.int64)
-    out_C, out_N = np.zeros((N_OBS, N_ACT)), np.zeros(N_OBS)
-    central_counts(C, N_o, rows, summed, out_C, out_N)
-    return out_C, out_N
 
 
 class Learner:
@@ -78,6 +64,7 @@ class Learner:
 def warm_up() -> None:
     """Load the compiled rules now, not in the first episode's critical path."""
     from agreeswarm.exchange import Flood, Rounds
+    from agreeswarm.inputs import central
     cfg = RunConfig(modules=2, shape=(2, 1), steps=1, episodes=1).resolved()
     lr = Learner(cfg, 0)
     lr.choose(0, 1.0)

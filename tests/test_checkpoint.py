@@ -18,9 +18,17 @@ from agreeswarm.sim import simulate
 SMALL = ["--modules", "6", "--shape", "3x2", "--steps", "8"]
 
 
-def swarm(*args, **kw):
-    return subprocess.run([sys.executable, "-m", "agreeswarm.cli", *args], capture_output=True,
-                          text=True, timeout=300, **kw)
+def swarm(*args):
+    """``swarm ARGS`` in this process (a second Python would spend a second loading Numba):
+    its exit code and what it printed, as subprocess.run gives them."""
+    import contextlib
+    import io
+
+    from agreeswarm.cli import main
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = main(list(args))
+    return subprocess.CompletedProcess(args, code, out.getvalue(), err.getvalue())
 
 
 def same_files(a, b):
@@ -62,8 +70,8 @@ def test_extending_a_finished_run_is_the_longer_run(tmp_path):
 
 
 def test_kill_9_then_resume_is_the_same_run(tmp_path):
-    args = [*SMALL, "--episodes", "60000", "--condition", "agree-reward", "--seed", "5",
-            "--trace", "--quiet", "--checkpoint-every", "500"]
+    args = [*SMALL, "--episodes", "3000", "--condition", "agree-reward", "--seed", "5",
+            "--trace", "--quiet", "--checkpoint-every", "250"]
     whole = tmp_path / "whole"
     part = tmp_path / "part"
     p = subprocess.Popen([sys.executable, "-m", "agreeswarm.cli", "sim", *args, "--out",
@@ -71,14 +79,14 @@ def test_kill_9_then_resume_is_the_same_run(tmp_path):
                          stderr=subprocess.DEVNULL)
     try:
         deadline = time.monotonic() + 120
-        while not (part / NAME).exists() or Checkpoint.load(part / NAME).episode < 1500:
+        while not (part / NAME).exists() or Checkpoint.load(part / NAME).episode < 750:
             assert time.monotonic() < deadline and p.poll() is None
             time.sleep(0.05)
     finally:
         os.killpg(p.pid, signal.SIGKILL)
         p.wait()
     at = Checkpoint.load(part / NAME).episode
-    assert 1500 <= at < 60000
+    assert 750 <= at < 3000
     r = swarm("sim", "--resume", str(part), "--quiet")
     assert r.returncode == 0, r.stderr
     r = swarm("sim", *args, "--out", str(whole))
@@ -96,7 +104,7 @@ def test_ctrl_c_stops_cleanly_with_a_checkpoint_and_resume_finishes(tmp_path):
     try:
         deadline = time.monotonic() + 120
         while not (out / "curve.csv").exists() or \
-                len((out / "curve.csv").read_text().splitlines()) < 2000:
+                len((out / "curve.csv").read_text().splitlines()) < 500:
             assert time.monotonic() < deadline and p.poll() is None
             time.sleep(0.05)
         os.kill(p.pid, signal.SIGINT)

@@ -173,7 +173,9 @@ def test_every_command_has_help():
     parser = build_parser()
     sub = next(a for a in parser._actions if a.dest == "command")
     assert "sim" in sub.choices
-    for name in sub.choices:
-        r = swarm(name, "--help")
+    from concurrent.futures import ThreadPoolExecutor
+    with ThreadPoolExecutor(4) as pool:  # each is a whole process: start them together
+        runs = dict(zip(sub.choices, pool.map(lambda n: swarm(n, "--help"), sub.choices)))
+    for name, r in runs.items():
         assert r.returncode == 0 and "usage: swarm " + name in r.stdout, name
     assert swarm("--help").returncode == 0

@@ -11,7 +11,7 @@ import pytest
 from agreeswarm import conditions, schemes
 from agreeswarm.conditions import Condition
 from agreeswarm.config import ConfigError, RunConfig
-from agreeswarm.schemes import Scheme
+from agreeswarm.schemes import Family, Scheme
 from swarmutil import SMALL, Group, assert_same_run, free_port, run, swarm_cmd, unique_name
 
 PLUGINS = Path(__file__).parent / "plugins"
@@ -31,6 +31,7 @@ def plugin_env(monkeypatch):
     yield dict(os.environ)
 
 
+@pytest.mark.swarm
 def test_a_new_condition_runs_in_the_engine_and_the_swarm_alike(tmp_path, plugin_env):
     assert NAME in conditions.names()
     args = [*SMALL, "--episodes", "4", "--condition", NAME, "--seed", "21"]
@@ -73,7 +74,8 @@ def test_a_counts_kind_without_code_is_refused_at_configuration(monkeypatch):
 
 
 def test_a_scheme_family_without_code_is_refused_at_configuration(monkeypatch):
-    monkeypatch.setattr(schemes, "FAMILIES", (*schemes.FAMILIES, "gossip"))
+    monkeypatch.setitem(schemes.FAMILIES, "gossip", Family("gossip", "agree", None, None,
+                                                           in_steps=False))
     monkeypatch.setattr(schemes, "TABLE", dict(schemes.TABLE))
     schemes.register(Scheme("push-sum", "gossip"))
     with pytest.raises(ConfigError, match=r"agreement 'push-sum': family 'gossip' has no "
@@ -82,9 +84,8 @@ def test_a_scheme_family_without_code_is_refused_at_configuration(monkeypatch):
 
 
 def test_a_kind_the_engine_has_but_the_node_lacks_is_refused(monkeypatch):
-    from agreeswarm.module_node import node
-    handles = {**node.HANDLES, "counts": ("own", "agreed")}
-    monkeypatch.setattr(node, "HANDLES", handles)
+    from agreeswarm import inputs
+    monkeypatch.delitem(inputs.COUNTS, "central")
     with pytest.raises(ConfigError, match=r"counts 'central' has no code in the module node"):
         RunConfig(condition="centralized").resolved()
 

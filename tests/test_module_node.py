@@ -1,78 +1,200 @@
-"""A module node driven through a scripted bus, with no Zenoh: going back to the end.
-
-When the world loses a module after the last episode, before it has every policy, it
-sends everyone back to the end of the run: hello(e = E, a new generation). A module
-then has no episode to wait for. It says ready, sends its policy again, and answers
-the ping of a module that joins after it stopped pinging."""
+"""A module node's phase machine, driven through a scripted bus with no Zenoh: an episode
+from hello to policy, going back (to the start of an episode, to the end of the run),
+an exchange whose messages came early, an abort, and the world leaving."""
 import time
 
 import numpy as np
+import pytest
 
-from agreeswarm.bus import Item, Keys, decode, encode
+from agreeswarm.bus import Keys, decode, encode
 from agreeswarm.config import RunConfig
-from agreeswarm.module_node.node import ModuleNode
+from agreeswarm.module_node.node import ModuleNode, NodeError, Phase, Stopped
 from agreeswarm.module_node.state import ModuleStates
+from scripted import RUN, ScriptedBus, alive, item
 
-E, RUN = 3, "0123456789abcdef"
+KEYS = Keys("unit")
 
 
-class ScriptedBus:
-    """Hands out what the test queued, records what the node sends."""
+def node(tmp_path, respond=None, timeout=3.0, i=0, **cfg):
+    c = RunConfig(**{**dict(modules=3, shape=(3, 1), steps=4, episodes=2, condition="dgaps"),
+                     **cfg}).resolved()
+    config = encode("config", RUN, config=c.to_dict(), deadline=5.0, timeout=timeout,
+                    checkpoint_every=0)
+    bus = ScriptedBus(KEYS, config, respond)
+    bus.inbox = [alive(KEYS, None)]
+    n = ModuleNode(bus, i, timeout=timeout, states=ModuleStates(tmp_path / f"m{i}", i))
+    phases = []
+    to = n.to
 
-    def __init__(self, keys: Keys, cfg: RunConfig):
-        self.keys, self.cfg = keys, cfg
-        self.inbox: list[Item] = []
-        self.sent: list[tuple[str, bytes]] = []
+    def record(phase, **where):
+        to(phase, **where)
+        phases.append((phase, n.where.e, n.where.t))
+    n.to = record
+    return n, bus, phases, c
 
-    def query(self, key, timeout):
-        return [encode("config", RUN, config=self.cfg.to_dict(), deadline=5.0, timeout=3.0,
-                       checkpoint_every=0)]
 
-    def watch(self, key):
-        pass
+class World:
+    """The world and the other modules, as module 0 hears them: a hello, pings, an
+    observation for each action, an end after the last step, bye after the policy."""
 
-    subscribe = token = watch
+    def __init__(self, cfg, g=0):
+        self.cfg, self.g = cfg, g
 
-    def put(self, key, payload):
-        self.sent.append((key, payload))
+    def start(self, e=0):
+        g = self.g
+        return [item(KEYS, "hello", e=e, g=g), item(KEYS, "ping", src=1, g=g),
+                item(KEYS, "ping", src=2, g=g)]
 
-    def next(self, timeout):
-        if self.inbox:
-            return self.inbox.pop(0)
-        time.sleep(min(max(timeout or 0.0, 0.0), 0.01))
-        return None
+    def obs(self, e, t):
+        return item(KEYS, "obs", dst=0, e=e, g=self.g, t=t, o=t, dx=1 if t else 0,
+                    missed=False, links=[])
+
+    def __call__(self, key, payload):
+        kind = KEYS.parse(key)[0]
+        m = decode(kind, payload)
+        T = self.cfg.steps
+        if kind == "ready" and m["e"] < self.cfg.episodes:
+            return [self.obs(m["e"], 0)]
+        if kind == "act":
+            if m["t"] + 1 < T:
+                return [self.obs(m["e"], m["t"] + 1)]
+            return [item(KEYS, "end", dst=0, e=m["e"], g=self.g, R=3.0, mean=None, dx=1,
+                         missed=False, links=[])]
+        if kind == "done" and m["e"] + 1 < self.cfg.episodes:
+            return [self.obs(m["e"] + 1, 0)]
+        if kind == "theta":
+            return [item(KEYS, "bye")]
+
+
+def test_a_module_goes_from_hello_to_its_policy_through_every_phase(tmp_path):
+    n, bus, phases, cfg = node(tmp_path)
+    world = World(cfg)
+    bus.respond = world
+    bus.inbox += world.start()
+    n.run()
+    T, E = cfg.steps, cfg.episodes
+    want = [(Phase.WAITING, 0, 0), (Phase.JOINING, 0, 0)]
+    for e in range(E):
+        want += [(Phase.ACTING, e, t) for t in range(T)] + [(Phase.ENDING, e, T - 1)]
+    want += [(Phase.FINISHED, E, T - 1), (Phase.DONE, E, T - 1)]
+    assert phases == want, phases
+    acts = bus.messages("act", src=0)
+    assert [(m["e"], m["t"]) for m in acts] == [(e, t) for e in range(E) for t in range(T)]
+    assert [m["R"] for m in bus.messages("done", src=0)] == [3.0, 3.0]
+    assert len(bus.messages("theta", src=0)) == 1
+
+
+def test_a_newer_hello_mid_episode_sends_the_module_back_to_its_start(tmp_path):
+    """Generation 1 asks for episode 1 again while the module is in it: it goes back to its
+    saved state at the start of episode 1, and chooses the same actions again."""
+    n, bus, phases, cfg = node(tmp_path)
+    world = World(cfg)
+    asked = []
+
+    def respond(key, payload):
+        kind = KEYS.parse(key)[0]
+        m = decode(kind, payload)
+        if kind == "act" and (m["e"], m["t"], m["g"]) == (1, 2, 0) and not asked:
+            asked.append(1)
+            world.g = 1
+            return world.start(e=1)
+        return world(key, payload)
+    bus.respond = respond
+    bus.inbox += world.start()
+    n.run()
+    acts = bus.messages("act", src=0)
+    first = [m["a"] for m in acts if m["e"] == 1 and m["g"] == 0]
+    again = [m["a"] for m in acts if m["e"] == 1 and m["g"] == 1]
+    assert len(first) == 3 and again[:3] == first and len(again) == cfg.steps
+    assert (Phase.JOINING, 1, 0) in phases
+    assert [(m["e"], m["g"]) for m in bus.messages("ready", src=0)] == [(0, 0), (1, 1)]
 
 
 def test_a_module_sent_back_to_the_end_of_the_run_sends_its_policy_again(tmp_path):
-    cfg = RunConfig(modules=3, shape=(3, 1), steps=4, episodes=E).resolved()
-    keys = Keys("unit")
-    bus = ScriptedBus(keys, cfg)
-    states = ModuleStates(tmp_path / "m0", 0)
+    """After the last episode (e = E, a new generation) there is no episode to wait for:
+    it says ready, sends its policy again, and answers the ping of a module that joins
+    after it stopped pinging."""
+    n, bus, phases, cfg = node(tmp_path, episodes=3)
+    E, g = cfg.episodes, 1
     theta = np.full((256, 9), 0.5)
-    rng = np.random.default_rng(0)
-    states.save(E, RUN, cfg.to_dict(), theta, rng.bit_generator.state, 0)
-    node = ModuleNode(bus, 0, timeout=3.0, states=states)
-    g = 1
-    bus.inbox = [Item(keys.hello, encode("hello", RUN, e=E, g=g)),
-                 Item(keys.ping(1), encode("ping", RUN, src=1, g=g)),
-                 Item(keys.ping(2), encode("ping", RUN, src=2, g=g))]
-    # the world says goodbye once it has the policy; module 2 pings again meanwhile
-    real_put = bus.put
+    n.states.save(E, RUN, cfg.to_dict(), theta, np.random.default_rng(0).bit_generator.state, 0)
 
-    def put(key, payload):
-        real_put(key, payload)
-        if key == keys.to_world("theta", 0):
-            bus.inbox += [Item(keys.ping(2), encode("ping", RUN, src=2, g=g)),
-                          Item(keys.bye, encode("bye", RUN))]
-    bus.put = put
+    def respond(key, payload):
+        if key == KEYS.of("theta", src=0):  # module 2 pings again; the world says goodbye
+            return [item(KEYS, "ping", src=2, g=g), item(KEYS, "bye")]
+    bus.respond = respond
+    bus.inbox += [item(KEYS, "hello", e=E, g=g), item(KEYS, "ping", src=1, g=g),
+                  item(KEYS, "ping", src=2, g=g)]
     t0 = time.monotonic()
-    node.run()
+    n.run()
     assert time.monotonic() - t0 < 3.0  # not a timeout: it finished
-    kinds = [k for k, _ in bus.sent]
-    ready = [decode("ready", p) for k, p in bus.sent if k == keys.to_world("ready", 0)]
-    policies = [decode("theta", p) for k, p in bus.sent if k == keys.to_world("theta", 0)]
-    pings = [decode("ping", p) for k, p in bus.sent if k == keys.ping(0)]
-    assert [(m["e"], m["g"]) for m in ready] == [(E, g)], kinds
+    ready = bus.messages("ready", src=0)
+    policies = bus.messages("theta", src=0)
+    assert [(m["e"], m["g"]) for m in ready] == [(E, g)]
     assert len(policies) == 1 and policies[0]["g"] == g
     assert np.array_equal(np.frombuffer(policies[0]["theta"], "<f8").reshape(256, 9), theta)
-    assert len(pings) == 2  # one while joining, one for module 2 after it
+    assert len(bus.messages("ping", src=0)) == 2  # one while joining, one for module 2 after
+
+
+def test_an_exchange_whose_messages_came_early_goes_on_without_waiting(tmp_path):
+    """Module 1's relays of both rounds are there before module 0's flood begins: each
+    round is combined as soon as it can be, with no wait for another arrival."""
+    n, bus, phases, cfg = node(tmp_path, modules=2, shape=(2, 1), steps=1, episodes=1,
+                               condition="agree-reward", agreement="flood", timeout=20.0)
+    g = 0
+    relay = dict(e=0, g=g, rows=[b""], vals=[b""])
+    early = [item(KEYS, "relay", dst=0, src=1, round=1, complete=False, have=b"\x02", ids=[1],
+                  Rs=[-1.0], ws=[2.0], **relay),
+             item(KEYS, "relay", dst=0, src=1, round=2, complete=True, have=b"\x03", ids=[],
+                  Rs=[], ws=[], **{**relay, "rows": [], "vals": []})]
+
+    def respond(key, payload):
+        kind = KEYS.parse(key)[0]
+        if kind == "ready":
+            return [item(KEYS, "obs", dst=0, e=0, g=g, t=0, o=0, dx=0, missed=False, links=[])]
+        if kind == "act":
+            return [*early, item(KEYS, "end", dst=0, e=0, g=g, R=1.0, mean=None, dx=0,
+                                 missed=False, links=[1])]
+        if kind == "theta":
+            return [item(KEYS, "bye")]
+    bus.respond = respond
+    bus.inbox += [item(KEYS, "hello", e=0, g=g), item(KEYS, "ping", src=1, g=g)]
+    t0 = time.monotonic()
+    n.run()
+    assert time.monotonic() - t0 < 5.0
+    (done,) = bus.messages("done", src=0)
+    assert done["R"] == (2 * 1.0 + 2 * -1.0) / 4 and done["rounds"] == 2
+    assert n.bad.total == 0
+
+
+def test_abort_sends_the_policy_and_stops(tmp_path):
+    n, bus, phases, cfg = node(tmp_path)
+    world = World(cfg)
+
+    def respond(key, payload):
+        if KEYS.parse(key)[0] == "act":
+            return [item(KEYS, "abort", reason="the world gave up")]
+        return world(key, payload)
+    bus.respond = respond
+    bus.inbox += world.start()
+    with pytest.raises(Stopped, match="the world server stopped the run: the world gave up"):
+        n.run()
+    assert phases[-1][0] is Phase.STOPPED
+    assert len(bus.messages("theta", src=0)) == 1
+
+
+def test_a_world_that_leaves_is_waited_for_then_given_up_on(tmp_path):
+    n, bus, phases, cfg = node(tmp_path, timeout=0.5)
+    world = World(cfg)
+
+    def respond(key, payload):
+        if KEYS.parse(key)[0] == "act":
+            return [alive(KEYS, None, False)]  # and it never comes back
+        return world(key, payload)
+    bus.respond = respond
+    bus.inbox += world.start()
+    t0 = time.monotonic()
+    with pytest.raises(NodeError, match="the world server left the swarm and did not come "
+                                        "back within 0.5 s"):
+        n.run()
+    assert 0.4 < time.monotonic() - t0 < 3.0

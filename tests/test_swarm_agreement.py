@@ -4,10 +4,13 @@ still equals the engine's, round counts included."""
 import queue
 import threading
 
+import pytest
 
 from agreeswarm import bus
 from swarmutil import (SMALL, Group, assert_same_run, free_port, observer_config,
                        open_when_up, run, sim, swarm_cmd, unique_name)
+
+pytestmark = pytest.mark.swarm  # every test here starts a swarm
 
 AGREEMENT_KINDS = {"agree", "relay", "counts"}
 

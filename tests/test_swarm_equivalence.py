@@ -9,6 +9,8 @@ import pytest
 from swarmutil import SMALL, Group, assert_same_run, free_port, run, sim, summary, swarm_cmd, \
     unique_name
 
+pytestmark = pytest.mark.swarm  # every test here starts a swarm
+
 CASES = [
     ("dgaps", "neighbour-average", 1, []),
     ("common-reward", "neighbour-average", 2, []),

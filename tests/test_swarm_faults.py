@@ -16,19 +16,20 @@ import msgpack
 import numpy as np
 import pytest
 
-from agreeswarm import bus
-from agreeswarm.module_node.node import EXIT_STOPPED
+from agreeswarm import bus, exits
 from agreeswarm.outputs import read_curve, read_trace
 from swarmutil import (SMALL, Group, assert_same_run, free_port, module_pid, open_when_up,
                        our_processes, run, run_id_of, sim, summary, swarm_cmd, unique_name,
                        wait_for)
+
+pytestmark = pytest.mark.swarm  # every test here starts a swarm
 
 
 def pack(kind: str, run_id: str, **fields) -> bytes:
     """A payload as the wire lays it out (an array in the schema's order), with whatever
     fields are given: leave some out, or give a wrong one, to make junk."""
     values = [bus.PROTOCOL, run_id]
-    for name in bus.NAMES[kind][2:]:
+    for name in (f.name for f in bus.kinds.kind(kind).fields):
         if name not in fields:
             break
         values.append(fields[name])
@@ -182,7 +183,7 @@ def test_world_names_the_modules_that_never_came(tmp_path):
         assert "modules 1, 4 did not appear within 6 s" in err, err
         for m in mods:  # told by the world, they stop too
             _, merr = m.communicate(timeout=30)
-            assert m.returncode == EXIT_STOPPED and "stopped the run" in merr, merr
+            assert m.returncode == exits.STOPPED and "stopped the run" in merr, merr
 
 
 def test_a_module_that_misses_the_deadline_stays_put(tmp_path):

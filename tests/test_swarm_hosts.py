@@ -12,6 +12,8 @@ import pytest
 
 from swarmutil import SMALL, Group, assert_same_run, run, sim, swarm_cmd, summary, unique_name
 
+pytestmark = pytest.mark.swarm  # every test here starts a swarm
+
 PORT = 7447  # each namespace has its own ports
 
 

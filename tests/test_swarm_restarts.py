@@ -24,6 +24,8 @@ from swarmutil import (SMALL, Group, assert_same_run, free_port, kill_session, m
                        observer_config, open_when_up, our_processes, sim, summary, swarm_cmd,
                        unique_name, wait_for)
 
+pytestmark = pytest.mark.swarm  # every test here starts a swarm
+
 T = 8  # SMALL's episode length
 
 

@@ -9,11 +9,14 @@ import subprocess
 import threading
 import time
 
+import pytest
 import zenoh
 
 from agreeswarm import bus, security
 from swarmutil import (SMALL, Group, assert_same_run, free_port, run, run_id_of, sim, summary,
                        swarm_cmd, unique_name, wait_for)
+
+pytestmark = pytest.mark.swarm  # every test here starts a swarm
 
 
 def rogue(ep, name, conf_path, stop, sent, refused):

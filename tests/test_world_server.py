@@ -1,55 +1,172 @@
-"""The world server's bookkeeping, driven without a bus: which policies it takes when.
+"""The world server's phase machine, driven through a scripted bus with no Zenoh: modules
+that answer at once, and the faults a swarm meets (a module lost mid-episode or after
+the last one, an episode that stalls, a policy sent too early)."""
+import json
 
-A module that dies after the last episode sends everyone back to the end of the run
-(episode E, a new generation); the policies sent then are the run's."""
 import pytest
 
-from agreeswarm.bus import BadMessage, Keys
+from agreeswarm.bus import Keys, decode
 from agreeswarm.config import RunConfig
-from agreeswarm.world_server.server import WorldServer
+from agreeswarm.world_server.server import Phase, WorldError, WorldServer
+from scripted import ScriptedBus, alive, item
 
-E, T = 4, 8
+N, E, T = 3, 2, 3
+THETA = bytes(8 * 256 * 9)
 
 
-class NoBus:
+class Modules:
+    """N modules that answer the world at once: ready to the first hello of each
+    generation, an action to each observation, done to each end, their policy after the
+    last done, and they leave on bye. ``skip`` lists (kind, module, episode) they leave unanswered
+    (("theta", module, generation) for a policy); ``extra(kind, m, i)`` may add more."""
+
+    def __init__(self, keys, skip=(), extra=None):
+        self.keys, self.skip, self.extra = keys, set(skip), extra
+        self.hellos = set()
+
+    def __call__(self, key, payload):
+        kind, dst, _ = self.keys.parse(key)
+        m = decode(kind, payload)
+        run, out = m["run"], []
+        targets = range(N) if dst == "*" else [int(dst)]
+        for i in targets:
+            if (kind, i, m.get("e")) in self.skip:
+                continue
+            if kind == "hello" and (m["g"], i) not in self.hellos:
+                self.hellos.add((m["g"], i))
+                out.append(item(self.keys, "ready", src=i, run=run, e=m["e"], g=m["g"], cause=""))
+            elif kind == "obs":
+                out.append(item(self.keys, "act", src=i, run=run, e=m["e"], g=m["g"], t=m["t"],
+                                a=0))
+            elif kind == "end":
+                out.append(item(self.keys, "done", src=i, run=run, e=m["e"], g=m["g"],
+                                R=m["R"], rounds=0))
+                if m["e"] == E - 1 and ("theta", i, m["g"]) not in self.skip:
+                    out.append(item(self.keys, "theta", src=i, run=run, g=m["g"], theta=THETA,
+                                    bad={}))
+            elif kind == "bye":
+                out.append(alive(self.keys, i, False))  # they leave, so the world may too
+            elif kind == "abort":  # their policy, for the outputs; then they leave
+                out += [item(self.keys, "theta", src=i, run=run, g=0, theta=THETA, bad={}),
+                        alive(self.keys, i, False)]
+            if self.extra:
+                out += self.extra(kind, m, i) or []
+        return out
+
+
+def world(tmp_path, modules=None, timeout=30.0, **cfg):
+    keys = Keys("unit")
+    bus = ScriptedBus(keys, respond=modules or Modules(keys))
+    bus.inbox = [alive(keys, i) for i in range(N)]
+    c = RunConfig(**{**dict(modules=N, shape=(3, 1), steps=T, episodes=E, condition="dgaps"),
+                     **cfg})
+    w = WorldServer(bus, c, tmp_path, progress=False, timeout=timeout, rejoin_timeout=5.0)
+    phases = []
+    to = w.to
+
+    def record(phase, **where):
+        to(phase, **where)
+        phases.append((phase, w.where.e, w.where.t))
+    w.to = record
+    return w, bus, phases
+
+
+def test_a_run_goes_through_every_phase_in_order(tmp_path):
+    w, bus, phases = world(tmp_path)
+    summary = w.run()
+    assert summary["status"] == "complete" and summary["episodes"] == E
+    want = []
+    for e in range(E):
+        want += [(Phase.STEP, e, t) for t in range(T)] + [(Phase.ENDING, e, T - 1)]
+    want += [(Phase.POLICIES, E, T - 1), (Phase.DONE, E, T - 1), (Phase.LINGERING, E, T - 1),
+             (Phase.DONE, E, T - 1)]
+    assert phases == want, phases
+    assert len(bus.messages("obs", dst=0)) == E * T and len(bus.messages("end", dst=2)) == E
+    assert summary["bad_messages"]["total"] == 0 and summary["missed_actions"] == 0
+
+
+def test_a_policy_before_the_end_of_the_run_is_refused(tmp_path):
     keys = Keys("unit")
 
-
-def world(tmp_path) -> WorldServer:
-    cfg = RunConfig(modules=6, shape=(3, 2), steps=T, episodes=E)
-    return WorldServer(NoBus(), cfg, tmp_path)
-
-
-def theta(src, g):
-    return {"src": src, "g": g, "theta": bytes(8 * 256 * 9), "bad": {}}
-
-
-def test_policies_are_taken_after_the_last_episode_ends(tmp_path):
-    w = world(tmp_path)
-    w.e, w.t = E - 1, T  # the last episode has ended
-    w._on_theta(theta(0, 0), 0)
-    assert set(w.thetas) == {0}
-    with pytest.raises(BadMessage, match="a second one"):
-        w._on_theta(theta(0, 0), 0)
+    def early(kind, m, i):
+        if kind == "end" and m["e"] == 0 and i == 1:
+            return [item(keys, "theta", src=1, run=m["run"], g=0, theta=THETA, bad={})]
+    w, bus, _ = world(tmp_path, Modules(keys, extra=early))
+    summary = w.run()
+    assert summary["status"] == "complete"
+    assert summary["bad_messages"]["world"] == {
+        "a policy before the end of the run, or a second one": 1}
 
 
-def test_policies_are_refused_during_the_run(tmp_path):
-    w = world(tmp_path)
-    w.e, w.t = E - 1, T - 1  # the last episode's last step
-    with pytest.raises(BadMessage, match="before the end of the run"):
-        w._on_theta(theta(1, 0), 1)
+def test_a_module_lost_after_the_last_episode_sends_everyone_back_to_the_end(tmp_path):
+    """Module 2 dies after its last done, before its policy: everyone goes back to the end
+    of the run (hello e = E, generation 1) and sends its policy again; a copy of the
+    generation before is late, not taken."""
+    keys = Keys("unit")
+    answered = set()
+
+    def lost(kind, m, i):
+        if kind == "end" and m["e"] == E - 1 and m["g"] == 0 and i == 2:
+            return [alive(keys, 2, False), alive(keys, 2, True)]
+        if kind == "hello" and m["g"] == 1 and i not in answered:
+            answered.add(i)
+            stale = [item(keys, "theta", src=0, run=m["run"], g=0, theta=THETA, bad={})]
+            return (stale if i == 0 else []) + [
+                item(keys, "theta", src=i, run=m["run"], g=1, theta=THETA, bad={})]
+    modules = Modules(keys, skip=[("theta", 2, 0)], extra=lost)
+    w, bus, phases = world(tmp_path, modules)
+    summary = w.run()
+    assert summary["status"] == "complete"
+    assert [(r["module"], r["episode"], r["generation"]) for r in summary["restarts"]] == \
+        [(2, E, 1)]
+    hellos = bus.messages("hello")
+    assert {(h["e"], h["g"]) for h in hellos} == {(0, 0), (E, 1)}
+    assert summary["late_messages"] >= 1 and set(w.thetas) == {0, 1, 2}
+    assert all(t["g"] == 1 for t in w.thetas.values())
 
 
-def test_after_going_back_to_the_end_of_the_run_the_policies_sent_again_count(tmp_path):
-    w = world(tmp_path)
-    w.e, w.t = E - 1, T
-    w._on_theta(theta(0, 0), 0)
-    # module 3 dies before sending its policy: a new generation, everyone back to E
-    w.g += 1
-    w.thetas.clear()
-    w.e = E  # as _assemble(E, ...) sets it
-    w._on_theta(theta(0, 0), 0)  # the old generation's copy: late, not taken
-    assert w.thetas == {} and w.bad.late == 1
-    for i in range(6):
-        w._on_theta(theta(i, 1), i)
-    assert set(w.thetas) == set(range(6))
+def test_a_module_lost_mid_episode_makes_the_episode_run_again(tmp_path):
+    keys = Keys("unit")
+
+    def lost(kind, m, i):
+        if kind == "obs" and (m["e"], m["t"], m["g"]) == (1, 1, 0) and i == 1:
+            return [alive(keys, 1, False), alive(keys, 1, True)]
+    w, bus, phases = world(tmp_path, Modules(keys, extra=lost))
+    summary = w.run()
+    assert summary["status"] == "complete" and summary["episodes"] == E
+    assert [(r["module"], r["episode"], r["generation"]) for r in summary["restarts"]] == \
+        [(1, 1, 1)]
+    assert (Phase.ASSEMBLING, 1, 1) in phases
+    again = [m for m in bus.messages("obs", dst=0) if m["e"] == 1]
+    assert [(m["t"], m["g"]) for m in again] == [(0, 0), (1, 0), (0, 1), (1, 1), (2, 1)]
+
+
+def test_a_stalled_episode_runs_again_and_ends_the_run_after_three(tmp_path):
+    keys = Keys("unit")
+    w, bus, phases = world(tmp_path, Modules(keys, skip=[("end", 2, 0)]), timeout=0.2)
+    with pytest.raises(WorldError, match=r"module 2 did not finish episode 0 within 0.2 s "
+                                         r"\(3 times\)"):
+        w.run()
+    assert [r["generation"] for r in w.books.replays] == [1, 2, 3]
+    s = json.loads((tmp_path / "summary.json").read_text())  # written as the run fails
+    assert s["status"].startswith("failed: module 2 did not finish episode 0")
+    assert len(s["replays"]) == 3
+
+
+def test_late_and_unexpected_actions_are_told_apart(tmp_path):
+    """An action of an earlier step is late (counted apart); one for a step that is not
+    under way is refused; a second one for the step is refused."""
+    keys = Keys("unit")
+
+    def odd(kind, m, i):
+        if kind == "obs" and i == 0 and (m["e"], m["t"]) == (0, 1):
+            run = m["run"]
+            return [item(keys, "act", src=0, run=run, e=0, g=0, t=0, a=1),  # late
+                    item(keys, "act", src=0, run=run, e=0, g=0, t=2, a=1),  # not yet
+                    item(keys, "act", src=0, run=run, e=0, g=0, t=1, a=1)]  # a second
+    w, bus, _ = world(tmp_path, Modules(keys, extra=odd))
+    summary = w.run()
+    assert summary["late_messages"] == 1
+    bad = summary["bad_messages"]["world"]
+    assert bad == {"an action for episode 0 step 2 during episode 0 step 1": 1,
+                   "a second action for episode 0 step 1": 1}, bad

@@ -1,1 +1,1 @@
-"""The world server: one process that owns the lattice and arbitrates moves (issue 3)."""
+"""The world server: one process that owns the lattice and arbitrates moves."""

@@ -1,4 +1,4 @@
 """``python -m agreeswarm.world_server``: the same as ``swarm world``."""
-from agreeswarm.launcher import entry
+from agreeswarm.swarm_cli import entry
 
 entry("world")

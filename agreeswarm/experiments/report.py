@@ -373,5 +373,6 @@ def _how(r: Report, h: dict) -> list[str]:
              "- `headline.json`: every number of this report; `final_performance.csv`, "
              "`comparisons.csv`, `table1.csv`, `fig3a.csv`, `fig3b.csv`, `verdicts.csv`.",
              "- `runs/<group>/<arm>/seed<k>/`: each run as `swarm sim` writes it (config.json, "
-             "summary.json, curve.csv, curve.png, policies.npz) and its `eval.json`; "
+             "summary.json, curve.csv, policies.npz; no curve.png: the figures above draw "
+             "every curve) and its `eval.json`; "
              "`swarm eval` and `swarm render` work on these folders."])

@@ -67,7 +67,9 @@ def _run_task(cfg_dict: dict, final: str, tmp: str) -> dict:
     final_p, tmp_p = Path(final), Path(tmp)
     if tmp_p.exists():
         shutil.rmtree(tmp_p)
-    res = simulate(RunConfig.from_dict(cfg_dict), out=tmp_p, force=True)
+    # no curve.png: 150 runs would spend most of a tiny profile drawing them, and the
+    # report draws every curve
+    res = simulate(RunConfig.from_dict(cfg_dict), out=tmp_p, force=True, plot=False)
     if final_p.exists():  # never a finished run: those are skipped
         shutil.rmtree(final_p)
     os.rename(tmp_p, final_p)

@@ -2,8 +2,9 @@
 import pytest
 import zenoh
 
-from agreeswarm import endpoint
-from agreeswarm.endpoint import EndpointError, open_session
+from agreeswarm.bus import session as endpoint
+from agreeswarm.bus.session import ConnectError as EndpointError
+from agreeswarm.bus.session import open_session
 
 EP = "tls/10.0.0.1:7447"
 
@@ -17,7 +18,7 @@ def scripted(monkeypatch, opens, up):
         calls.append(conf)
         if opens.pop(0):
             return "session"
-        raise RuntimeError("Unable to connect to any of [Single(tls/10.0.0.1:7447)]!")
+        raise zenoh.ZError("Unable to connect to any of [Single(tls/10.0.0.1:7447)]!")
     monkeypatch.setattr(zenoh, "open", fake_open)
     monkeypatch.setattr(endpoint, "_listening", lambda ep: up.pop(0))
     monkeypatch.setattr(endpoint.time, "sleep", lambda s: None)

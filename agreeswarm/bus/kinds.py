@@ -1,0 +1,309 @@
+"""The one table of the swarm's message kinds: each kind's key, its fields and their types.
+
+Everything that knows a kind reads it from this table: the keys and their parser
+(``keys.py``), the payload checks (``schema.py``), the zenoh-cli decoder, the router's
+access list (``security.py``) and the tables of ``docs/protocol.md``
+(``python -m agreeswarm.bus`` prints them). A new kind is one row here, and a handler
+in each process that takes it.
+
+A key pattern lies under ``swarm/<name>/``. ``<dst>`` is the receiving module's id,
+``<src>`` the sending module's, and ``*`` every module. The pattern says who sends
+and who receives: a kind with ``<src>`` is sent by module ``<src>``, any other by the
+world; ``world/...`` goes to the world, ``module/<dst>/...`` to module ``<dst>``,
+``module/*/...`` to every module.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable
+
+PROTOCOL = 4  # the wire's version: every payload's first element
+
+
+ROW_WIDTH = 10  # a row of counts on the wire: N_o(o), then C(o, a) for the 9 actions
+
+
+class BadMessage(ValueError):
+    """A payload or key that is not one of ours: the reason names what is wrong."""
+
+
+# --- field types: the Python type msgpack gives, and what a value must be -------------
+
+@dataclass(frozen=True)
+class Type:
+    name: str  # as the docs show it
+    py: type  # what msgpack decodes it to
+    ok: Callable | None = None  # more than the Python type: finite, elements' types
+    rule: Callable | None = None  # (field, value, N or None) -> reason, or None when fine
+    about: str = ""
+
+
+def _finite(v) -> bool:
+    return type(v) is float and v - v == 0.0  # not inf, not nan
+
+
+def _at_least(low: int, why: str):
+    def rule(f, v, n):
+        return None if v >= low else why.format(f=f, v=v, low=low)
+    return rule
+
+
+def _within(low: int, high: int, what: str):
+    def rule(f, v, n):
+        return None if low <= v <= high else f"{what} {v} outside {low}..{high}"
+    return rule
+
+
+def _module_id(f, v, n):
+    return None if 0 <= v and (n is None or v < n) else f"{f} {v} is not a module id"
+
+
+def _links(f, v, n):
+    if len(v) > 8:
+        return "links must list at most 8 modules"
+    bad = [j for j in v if j != -1 and (j < 0 or (n is not None and j >= n))]
+    return f"link {bad[0]} is not a module id" if bad else None
+
+
+def _ids(f, v, n):
+    if any(a >= b for a, b in zip(v, v[1:])):
+        return "ids must be ascending"
+    bad = [j for j in v if j < 0 or (n is not None and j >= n)]
+    return f"record of module {bad[0]} is not a module id" if bad else None
+
+
+def _positive(f, v, n):
+    return None if all(w > 0 for w in v) else "a weight that is not positive"
+
+
+def _length(size: int, what: str):
+    def rule(f, v, n):
+        return None if len(v) == size else what
+    return rule
+
+
+def _stage(f, v, n):
+    return None if v in STAGES else f"stage {v!r} is not step or end"
+
+
+def _ints(v) -> bool:
+    return all(type(x) is int for x in v)
+
+
+def _floats(v) -> bool:
+    return all(_finite(x) for x in v)
+
+
+def _bins(v) -> bool:
+    return all(type(x) is bytes for x in v)
+
+
+STAGES = ("step", "end")
+INT = Type("int", int)
+COUNT = Type("int >= 0", int, rule=_at_least(0, "field {f!r} is negative"))
+ROUND = Type("int >= 1", int, rule=_at_least(1, "{f} must be at least 1"))
+ID = Type("module id", int, rule=_module_id, about="0 .. N-1")
+ACTION = Type("action", int, rule=_within(0, 8, "action"), about="0..8")
+OBSERVATION = Type("observation", int, rule=_within(0, 255, "observation"), about="0..255")
+PHASE = Type("phase", int, rule=_within(0, 7, "phase"), about="0..7")
+FLOAT = Type("float", float, ok=_finite, about="finite; an integer is refused")
+OPT_FLOAT = Type("float or nil", object, ok=lambda v: v is None or _finite(v))
+BOOL = Type("bool", bool)
+STR = Type("str", str)
+STAGE = Type("stage", str, rule=_stage, about="`step` or `end`")
+MAP = Type("map", dict)
+LINKS = Type("links", list, ok=_ints, rule=_links, about="at most 8 module ids, or -1")
+IDS = Type("ids", list, ok=_ints, rule=_ids, about="ascending module ids")
+FLOATS = Type("list of float", list, ok=_floats)
+WEIGHTS = Type("weights", list, ok=_floats, rule=_positive, about="each finite and > 0")
+BITS = Type("bits", bytes, about="a bit field, least significant bit first")
+ROWS = Type("rows", bytes, about="ascending observations, uint8")
+VALS = Type("vals", bytes, about=f"{ROW_WIDTH} little-endian float64 per row of `rows`")
+ROWS_LIST = Type("list of rows", list, ok=_bins)
+VALS_LIST = Type("list of vals", list, ok=_bins)
+THETA = Type("theta", bytes, rule=_length(8 * 256 * 9, "theta must hold 256 x 9 float64"),
+             about="256 x 9 little-endian float64, row-major")
+
+
+# --- checks across fields ------------------------------------------------------------
+
+def counts_layout(rows: bytes, vals: bytes) -> str | None:
+    """rows: ascending observations; vals: ROW_WIDTH finite float64 per row."""
+    if not rows:
+        return "vals without rows" if vals else None
+    if rows != bytes(sorted(set(rows))):  # strictly ascending, checked in C
+        return "rows must be ascending observations (uint8)"
+    if len(vals) != 8 * ROW_WIDTH * len(rows):
+        return (f"vals holds {len(vals)} bytes, expected {8 * ROW_WIDTH * len(rows)} for "
+                f"{len(rows)} rows")
+    import numpy as np
+    if not np.isfinite(np.frombuffer(vals, "<f8")).all():
+        return "vals holds a value that is not finite"
+    return None
+
+
+def _counts(m: dict) -> str | None:
+    return counts_layout(m["rows"], m["vals"])
+
+
+def _records(m: dict) -> str | None:
+    k = len(m["ids"])
+    if not len(m["Rs"]) == len(m["ws"]) == len(m["rows"]) == len(m["vals"]) == k:
+        return "ids, Rs, ws, rows and vals must be lists of one length"
+    for rows, vals in zip(m["rows"], m["vals"]):
+        why = counts_layout(rows, vals)
+        if why:
+            return why
+    return None
+
+
+# --- the table -------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Field:
+    name: str
+    type: Type
+    about: str = ""
+
+
+@dataclass(frozen=True)
+class Kind:
+    name: str
+    key: str  # the pattern under swarm/<name>/
+    fields: tuple[Field, ...]
+    about: str
+    checks: tuple[Callable, ...] = ()  # across fields: (message) -> reason or None
+    query: bool = False  # the reply of a queryable, not a publication
+    segments: tuple[str, ...] = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self):
+        object.__setattr__(self, "segments", tuple(self.key.split("/")))
+        names = [f.name for f in self.fields]
+        if len(set(names)) != len(names) or {"v", "run"} & set(names):
+            raise ValueError(f"kind {self.name!r}: field names must be unique, and not v or run")
+        if self.sent_by_module != ("src" in names):
+            raise ValueError(f"kind {self.name!r}: a kind with <src> in its key carries src, "
+                             f"and only it")
+
+    @property
+    def sent_by_module(self) -> bool:
+        return "<src>" in self.segments
+
+    @property
+    def sender(self) -> str:
+        return "module <src>" if self.sent_by_module else "world"
+
+    @property
+    def receiver(self) -> str:
+        if self.segments[0] == "world" or self.query:
+            return "world" if not self.query else "the querier"
+        return "every module" if self.segments[1] == "*" else "module <dst>"
+
+    @property
+    def to_modules(self) -> bool:
+        return self.segments[0] == "module"
+
+
+# every message about an episode carries its generation g: the world starts a new one
+# each time it sends everyone back to the start of an episode, so that nothing of the
+# attempt before can mix with the one after
+E = Field("e", COUNT, "episode")
+G = Field("g", COUNT, "generation")
+SRC = Field("src", ID, "the sender; equals `<src>` in the key")
+# the outcome of the step before, carried by obs(t) and by end
+OUTCOME = (Field("dx", INT, "the module's displacement along x in the step before"),
+           Field("missed", BOOL, "its action of the step before missed the deadline and was "
+                                 "not taken: take it out of the counts"),
+           Field("links", LINKS, "who it exchanges with in the agreement that follows: "
+                                 "neighbours in ascending id, or a pairwise partner per phase "
+                                 "(-1 for none); [] when none follows"))
+
+TABLE: dict[str, Kind] = {}
+version = [0]  # bumped by register: derived lookups (Keys.parse) start again
+
+
+def register(kind: Kind) -> Kind:
+    """Add a kind to the table (a plugin or a test may)."""
+    if kind.name in TABLE and TABLE[kind.name] != kind:
+        raise ValueError(f"kind {kind.name!r} is already in the table")
+    TABLE[kind.name] = kind
+    version[0] += 1
+    return kind
+
+
+for _k in (
+    # world -> module
+    Kind("obs", "module/<dst>/obs", (E, G, Field("t", COUNT, "the step, 0 .. T-1"),
+                                     Field("o", OBSERVATION, "the observation at its start"),
+                                     *OUTCOME),
+         "the observation of step t, and what the module's move of step t - 1 did"),
+    Kind("end", "module/<dst>/end", (E, G, Field("R", FLOAT, "the local reward x_T - x_0"),
+                                     Field("mean", OPT_FLOAT, "the true mean R, for the "
+                                           "conditions given it (common-reward, centralized)"),
+                                     *OUTCOME),
+         "the episode is over: the local reward, the last step's outcome"),
+    Kind("hello", "module/*/hello", (E, G), "be ready to run episode e in generation g"),
+    Kind("abort", "module/*/abort", (Field("reason", STR),), "the world stops the run"),
+    Kind("bye", "module/*/bye", (), "the run is over"),
+    # module -> module
+    Kind("agree", "module/<dst>/agree/<src>",
+         (SRC, E, G, Field("stage", STAGE, "after a step, or at the end"),
+          Field("t", COUNT, "stage step: the step after which it runs; stage end: T"),
+          Field("round", ROUND), Field("phase", PHASE, "pairwise: the edge class"),
+          Field("R", FLOAT, "the sender's R entering the phase"),
+          Field("rows", ROWS, "the observations it has counts of"),
+          Field("vals", VALS, "their counts: N_o(o), then C(o, 0..8)"),
+          Field("quiet", BITS, "what it knows of the last W rounds' quiet")),
+         "one phase of a round of averaging (neighbour-average, pairwise)", (_counts,)),
+    Kind("relay", "module/<dst>/relay/<src>",
+         (SRC, E, G, Field("round", ROUND), Field("complete", BOOL, "it holds all N records"),
+          Field("have", BITS, "the ids of the records it holds"),
+          Field("ids", IDS, "the records sent: those the receiver lacks"),
+          Field("Rs", FLOATS), Field("ws", WEIGHTS), Field("rows", ROWS_LIST),
+          Field("vals", VALS_LIST)),
+         "one round of a flood (flood, flood-mean): records of other modules", (_records,)),
+    Kind("counts", "module/*/counts/<src>",
+         (SRC, E, G, Field("rows", ROWS), Field("vals", VALS)),
+         "the sender's own counts, for the central learner", (_counts,)),
+    Kind("ping", "module/*/ping/<src>", (SRC, G), "I hear the swarm, in generation g"),
+    # module -> world
+    Kind("ready", "world/ready/<src>",
+         (SRC, E, G, Field("cause", STR, "how the process before it died, or empty")),
+         "back at the start of e, hearing every other module"),
+    Kind("act", "world/act/<src>", (SRC, E, G, Field("t", COUNT), Field("a", ACTION)),
+         "the action of step t"),
+    Kind("done", "world/done/<src>",
+         (SRC, E, G, Field("R", FLOAT, "the R its update used"),
+          Field("rounds", COUNT, "the agreement rounds of the episode")),
+         "updated: episode e is over for the sender"),
+    Kind("theta", "world/theta/<src>",
+         (SRC, G, Field("theta", THETA, "its final policy"),
+          Field("bad", MAP, "its dropped messages: reason -> count")),
+         "the sender's final policy"),
+    # the reply of the world's queryable
+    Kind("config", "config",
+         (Field("config", MAP, "every run setting, resolved"),
+          Field("deadline", FLOAT, "seconds for an action"),
+          Field("timeout", FLOAT, "seconds for any other message"),
+          Field("checkpoint_every", COUNT, "the world's checkpoint interval")),
+         "the run's settings, from the world", query=True),
+):
+    register(_k)
+
+# liveliness tokens: not messages, but keys of the swarm too
+TOKENS = {"alive/world": "the world is there", "alive/module/<i>": "module i is there"}
+
+
+def kind(name: str) -> Kind:
+    try:
+        return TABLE[name]
+    except KeyError:
+        raise BadMessage(f"no kind {name!r}") from None
+
+
+def sent_by_world() -> list[Kind]:
+    return [k for k in TABLE.values() if not k.sent_by_module and not k.query]
+
+
+def sent_by_modules() -> list[Kind]:
+    return [k for k in TABLE.values() if k.sent_by_module]

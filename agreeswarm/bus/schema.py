@@ -1,0 +1,147 @@
+"""The msgpack schema: payloads encoded and checked as the table of kinds says, the
+zenoh-cli decoder, and the reference tables of docs/protocol.md.
+
+A payload is one msgpack array: the protocol version, the run id, then the kind's
+fields in the table's order (an array packs and checks faster than a map, and each
+timestep sends two per module)."""
+from __future__ import annotations
+
+import json
+import secrets
+
+import msgpack
+import numpy as np
+
+from . import kinds as K
+from .kinds import PROTOCOL, ROW_WIDTH, BadMessage
+
+
+def encode(kind: str, run: str, **fields) -> bytes:
+    """A payload of ``kind`` with ``fields`` (every one the kind has, by name)."""
+    return msgpack.packb([PROTOCOL, run, *(fields[f.name] for f in K.kind(kind).fields)],
+                         use_bin_type=True)
+
+
+def _plan(k: K.Kind):
+    """(names, Python types, deep checks, value rules) of a kind, worked out once."""
+    plan = getattr(k, "_plan", None)
+    if plan is None:
+        names = ("v", "run", *(f.name for f in k.fields))
+        types = (int, str, *(f.type.py for f in k.fields))
+        deep = tuple((i + 2, f) for i, f in enumerate(k.fields) if f.type.ok is not None)
+        rules = tuple(f for f in k.fields if f.type.rule is not None)
+        plan = (names, types, deep, rules)
+        object.__setattr__(k, "_plan", plan)
+    return plan
+
+
+def decode(kind: str, payload: bytes, run: str | None = None, n_modules: int | None = None,
+           src: int | None = None) -> dict:
+    """Check a payload of ``kind`` and return its fields by name; BadMessage names what is
+    wrong. ``run`` and ``n_modules`` are checked when given; ``src``, the sender id of
+    the key, must equal the payload's."""
+    k = K.kind(kind)
+    try:
+        values = msgpack.unpackb(payload)
+    except Exception as e:  # msgpack raises several kinds
+        raise BadMessage(f"not msgpack ({type(e).__name__})") from None
+    if type(values) is not list:
+        raise BadMessage("not a msgpack array")
+    if not values or values[0] != PROTOCOL:
+        raise BadMessage(f"protocol version {values[0] if values else None!r}, expected "
+                         f"{PROTOCOL}")
+    names, types, deep, rules = _plan(k)
+    if len(values) != len(names):
+        if len(values) < len(names):
+            raise BadMessage(f"missing field {names[len(values)]!r}")
+        raise BadMessage(f"unknown field(s): {len(values) - len(names)} more than {kind} has")
+    # the fast check first: every field's Python type at once
+    if tuple(map(type, values)) != types or not all(f.type.ok(values[i]) for i, f in deep):
+        for name, t, v, f in zip(names, types, values, (None, None, *k.fields)):
+            if t is not object and type(v) is not t:
+                raise BadMessage(f"field {name!r} must be {t.__name__}, got {type(v).__name__}")
+            if f is not None and f.type.ok is not None and not f.type.ok(v):
+                raise BadMessage(f"field {name!r} must be {f.type.name}, got {type(v).__name__}")
+    msg = dict(zip(names, values))
+    if run is not None and msg["run"] != run:
+        raise BadMessage("from another run (run id differs)")
+    if src is not None and msg.get("src") != src:
+        raise BadMessage(f"sender id {msg['src']!r} does not match the key's {src}")
+    for f in rules:
+        why = f.type.rule(f.name, msg[f.name], n_modules)
+        if why:
+            raise BadMessage(why)
+    for check in k.checks:
+        why = check(msg)
+        if why:
+            raise BadMessage(why)
+    return msg
+
+
+def floats(data: bytes) -> np.ndarray:
+    """A ``bin`` field of little-endian float64 as an array (read-only view)."""
+    return np.frombuffer(data, "<f8")
+
+
+def new_run_id() -> str:
+    return secrets.token_hex(8)
+
+
+# --- the zenoh-cli decoder -------------------------------------------------------------
+
+def _show(f: K.Field, v):
+    t = f.type
+    if t in (K.ROWS, K.ROWS_LIST):
+        return [list(x) for x in v] if isinstance(v, list) else list(v)
+    if t in (K.VALS, K.VALS_LIST):
+        rows = lambda x: floats(x).reshape(-1, ROW_WIDTH).tolist()  # noqa: E731
+        return [rows(x) for x in v] if isinstance(v, list) else rows(v)
+    if t is K.BITS:
+        return np.unpackbits(np.frombuffer(v, np.uint8), bitorder="little").tolist()
+    if t is K.THETA:
+        th = floats(v)
+        return {"shape": [256, 9], "min": float(th.min()), "max": float(th.max())}
+    return v
+
+
+def zenoh_cli_decoder(key, payload: bytes) -> str:
+    """zenoh-cli decoder ``swarm``: one message as one line of JSON.
+
+    Binary fields of floats are shown as lists (``theta`` by its shape and range). A
+    payload that is not one of ours is shown with the reason."""
+    key = str(key)
+    parts = key.split("/")
+    name = None
+    if len(parts) >= 3 and parts[0] == "swarm":
+        from .keys import Keys
+        try:
+            name = Keys(parts[1]).parse(key)[0]
+        except (BadMessage, ValueError):
+            name = None
+    out: dict = {"kind": name}
+    try:
+        if name is None:
+            raise BadMessage("unknown key")
+        msg = decode(name, payload)
+    except BadMessage as e:
+        out.update(error=str(e), bytes=len(payload))
+        return json.dumps(out)
+    fields = {f.name: f for f in K.kind(name).fields}
+    for k, v in msg.items():
+        out[k] = _show(fields[k], v) if k in fields else v
+    return json.dumps(out, separators=(",", ":"))
+
+
+# --- the reference tables of docs/protocol.md -------------------------------------------
+
+def markdown() -> str:
+    """The keys and the payloads of every kind, as docs/protocol.md shows them."""
+    lines = ["| kind | key (under `swarm/<name>/`) | from | to | what |", "|---|---|---|---|---|"]
+    for k in K.TABLE.values():
+        lines.append(f"| `{k.name}` | `{k.key}` | {k.sender} | {k.receiver} | {k.about} |")
+    lines += ["", "| kind | # | field | type | meaning |", "|---|---|---|---|---|"]
+    for k in K.TABLE.values():
+        for i, f in enumerate(k.fields, start=2):
+            t = f.type.name + (f" ({f.type.about})" if f.type.about else "")
+            lines.append(f"| `{k.name}` | {i} | `{f.name}` | {t} | {f.about} |")
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,284 @@
+"""Sessions: one place that configures Zenoh for the swarm, ``connect`` for every process
+(the router, the world, a module), and ``Bus``, a process's inbox and outbox.
+
+Every session has multicast scouting off and explicit endpoints only. Zenoh's
+callbacks only put what arrives on one queue; the process reads it in its own thread.
+"""
+from __future__ import annotations
+
+import json
+import logging
+import os
+import queue
+import re
+import socket
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass
+from typing import Callable, Iterator
+
+from .keys import Keys
+
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+MODES = ("peer", "client")
+ENDPOINT_RE = re.compile(r"^(tcp|udp|tls|quic|ws|unixsock-stream)/\S+$")
+ATOMIC = ("access_control",)  # config sections set whole, not key by key
+# Zenoh's runtime in one thread (its pools handed over to it), for the world and the
+# modules: many processes share the cores, and every thread more is a handoff and a
+# context switch per message (benchmarks/swarm.py). A router, which carries everyone's
+# messages, keeps Zenoh's default. A ZENOH_RUNTIME of the user's is kept.
+RUNTIME = ("(app: (worker_threads: 1), acc: (handover: app), tx: (handover: app), "
+           "rx: (handover: app), net: (handover: app))")
+
+
+class ConnectError(RuntimeError):
+    """A process cannot join the swarm; the message names it and says why."""
+
+
+def check_endpoint(endpoint: str, option: str) -> str:
+    if not ENDPOINT_RE.match(endpoint or ""):
+        raise ValueError(f"{option} must look like tcp/HOST:PORT, got {endpoint!r}")
+    return endpoint
+
+
+def use_lean_runtime() -> None:
+    """Before this process's first session: Zenoh's runtime in one thread."""
+    os.environ.setdefault("ZENOH_RUNTIME", RUNTIME)
+
+
+def _leaves(d: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in d.items():
+        path = f"{prefix}{k}"
+        if isinstance(v, dict) and path not in ATOMIC and v:
+            out.update(_leaves(v, path + "/"))
+        else:
+            out[path] = v
+    return out
+
+
+def collided(key: str) -> str:
+    """What a process says of a key in --zenoh-config that the swarm sets itself."""
+    return f"--zenoh-config sets {key}, which the swarm sets itself; the swarm's value is used"
+
+
+def session_config(mode: str, connect=(), listen=(), security: dict | None = None,
+                   user_config: str | None = None, collisions: list | None = None):
+    """A Zenoh config: no multicast scouting, explicit endpoints only.
+
+    ``mode`` is ``router``, ``peer`` or ``client``. ``security`` (a nested dict of Zenoh
+    keys: authentication, TLS, the access list) is set on top. ``user_config`` is a
+    Zenoh config file (JSON5) of the user's, the base of everything: where it sets a
+    key that we set too, ours wins and the key is added to ``collisions``.
+    """
+    import zenoh
+    if user_config:
+        try:
+            conf = zenoh.Config.from_file(user_config)
+        except zenoh.ZError as e:
+            raise ValueError(f"--zenoh-config {user_config}: {str(e).splitlines()[0]}") from None
+    else:
+        conf = zenoh.Config()
+    default = zenoh.Config()
+    ours = {"mode": mode, "scouting/multicast/enabled": False,
+            "connect/endpoints": list(connect), "listen/endpoints": list(listen),
+            **_leaves(security or {})}
+    for key, value in ours.items():
+        given = conf.get_json(key)
+        if user_config and given != default.get_json(key) and json.loads(given) != value \
+                and collisions is not None:
+            collisions.append(key)
+        conf.insert_json5(key, json.dumps(value))
+    return conf
+
+
+def peer_listen(connect: str) -> list[str]:
+    """Where a peer listens for its peers: the host of the endpoint it connects to,
+    any free port (so peers on one machine talk directly, over loopback)."""
+    m = re.match(r"^tcp/(.+):\d+$", connect)
+    if not m:
+        return []
+    host = m.group(1)
+    return [f"tcp/{host}:0"] if host in ("127.0.0.1", "localhost") else ["tcp/0.0.0.0:0"]
+
+
+def _listening(endpoint: str) -> bool:
+    """Does something accept TCP connections at this tcp/ or tls/ endpoint?"""
+    m = re.match(r"^(?:tcp|tls)/\[?([^\]]+?)\]?:(\d+)$", endpoint or "")
+    if not m:
+        return False
+    try:
+        with socket.create_connection((m.group(1), int(m.group(2))), timeout=1.0):
+            return True
+    except OSError:
+        return False
+
+
+def open_session(conf, what: str, retry_for: float = 0.0, connect: str | None = None,
+                 who: str = ""):
+    """``zenoh.open(conf)``, tried again for ``retry_for`` seconds (a router may come up
+    after its clients). A failure is a ConnectError with Zenoh's first line. When the
+    router at ``connect`` is up but the session cannot open, its credentials were
+    refused: that fails at once, naming ``who``, rather than after the wait.
+
+    Refused means refused twice in a row with the router up: a router that comes up
+    while an attempt is under way is found listening after that attempt failed."""
+    import zenoh
+    limit = time.monotonic() + retry_for
+    was_up = False
+    while True:
+        try:
+            return zenoh.open(conf)
+        except zenoh.ZError as e:
+            first = str(e).split("  at ")[0].strip().splitlines()
+            why = first[0] if first else type(e).__name__
+            up = bool(connect) and _listening(connect)
+            if up and was_up:
+                raise ConnectError(f"{who or 'this process'}: the router at {connect} refused "
+                                   f"the session (wrong user, password or certificate, or "
+                                   f"none given for a closed swarm): {why}") from None
+            was_up = up
+            if not up:  # a router that is up gets its second attempt at once, wait or not
+                if time.monotonic() >= limit:
+                    raise ConnectError(f"{who or 'this process'}: cannot {what}: {why}") \
+                        from None
+                time.sleep(0.5)
+
+
+@contextmanager
+def connect(role: str, name: str, *, listen: str | None = None, connect: str | None = None,
+            mode: str | None = None, credentials: str | None = None,
+            security: dict | None = None, user_config: str | None = None,
+            retry_for: float = 0.0, warn: Callable[[str], None] | None = None
+            ) -> Iterator["Bus"]:
+    """A session of the swarm ``name`` for ``role`` (``router``, ``world`` or
+    ``module-<i>``), as a Bus, closed on leaving.
+
+    With ``listen`` the session is a router there; otherwise it joins ``connect``: as a
+    client with credentials (the router checks them), else as ``mode`` (default peer).
+    ``credentials`` is the role's file (``security.load`` refuses another role's);
+    ``security`` the same keys given directly (swarm run's router). Every collision
+    with ``user_config`` is reported through ``warn``. Failures are ConnectError."""
+    from .. import security as sec
+    who = {"router": "the router", "world": "the world"}.get(role, role.replace("-", " "))
+    try:
+        auth = sec.load(credentials, role) if credentials else security
+    except sec.SecurityError as e:
+        raise ConnectError(f"{who}: {e}") from None
+    if listen:
+        mode, eps, what = "router", [listen], f"listen on {listen}"
+    else:
+        use_lean_runtime()  # not a router: a lean runtime
+        mode = "client" if auth else (mode or "peer")
+        eps, what = (peer_listen(connect) if mode == "peer" else []), f"reach {connect}"
+    clash: list[str] = []
+    try:
+        conf = session_config(mode, connect=[connect] if connect else [], listen=eps,
+                              security=auth, user_config=user_config, collisions=clash)
+    except ValueError as e:
+        raise ConnectError(str(e)) from None
+    if retry_for and not listen:
+        what += f" within {retry_for:g} s"
+    session = open_session(conf, what, retry_for, connect if auth and not listen else None, who)
+    for key in clash:
+        (warn or logging.getLogger("agreeswarm").warning)(collided(key))
+    with session:
+        bus = Bus(session, Keys(name))
+        try:
+            yield bus
+        finally:
+            bus.close()
+
+
+# --- one process's inbox and outbox ---------------------------------------------------
+
+@dataclass
+class Item:
+    """One thing that arrived: a sample on a key, a liveliness change, or a query."""
+    key: str
+    payload: bytes | None
+    alive: bool | None = None  # liveliness: True when a token appears, False when it goes
+    query: object | None = None
+
+
+class Bus:
+    """A process's connection: Zenoh callbacks put what arrives on one queue, unread.
+
+    Everything else (decoding, checks, replies) happens in the caller's thread, in
+    ``next``. Publications use reliable, blocking congestion control, so a busy
+    receiver slows the sender down instead of losing a message.
+    """
+
+    def __init__(self, session, keys: Keys):
+        import zenoh
+        self._zenoh = zenoh
+        self.session = session
+        self.keys = keys
+        self.q: queue.SimpleQueue = queue.SimpleQueue()
+        self._decls: list = []
+        self._pubs: dict[str, object] = {}
+
+    def _handler(self):
+        # called on Zenoh's own thread (not a Python thread of zenoh-python's between):
+        # it only hands the sample over
+        return self._zenoh.handlers.Callback(self.q.put, indirect=False)
+
+    def subscribe(self, key: str) -> None:
+        self._decls.append(self.session.declare_subscriber(key, self._handler()))
+
+    def watch(self, key: str) -> None:
+        """Liveliness of the tokens on ``key``, including those that exist already."""
+        self._decls.append(self.session.liveliness().declare_subscriber(
+            key, self._handler(), history=True))
+
+    def serve(self, key: str) -> None:
+        self._decls.append(self.session.declare_queryable(key, self._handler()))
+
+    def token(self, key: str) -> None:
+        self._decls.append(self.session.liveliness().declare_token(key))
+
+    def put(self, key: str, payload: bytes) -> None:
+        pub = self._pubs.get(key)
+        if pub is None:
+            pub = self._pubs[key] = self.session.declare_publisher(
+                key, congestion_control=self._zenoh.CongestionControl.BLOCK)
+        pub.put(payload)
+
+    def query(self, key: str, timeout: float) -> list[bytes]:
+        """Payloads of the replies to a get on ``key`` within ``timeout`` seconds."""
+        out = []
+        for reply in self.session.get(key, timeout=timeout):
+            if reply.ok is not None:
+                out.append(reply.ok.payload.to_bytes())
+        return out
+
+    def next(self, timeout: float | None) -> Item | None:
+        """The next arrival, or None after ``timeout`` seconds."""
+        try:
+            x = self.q.get(timeout=timeout) if timeout is None or timeout > 0 \
+                else self.q.get_nowait()
+        except queue.Empty:
+            return None
+        z = self._zenoh
+        if isinstance(x, z.Query):
+            return Item(str(x.key_expr), None, query=x)
+        key = str(x.key_expr)
+        if key.startswith(self.keys.root + "/alive/"):
+            return Item(key, None, alive=x.kind == z.SampleKind.PUT)
+        return Item(key, x.payload.to_bytes())
+
+    def reply(self, query, key: str, payload: bytes) -> None:
+        """Answer a query on ``key`` (the queryable's own key) and finish it."""
+        with query:
+            query.reply(key, payload)
+
+    def close(self) -> None:
+        """Undeclare everything; the session closes after (a declaration the router
+        already dropped may fail to undeclare, which changes nothing)."""
+        for d in [*reversed(self._decls), *self._pubs.values()]:
+            try:
+                d.undeclare()
+            except self._zenoh.ZError:
+                pass
+        self._decls.clear()
+        self._pubs.clear()

@@ -1,0 +1,223 @@
+"""The swarm's commands: ``swarm run`` (launcher.py), and its parts started one at a time,
+for swarms that span machines: ``swarm world``, ``swarm module`` and ``swarm keys``.
+
+``python -m agreeswarm.world_server`` and ``python -m agreeswarm.module_node`` are the
+same commands as ``swarm world`` and ``swarm module``.
+"""
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import signal
+import sys
+from pathlib import Path
+
+from . import exits, security
+from .bus import DEFAULT_ENDPOINT, DEFAULT_NAME, ConnectError, connect
+from .cli import UsageError, add_run_options, config_from_args, default_out, resume_config
+from .endpoint import setup_logging
+from .outputs import prepare_out, result_line
+from .sim import resumable
+from .swarm_settings import add_options, settings, user_config_readable
+from .zygote import StartError, die_with_parent, set_title
+
+
+def _sigterm_is_interrupt() -> None:
+    """SIGTERM and SIGINT stop the process as Ctrl-C does, even where SIGINT came in
+    ignored (a job started in the background by a script inherits that)."""
+    def handler(signum, frame):
+        raise KeyboardInterrupt
+    signal.signal(signal.SIGTERM, handler)
+    signal.signal(signal.SIGINT, handler)
+
+
+def cmd_run(args) -> int:
+    from .launcher import cmd_run as run
+    _sigterm_is_interrupt()  # stopped from outside: stop the swarm as on Ctrl-C
+    return run(args)
+
+
+def cmd_world(args) -> int:
+    """``swarm world``: the world's session (a router with --listen, else a client or peer
+    of --connect), and the world server in it."""
+    from .world_server.server import WorldError, WorldServer
+    die_with_parent(args.parent)
+    _sigterm_is_interrupt()
+    setup_logging(args.log_level)
+    s = settings(args, "world")
+    if s.listen and s.connect:
+        raise UsageError("give --listen (be the router) or --connect (use one), not both")
+    user_config_readable(args.zenoh_config)
+    set_title(f"swarm world [{s.name}]")
+    saved = None
+    if args.resume:
+        cfg, out = resume_config(args)
+        saved = resumable(cfg, out)
+        trace = saved.meta["trace"]
+    else:
+        cfg, trace = config_from_args(args), args.trace
+        out = Path(args.out) if args.prepared else \
+            prepare_out(Path(args.out) if args.out else default_out(cfg), args.force)
+    listen = s.listen or (None if s.connect else DEFAULT_ENDPOINT)
+    log = logging.getLogger("agreeswarm")
+    try:
+        with connect("world", s.name, listen=listen, connect=s.connect,
+                     credentials=args.credentials, user_config=args.zenoh_config,
+                     warn=lambda m: log.warning(f"swarm world: {m}")) as bus:
+            summary = WorldServer(
+                bus, cfg, out, trace=trace, progress=not args.quiet, deadline=s.deadline,
+                timeout=s.timeout, endpoint=listen or s.connect,
+                rejoin_timeout=s.rejoin_timeout, checkpoint_every=s.checkpoint_every,
+                resume=saved).run()
+    except (ConnectError, WorldError) as e:
+        print(f"swarm world: {e}; outputs so far in {out}; go on with --resume {out}",
+              file=sys.stderr)
+        return exits.FAILED
+    if not args.parent:
+        print(result_line(cfg.condition, summary, out))
+    return exits.OK
+
+
+def cmd_module(args) -> int:
+    """``swarm module``: module --id's session, and the module node in it."""
+    from .module_node.node import ModuleNode, NodeError, Stopped
+    from .module_node.state import ModuleStates
+    die_with_parent(args.parent)
+    _sigterm_is_interrupt()
+    setup_logging(args.log_level)
+    s, i = settings(args, "module"), args.id
+    if i < 0:
+        raise UsageError(f"--id must be a module id >= 0, got {i}")
+    user_config_readable(args.zenoh_config)
+    set_title(f"swarm module {i} [{s.name}]")
+    state = Path(args.state or Path("swarm-state") / s.name / f"module-{i}")
+    log = logging.getLogger("agreeswarm")
+    try:  # who I am now, for whoever looks after this module
+        state.mkdir(parents=True, exist_ok=True)
+        (state / "pid").write_text(f"{os.getpid()}\n")
+    except OSError as e:
+        raise StartError(f"swarm module: module {i}: cannot use its state folder {state}: "
+                         f"{e.strerror}") from None
+    try:  # the router or world may come up after the module: it tries for --timeout
+        with connect(f"module-{i}", s.name, connect=s.connect, mode=s.mode,
+                     credentials=args.credentials, user_config=args.zenoh_config,
+                     retry_for=s.timeout,
+                     warn=lambda m: log.warning(f"swarm module: module {i}: {m}")) as bus:
+            ModuleNode(bus, i, s.timeout, ModuleStates(state, i), args.cause or "").run()
+            return exits.OK
+    except ConnectError as e:
+        who = "" if str(e).startswith(f"module {i}:") else f"module {i}: "
+        log.error(f"swarm module: {who}{e}")
+        return exits.FAILED
+    except Stopped as e:
+        log.error(f"swarm module: {e}")
+        return exits.STOPPED
+    except NodeError as e:
+        log.error(f"swarm module: {e}")
+        return exits.FAILED
+
+
+def cmd_keys(args) -> int:
+    d = Path(args.dir)
+    if d.exists() and any(d.iterdir()) and not args.force:
+        raise UsageError(f"{d} exists and is not empty; give --force to write new keys there")
+    hosts = [h.strip() for h in (args.host or []) if h.strip()] or ["127.0.0.1", "localhost"]
+    args.connect = args.connect or f"tls/{hosts[0]}:7447"
+    security.make_keys(d, args.name, args.modules, hosts, args.connect)
+    print(f"wrote a certificate authority and the credentials of the world, {args.modules} "
+          f"modules and the observer in {d} (valid for the world at {', '.join(hosts)})")
+    print(f"  swarm world --listen tls/0.0.0.0:7447 --credentials {d / 'world.json'} ...")
+    print(f"  swarm module --id I --connect {args.connect} --credentials {d}/module-I.json")
+    print(f"  {security.observer_command(d / 'observer.json5', args.name)}")
+    return exits.OK
+
+
+def register(sub) -> None:
+    for add in (_run_parser, _world_parser, _keys_parser, _module_parser):
+        add(sub)
+
+
+def _run_parser(sub) -> None:
+    p = sub.add_parser(
+        "run", help="run the swarm: a router, the world server and one process per module",
+        description="Run a learning run as a swarm on this machine: an embedded Zenoh router, "
+                    "the world server and one OS process per module, learning over Zenoh. "
+                    "It takes the run options of `swarm sim`, with the same defaults: the same "
+                    "seed is the same run, with the same outputs. Its own --checkpoint-every "
+                    "is the world's (default 10 episodes, against sim's 2000). A module that "
+                    "dies is started again; --resume DIR goes on with a stopped run.")
+    add_run_options(p)
+    add_options(p, "run")
+    p.add_argument("--open", action="store_true",
+                   help="an open bus, as before credentials: anyone who reaches the router may "
+                        "speak as any process (for tests that inject messages)")
+    p.set_defaults(func=cmd_run)
+
+
+def _world_parser(sub) -> None:
+    w = sub.add_parser(
+        "world", help="run the world server alone (modules join with `swarm module`)",
+        description="Run the world server: it owns the lattice, runs the episodes and writes "
+                    "the outputs and its checkpoints. It is the router (--listen, the default) "
+                    "or joins one (--connect). Start `swarm module --id I` for every id. "
+                    "--resume DIR goes on from the run's checkpoint.")
+    add_run_options(w)
+    add_options(w, "world")
+    w.add_argument("--prepared", action="store_true", help=argparse.SUPPRESS)  # by swarm run
+    w.add_argument("--credentials", metavar="FILE",
+                   help="the world's credentials: world.json from swarm keys makes it the "
+                        "router (--listen) that checks everyone's certificate and enforces the "
+                        "access list; swarm run's world.json (a user and password) proves who "
+                        "it is to swarm run's router (--connect)")
+    w.set_defaults(func=cmd_world)
+
+
+def _keys_parser(sub) -> None:
+    k = sub.add_parser(
+        "keys", help="make the certificates and credentials of a closed swarm across machines",
+        description="Write a certificate authority and, for the world, each module and the "
+                    "observer, a certificate (its common name is the process's role) and its "
+                    "credentials file, for mutual TLS: each process proves who it is, and the "
+                    "world, the router, lets each speak only as itself. Files are readable by "
+                    "their owner only; copy each process's to its machine.")
+    k.add_argument("dir", metavar="DIR", help="where to write them")
+    k.add_argument("--modules", type=int, required=True, help="N, the number of modules")
+    k.add_argument("--name", default=DEFAULT_NAME, help=f"the swarm's name (default "
+                                                        f"{DEFAULT_NAME})")
+    k.add_argument("--host", action="append", metavar="HOST",
+                   help="a name or address the world is reached at (repeat; default 127.0.0.1 "
+                        "and localhost)")
+    k.add_argument("--connect", metavar="ENDPOINT",
+                   help="the world's endpoint, for the observer's zenoh-cli config and the "
+                        "commands printed (default tls/<first --host>:7447)")
+    k.add_argument("--force", action="store_true", help="write into a non-empty DIR")
+    k.set_defaults(func=cmd_keys)
+
+
+def _module_parser(sub) -> None:
+    m = sub.add_parser(
+        "module", help="run one module of a swarm",
+        description="Run module --id I: it learns the run's settings from the world server "
+                    "and takes part in every episode until the run ends. It keeps its own "
+                    "state in --state DIR, and comes back from it after a crash.")
+    m.add_argument("--id", type=int, required=True, help="the module's id, 0 .. N-1")
+    m.add_argument("--state", metavar="DIR",
+                   help="the module's own state folder (default swarm-state/<name>/module-<id>)")
+    m.add_argument("--config", metavar="FILE.toml",
+                   help="a launch file: its connect/name/timeout/mode keys are used")
+    m.add_argument("--credentials", metavar="FILE",
+                   help="this module's credentials (from swarm run, or swarm keys): it joins "
+                        "as a client of the router and proves its id")
+    m.add_argument("--cause", help=argparse.SUPPRESS)  # how the process before died
+    add_options(m, "module")
+    m.set_defaults(func=cmd_module)
+
+
+def entry(command: str) -> None:
+    """``python -m agreeswarm.world_server`` / ``agreeswarm.module_node``: as ``swarm <command>``,
+    without importing the other subcommands."""
+    from .cli import OneLineParser, main
+    parser = OneLineParser(prog="swarm")
+    register(parser.add_subparsers(dest="command"))
+    sys.exit(main([command, *sys.argv[1:]], parser))
