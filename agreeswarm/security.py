@@ -106,10 +106,13 @@ def _private_dir(d: Path) -> Path:
 
 
 def _write_private(path: Path, text: str) -> Path:
-    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, stat.S_IRUSR | stat.S_IWUSR)
+    """Readable by its owner only, and whole as soon as it exists (a rename)."""
+    tmp = path.with_name(path.name + ".tmp")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, stat.S_IRUSR | stat.S_IWUSR)
     with os.fdopen(fd, "w") as f:
         f.write(text)
-    os.chmod(path, stat.S_IRUSR | stat.S_IWUSR)
+    os.chmod(tmp, stat.S_IRUSR | stat.S_IWUSR)
+    os.replace(tmp, path)
     return path
 
 
@@ -253,3 +256,8 @@ def load(path: str | Path, role: str | None = None) -> dict:
         raise SecurityError(f"{p} holds the credentials of {have.replace('-', ' ')}, not of "
                             f"{role.replace('-', ' ')}")
     return data
+
+
+if __name__ == "__main__":  # python -m agreeswarm.security NAME N: the router's access list
+    import sys
+    print(json.dumps(access_list(sys.argv[1], int(sys.argv[2])), indent=2))

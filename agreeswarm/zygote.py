@@ -42,11 +42,8 @@ def die_with_parent(pid: int | None) -> None:
 
 
 def set_title(title: str) -> None:
-    """What ps and top show for this process (setproctitle, where installed)."""
-    try:
-        import setproctitle
-    except ImportError:
-        return
+    """What ps and top show for this process: its role, its id and the swarm's name."""
+    import setproctitle
     setproctitle.setproctitle(title)
 
 

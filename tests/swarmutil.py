@@ -136,8 +136,7 @@ def observer_config(out: Path, timeout: float = 90):
     """The observer's Zenoh config of a closed swarm run into ``out`` (once written)."""
     import zenoh
     path = out / "credentials" / "observer.json5"
-    wait_for(path.exists, timeout, f"{path}")
-    time.sleep(0.2)  # written whole: it is small, but let the launcher finish it
+    wait_for(path.exists, timeout, f"{path}")  # written whole: renamed into place
     return zenoh.Config.from_file(str(path))
 
 
@@ -189,6 +188,16 @@ def module_pid(out: Path, i: int) -> int | None:
     except (OSError, ValueError):
         return None
     return pid if Path(f"/proc/{pid}").exists() else None
+
+
+def listening(endpoint: str) -> bool:
+    """Does something accept TCP connections at this tcp/ or tls/ endpoint?"""
+    host, port = endpoint.split("/", 1)[1].rsplit(":", 1)
+    try:
+        with socket.create_connection((host, int(port)), timeout=1.0):
+            return True
+    except OSError:
+        return False
 
 
 def wait_for(pred, timeout: float, what: str, every: float = 0.05) -> None:

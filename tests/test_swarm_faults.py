@@ -174,7 +174,8 @@ def test_world_names_the_modules_that_never_came(tmp_path):
                                   "--timeout", "30"),
                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
                 for i in (0, 2, 3, 5)]
-        time.sleep(2)
+        wait_for(lambda: all((tmp_path / "states" / str(i) / "pid").exists()
+                             for i in (0, 2, 3, 5)), 60, "the modules to start")
         world = g.start(swarm_cmd("world", *SMALL, "--episodes", "2", "--quiet", "--listen", ep,
                                   "--name", name, "--timeout", "6", "--out", str(tmp_path / "w")),
                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

@@ -13,8 +13,8 @@ import pytest
 import zenoh
 
 from agreeswarm import bus, security
-from swarmutil import (SMALL, Group, assert_same_run, free_port, run, run_id_of, sim, summary,
-                       swarm_cmd, unique_name, wait_for)
+from swarmutil import (SMALL, Group, assert_same_run, free_port, listening, run, run_id_of, sim,
+                       summary, swarm_cmd, unique_name, wait_for)
 
 pytestmark = pytest.mark.swarm  # every test here starts a swarm
 
@@ -158,7 +158,7 @@ def test_a_certificate_of_another_authority_fails_at_once(tmp_path):
                                   str(mine / "world.json"), "--out", str(tmp_path / "w"),
                                   "--timeout", "30"),
                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        time.sleep(2)
+        wait_for(lambda: listening(f"tls/127.0.0.1:{port}"), 60, "the world to listen")
         t0 = time.monotonic()
         r = _module_alone(tmp_path, f"tls/127.0.0.1:{port}", name, theirs / "module-3.json")
         assert r.returncode == 1 and time.monotonic() - t0 < 20, r.stderr
