@@ -69,6 +69,7 @@ def test_extending_a_finished_run_is_the_longer_run(tmp_path):
     same_files(tmp_path / "whole", tmp_path / "part")
 
 
+@pytest.mark.swarm  # a whole run in a process of its own: the slow tier
 def test_kill_9_then_resume_is_the_same_run(tmp_path):
     args = [*SMALL, "--episodes", "3000", "--condition", "agree-reward", "--seed", "5",
             "--trace", "--quiet", "--checkpoint-every", "250"]

@@ -169,13 +169,14 @@ def test_non_empty_out_is_refused_without_force(capsys, tmp_path):
     assert (out / "summary.json").exists()
 
 
-def test_every_command_has_help():
+def test_every_command_has_help(capsys):
     parser = build_parser()
     sub = next(a for a in parser._actions if a.dest == "command")
     assert "sim" in sub.choices
-    from concurrent.futures import ThreadPoolExecutor
-    with ThreadPoolExecutor(4) as pool:  # each is a whole process: start them together
-        runs = dict(zip(sub.choices, pool.map(lambda n: swarm(n, "--help"), sub.choices)))
-    for name, r in runs.items():
-        assert r.returncode == 0 and "usage: swarm " + name in r.stdout, name
-    assert swarm("--help").returncode == 0
+    for name in sub.choices:  # in this process: a Python per command costs seconds
+        with pytest.raises(SystemExit) as done:
+            main([name, "--help"])
+        assert done.value.code == 0, name
+        assert "usage: swarm " + name in capsys.readouterr().out, name
+    r = swarm("--help")  # and once through the installed entry point
+    assert r.returncode == 0 and "usage: swarm" in r.stdout

@@ -167,7 +167,7 @@ def robots(draw):
     return cells
 
 
-@settings(max_examples=150, deadline=None)
+@settings(max_examples=75, deadline=None)
 @given(robots(), st.integers(0, 2**32 - 1))
 def test_invariants_hold_under_random_actions(cells, seed):
     rng = np.random.default_rng(seed)

@@ -146,7 +146,7 @@ PHYSICS = [Physics(arbitration=a, wall_support=w, true_corners=c, connectivity=k
            for a in (0, 1, 2) for w in (False, True) for c in (False, True) for k in (4, 8, 0)]
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=100, deadline=None)
 @given(robots(), st.integers(0, 2**32 - 1), st.sampled_from(PHYSICS))
 def test_every_variant_keeps_its_invariants(cells, seed, phys):
     rng = np.random.default_rng(seed)

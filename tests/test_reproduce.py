@@ -66,6 +66,7 @@ def test_tiny_profile_writes_the_report_and_every_figure(tiny):
     assert ev["tests"] == 10 and ev["length"] == 300
 
 
+@pytest.mark.swarm  # a whole run in a process of its own: the slow tier
 def test_tiny_sensitivity_profile_judges_each_setting(tmp_path):
     from agreeswarm.experiments import sensitivity
     out = tmp_path / "sens"
@@ -96,6 +97,7 @@ def test_rerun_resumes_without_redoing_finished_runs(tiny, capsys):
     assert _done(tiny) == before
 
 
+@pytest.mark.swarm  # a whole run in a process of its own: the slow tier
 def test_killed_midway_then_rerun_completes(tmp_path):
     out = tmp_path / "killed"
     proc = subprocess.Popen(
