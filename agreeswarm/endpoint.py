@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from typing import Callable, ClassVar
 
 from .bus import BadMessage, Bus, decode, encode
+from .bus.session import ANSWER, POKE
 from .bus import kinds as K
 from .exchange import Refused
 
@@ -28,13 +29,18 @@ class EndpointError(RuntimeError):
     """The process cannot go on; the message says why."""
 
 
-class BadCounter:
-    """Counts and logs dropped messages: every one is counted, the first ``limit`` logged."""
+class Tally:
+    """What a process drops and sends again, counted: bad messages by reason (the first
+    ``limit`` logged), late ones, the copies it sent again and the duplicates it dropped,
+    by kind, and the longest a message took to come through when it was sent again."""
 
     def __init__(self, who: str, log, limit: int = 50):
         self.who, self.log, self.limit = who, log, limit
-        self.counts: dict[str, int] = {}
+        self.counts: dict[str, int] = {}  # bad messages, by reason
         self.late = 0
+        self.resent: dict[str, int] = {}
+        self.duplicates: dict[str, int] = {}
+        self.slowest = 0.0  # seconds
 
     @property
     def total(self) -> int:
@@ -48,6 +54,28 @@ class BadCounter:
             self.log(f"{self.who}: dropped a message on {key}: {reason}")
         elif n == self.limit + 1:
             self.log(f"{self.who}: more bad messages; from now on they are only counted")
+
+    def again(self, kind: str) -> None:
+        self.resent[kind] = self.resent.get(kind, 0) + 1
+
+    def duplicate(self, kind: str) -> None:
+        self.duplicates[kind] = self.duplicates.get(kind, 0) + 1
+
+    def recovered(self, seconds: float) -> None:
+        """A message sent again came through, ``seconds`` after it was first sent."""
+        self.slowest = max(self.slowest, seconds)
+
+    def books(self) -> dict:
+        """As a module reports them to the world (``theta.books``), and a checkpoint keeps
+        them."""
+        return {"bad": dict(self.counts), "late": self.late, "resent": dict(self.resent),
+                "duplicates": dict(self.duplicates),
+                "slowest_ms": round(1e3 * self.slowest, 3)}
+
+    def restore(self, books: dict) -> None:
+        self.counts, self.late = dict(books["bad"]), books["late"]
+        self.resent, self.duplicates = dict(books["resent"]), dict(books["duplicates"])
+        self.slowest = books["slowest_ms"] / 1e3
 
 
 @dataclass
@@ -72,11 +100,12 @@ class Endpoint:
         self.timeout = timeout
         self.src = src  # my module id, which every kind I send carries; None: the world
         self.log = logging.getLogger(f"agreeswarm.{type(self).__name__}")
-        self.bad = BadCounter(who, self.log.warning)
+        self.tally = Tally(who, self.log.warning)
         self.run_id: str | None = None
         self.n: int | None = None
         self.where: Where | None = None
         self.moves = 0  # transitions made: decide goes on while they change
+        self.tag: bytes | None = None  # the attachment of the message being handled
         self._dispatch = self._bind_handlers()
 
     def _bind_handlers(self) -> dict:
@@ -90,12 +119,29 @@ class Endpoint:
 
     # --- sending -------------------------------------------------------------------------
 
-    def send(self, kind: str, dst: int | None = None, **fields) -> None:
-        """A message of ``kind`` to module ``dst`` (or to whoever the kind goes to)."""
+    def message(self, kind: str, dst: int | None = None, **fields) -> tuple[str, bytes]:
+        """(key, payload) of a message of ``kind`` to module ``dst`` (or to whoever the
+        kind goes to), from me."""
         if self.src is not None:
             fields["src"] = self.src
-        self.bus.put(self.keys.of(kind, dst=dst, src=self.src), encode(kind, self.run_id,
-                                                                       **fields))
+        return self.keys.of(kind, dst=dst, src=self.src), encode(kind, self.run_id, **fields)
+
+    def send(self, kind: str, dst: int | None = None, **fields) -> tuple[str, bytes]:
+        """Send a message; its (key, payload), to send it again."""
+        sent = self.message(kind, dst, **fields)
+        self.bus.put(*sent)
+        return sent
+
+    def again(self, sent: tuple[str, bytes], kind: str, answer: bool = False) -> None:
+        """A message sent before, sent again: a POKE (its answer did not come), or the
+        ANSWER to a peer's POKE."""
+        self.bus.put(*sent, ANSWER if answer else POKE)
+        self.tally.again(kind)
+
+    @property
+    def poked(self) -> bool:
+        """Is the message being handled one to answer, if it is a copy? (Not an ANSWER.)"""
+        return self.tag != ANSWER
 
     # --- the loop ------------------------------------------------------------------------
 
@@ -154,6 +200,7 @@ class Endpoint:
         elif item.alive is not None:
             self.on_alive(item.key, item.alive)
         else:
+            self.tag = item.tag
             try:
                 kind, dst, src = self.keys.parse(item.key)
                 if dst not in self.ACCEPTS and dst != self.address:
@@ -163,7 +210,7 @@ class Endpoint:
                     raise BadMessage(f"{self.who} takes no {kind} messages")
                 handler(decode(kind, item.payload, self.run_id, self.n, src), src)
             except (BadMessage, Refused) as e:
-                self.bad.bad(item.key, str(e))
+                self.tally.bad(item.key, str(e))
 
     @property
     def address(self) -> str:

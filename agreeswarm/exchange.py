@@ -127,15 +127,18 @@ class Rounds:
         self.hist = {0: values}  # results of the last W + 1 rounds
         self.know: dict[int, bool] = {}  # round -> AND of the quiet flags I know
         self.inbox: dict[tuple[int, int, int], dict] = {}  # (round, phase, src) -> message
+        self.heard: set[tuple[int, int, int]] = set()  # what was combined already
         self.done = False
         self.last: int | None = None  # the last round, once known
         self._skip_empty_phases()
 
     @classmethod
     def begin(cls, i: int, values: Values, links: list[int], scheme, cfg,
-              fixed: int = 0) -> "Rounds":
+              fixed: int = 0, sign=None, check=None) -> "Rounds":
         """Module i's exchange of ``scheme`` (schemes.Scheme) in a run of ``cfg``:
-        ``fixed`` rounds after a step, or to convergence at the end."""
+        ``fixed`` rounds after a step, or to convergence at the end. (Each message
+        carries only its sender's own values, which the access list binds to it:
+        nothing to sign.)"""
         return cls(i, values, links, scheme.links == LINK_PAIRS, n_modules=cfg.modules,
                    tol=cfg.agree_tol, max_rounds=cfg.agree_max_rounds, fixed=fixed)
 
@@ -155,9 +158,12 @@ class Rounds:
                   "vals": vals, "quiet": self._quiet_bits()}
         return [(j, fields) for j in self.partners()]
 
-    def accept(self, src: int, m: dict) -> None:
-        """File a neighbour's message for this round or the next; refuse anything else."""
+    def accept(self, src: int, m: dict) -> bool:
+        """File a neighbour's message for this round or the next: True; a copy of one
+        filed or combined already (sent again): False; refuse anything else."""
         r, p = m["round"], m["phase"]
+        if (r, p, src) in self.heard or self.inbox.get((r, p, src)) == m:
+            return False
         if self.done or not (r == self.round or r == self.round + 1):
             raise Refused(f"round {r} is neither the current round {self.round} nor the next")
         if not 0 <= p < self.phases:
@@ -173,13 +179,19 @@ class Rounds:
         if (r, p, src) in self.inbox:
             raise Refused("a second message for the same exchange")
         self.inbox[(r, p, src)] = m
+        return True
 
     def ready(self) -> bool:
         return all((self.round, self.phase, j) in self.inbox for j in self.partners())
 
+    def missing(self) -> list[int]:
+        """The partners of the phase under way whose message has not come."""
+        return [j for j in self.partners() if (self.round, self.phase, j) not in self.inbox]
+
     def advance(self) -> None:
         """Combine the phase's messages into my values; after a round's last phase, decide."""
         got = [self.inbox.pop((self.round, self.phase, j)) for j in self.partners()]
+        self.heard.update((self.round, self.phase, j) for j in self.partners())
         vals = [Values.from_wire(m["R"], m["rows"], m["vals"], self.v.has_counts) for m in got]
         if self.pairwise:
             if vals:
@@ -254,31 +266,43 @@ class Flood:
     (``have``), whether that was all N (``complete``), and the records that neighbour
     lacks as far as I know. A link closes after a round in which both ends said
     complete; I am done when all my links are closed.
+
+    ``sign(R, w, rows, vals)`` signs my record; ``check(j, sig, R, w, rows, vals)`` checks
+    a record of origin j before I take it, even from j itself: a record I take I relay,
+    and a bad signature found downstream would name me. A record that fails is not
+    taken, and ``forged`` lists it as (who sent it, whose it claims to be): I go on
+    waiting for the true one, from another neighbour.
     """
 
     def __init__(self, i: int, values: Values, links: list[int], *, n_modules: int,
-                 unit: bool):
+                 unit: bool, sign=None, check=None):
         self.i, self.n = i, n_modules
         self.links = list(links)
         w = 1.0 if unit else len(self.links) + 1.0
-        # records as they travel (R, w, rows, vals): relayed as received, unpacked once
-        self.known: dict[int, tuple[float, float, bytes, bytes]] = {i: (values.R, w,
-                                                                         *values.wire())}
+        rows, vals = values.wire()
+        sig = sign(values.R, w, rows, vals) if sign else b""
+        # records as they travel (R, w, rows, vals, sig): relayed as received, unpacked once
+        self.known: dict[int, tuple] = {i: (values.R, w, rows, vals, sig)}
+        self.check = check
+        self.forged: list[tuple[int, int]] = []
         self.counts = values.has_counts
         self.has: dict[int, set[int]] = {j: set() for j in self.links}  # what j has, I know
         self.open = set(self.links)
         self.round = 1
         self.inbox: dict[tuple[int, int], dict] = {}
+        self.heard: set[tuple[int, int]] = set()
+        self.phase = 0  # a flood round has one phase
         self.done = not self.links
         self.rounds = 0
 
     @classmethod
     def begin(cls, i: int, values: Values, links: list[int], scheme, cfg,
-              fixed: int = 0) -> "Flood":
+              fixed: int = 0, sign=None, check=None) -> "Flood":
         """Module i's flood of ``scheme`` (schemes.Scheme) in a run of ``cfg``."""
         if fixed:
             raise ValueError("a flood has no rounds to stop after")
-        return cls(i, values, links, n_modules=cfg.modules, unit=scheme.unit_weights)
+        return cls(i, values, links, n_modules=cfg.modules, unit=scheme.unit_weights,
+                   sign=sign, check=check)
 
     def partners(self) -> list[int]:
         return sorted(self.open)
@@ -294,11 +318,14 @@ class Flood:
             out.append((j, {"round": self.round, "complete": complete, "have": have,
                             "ids": send, "Rs": [r[0] for r in recs],
                             "ws": [r[1] for r in recs], "rows": [r[2] for r in recs],
-                            "vals": [r[3] for r in recs]}))
+                            "vals": [r[3] for r in recs], "sigs": [r[4] for r in recs]}))
         return out
 
-    def accept(self, src: int, m: dict) -> None:
+    def accept(self, src: int, m: dict) -> bool:
+        """As Rounds.accept."""
         r = m["round"]
+        if (r, src) in self.heard or self.inbox.get((r, src)) == m:
+            return False
         if self.done or not (r == self.round or r == self.round + 1):
             raise Refused(f"round {r} is neither the current round {self.round} nor the next")
         if src not in self.open:
@@ -312,20 +339,36 @@ class Flood:
         if (r, src) in self.inbox:
             raise Refused("a second message for the same round")
         self.inbox[(r, src)] = m
+        return True
 
     def ready(self) -> bool:
-        return all((self.round, j) in self.inbox for j in self.open)
+        # a flood that has not ended after N + 1 rounds cannot: a record that never comes
+        # (a forger between me and its origin). Waiting, not going round for ever, lets
+        # the world see the stall.
+        return self.round <= self.n + 1 and all((self.round, j) in self.inbox
+                                                for j in self.open)
+
+    def missing(self) -> list[int]:
+        return [j for j in self.partners() if (self.round, j) not in self.inbox]
 
     def advance(self) -> None:
         complete = len(self.known) == self.n  # as my messages of this round said
         closing = []
         for j in self.partners():
             m = self.inbox.pop((self.round, j))
-            for k, R, w, rows, vals in zip(m["ids"], m["Rs"], m["ws"], m["rows"], m["vals"]):
-                if k not in self.known:
-                    self.known[k] = (R, w, rows, vals)
+            self.heard.add((self.round, j))
+            sent = set(m["ids"])  # what j holds now, as far as I can believe it
+            for rec in zip(m["ids"], m["Rs"], m["ws"], m["rows"], m["vals"], m["sigs"]):
+                k = rec[0]
+                if k in self.known and self.known[k][:4] == rec[1:5]:
+                    continue  # a record I hold, relayed again: nothing to check
+                if self.check and not self.check(k, rec[5], *rec[1:5]):
+                    self.forged.append((j, k))
+                    sent.discard(k)  # j may lack the true one: it gets it from me
+                elif k not in self.known:
+                    self.known[k] = rec[1:]
             self.has[j].update(np.flatnonzero(_unbits(m["have"], self.n)).tolist())
-            self.has[j].update(m["ids"])
+            self.has[j].update(sent)
             if complete and m["complete"]:
                 closing.append(j)
         self.open.difference_update(closing)
@@ -344,7 +387,7 @@ class Flood:
         C = np.zeros((len(ids), N_OBS, N_ACT))
         N_o = np.zeros((len(ids), N_OBS))
         for k, j in enumerate(ids):
-            _, _, rows, vals = self.known[j]
+            _, _, rows, vals, _ = self.known[j]
             r = np.frombuffer(rows, np.uint8)
             v = np.frombuffer(vals, "<f8").reshape(len(r), ROW_WIDTH)
             N_o[k, r], C[k, r] = v[:, 0], v[:, 1:]

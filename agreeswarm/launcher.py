@@ -156,7 +156,8 @@ def _security(args, s, cfg, out: Path, connect_to: str) -> dict | None:
     """The router's keys, after writing everyone's credentials (None: an open bus)."""
     if args.open:
         print(f"swarm run: --open: the bus is open; anyone who reaches {s.listen} can "
-              f"publish as any module or as the world", file=sys.stderr)
+              f"publish as any module or as the world, and flood records are not signed",
+              file=sys.stderr)
         s.mode = s.mode or "peer"
         return None
     if s.mode == "peer":
@@ -195,7 +196,7 @@ def cmd_run(args) -> int:
     swarm = Swarm()
     try:
         with connect("router", s.name, listen=s.listen, security=router_keys,
-                     user_config=args.zenoh_config,
+                     user_config=args.zenoh_config, modules=cfg.modules,
                      warn=lambda m: print(f"swarm run: {m}", file=sys.stderr)):
             try:
                 swarm.start(WORLD, _world_argv(args, s, cfg, out, trace, connect_to, common))
@@ -233,6 +234,12 @@ def _watch(swarm: Swarm, out: Path, restarts: int, timeout: float) -> int:
             if p.returncode in (exits.OK, exits.STOPPED) or n == WORLD or n in gone:
                 continue  # done, or stopped by the world: nothing to start again
             how = describe(p.returncode)
+            if p.returncode == exits.UNUSABLE:  # it would fail the same way again
+                gone.add(n)
+                print(f"swarm run: {n} (pid {p.pid}) cannot run with this run's settings or "
+                      f"its state folder (its error is above); it is not started again",
+                      file=sys.stderr)
+                continue
             if world.poll() is None and left[n] > 0:
                 left[n] -= 1
                 print(f"swarm run: {n} (pid {p.pid}) {how}; starting it again "

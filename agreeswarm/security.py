@@ -24,6 +24,7 @@ import stat
 from pathlib import Path
 
 from .bus import kinds
+from .signing import new_key
 
 DECLARATIONS = ["declare_subscriber", "declare_queryable", "liveliness_token",
                 "declare_liveliness_subscriber", "liveliness_query"]
@@ -116,9 +117,18 @@ def _write_private(path: Path, text: str) -> Path:
     return path
 
 
-def _config_file(path: Path, role: str, keys: dict) -> Path:
-    return _write_private(path, json.dumps({**keys, "metadata": {"swarm_role": role}},
-                                           indent=2) + "\n")
+def _config_file(path: Path, role: str, keys: dict, signing: dict | None = None) -> Path:
+    meta = {"swarm_role": role, **((signing or {}).get(role) or {})}
+    return _write_private(path, json.dumps({**keys, "metadata": meta}, indent=2) + "\n")
+
+
+def _signing_keys(n: int) -> dict:
+    """Per run, an Ed25519 key pair for each module: module i's credentials hold its
+    private key, the world's every public key (it hands them out in its config)."""
+    pairs = [new_key() for _ in range(n)]
+    out = {role_of_module(i): {"signing_key": priv.hex()} for i, (priv, _) in enumerate(pairs)}
+    out["world"] = {"verify_keys": [pub.hex() for _, pub in pairs]}
+    return out
 
 
 def observer_config(endpoint: str, auth: dict) -> dict:
@@ -140,14 +150,14 @@ def make_passwords(folder: str | Path, name: str, n: int, endpoint: str) -> dict
     one credentials file each, and the router's users and access list. Returns the
     router's security keys."""
     d = _private_dir(Path(folder))
-    users = {}
+    users, signing = {}, _signing_keys(n)
     for role in ["world", *(role_of_module(i) for i in range(n)), "observer"]:
         users[role] = secrets.token_urlsafe(18)
         auth = {"transport": {"auth": {"usrpwd": {"user": role, "password": users[role]}}}}
         if role == "observer":
             _config_file(d / "observer.json5", role, observer_config(endpoint, auth))
         else:
-            _config_file(d / f"{role}.json", role, auth)
+            _config_file(d / f"{role}.json", role, auth, signing)
     table = _write_private(d / "users.txt", "".join(f"{u}:{p}\n" for u, p in users.items()))
     router = {"transport": {"auth": {"usrpwd": {"dictionary_file": str(table)}}},
               "access_control": access_list(name, n)}
@@ -210,6 +220,7 @@ def make_keys(folder: str | Path, name: str, n: int, hosts=("127.0.0.1", "localh
     and addresses the world's certificate is valid for; ``connect`` goes into the
     observer's zenoh-cli config."""
     d = _private_dir(Path(folder))
+    signing = _signing_keys(n)
     ca_key = _key()
     ca = _certificate(f"swarm-{name}-ca", ca_key, None, ca_key, ca=True)
     _write_private(d / "ca.pem", _pem(cert=ca))
@@ -232,11 +243,29 @@ def make_keys(folder: str | Path, name: str, n: int, hosts=("127.0.0.1", "localh
         if role == "observer":
             _config_file(d / "observer.json5", role, observer_config(connect, keys))
         else:
-            _config_file(d / f"{role}.json", role, keys)
+            _config_file(d / f"{role}.json", role, keys, signing)
     return d
 
 
 # --- reading a process's credentials ------------------------------------------------------
+
+def signing(path: str | Path, role: str) -> dict:
+    """What a credentials file holds for signed records: a module's ``signing_key``,
+    the world's ``verify_keys`` (raw bytes); empty for a file without them."""
+    data = json.loads(Path(path).read_text())
+    meta = data.get("metadata", {}) if isinstance(data, dict) else {}
+    if meta.get("swarm_role") != role:
+        raise SecurityError(f"{path} holds no credentials of {role}")
+    out = {}
+    try:
+        if "signing_key" in meta:
+            out["signing_key"] = bytes.fromhex(meta["signing_key"])
+        if "verify_keys" in meta:
+            out["verify_keys"] = [bytes.fromhex(k) for k in meta["verify_keys"]]
+    except (TypeError, ValueError):
+        raise SecurityError(f"{path}: its signing keys are not hex") from None
+    return out
+
 
 def load(path: str | Path, role: str | None = None) -> dict:
     """A credentials file's Zenoh keys (without its metadata); with ``role``, refuse

@@ -64,12 +64,15 @@ def cmd_world(args) -> int:
     try:
         with connect("world", s.name, listen=listen, connect=s.connect,
                      credentials=args.credentials, user_config=args.zenoh_config,
-                     warn=lambda m: log.warning(f"swarm world: {m}")) as bus:
+                     warn=lambda m: log.warning(f"swarm world: {m}"),
+                     modules=cfg.modules) as bus:
+            keys = security.signing(args.credentials, "world").get("verify_keys", []) \
+                if args.credentials else []
             summary = WorldServer(
                 bus, cfg, out, trace=trace, progress=not args.quiet, deadline=s.deadline,
                 timeout=s.timeout, endpoint=listen or s.connect,
                 rejoin_timeout=s.rejoin_timeout, checkpoint_every=s.checkpoint_every,
-                resume=saved).run()
+                resume=saved, verify_keys=keys).run()
     except (ConnectError, WorldError) as e:
         print(f"swarm world: {e}; outputs so far in {out}; go on with --resume {out}",
               file=sys.stderr)
@@ -81,7 +84,7 @@ def cmd_world(args) -> int:
 
 def cmd_module(args) -> int:
     """``swarm module``: module --id's session, and the module node in it."""
-    from .module_node.node import ModuleNode, NodeError, Stopped
+    from .module_node.node import ModuleNode, NodeError, Stopped, Unusable
     from .module_node.state import ModuleStates
     die_with_parent(args.parent)
     _sigterm_is_interrupt()
@@ -104,7 +107,10 @@ def cmd_module(args) -> int:
                      credentials=args.credentials, user_config=args.zenoh_config,
                      retry_for=s.timeout,
                      warn=lambda m: log.warning(f"swarm module: module {i}: {m}")) as bus:
-            ModuleNode(bus, i, s.timeout, ModuleStates(state, i), args.cause or "").run()
+            key = security.signing(args.credentials, f"module-{i}").get("signing_key") \
+                if args.credentials else None
+            ModuleNode(bus, i, s.timeout, ModuleStates(state, i), args.cause or "",
+                       signing_key=key).run()
             return exits.OK
     except ConnectError as e:
         who = "" if str(e).startswith(f"module {i}:") else f"module {i}: "
@@ -113,6 +119,9 @@ def cmd_module(args) -> int:
     except Stopped as e:
         log.error(f"swarm module: {e}")
         return exits.STOPPED
+    except Unusable as e:
+        log.error(f"swarm module: {e}")
+        return exits.UNUSABLE
     except NodeError as e:
         log.error(f"swarm module: {e}")
         return exits.FAILED

@@ -10,10 +10,17 @@ and counted apart.
 """
 from __future__ import annotations
 
+import numpy as np
+
 from agreeswarm.bus import BadMessage
 from agreeswarm.exchange import Refused, Values
 
 MAX_EARLY = 8 * 8  # no neighbour sends more than a round ahead
+
+
+def _order(key) -> tuple[int, int]:
+    """Exchanges in the order they run: by episode, then step (the end's t is T)."""
+    return key[0], key[2]
 
 
 class Inbox:
@@ -26,6 +33,7 @@ class Inbox:
         self.exchange = None  # (key, the exchange under way); key is (e, stage, t)
         self.next_x = self.first_exchange(e)  # the exchange under way or next
         self.early: dict = {}  # key -> [(src, message)] for the exchange after it
+        self.taken_obs = self.taken_end = self.last_x = None  # what was taken last
 
     # --- the order of exchanges --------------------------------------------------------
 
@@ -49,6 +57,7 @@ class Inbox:
 
     def take_obs(self, e: int, t: int) -> dict:
         m = self.obs.pop((e, t))
+        self.taken_obs = (e, t)
         self.want_obs = (e, t + 1) if t + 1 < self.node.cfg.steps else (e + 1, 0)
         return m
 
@@ -64,9 +73,14 @@ class Inbox:
                 refused.append((src, str(e)))
         return refused
 
+    def take_end(self, e: int) -> dict:
+        self.taken_end = e
+        return self.ends.pop(e)
+
     def ended(self) -> None:
         """The exchange under way is over: the next one may start filing."""
-        self.next_x = self.after(self.exchange[0])
+        self.last_x = self.exchange[0]
+        self.next_x = self.after(self.last_x)
         self.exchange = None
 
     # --- filing ------------------------------------------------------------------------
@@ -77,16 +91,21 @@ class Inbox:
         are ready)."""
         g = self.node.where.g
         if m["g"] < g:
-            self.node.bad.late += 1
+            self.node.tally.late += 1
             return False
         if m["g"] > g:
             raise BadMessage(f"{what} of generation {m['g']} during generation {g}")
         return True
 
-    def file_obs(self, m) -> None:
+    # each returns True when it filed the message, False for a copy of one filed or taken
+    # already (sent again, because its answer was lost), None for a late one
+
+    def file_obs(self, m) -> bool | None:
         if not self.current(m, "an observation"):
-            return
+            return None
         key = (m["e"], m["t"])
+        if key == self.taken_obs or self.obs.get(key) == m:
+            return False
         e, t = self.want_obs
         nxt = (e, t + 1) if t + 1 < self.node.cfg.steps else (e + 1, 0)
         if key not in (self.want_obs, nxt):
@@ -94,44 +113,57 @@ class Inbox:
         if key in self.obs:
             raise BadMessage(f"a second observation for step {key}")
         self.obs[key] = m
+        return True
 
-    def file_end(self, m) -> None:
+    def file_end(self, m) -> bool | None:
         if not self.current(m, "an episode's end"):
-            return
+            return None
+        if m["e"] == self.taken_end or self.ends.get(m["e"]) == m:
+            return False
         e = self.node.where.e
         if m["e"] != e:
             raise BadMessage(f"end of episode {m['e']} during episode {e}")
         if m["e"] in self.ends:
             raise BadMessage("a second end of episode")
         self.ends[m["e"]] = m
+        return True
 
-    def file_agreement(self, kind: str, key, src: int, m) -> None:
+    def file_agreement(self, kind: str, key, src: int, m) -> bool | None:
         """Hand a message to the exchange under way, or keep it for the next one."""
         if not self.current(m, "an agreement message"):
-            return
+            return None
         scheme = self.node.scheme
         if kind != scheme.fam.wire:
             raise BadMessage(f"{kind} messages are not used by {scheme.name}")
         if self.exchange is not None and self.exchange[0] == key:
-            self.exchange[1].accept(src, m)
-            return
+            return self.exchange[1].accept(src, m)
+        if self.last_x is not None and _order(key) <= _order(self.last_x):
+            return False  # an exchange over: a neighbour that still waits for me, or a copy
         ahead = self.next_x if self.exchange is None else self.after(self.exchange[0])
         if key != ahead or self.next_x is None:
             raise BadMessage(f"an exchange {key} that is neither the one under way nor the "
                              f"next ({self.next_x})")
         queued = self.early.setdefault(key, [])
         if any(s == src and q == m for s, q in queued):
-            raise BadMessage("a second message for the same exchange")
+            return False
         if len(queued) >= MAX_EARLY:
             raise BadMessage(f"too many early messages for the exchange {key}")
         queued.append((src, m))
+        return True
 
-    def file_counts(self, m, src: int, gathers: bool) -> None:
+    def file_counts(self, m, src: int, gathers: bool) -> bool | None:
         """Another module's own counts (``gathers``: the condition uses them)."""
-        if src == self.node.i or not self.current(m, "counts"):
-            return  # my own broadcast, come back to me; or a late one
-        if not gathers or m["e"] != self.node.where.e:
+        if not self.current(m, "counts"):
+            return None
+        e = self.node.where.e
+        if gathers and m["e"] < e:
+            return False  # a module that still waits for mine of an episode over
+        if not gathers or m["e"] != e:
             raise BadMessage(f"counts of episode {m['e']} are not expected now")
+        got = Values.from_wire(0.0, m["rows"], m["vals"], True)
         if src in self.counts:
+            if np.array_equal(self.counts[src].x, got.x):
+                return False
             raise BadMessage("a second set of counts")
-        self.counts[src] = Values.from_wire(0.0, m["rows"], m["vals"], True)
+        self.counts[src] = got
+        return True

@@ -1,14 +1,10 @@
-"""A module node: one robot module as its own process, talking over Zenoh.
+"""A module node: one robot module as its own process, with its own theta and random
+stream (``learner.py``). Each episode it receives its observation, answers with an
+action, hears what its move did, runs its condition's exchange with its neighbours
+(``neighbours.py``, ``agreeswarm/exchange.py``) and updates (``agreeswarm/inputs.py``).
 
-It knows its id, an endpoint and its state folder. It learns the run's settings
-from the world server's queryable, holds its own theta and random stream
-(``learner.py``), and each episode: receives its observation, answers with an
-action, hears what its move did, runs its condition's exchange with its neighbours,
-and updates. How an agreement proceeds is ``agreeswarm/exchange.py``; what the
-update takes, ``agreeswarm/inputs.py``; the wire, ``agreeswarm/bus/``.
-
-The node is a phase machine (``Phase``; docs/protocol.md draws it). Its handlers
-file what arrives; ``decide`` makes every transition:
+A phase machine (``Phase``; docs/protocol.md draws it): the handlers file what arrives
+(``inbox.py``), and ``transition`` makes every move:
 
 - WAITING for the world's hello (episode e, generation g newer than mine).
 - JOINING: back to my saved state at the start of e; ping every other module until
@@ -32,19 +28,21 @@ import enum
 import time
 
 from agreeswarm import inputs
-from agreeswarm.bus import BadMessage, Bus, decode, encode
+from agreeswarm.bus import Bus
 from agreeswarm.conditions import condition
-from agreeswarm.config import ConfigError, RunConfig
+from agreeswarm.config import RunConfig
 from agreeswarm.endpoint import Endpoint, EndpointError, Where
 from agreeswarm.exchange import Values
 from agreeswarm.gaps import rates
 from agreeswarm.schemes import scheme
+from agreeswarm.signing import Signer, Verifier, for_episode
 
 from .inbox import Inbox
+from .joining import ConfigUnusable, Pings, fetch_config
 from .learner import Learner, warm_up
+from .neighbours import Answers, Neighbours
 from .state import ModuleStates, StateError
 
-PING_EVERY, PING_MAX = 0.1, 1.0  # seconds between pings while the swarm assembles
 
 
 class NodeError(EndpointError):
@@ -53,6 +51,11 @@ class NodeError(EndpointError):
 
 class Stopped(NodeError):
     """The world server stopped the run: nothing to start again for."""
+
+
+class Unusable(NodeError):
+    """The module cannot run with this run's settings or its own state folder: started
+    again, it would fail the same way."""
 
 
 class Phase(enum.Enum):
@@ -69,9 +72,11 @@ class ModuleNode(Endpoint):
     Error = NodeError
 
     def __init__(self, bus: Bus, i: int, timeout: float, states: ModuleStates,
-                 cause: str = ""):
+                 cause: str = "", signing_key: bytes | None = None):
         super().__init__(bus, f"module {i}", timeout, src=i)
         self.i, self.states, self.cause = i, states, cause
+        self.signer = Signer(signing_key) if signing_key else None
+        self.verifier: Verifier | None = None  # once the world's config names the keys
         self.where = Where(0, -1, Phase.CONFIG)
         self.cfg: RunConfig | None = None
         self.cond = self.scheme = self.learner = None
@@ -79,13 +84,14 @@ class ModuleNode(Endpoint):
         # what the handlers record
         self.asked: tuple[int, int] | None = None  # the world's last hello (e, g)
         self.stop_reason: str | None = None  # the world's abort
-        self.bye = False
-        self.world_seen = False
+        self.bye = self.world_seen = False
         self.world_gone: float | None = None  # when the world's token vanished
         self.pings: dict[int, set[int]] = {}  # generation -> modules heard
-        self.ping = (0.0, -1.0, PING_EVERY, 0)  # next, last, interval, modules heard then
+        self.ping = Pings()
         self.inbox: Inbox | None = None  # what came and waits to be taken
         self.ep: inputs.Gathered | None = None  # the episode under way
+        self.nbrs = Neighbours(self)  # my rounds and counts, sent again when late
+        self.answers = Answers(self)  # my answers to the world, sent again when asked
 
     # --- the run ------------------------------------------------------------------------
 
@@ -121,18 +127,32 @@ class ModuleNode(Endpoint):
                 self._ping(now)
         elif phase is Phase.ACTING:
             if (w.e, w.t) in self.inbox.obs:
+                self.answers.heard()
                 self._act(w.t)
+            else:
+                self.answers.due(now, "done")
         elif phase is Phase.EXCHANGING:
-            self._exchange_step()
+            done = self.nbrs.step()
+            if done == "round":
+                self.to(Phase.EXCHANGING)  # a fresh patience for each round
+            elif done is not None:
+                self._exchanged(*done)
+            else:
+                key, ex = self.inbox.exchange
+                self.nbrs.due(now, self.scheme.fam.wire, key, ex.round, ex.phase)
         elif phase is Phase.ENDING:
             if w.e in self.inbox.ends:
                 self._ended()
         elif phase is Phase.GATHERING:
             if set(range(self.n)) - {self.i} <= set(self.inbox.counts):
                 self._update()
+            else:
+                self.nbrs.due(now, "counts", "counts", w.e, 0)
         elif phase is Phase.FINISHED:
             if self.bye or not self.world_seen:
                 self.to(Phase.DONE)
+            else:
+                self.answers.due(now, "theta")
 
     def wake(self, now: float) -> float | None:
         if self.where.phase in (Phase.STOPPED, Phase.DONE):
@@ -140,7 +160,9 @@ class ModuleNode(Endpoint):
         limit = self._limit()
         if now >= limit:
             raise NodeError(self._late())
-        return min(limit, self.ping[0]) if self.where.phase is Phase.JOINING else limit
+        if self.where.phase is Phase.JOINING:
+            return min(limit, self.ping.next_at)
+        return min(limit, self.nbrs.resend.next_at(), self.answers.until_heard.next_at())
 
     @property
     def patience(self) -> float:
@@ -158,56 +180,48 @@ class ModuleNode(Endpoint):
 
     def _late(self) -> str:
         """What was waited for too long, for the error."""
-        w, i = self.where, self.i
+        w, i, others = self.where, self.i, set(range(self.n)) - {self.i}
         if self.world_gone is not None:
             return (f"module {i}: the world server left the swarm and did not come back "
                     f"within {self.timeout:g} s")
         if w.phase is Phase.JOINING:
-            heard = self.pings.get(w.g, set())
-            missing = sorted(set(range(self.n)) - {i} - heard)
             return (f"module {i}: episode {w.e} did not start within {self.timeout:g} s (no "
-                    f"ping from modules {missing})")
-        what = {Phase.WAITING: "the world's hello", Phase.FINISHED: "the world's goodbye",
-                Phase.ACTING: f"the observation of episode {w.e} step {w.t}",
-                Phase.ENDING: f"the end of episode {w.e}"}.get(w.phase)
+                    f"ping from modules {sorted(others - self.pings.get(w.g, set()))})")
         if w.phase is Phase.EXCHANGING:
             (e, stage, t), ex = self.inbox.exchange
             what = f"round {ex.round} ({stage} {t}) from modules {ex.partners()}"
-        elif w.phase is Phase.GATHERING:
-            what = (f"the counts of modules "
-                    f"{sorted(set(range(self.n)) - {i} - set(self.inbox.counts))}")
+        else:
+            what = {Phase.WAITING: "the world's hello", Phase.FINISHED: "the world's goodbye",
+                    Phase.ACTING: f"the observation of episode {w.e} step {w.t}",
+                    Phase.ENDING: f"the end of episode {w.e}",
+                    Phase.GATHERING: f"the counts of modules "
+                                     f"{sorted(others - set(self.inbox.counts))}"}[w.phase]
         return f"module {i}: waited {self.patience:g} s for {what}"
 
     # --- joining ---------------------------------------------------------------------------
 
     def _fetch_config(self) -> None:
-        limit = time.monotonic() + self.timeout
-        while True:
-            replies = self.bus.query(self.keys.config, timeout=1.0)
-            if replies:
-                break
-            if time.monotonic() >= limit:
-                raise NodeError(f"module {self.i}: no world server answered on "
-                                f"{self.keys.config} within {self.timeout:g} s")
-            time.sleep(0.2)
         try:
-            msg = decode("config", replies[0])
-            cfg = RunConfig.from_dict(msg["config"], "the world's config").resolved()
-        except (BadMessage, ConfigError, TypeError) as e:
-            raise NodeError(f"module {self.i}: the world's config is unusable: {e}") from None
-        if not 0 <= self.i < cfg.modules:
-            raise NodeError(f"module id {self.i} is not in this run of {cfg.modules} modules "
-                            f"(ids 0..{cfg.modules - 1})")
+            msg, cfg = fetch_config(self.bus, self.i, self.timeout)
+        except TimeoutError as e:
+            raise NodeError(str(e)) from None
+        except ConfigUnusable as e:
+            raise Unusable(str(e)) from None
         self.run_id, self.cfg, self.n = msg["run"], cfg, cfg.modules
         self.timeout = max(self.timeout, float(msg["timeout"]))
         self.every = msg["checkpoint_every"]
         try:
             self.states.check(self.run_id, cfg.to_dict())
         except StateError as e:
-            raise NodeError(str(e)) from None
+            raise Unusable(str(e)) from None
         self.cond, self.scheme = condition(cfg.condition), scheme(cfg.agreement)
         self.learner = Learner(cfg, self.i)
         self.inbox = Inbox(self)
+        if msg["keys"]:  # a closed swarm: relayed records are checked against these
+            if len(msg["keys"]) != cfg.modules:
+                raise Unusable(f"module {self.i}: the world's config names "
+                               f"{len(msg['keys'])} keys for {cfg.modules} modules")
+            self.verifier = Verifier(msg["keys"])
 
     def _join(self, e: int, g: int) -> None:
         """Back to my state at the start of e, for generation g; the pings start."""
@@ -216,28 +230,22 @@ class ModuleNode(Endpoint):
         self.where.e, self.where.g = e, g
         self._restore(e)
         self.inbox = Inbox(self, e)
-        self.ping = (0.0, -1.0, PING_EVERY, 0)
+        self.nbrs.clear()
+        self.answers.clear()
+        self.ping = Pings()
         self.to(Phase.JOINING, t=0)
 
     def _ping(self, now: float) -> None:
-        """Ping every other module, backing off, and soon again when a newcomer is heard
-        (N modules pinging N - 1 others, often, cost N squared); once all have reached
-        me, say ready with each ping. At the end of the run, ready is all."""
+        """Ping everyone (joining.py), and tell the world whom I hear: it starts once
+        everyone hears everyone, and names those no one reaches. At the end of the run,
+        ready is all."""
         w = self.where
-        next_at, last, every, heard_before = self.ping
         heard = self.pings.get(w.g, set())
-        if len(heard) > heard_before:  # a newcomer: let it hear me soon
-            heard_before = len(heard)
-            next_at = min(next_at, max(now, last + PING_EVERY / 2))
-        if now >= next_at:
+        if self.ping.due(now, len(heard)):
             self.send("ping", g=w.g)
-            if heard >= set(range(self.n)) - {self.i}:
-                self.send("ready", e=w.e, g=w.g, cause=self.cause)
-                if w.e == self.cfg.episodes:
-                    self._finish()
-                    return
-            last, next_at, every = now, now + every, min(every * 1.5, PING_MAX)
-        self.ping = (next_at, last, every, heard_before)
+            self.send("ready", e=w.e, g=w.g, heard=sorted(heard), cause=self.cause)
+            if w.e == self.cfg.episodes and heard >= set(range(self.n)) - {self.i}:
+                self._finish()
 
     def _restore(self, e: int) -> None:
         try:
@@ -247,7 +255,7 @@ class ModuleNode(Endpoint):
             else:
                 self.learner.restore(*self.states.load(e))
         except StateError as err:
-            raise NodeError(str(err)) from None
+            raise Unusable(str(err)) from None
 
     def _save(self, e: int) -> None:
         """What episode e needs to run again, saved before the world can start it (after
@@ -271,7 +279,7 @@ class ModuleNode(Endpoint):
         if t > 0:
             self._outcome(m)
         a = self.learner.choose(m["o"], self.ep.beta)
-        self.send("act", e=w.e, g=w.g, t=t, a=a)
+        self.answers.send("act", (w.e, t), e=w.e, g=w.g, t=t, a=a)
         if t > 0 and self.cond.step_exchanges:
             self._begin_exchange("step", t - 1, Values.reward(self.ep.running), m["links"])
         else:
@@ -292,7 +300,7 @@ class ModuleNode(Endpoint):
 
     def _ended(self) -> None:
         """end(e) is in: the last step's outcome and exchange, then the condition's end."""
-        m, ep = self.inbox.ends.pop(self.where.e), self.ep
+        m, ep = self.inbox.take_end(self.where.e), self.ep
         self._outcome(m)
         ep.R, ep.mean, ep.links = m["R"], m["mean"], m["links"]
         if self.cond.step_exchanges:
@@ -308,8 +316,7 @@ class ModuleNode(Endpoint):
             self._begin_exchange("end", self.cfg.steps,
                                  self.learner.values(ep.R, cond.counts == "agreed"), ep.links)
         elif cond.counts in inputs.GATHERS_ALL:
-            rows, vals = self.learner.values(ep.R, True).wire()
-            self.send("counts", e=self.where.e, g=self.where.g, rows=rows, vals=vals)
+            self.nbrs.send_counts(*self.learner.values(ep.R, True).wire())
             self.to(Phase.GATHERING)
         else:
             self._update()
@@ -327,8 +334,9 @@ class ModuleNode(Endpoint):
         C, N_o = inputs.COUNTS[cond.counts](ep)
         self.learner.update(R, ep.alpha, ep.beta, C, N_o)
         self._save(w.e + 1)
-        self.send("done", e=w.e, g=w.g, R=float(R),
-                  rounds=cond.step_exchanges * self.cfg.steps + rounds)
+        self.nbrs.resend.clear()
+        self.answers.send("done", w.e, e=w.e, g=w.g, R=float(R),
+                          rounds=cond.step_exchanges * self.cfg.steps + rounds)
         self.inbox.counts.clear()
         w.e += 1
         if w.e == self.cfg.episodes:
@@ -342,47 +350,24 @@ class ModuleNode(Endpoint):
         self.to(Phase.FINISHED)
 
     def _send_policy(self) -> None:
-        self.send("theta", g=self.where.g, theta=self.learner.theta.astype("<f8").tobytes(),
-                  bad=dict(self.bad.counts))
+        g = self.where.g
+        self.answers.send("theta", g, g=g, theta=self.learner.theta.astype("<f8").tobytes(),
+                          books=self.tally.books())
 
     # --- an exchange ------------------------------------------------------------------
 
     def _begin_exchange(self, stage: str, t: int, v: Values, links: list[int]) -> None:
         """One exchange with my links, run by the scheme family's protocol."""
         sch = self.scheme
-        key = (self.where.e, stage, t)
         fixed = self.cond.step_exchanges if stage == "step" else 0
-        ex = sch.fam.protocol.begin(self.i, v, links, sch, self.cfg, fixed=fixed)
-        for src, why in self.inbox.begin(key, ex):  # what was filed before it began
-            self.bad.bad(self.keys.of(sch.fam.wire, dst=self.i, src=src), why)
+        ex = sch.fam.protocol.begin(self.i, v, links, sch, self.cfg, fixed=fixed,
+                                    **for_episode(self.signer, self.verifier, self.run_id,
+                                                  self.where.g, self.where.e, self.i))
         self.to(Phase.EXCHANGING)
-        self._send_round()
+        self.nbrs.begin((self.where.e, stage, t), ex)
 
-    def _send_round(self) -> None:
-        (e, stage, t), ex = self.inbox.exchange
-        kind = self.scheme.fam.wire
-        extra = {"stage": stage, "t": t} if kind == "agree" else {}
-        sent = {}
-        for dst, fields in ex.outgoing():
-            payload = sent.get(id(fields))  # the same message to every neighbour
-            if payload is None:
-                payload = sent[id(fields)] = encode(kind, self.run_id, src=self.i, e=e,
-                                                    g=self.where.g, **extra, **fields)
-            self.bus.put(self.keys.of(kind, dst=dst, src=self.i), payload)
-
-    def _exchange_step(self) -> None:
-        """A round (or phase) complete: combine it; the next, or the exchange's end."""
-        key, ex = self.inbox.exchange
-        if not (ex.ready() or ex.done):
-            return
-        if not ex.done:
-            ex.advance()
-        if not ex.done:
-            self.to(Phase.EXCHANGING)  # a fresh patience for each round
-            self._send_round()
-            return
-        self.inbox.ended()
-        values, rounds = ex.result()
+    def _exchanged(self, key, values: Values, rounds: int) -> None:
+        """An exchange is over: what it leads to."""
         e, stage, t = key
         if stage == "end":
             self.ep.agreed = values
@@ -411,24 +396,43 @@ class ModuleNode(Endpoint):
                 self.world_gone = time.monotonic()
 
     def _on_obs(self, m, src):
-        self.inbox.file_obs(m)
+        if self.inbox.file_obs(m) is False:  # the world has not heard my action
+            self.answers.copy("obs", "act", (m["e"], m["t"]))
 
     def _on_end(self, m, src):
-        self.inbox.file_end(m)
+        filed = self.inbox.file_end(m)
+        if filed is None:
+            return
+        self.send("ended", e=m["e"], g=m["g"])  # the world may stop sending it
+        if filed is False:
+            self.answers.copy("end", "done", m["e"])
 
     def _on_agree(self, m, src):
-        self.inbox.file_agreement("agree", (m["e"], m["stage"], m["t"]), src, m)
+        self._on_round("agree", (m["e"], m["stage"], m["t"]), m["phase"], src, m)
 
     def _on_relay(self, m, src):
-        self.inbox.file_agreement("relay", (m["e"], "end", self.cfg.steps), src, m)
+        self._on_round("relay", (m["e"], "end", self.cfg.steps), 0, src, m)
+
+    def _on_round(self, kind: str, key, phase: int, src: int, m) -> None:
+        filed = self.inbox.file_agreement(kind, key, src, m)
+        if filed:
+            x = self.inbox.exchange
+            if x is not None and x[0] == key:
+                self.nbrs.heard(src)
+        elif filed is False:
+            self.nbrs.copy(kind, key, m["round"], phase, src)
 
     def _on_counts(self, m, src):
-        self.inbox.file_counts(m, src, self.cond.counts in inputs.GATHERS_ALL)
+        filed = self.inbox.file_counts(m, src, self.cond.counts in inputs.GATHERS_ALL)
+        if filed:
+            self.nbrs.heard(src)
+        elif filed is False:
+            self.nbrs.copy("counts", "counts", m["e"], 0, src)
 
     def _on_hello(self, m, src):
         newest = max(self.where.g, self.asked[1] if self.asked else -1)
         if m["g"] < newest:
-            self.bad.late += 1
+            self.tally.late += 1
             return
         self.asked = (m["e"], m["g"])
 

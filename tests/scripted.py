@@ -10,14 +10,18 @@ from __future__ import annotations
 import time
 
 from agreeswarm.bus import Item, Keys, decode, encode
+from agreeswarm.resend import Delivery
+
+PATIENT = Delivery(initial=60.0, floor=60.0, cap=60.0, copies=1)  # nothing is sent again
 
 RUN = "0123456789abcdef"
 
 
 class ScriptedBus:
     def __init__(self, keys: Keys, config: bytes | None = None, respond=None,
-                 step: float = 0.005):
+                 step: float = 0.005, delivery: Delivery = PATIENT):
         self.keys, self.config, self.respond, self.step = keys, config, respond, step
+        self.delivery = delivery
         self.inbox: list[Item] = []
         self.sent: list[tuple[str, bytes]] = []
         self.replies: list[bytes] = []
@@ -33,7 +37,7 @@ class ScriptedBus:
     def close(self):
         pass
 
-    def put(self, key, payload):
+    def put(self, key, payload, tag=None):
         self.sent.append((key, payload))
         if self.respond is not None:
             self.inbox += self.respond(key, payload) or []

@@ -16,12 +16,9 @@ import time
 import uuid
 from pathlib import Path
 
-import numpy as np
-
-from agreeswarm.outputs import read_curve, read_trace
+from agreeswarm.compare import differences
 
 SMALL = ["--modules", "6", "--shape", "3x2", "--steps", "8"]
-INT_FIELDS = ("episode", "t", "end", "positions", "observations", "actions", "order", "moved")
 
 
 def free_port() -> int:
@@ -90,27 +87,12 @@ def sim(out: Path, args: list[str]) -> None:
     assert r.returncode == 0, r.stderr
 
 
-def assert_same_run(swarm_out: Path, sim_out: Path) -> None:
-    """MODEL.md's promise: the integer fields of the traces are identical; rewards and
-    theta agree within 1e-9; so do the curves, with identical agreement rounds."""
-    ta, tb = read_trace(swarm_out / "trace.jsonl"), read_trace(sim_out / "trace.jsonl")
-    assert len(ta) == len(tb) > 0
-    for a, b in zip(ta, tb):
-        assert set(a) == set(b)
-        for k in a:
-            if k in INT_FIELDS:
-                assert a[k] == b[k], (k, a.get("episode"), a.get("t"))
-            else:
-                np.testing.assert_allclose(a[k], b[k], rtol=0, atol=1e-9, err_msg=k)
-    ca, cb = read_curve(swarm_out / "curve.csv"), read_curve(sim_out / "curve.csv")
-    assert np.array_equal(ca["episode"], cb["episode"])
-    assert np.array_equal(ca["agreement_rounds"], cb["agreement_rounds"])
-    for k in ("com_displacement", "reward_used", "alpha", "beta"):
-        np.testing.assert_allclose(ca[k], cb[k], rtol=0, atol=1e-9, err_msg=k)
-    tha = np.load(swarm_out / "policies.npz")["theta"]
-    thb = np.load(sim_out / "policies.npz")["theta"]
-    assert tha.shape == thb.shape
-    np.testing.assert_allclose(tha, thb, rtol=0, atol=1e-9)
+def assert_same_run(swarm_out: Path, sim_out: Path, rounds: bool = True) -> None:
+    """MODEL.md's promise (agreeswarm.compare): the integer fields of the traces are
+    identical; rewards and theta agree within 1e-9; so do the curves, with identical
+    agreement rounds (unless ``rounds`` is false)."""
+    diff = differences(swarm_out, sim_out, rounds=rounds)
+    assert not diff, "; ".join(diff)
 
 
 def summary(out: Path) -> dict:

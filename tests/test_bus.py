@@ -44,11 +44,12 @@ def test_every_kind_round_trips():
         "agree": dict(src=2, e=0, g=0, stage="end", t=8, round=3, phase=0, R=0.5,
                       rows=bytes([3, 9]), vals=b"\0" * 160, quiet=b"\x05"),
         "relay": dict(src=2, e=0, g=1, round=1, complete=False, have=b"\x04", ids=[1, 2],
-                      Rs=[1.0, 0.0], ws=[3.0, 2.0], rows=[b"", b""], vals=[b"", b""]),
+                      Rs=[1.0, 0.0], ws=[3.0, 2.0], rows=[b"", b""], vals=[b"", b""],
+                      sigs=[b"", bytes(64)]),
         "act": dict(src=1, e=0, g=0, t=0, a=8),
         "done": dict(src=1, e=0, g=0, R=0.5, rounds=12),
         "hello": dict(e=3, g=1),
-        "ready": dict(src=1, e=3, g=1, cause=""),
+        "ready": dict(src=1, e=3, g=1, heard=[0, 2], cause=""),
     }
     for kind, fields in samples.items():
         msg = decode(kind, encode(kind, RUN, **fields), RUN, 6, fields.get("src"))
@@ -93,12 +94,15 @@ def pack(kind, run, **fields):
     ("agree", pack("agree", RUN, src=1, e=0, g=0, stage="later", t=8, round=1, phase=0, R=0.0,
                      rows=b"", vals=b"", quiet=b""), "stage"),
     ("relay", pack("relay", RUN, src=1, e=0, g=0, round=1, complete=True, have=b"", ids=[0, 2],
-                     Rs=[1.0], ws=[1.0], rows=[b""], vals=[b""]), "lists of one length"),
+                     Rs=[1.0], ws=[1.0], rows=[b""], vals=[b""], sigs=[b""]), "lists of one length"),
     ("relay", pack("relay", RUN, src=1, e=0, g=0, round=1, complete=True, have=b"", ids=[2, 0],
-                     Rs=[1.0, 1.0], ws=[1.0, 1.0], rows=[b"", b""], vals=[b"", b""]),
+                     Rs=[1.0, 1.0], ws=[1.0, 1.0], rows=[b"", b""], vals=[b"", b""],
+                     sigs=[b"", b""]),
      "ascending"),
     ("relay", pack("relay", RUN, src=1, e=0, g=0, round=1, complete=True, have=b"", ids=[0],
-                     Rs=[1.0], ws=[0.0], rows=[b""], vals=[b""]), "not positive"),
+                     Rs=[1.0], ws=[0.0], rows=[b""], vals=[b""], sigs=[b""]), "not positive"),
+    ("relay", pack("relay", RUN, src=1, e=0, g=0, round=1, complete=True, have=b"", ids=[0],
+                     Rs=[1.0], ws=[1.0], rows=[b""], vals=[b""], sigs=[b"x"]), "64 bytes"),
 ])
 def test_malformed_payloads_are_refused_with_the_reason(kind, payload, why):
     with pytest.raises(BadMessage, match=why):

@@ -159,6 +159,40 @@ def test_flood_ends_within_the_diameter_plus_one():
     assert sent < 7 * 2 * 8  # each link carries a few messages, not one per round and record
 
 
+def test_a_signed_flood_drops_a_badly_signed_record_even_from_its_origin():
+    """A line of 3, signed: module 0 signs its own record with a key of another run.
+    Module 1 checks it though it came from module 0 itself, drops it and lists (0, 0);
+    so module 2 never gets it, and never blames module 1. Without the bad signature every
+    module takes every record."""
+    from agreeswarm import signing
+    keys = [signing.new_key() for _ in range(3)]
+    verifier = signing.Verifier([pub for _, pub in keys])
+    lat, R, C, N_o = robot_counts(SHAPES["line"][:3], seed=4)
+
+    def flood(bad: bool):
+        table, n_links = exchange_table(lat.grid, lat.ox, lat.pos, LINK_NEIGHBOURS, False)
+        ms = {}
+        for i in range(3):
+            who = signing.Signer(signing.new_key()[0] if bad and i == 0 else keys[i][0])
+            ms[i] = Flood(i, Values.reward(R[i]), table[i, :n_links[i]].tolist(), n_modules=3,
+                          unit=False, **signing.for_episode(who, verifier, "run", 0, 0, i))
+        return ms
+    ms = flood(bad=False)
+    drive(ms, random.Random(4))
+    assert all(sorted(m.known) == [0, 1, 2] and m.forged == [] for m in ms.values())
+    ms = flood(bad=True)
+    for _ in range(4):  # by hand: the flood cannot end without module 0's record
+        out = {i: m.outgoing() for i, m in ms.items()}
+        for i, sent in out.items():
+            for dst, fields in sent:
+                ms[dst].accept(i, dict(fields))
+        for m in ms.values():
+            if m.ready():
+                m.advance()
+    assert 0 not in ms[1].known and (0, 0) in ms[1].forged
+    assert 0 not in ms[2].known and ms[2].forged == []
+
+
 def test_fixed_rounds_are_the_step_exchanges():
     lat, R, C, N_o = robot_counts(ARM, seed=5)
     table, n_links = exchange_table(lat.grid, lat.ox, lat.pos, LINK_NEIGHBOURS, False)
@@ -172,7 +206,7 @@ def test_fixed_rounds_are_the_step_exchanges():
     assert [ms[i].result() [0].R for i in range(lat.n)] == x[:, 0].tolist()
 
 
-def test_messages_outside_the_window_are_refused():
+def test_messages_outside_the_window_are_refused_and_copies_are_duplicates():
     lat, R, C, N_o = robot_counts(SHAPES["rectangle"], seed=2)
     ms = machines_for(lat, R, C, N_o, "rounds", LINK_NEIGHBOURS, False, False, 1e-6, 2000)
     m = ms[0]  # module 0's neighbours are 1 and 5
@@ -183,6 +217,7 @@ def test_messages_outside_the_window_are_refused():
         m.accept(7, fields)
     with pytest.raises(Refused, match="counts where only a reward"):
         m.accept(1, {**fields, "rows": b"\x01", "vals": bytes(80)})
-    m.accept(1, fields)
+    assert m.accept(1, fields) is True
+    assert m.accept(1, fields) is False  # a copy, sent again: a duplicate, not a bad one
     with pytest.raises(Refused, match="a second message"):
-        m.accept(1, fields)
+        m.accept(1, {**fields, "R": fields["R"] + 1.0})  # another message for its slot

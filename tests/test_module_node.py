@@ -18,7 +18,7 @@ KEYS = Keys("unit")
 def node(tmp_path, respond=None, timeout=3.0, i=0, **cfg):
     c = RunConfig(**{**dict(modules=3, shape=(3, 1), steps=4, episodes=2, condition="dgaps"),
                      **cfg}).resolved()
-    config = encode("config", RUN, config=c.to_dict(), deadline=5.0, timeout=timeout,
+    config = encode("config", RUN, config=c.to_dict(), deadline=5.0, timeout=timeout, keys=[],
                     checkpoint_every=0)
     bus = ScriptedBus(KEYS, config, respond)
     bus.inbox = [alive(KEYS, None)]
@@ -130,7 +130,7 @@ def test_a_module_sent_back_to_the_end_of_the_run_sends_its_policy_again(tmp_pat
     assert time.monotonic() - t0 < 3.0  # not a timeout: it finished
     ready = bus.messages("ready", src=0)
     policies = bus.messages("theta", src=0)
-    assert [(m["e"], m["g"]) for m in ready] == [(E, g)]
+    assert {(m["e"], m["g"]) for m in ready} == {(E, g)} and ready[-1]["heard"] == [1, 2]
     assert len(policies) == 1 and policies[0]["g"] == g
     assert np.array_equal(np.frombuffer(policies[0]["theta"], "<f8").reshape(256, 9), theta)
     assert len(bus.messages("ping", src=0)) == 2  # one while joining, one for module 2 after
@@ -142,11 +142,11 @@ def test_an_exchange_whose_messages_came_early_goes_on_without_waiting(tmp_path)
     n, bus, phases, cfg = node(tmp_path, modules=2, shape=(2, 1), steps=1, episodes=1,
                                condition="agree-reward", agreement="flood", timeout=20.0)
     g = 0
-    relay = dict(e=0, g=g, rows=[b""], vals=[b""])
+    relay = dict(e=0, g=g, rows=[b""], vals=[b""], sigs=[b""])
     early = [item(KEYS, "relay", dst=0, src=1, round=1, complete=False, have=b"\x02", ids=[1],
                   Rs=[-1.0], ws=[2.0], **relay),
              item(KEYS, "relay", dst=0, src=1, round=2, complete=True, have=b"\x03", ids=[],
-                  Rs=[], ws=[], **{**relay, "rows": [], "vals": []})]
+                  Rs=[], ws=[], **{**relay, "rows": [], "vals": [], "sigs": []})]
 
     def respond(key, payload):
         kind = KEYS.parse(key)[0]
@@ -164,7 +164,7 @@ def test_an_exchange_whose_messages_came_early_goes_on_without_waiting(tmp_path)
     assert time.monotonic() - t0 < 5.0
     (done,) = bus.messages("done", src=0)
     assert done["R"] == (2 * 1.0 + 2 * -1.0) / 4 and done["rounds"] == 2
-    assert n.bad.total == 0
+    assert n.tally.total == 0
 
 
 def test_abort_sends_the_policy_and_stops(tmp_path):

@@ -49,3 +49,22 @@ def test_a_router_that_never_comes_up_fails_after_the_wait(monkeypatch):
     scripted(monkeypatch, [False] * 3, [False] * 3)
     with pytest.raises(EndpointError, match="cannot reach it: Unable to connect"):
         open_session({}, "reach it", retry_for=0, connect=EP, who="module 1")
+
+
+@pytest.mark.parametrize("connect,listen", [
+    ("tcp/127.0.0.1:7447", ["tcp/127.0.0.1:0"]),
+    ("tcp/[::1]:7447", ["tcp/[::1]:0"]),
+    ("tcp/localhost:7447", ["tcp/localhost:0"]),
+    ("tcp/127.0.0.2:7447", ["tcp/127.0.0.2:0"]),
+    ("tls/127.0.0.1:7447", []),  # a closed swarm's peers do not listen
+])
+def test_a_peer_of_a_router_on_loopback_listens_on_loopback_only(connect, listen):
+    from agreeswarm.bus.session import peer_listen
+    assert peer_listen(connect) == listen
+
+
+def test_a_peer_of_a_distant_router_listens_on_the_address_it_reaches_it_from():
+    """Not on every interface: on the one the route to the router leaves by."""
+    from agreeswarm.bus.session import peer_listen
+    (ep,) = peer_listen("tcp/192.0.2.77:7447")  # TEST-NET-1: routed by the default route
+    assert not ep.startswith("tcp/0.0.0.0") and not ep.startswith("tcp/[::]")

@@ -56,10 +56,10 @@ def junk_payloads(run_id: str, rng: random.Random):
                                    quiet=b"")  # a round of no episode under way
     yield "module/1/relay/0", pack("relay", run_id, src=0, e=10 ** 6, g=0, round=2,
                                    complete=False, have=b"\0", ids=[0], Rs=[1.0], ws=[2.0],
-                                   rows=[b""], vals=[b""])  # likewise
+                                   rows=[b""], vals=[b""], sigs=[b""])  # likewise
     yield "module/2/relay/1", pack("relay", run_id, src=1, e=0, g=0, round=1, complete=False,
                                    have=b"\0", ids=[0, 1], Rs=[1.0], ws=[2.0], rows=[b""],
-                                   vals=[b""])  # lengths
+                                   vals=[b""], sigs=[b""])  # lengths
     yield "module/5/end", pack("end", run_id, e=0)
     yield "world/bogus/1", b"hello"  # not one of our keys
     yield "module/x/obs", b"hello"
@@ -70,7 +70,7 @@ def junk_payloads(run_id: str, rng: random.Random):
 def test_junk_and_duplicates_on_the_keys_change_nothing(tmp_path, agreement):
     """An open bus (--open: junk must get in to be refused): a client with no part in the
     run sprays junk on every kind of key, and sends every agreement message it sees a
-    second time."""
+    second time. The junk is bad, the copies are duplicates; the run is unchanged."""
     name, port = unique_name("junk"), free_port()
     ep = f"tcp/127.0.0.1:{port}"
     args = [*SMALL, "--episodes", "80", "--condition", "agree-all", "--agreement", agreement,
@@ -125,8 +125,12 @@ def test_junk_and_duplicates_on_the_keys_change_nothing(tmp_path, agreement):
     assert "dropped a message on swarm/" in err  # logged with its key and the reason
     reasons = " ".join(bad["world"]) + " ".join(r for m in bad["modules"].values() for r in m)
     for why in ("not msgpack", "outside 0..8", "does not match the key", "missing field",
-                "unknown key", "another run", "a second message", "lists of one length"):
+                "unknown key", "another run", "lists of one length"):
         assert why in reasons, why
+    # the second copies of real messages: duplicates, dropped and counted as such, not bad
+    kind = "agree" if agreement == "neighbour-average" else "relay"
+    assert s["recovered"]["modules"]["duplicates"].get(kind, 0) > 50, s["recovered"]
+    assert "a second message" not in reasons
     assert s["missed_actions"] == 0
 
 

@@ -17,6 +17,7 @@ from swarmutil import (SMALL, Group, assert_same_run, free_port, listening, run,
                        summary, swarm_cmd, unique_name, wait_for)
 
 pytestmark = pytest.mark.swarm  # every test here starts a swarm
+BOOKS = {"bad": {}, "late": 0, "resent": {}, "duplicates": {}, "slowest_ms": 0.0}
 
 
 def rogue(ep, name, conf_path, stop, sent, refused):
@@ -45,13 +46,15 @@ def rogue(ep, name, conf_path, stop, sent, refused):
                 for kind, key, m in (
                         ("act", "world/act/3", {"e": e, "t": 0, "a": 0}),
                         ("done", "world/done/3", {"e": e, "R": 9.0, "rounds": 1}),
-                        ("theta", "world/theta/3", {"theta": bytes(8 * 256 * 9), "bad": {}}),
+                        ("theta", "world/theta/3", {"theta": bytes(8 * 256 * 9),
+                                                    "books": BOOKS}),
                         ("agree", "module/2/agree/3", {
                             "e": e, "stage": "end", "t": 8, "round": 1, "phase": 0,
                             "R": 9.0, "rows": b"", "vals": b"", "quiet": b""}),
                         ("relay", "module/4/relay/3", {
                             "e": e, "round": 1, "complete": True, "have": b"\0", "ids": [3],
-                            "Rs": [9.0], "ws": [1.0], "rows": [b""], "vals": [b""]})):
+                            "Rs": [9.0], "ws": [1.0], "rows": [b""], "vals": [b""],
+                            "sigs": [b""]})):
                     session.put(f"swarm/{name}/{key}", bus.encode(kind, run_id or "", **base,
                                                                    **m))
                     sent[0] += 1

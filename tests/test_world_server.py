@@ -8,10 +8,12 @@ import pytest
 from agreeswarm.bus import Keys, decode
 from agreeswarm.config import RunConfig
 from agreeswarm.world_server.server import Phase, WorldError, WorldServer
-from scripted import ScriptedBus, alive, item
+from agreeswarm.resend import Delivery
+from scripted import PATIENT, ScriptedBus, alive, item
 
 N, E, T = 3, 2, 3
 THETA = bytes(8 * 256 * 9)
+BOOKS = {"bad": {}, "late": 0, "resent": {}, "duplicates": {}, "slowest_ms": 0.0}
 
 
 class Modules:
@@ -34,7 +36,8 @@ class Modules:
                 continue
             if kind == "hello" and (m["g"], i) not in self.hellos:
                 self.hellos.add((m["g"], i))
-                out.append(item(self.keys, "ready", src=i, run=run, e=m["e"], g=m["g"], cause=""))
+                out.append(item(self.keys, "ready", src=i, run=run, e=m["e"], g=m["g"],
+                                cause="", heard=[j for j in range(N) if j != i]))
             elif kind == "obs":
                 out.append(item(self.keys, "act", src=i, run=run, e=m["e"], g=m["g"], t=m["t"],
                                 a=0))
@@ -43,24 +46,25 @@ class Modules:
                                 R=m["R"], rounds=0))
                 if m["e"] == E - 1 and ("theta", i, m["g"]) not in self.skip:
                     out.append(item(self.keys, "theta", src=i, run=run, g=m["g"], theta=THETA,
-                                    bad={}))
+                                    books=BOOKS))
             elif kind == "bye":
                 out.append(alive(self.keys, i, False))  # they leave, so the world may too
             elif kind == "abort":  # their policy, for the outputs; then they leave
-                out += [item(self.keys, "theta", src=i, run=run, g=0, theta=THETA, bad={}),
+                out += [item(self.keys, "theta", src=i, run=run, g=0, theta=THETA, books=BOOKS),
                         alive(self.keys, i, False)]
             if self.extra:
                 out += self.extra(kind, m, i) or []
         return out
 
 
-def world(tmp_path, modules=None, timeout=30.0, **cfg):
+def world(tmp_path, modules=None, timeout=30.0, delivery=PATIENT, rejoin_timeout=5.0, **cfg):
     keys = Keys("unit")
-    bus = ScriptedBus(keys, respond=modules or Modules(keys))
+    bus = ScriptedBus(keys, respond=modules or Modules(keys), delivery=delivery)
     bus.inbox = [alive(keys, i) for i in range(N)]
     c = RunConfig(**{**dict(modules=N, shape=(3, 1), steps=T, episodes=E, condition="dgaps"),
                      **cfg})
-    w = WorldServer(bus, c, tmp_path, progress=False, timeout=timeout, rejoin_timeout=5.0)
+    w = WorldServer(bus, c, tmp_path, progress=False, timeout=timeout,
+                    rejoin_timeout=rejoin_timeout)
     phases = []
     to = w.to
 
@@ -90,7 +94,7 @@ def test_a_policy_before_the_end_of_the_run_is_refused(tmp_path):
 
     def early(kind, m, i):
         if kind == "end" and m["e"] == 0 and i == 1:
-            return [item(keys, "theta", src=1, run=m["run"], g=0, theta=THETA, bad={})]
+            return [item(keys, "theta", src=1, run=m["run"], g=0, theta=THETA, books=BOOKS)]
     w, bus, _ = world(tmp_path, Modules(keys, extra=early))
     summary = w.run()
     assert summary["status"] == "complete"
@@ -110,9 +114,9 @@ def test_a_module_lost_after_the_last_episode_sends_everyone_back_to_the_end(tmp
             return [alive(keys, 2, False), alive(keys, 2, True)]
         if kind == "hello" and m["g"] == 1 and i not in answered:
             answered.add(i)
-            stale = [item(keys, "theta", src=0, run=m["run"], g=0, theta=THETA, bad={})]
+            stale = [item(keys, "theta", src=0, run=m["run"], g=0, theta=THETA, books=BOOKS)]
             return (stale if i == 0 else []) + [
-                item(keys, "theta", src=i, run=m["run"], g=1, theta=THETA, bad={})]
+                item(keys, "theta", src=i, run=m["run"], g=1, theta=THETA, books=BOOKS)]
     modules = Modules(keys, skip=[("theta", 2, 0)], extra=lost)
     w, bus, phases = world(tmp_path, modules)
     summary = w.run()
@@ -141,6 +145,23 @@ def test_a_module_lost_mid_episode_makes_the_episode_run_again(tmp_path):
     assert [(m["t"], m["g"]) for m in again] == [(0, 0), (1, 0), (0, 1), (1, 1), (2, 1)]
 
 
+def test_modules_cut_off_are_named_whether_their_tokens_went_or_not(tmp_path):
+    """Behind a cut link Zenoh drops one session after another: module 2's token has gone,
+    module 1's is still there but its ready never comes. Module 0 is back and says
+    ready. The run fails naming 1 and 2, and not 0."""
+    keys = Keys("unit")
+
+    def cut(kind, m, i):
+        if kind == "obs" and (m["e"], m["t"], m["g"]) == (1, 1, 0) and i == 2:
+            return [alive(keys, 2, False)]
+    modules = Modules(keys, skip=[("hello", 1, 1), ("hello", 2, 1)], extra=cut)
+    w, bus, _ = world(tmp_path, modules, rejoin_timeout=0.3)
+    with pytest.raises(WorldError) as failed:
+        w.run()
+    assert str(failed.value) == ("modules 1, 2 did not come back within 0.3 s (their tokens "
+                                 "went: module 2; silent: module 1)")
+
+
 def test_a_stalled_episode_runs_again_and_ends_the_run_after_three(tmp_path):
     keys = Keys("unit")
     w, bus, phases = world(tmp_path, Modules(keys, skip=[("end", 2, 0)]), timeout=0.2)
@@ -153,20 +174,64 @@ def test_a_stalled_episode_runs_again_and_ends_the_run_after_three(tmp_path):
     assert len(s["replays"]) == 3
 
 
-def test_late_and_unexpected_actions_are_told_apart(tmp_path):
-    """An action of an earlier step is late (counted apart); one for a step that is not
-    under way is refused; a second one for the step is refused."""
+def test_copies_and_unexpected_actions_are_told_apart(tmp_path):
+    """A copy of an action taken already is a duplicate, dropped and counted apart; one
+    for a step that is not under way, or another action for the same step, is refused."""
     keys = Keys("unit")
 
     def odd(kind, m, i):
         if kind == "obs" and i == 0 and (m["e"], m["t"]) == (0, 1):
             run = m["run"]
-            return [item(keys, "act", src=0, run=run, e=0, g=0, t=0, a=1),  # late
+            return [item(keys, "act", src=0, run=run, e=0, g=0, t=0, a=0),  # a copy
                     item(keys, "act", src=0, run=run, e=0, g=0, t=2, a=1),  # not yet
-                    item(keys, "act", src=0, run=run, e=0, g=0, t=1, a=1)]  # a second
+                    item(keys, "act", src=0, run=run, e=0, g=0, t=1, a=0),  # step 1's
+                    item(keys, "act", src=0, run=run, e=0, g=0, t=1, a=0),  # its copy
+                    item(keys, "act", src=0, run=run, e=0, g=0, t=1, a=5)]  # another
     w, bus, _ = world(tmp_path, Modules(keys, extra=odd))
     summary = w.run()
-    assert summary["late_messages"] == 1
+    assert summary["late_messages"] == 0
+    assert summary["recovered"]["world"]["duplicates"] == {"act": 3}
     bad = summary["bad_messages"]["world"]
     assert bad == {"an action for episode 0 step 2 during episode 0 step 1": 1,
                    "a second action for episode 0 step 1": 1}, bad
+
+
+def test_an_observation_whose_action_does_not_come_is_sent_again(tmp_path):
+    """Module 1's action of step 1 is lost, once: the world sends the observation again
+    when its timer fires, gets the action, and the run completes with nothing missed."""
+    keys = Keys("unit")
+    lost = []
+
+    class Lossy(Modules):
+        def __call__(self, key, payload):
+            out = super().__call__(key, payload)
+            kind, dst, _ = self.keys.parse(key)
+            m = decode(kind, payload)
+            if kind == "obs" and dst == "1" and (m["e"], m["t"]) == (0, 1) and not lost:
+                lost.append(1)
+                return [x for x in out if not x.key.endswith("/act/1")]
+            return out
+    quick = Delivery(initial=0.05, floor=0.01, cap=0.2, copies=1)
+    w, bus, _ = world(tmp_path, Lossy(keys), delivery=quick)
+    summary = w.run()
+    assert summary["status"] == "complete" and summary["missed_actions"] == 0
+    obs = [m for m in bus.messages("obs", dst=1) if (m["e"], m["t"]) == (0, 1)]
+    assert len(obs) == 2  # the first, and the one sent again
+    assert summary["recovered"]["world"]["resent"]["obs"] == 1
+    assert 0.0 < summary["recovered"]["slowest_ms"] < 1000
+
+
+def test_a_token_of_a_module_outside_the_run_changes_nothing(tmp_path):
+    """An open swarm's token alive/module/99 (or 6, with N = 3) that comes and goes is not a
+    module of this run: no restart is recorded, and no episode runs again."""
+    keys = Keys("unit")
+
+    def strangers(kind, m, i):
+        if kind == "obs" and i == 0 and (m["e"], m["t"]) == (0, 1):
+            return [alive(keys, 99), alive(keys, 99, False), alive(keys, N),
+                    alive(keys, N, False)]
+    w, bus, phases = world(tmp_path, Modules(keys, extra=strangers))
+    summary = w.run()
+    assert summary["status"] == "complete"
+    assert summary["restarts"] == [] and summary["replays"] == []
+    assert Phase.ASSEMBLING not in [p for p, *_ in phases]

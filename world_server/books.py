@@ -16,26 +16,45 @@ class Books:
     phases: list = field(default_factory=lambda: [0.0, 0.0, 0.0])
     restarts: list = field(default_factory=list)  # {module, episode, generation, cause}
     replays: list = field(default_factory=list)  # {episode, generation, cause}
+    forgeries: list = field(default_factory=list)  # {forger, origin, seen_by, episode}
 
     @classmethod
-    def resumed(cls, meta: dict, bad) -> "Books":
-        """The books as a checkpoint's ``meta`` left them; ``bad``, the world's BadCounter,
-        gets its counts back."""
+    def resumed(cls, meta: dict, tally) -> "Books":
+        """The books as a checkpoint's ``meta`` left them; ``tally``, the world's, gets its
+        counts back."""
         c = meta["counts"]
-        bad.counts, bad.late = dict(c["bad"]), c["late"]
-        return cls(c["missed"], c["step_time"], c.get("end_time", 0.0), c.get("end_rounds", 0),
-                   restarts=meta["restarts"], replays=meta.get("replays", []))
+        tally.restore(c["tally"])
+        return cls(c["missed"], c["step_time"], c["end_time"], c["end_rounds"],
+                   restarts=meta["restarts"], replays=meta["replays"],
+                   forgeries=meta["forgeries"])
 
-    def meta(self, bad) -> dict:
-        """What a checkpoint keeps of them, and of ``bad``."""
+    def meta(self, tally) -> dict:
+        """What a checkpoint keeps of them, and of the world's ``tally``."""
         return {"restarts": self.restarts, "replays": self.replays,
+                "forgeries": self.forgeries,
                 "counts": {"missed": self.missed, "step_time": self.step_time,
                            "end_time": self.end_time, "end_rounds": self.end_rounds,
-                           "bad": dict(bad.counts), "late": bad.late}}
+                           "tally": tally.books()}}
 
     def restart(self, module: int, episode: int, generation: int, cause: str) -> None:
         self.restarts.append({"module": module, "episode": episode, "generation": generation,
                               "cause": cause})
+
+    def forgery(self, forger: int, origin: int, seen_by: int, episode: int) -> bool:
+        """A module reported a forged record; whether it is news."""
+        entry = {"forger": forger, "origin": origin, "seen_by": seen_by, "episode": episode}
+        if entry in self.forgeries:
+            return False
+        self.forgeries.append(entry)
+        return True
+
+    def forgers(self, episode: int) -> str:
+        """Who forged records in ``episode``, for a failure's message ("" if nobody)."""
+        found = sorted({(f["forger"], f["origin"]) for f in self.forgeries
+                        if f["episode"] == episode})
+        return "; ".join(f"module {a} sent its own record under a signature not its own"
+                         if a == b else f"module {a} sent records of module {b} that module "
+                         f"{b} did not sign" for a, b in found)
 
     def cause_of_restart(self, module: int, cause: str) -> None:
         """The cause a restarted module gives for the process before it (its ``ready``)."""
@@ -44,14 +63,17 @@ class Books:
                 r["cause"] = cause
                 return
 
-    def summary(self, episodes: int, steps: int, bad, module_bad: dict) -> dict:
-        """summary.json's swarm fields; ``bad``: the world's BadCounter; ``module_bad``:
-        each module's dropped messages, by reason."""
-        total = bad.total + sum(sum(v.values()) for v in module_bad.values())
+    def summary(self, episodes: int, steps: int, tally, modules: dict) -> dict:
+        """summary.json's swarm fields; ``tally``: the world's; ``modules``: each module's
+        books, as its policy brought them (``Tally.books``), by id."""
+        module_bad = {str(j): b["bad"] for j, b in sorted(modules.items()) if b["bad"]}
+        total = tally.total + sum(sum(v.values()) for v in module_bad.values())
         steps = max(episodes * steps, 1)
         return {
-            "bad_messages": {"total": total, "world": dict(bad.counts), "modules": module_bad},
-            "late_messages": bad.late,
+            "bad_messages": {"total": total, "world": dict(tally.counts),
+                             "modules": module_bad},
+            "late_messages": tally.late,
+            "recovered": _recovered(tally, modules),
             "missed_actions": self.missed,
             "mean_step_ms": round(1e3 * self.step_time / steps, 4),
             # where a timestep's time goes, as the world sees it
@@ -64,4 +86,23 @@ class Books:
             if self.end_rounds else None,
             "restarts": self.restarts,
             "replays": self.replays,
+            "forgeries": self.forgeries,
         }
+
+
+def _recovered(tally, modules: dict) -> dict:
+    """Messages sent again and duplicates dropped, by kind: the world's, and every
+    module's summed; and the longest any message took to come through."""
+    def total(dicts):
+        out: dict[str, int] = {}
+        for d in dicts:
+            for k, v in d.items():
+                out[k] = out.get(k, 0) + v
+        return dict(sorted(out.items()))
+    books = list(modules.values())
+    return {"world": {"resent": dict(sorted(tally.resent.items())),
+                      "duplicates": dict(sorted(tally.duplicates.items()))},
+            "modules": {"resent": total(b["resent"] for b in books),
+                        "duplicates": total(b["duplicates"] for b in books)},
+            "slowest_ms": max([round(1e3 * tally.slowest, 3)] +
+                              [b["slowest_ms"] for b in books])}

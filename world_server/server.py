@@ -11,7 +11,7 @@ world sees none of it. Only the paper's idealised baselines (``common-reward``,
 as ``swarm sim``.
 
 The world is a phase machine (``Phase``; docs/protocol.md draws it). Its handlers
-record what arrives; ``decide`` makes every transition:
+(``handlers.py``) record what arrives; ``transition`` makes every move:
 
 - ASSEMBLING: hello(e, g) until every module is ready; then STEP 0 (POLICIES at e = E).
 - STEP t: obs(t) out, then the actions until all are in or the deadline passes;
@@ -27,7 +27,6 @@ record what arrives; ``decide`` makes every transition:
 """
 from __future__ import annotations
 
-import enum
 import time
 from pathlib import Path
 
@@ -35,7 +34,7 @@ import numpy as np
 
 from agreeswarm import checkpoint as ck
 from agreeswarm import streams
-from agreeswarm.bus import PROTOCOL, BadMessage, Bus, encode, floats, new_run_id
+from agreeswarm.bus import PROTOCOL, Bus, encode, floats, new_run_id
 from agreeswarm.conditions import condition
 from agreeswarm.config import RunConfig
 from agreeswarm.endpoint import Endpoint, EndpointError, Where
@@ -43,8 +42,11 @@ from agreeswarm.gaps import rates
 from agreeswarm.outputs import RunRecorder, write_config
 from agreeswarm.schemes import scheme
 
+
 from .books import Books
 from .episode import Episode, warm_up
+from .handlers import Handlers
+from .phases import NEEDS_EVERYONE, Phase, ids
 
 HELLO_EVERY = 0.1  # seconds, while the swarm assembles
 MAX_REPLAYS = 3  # of one episode; a stall that comes back each time is not transient
@@ -55,29 +57,16 @@ class WorldError(EndpointError):
     """The run cannot go on; the message says why (and names the modules)."""
 
 
-class Phase(enum.Enum):
-    """The world's phases, in the order a run goes through them (the docstring above)."""
-    ASSEMBLING, STEP, ENDING, POLICIES, ABORTING, LINGERING, DONE = range(7)
-
-
-NEEDS_EVERYONE = (Phase.STEP, Phase.ENDING, Phase.POLICIES)
-
-
-def _ids(ids) -> str:
-    ids = sorted(ids)
-    return ("module " if len(ids) == 1 else "modules ") + ", ".join(map(str, ids))
-
-
-class WorldServer(Endpoint):
-    HANDLERS = {"ready": "_on_ready", "act": "_on_act", "done": "_on_done",
-                "theta": "_on_theta"}
+class WorldServer(Handlers, Endpoint):
+    HANDLERS = {"ready": "_on_ready", "act": "_on_act", "ended": "_on_ended", "done": "_on_done",
+                "theta": "_on_theta", "report": "_on_report"}
     ACCEPTS = ("world",)
     Error = WorldError
 
     def __init__(self, bus: Bus, cfg: RunConfig, out: Path, *, trace: bool = False,
                  progress: bool = True, deadline: float = 5.0, timeout: float = 60.0,
                  endpoint: str = "", rejoin_timeout: float = 60.0, checkpoint_every: int = 10,
-                 resume: ck.Checkpoint | None = None):
+                 resume: ck.Checkpoint | None = None, verify_keys: list[bytes] = ()):
         super().__init__(bus, "world", timeout)
         self.cfg = cfg.resolved()
         self.cond, self.scheme = condition(self.cfg.condition), scheme(self.cfg.agreement)
@@ -86,13 +75,15 @@ class WorldServer(Endpoint):
         self.rejoin_timeout, self.every, self.resumed = rejoin_timeout, checkpoint_every, resume
         self.n = self.cfg.modules
         self.everyone = set(range(self.n))
+        self.verify_keys = list(verify_keys)  # handed to the modules: signed records
         self.run_id = resume.meta["run"] if resume else new_run_id()
         g = resume.meta["g"] + 1 if resume else 0
         self.where = Where(resume.episode if resume else 0, g, Phase.ASSEMBLING)
-        self.books = Books.resumed(resume.meta, self.bad) if resume else Books()
+        self.books = Books.resumed(resume.meta, self.tally) if resume else Books()
         # what the handlers record
         self.alive: set[int] = set()
         self.ready: set[int] = set()
+        self.reached: set[int] = set()  # whose ready has come, in this generation
         self.lost: set[int] = set()  # modules whose token went while the run needed them
         self.acts: dict[int, int] = {}
         self.dones: dict[int, dict] = {}
@@ -103,6 +94,12 @@ class WorldServer(Endpoint):
         self.there: set[int] = set()  # ABORTING: the modules whose policies are awaited
         self.linger_for = self.linger_until = 0.0
         self.ep: Episode | None = None
+        # what the world asked each module last (obs, end), sent again when its answer
+        # (act, ended) does not come in time; a module sends its done and its policy again
+        # until the world goes on
+        self.resend = bus.delivery.timer()
+        self.asked: dict[int, tuple[str, bytes]] = {}
+        self.taken: dict[tuple, set[int]] = {}  # (e, t) -> modules whose action was taken
         self.clock = [0.0, 0.0]  # of the episode under way: its steps began, obs(t) went out
 
     # --- the run ------------------------------------------------------------------------
@@ -166,18 +163,22 @@ class WorldServer(Endpoint):
         elif phase is Phase.STEP:
             if len(self.acts) == self.n or now >= self.clock[1] + self.deadline:
                 self._arbitrate()
+            else:
+                self._ask_again(now, "obs")
         elif phase is Phase.ENDING:
             if len(self.dones) == self.n:
                 self._record_episode()
                 self._begin(w.e + 1)
             elif now >= w.since + self.timeout:
-                self._replay(f"{_ids(self.everyone - set(self.dones))} did not finish "
+                self._replay(f"{ids(self.everyone - set(self.dones))} did not finish "
                              f"episode {w.e} within {self.timeout:g} s")
+            else:
+                self._ask_again(now, "end")
         elif phase is Phase.POLICIES:
             if len(self.thetas) == self.n:
                 self.to(Phase.DONE)
             elif now >= w.since + self.timeout:
-                self._replay(f"{_ids(self.everyone - set(self.thetas))} sent no policy "
+                self._replay(f"{ids(self.everyone - set(self.thetas))} sent no policy "
                              f"within {self.timeout:g} s")
         elif phase is Phase.ABORTING:
             if self.there <= set(self.thetas) or now >= w.since + ABORT_WAIT:
@@ -193,10 +194,19 @@ class WorldServer(Endpoint):
         if w.phase is Phase.ASSEMBLING:
             return self.hello_at
         if w.phase is Phase.STEP:
-            return self.clock[1] + self.deadline
+            return min(self.clock[1] + self.deadline, self.resend.next_at())
         if w.phase is Phase.LINGERING:
             return self.linger_until
-        return w.since + (ABORT_WAIT if w.phase is Phase.ABORTING else self.timeout)
+        if w.phase is Phase.ABORTING:
+            return w.since + ABORT_WAIT
+        return min(w.since + self.timeout, self.resend.next_at())
+
+    def _ask_again(self, now: float, kind: str) -> None:
+        """Ask again the modules whose answer has not come in time."""
+        for i in self.resend.due(now):
+            self.again(self.asked[i], kind)
+
+
 
     def _linger(self, seconds: float) -> None:
         """LINGERING: until every module's token has gone, for ``seconds`` at most."""
@@ -206,15 +216,19 @@ class WorldServer(Endpoint):
     # --- assembling, and going back -----------------------------------------------------
 
     def _check_assembly(self, now: float) -> None:
-        """Missing tokens after the assembly's timeout, or modules there but not ready a
-        --timeout later, end the run, naming them."""
+        """Missing tokens after the assembly's timeout end the run, naming the modules lost:
+        those, and those whose ready never came (behind a cut link, Zenoh closes one
+        session after another, each a lease apart: their tokens are there, but silent).
+        Modules all there but not ready a --timeout later end it too."""
         timeout, missing = self.assembly
         since = self.where.since
-        if self.everyone - self.alive and now >= since + timeout:
-            raise WorldError(f"{_ids(self.everyone - self.alive)} {missing} within "
-                             f"{timeout:g} s")
+        gone = self.everyone - self.alive
+        if gone and now >= since + timeout:
+            silent = self.everyone - self.reached - gone
+            why = f" (their tokens went: {ids(gone)}; silent: {ids(silent)})" if silent else ""
+            raise WorldError(f"{ids(gone | silent)} {missing} within {timeout:g} s{why}")
         if not self.everyone - self.alive and now >= since + timeout + self.timeout:
-            raise WorldError(f"{_ids(self.everyone - self.ready)} did not get ready within "
+            raise WorldError(f"{ids(self.everyone - self.ready)} did not get ready within "
                              f"{self.timeout:g} s")
 
     def _recover(self, modules: list[int]) -> None:
@@ -224,7 +238,7 @@ class WorldServer(Endpoint):
             self.books.restart(i, e, self.where.g + 1, "its liveliness token vanished")
         during, again = (f"episode {e}", f"episode {e} runs again") if e < self.cfg.episodes \
             else ("the end of the run", "everyone sends its policy again")
-        self._go_back(f"{_ids(modules)} left during {during}; waiting "
+        self._go_back(f"{ids(modules)} left during {during}; waiting "
                       f"{self.rejoin_timeout:g} s for it to come back, then {again} "
                       f"(generation {self.where.g + 1})")
 
@@ -232,6 +246,9 @@ class WorldServer(Endpoint):
         """Episode e stalled with everyone there: everyone back to e at once."""
         e = self.where.e
         replays = self.books.replays
+        forgers = self.books.forgers(e)
+        if forgers:  # a stall behind a forger: it is the one to name
+            cause += f"; {forgers}"
         if sum(r["episode"] == e for r in replays) >= MAX_REPLAYS:
             raise WorldError(f"{cause} ({MAX_REPLAYS} times)")
         replays.append({"episode": e, "generation": self.where.g + 1, "cause": cause})
@@ -245,8 +262,9 @@ class WorldServer(Endpoint):
         if self.rec.trace and self.where.phase is not Phase.POLICIES:
             self.rec.trace.drop()
         self.lost.clear()
+        self.resend.clear()
         self.thetas.clear()  # any sent belong to the attempt dropped
-        self.ready = set()
+        self.ready, self.reached = set(), set()
         self.assembly = (self.rejoin_timeout, "did not come back")
         self.to(Phase.ASSEMBLING, g=self.where.g + 1)
         self.hello_at = 0.0
@@ -267,6 +285,7 @@ class WorldServer(Endpoint):
         cfg = self.cfg
         self.ep = Episode(cfg, self.cond, self.scheme,
                           streams.orders(self.world_rng, self.n, cfg.steps), *rates(cfg, e))
+        self.taken = {k: v for k, v in self.taken.items() if k[0] == e - 1}
         self.clock = [time.perf_counter(), 0.0]  # the steps began; obs(t) went out
         self.to(Phase.STEP, e=e, t=0)
         self._observe()
@@ -278,10 +297,12 @@ class WorldServer(Endpoint):
         obs = ep.observe()
         self.acts = {}
         for i in range(self.n):
-            self.send("obs", dst=i, e=w.e, g=w.g, t=w.t, o=int(obs[i]), dx=int(ep.dx[i]),
-                      missed=bool(ep.missed[i]), links=ep.links[i])
+            self.asked[i] = self.send("obs", dst=i, e=w.e, g=w.g, t=w.t, o=int(obs[i]),
+                                      dx=int(ep.dx[i]), missed=bool(ep.missed[i]),
+                                      links=ep.links[i])
         self.books.phases[0] += time.perf_counter() - t0
         self.clock[1] = time.monotonic()
+        self.resend.start(self.everyone, self.clock[1])
 
     def _arbitrate(self) -> None:
         """Every action of step t is in, or its deadline passed: the moves; then obs(t + 1),
@@ -289,13 +310,15 @@ class WorldServer(Endpoint):
         ep, w = self.ep, self.where
         t1 = time.perf_counter()
         self.books.phases[1] += time.monotonic() - self.clock[1]
+        self.resend.clear()
+        self.taken[(w.e, w.t)] = set(self.acts)
         acts = np.full(self.n, -1, dtype=np.int64)
         for i, a in self.acts.items():
             acts[i] = a
         late = sorted(self.everyone - set(self.acts))
         if late:
             self.books.missed += len(late)
-            self.log.warning(f"world: {_ids(late)} missed the action deadline "
+            self.log.warning(f"world: {ids(late)} missed the action deadline "
                              f"({self.deadline:g} s) at episode {w.e} step {w.t}; they stay "
                              f"where they are")
         before, obs = ep.before, ep.obs
@@ -317,9 +340,11 @@ class WorldServer(Endpoint):
         self.dones = {}
         self.clock[0] = time.perf_counter()
         for i in range(self.n):
-            self.send("end", dst=i, e=w.e, g=w.g, R=float(local[i]), mean=mean,
-                      dx=int(ep.dx[i]), missed=bool(ep.missed[i]), links=links[i])
+            self.asked[i] = self.send("end", dst=i, e=w.e, g=w.g, R=float(local[i]), mean=mean,
+                                      dx=int(ep.dx[i]), missed=bool(ep.missed[i]),
+                                      links=links[i])
         self.to(Phase.ENDING)
+        self.resend.start(self.everyone, time.monotonic())
 
     def _record_episode(self) -> None:
         ep = self.ep
@@ -350,10 +375,10 @@ class WorldServer(Endpoint):
         self._checkpoint(wall)
         self.rec.close()
         theta = self._thetas() if self.thetas else None
-        module_bad = {str(j): t["bad"] for j, t in sorted(self.thetas.items()) if t["bad"]}
+        modules = {j: t["books"] for j, t in self.thetas.items()}
         return self.rec.finish(wall, theta, condition=self.cfg.condition, engine="swarm",
                                status=status, **self.books.summary(
-                                   self.rec.done, self.cfg.steps, self.bad, module_bad))
+                                   self.rec.done, self.cfg.steps, self.tally, modules))
 
     def _checkpoint(self, wall: float | None = None) -> None:
         """Everything the world needs to go on from the start of the episode under way."""
@@ -363,7 +388,7 @@ class WorldServer(Endpoint):
         ck.Checkpoint(e, self.cfg.to_dict(), {
             "run": self.run_id, "g": self.where.g, "world": state,
             "outputs": self.rec.offsets(), "trace": self.trace, "wall_time": wall,
-            **self.books.meta(self.bad)}).save(self.out / ck.NAME)
+            **self.books.meta(self.tally)}).save(self.out / ck.NAME)
 
     def _thetas(self) -> np.ndarray:
         """The policies heard; NaN for a module that sent none."""
@@ -377,67 +402,5 @@ class WorldServer(Endpoint):
     def on_query(self, query) -> None:
         self.bus.reply(query, self.keys.config, encode(
             "config", self.run_id, config=self.cfg.to_dict(), deadline=float(self.deadline),
-            timeout=float(self.timeout), checkpoint_every=int(self.every)))
-
-    def on_alive(self, key: str, alive: bool) -> None:
-        i = self.keys.module_of_token(key)
-        if i is None or i >= self.n:  # not a module of this run
-            return
-        w = self.where
-        if alive:
-            self.alive.add(i)
-            return
-        self.alive.discard(i)
-        self.ready.discard(i)  # a new process must say ready again
-        if w.phase in NEEDS_EVERYONE and not (w.phase is Phase.POLICIES and i in self.thetas):
-            self.lost.add(i)
-        elif w.phase is Phase.ASSEMBLING:
-            self.books.restart(i, w.e, w.g, "its liveliness token vanished while the swarm "
-                                            "assembled")
-
-    def _on_ready(self, m, src):
-        w = self.where
-        if w.phase is not Phase.ASSEMBLING or (m["e"], m["g"]) != (w.e, w.g):
-            self.bad.late += 1  # a ready for an earlier hello
-            return
-        self.ready.add(src)
-        if m["cause"]:
-            self.books.cause_of_restart(src, m["cause"])
-
-    def _on_act(self, m, src):
-        w, e, t = self.where, m["e"], m["t"]
-        if m["g"] != w.g:
-            self.bad.late += 1  # of a generation dropped
-        elif w.phase is Phase.STEP and (e, t) == (w.e, w.t):
-            if src in self.acts:
-                raise BadMessage(f"a second action for episode {e} step {t}")
-            self.acts[src] = m["a"]
-        elif (e == w.e and (t < w.t or w.phase is not Phase.STEP)) or e == w.e - 1:
-            self.bad.late += 1  # after its deadline: already counted as missed
-        else:
-            raise BadMessage(f"an action for episode {e} step {t} during episode {w.e} "
-                             f"step {w.t}")
-
-    def _on_done(self, m, src):
-        w = self.where
-        if m["g"] != w.g:
-            self.bad.late += 1
-            return
-        if m["e"] != w.e or w.phase is not Phase.ENDING:
-            raise BadMessage(f"episode {m['e']} done during episode {w.e}")
-        if src in self.dones:
-            raise BadMessage("a second done")
-        self.dones[src] = m
-
-    def _on_theta(self, m, src):
-        w = self.where
-        aborting = w.phase is Phase.ABORTING
-        if m["g"] != w.g and not aborting:
-            self.bad.late += 1  # sent before everyone went back to an episode
-            return
-        E = self.cfg.episodes
-        # after the last episode's end, or after everyone went back to the end of the run
-        last = (w.e == E - 1 and w.phase is Phase.ENDING) or w.e == E
-        if not (aborting or last) or src in self.thetas:
-            raise BadMessage("a policy before the end of the run, or a second one")
-        self.thetas[src] = m
+            timeout=float(self.timeout), checkpoint_every=int(self.every),
+            keys=self.verify_keys))

@@ -17,7 +17,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Callable
 
-PROTOCOL = 4  # the wire's version: every payload's first element
+PROTOCOL = 5  # the wire's version: every payload's first element
 
 
 ROW_WIDTH = 10  # a row of counts on the wire: N_o(o), then C(o, a) for the 9 actions
@@ -67,9 +67,9 @@ def _links(f, v, n):
 
 def _ids(f, v, n):
     if any(a >= b for a, b in zip(v, v[1:])):
-        return "ids must be ascending"
+        return f"{f} must be in ascending order"
     bad = [j for j in v if j < 0 or (n is not None and j >= n)]
-    return f"record of module {bad[0]} is not a module id" if bad else None
+    return f"{f} holds {bad[0]}, which is not a module id" if bad else None
 
 
 def _positive(f, v, n):
@@ -120,7 +120,17 @@ BITS = Type("bits", bytes, about="a bit field, least significant bit first")
 ROWS = Type("rows", bytes, about="ascending observations, uint8")
 VALS = Type("vals", bytes, about=f"{ROW_WIDTH} little-endian float64 per row of `rows`")
 ROWS_LIST = Type("list of rows", list, ok=_bins)
+SIGS = Type("signatures", list, ok=_bins,
+            rule=lambda f, v, n: None if all(len(x) in (0, 64) for x in v) else
+            "a signature that is not 64 bytes", about="Ed25519, 64 bytes each; empty when unsigned")
+PUBLIC_KEYS = Type("public keys", list, ok=_bins,
+                   rule=lambda f, v, n: None if all(len(x) == 32 for x in v) else
+                   "a public key that is not 32 bytes",
+                   about="Ed25519, 32 bytes each: module j's is the j-th; none when unsigned")
 VALS_LIST = Type("list of vals", list, ok=_bins)
+BOOKS = Type("books", dict, ok=lambda v: all(type(k) is str for k in v),
+             about="`bad`, `resent`, `duplicates`: reason or kind -> count; `late`: count; "
+                   "`slowest_ms`: the longest a message took to be recovered")
 THETA = Type("theta", bytes, rule=_length(8 * 256 * 9, "theta must hold 256 x 9 float64"),
              about="256 x 9 little-endian float64, row-major")
 
@@ -148,8 +158,9 @@ def _counts(m: dict) -> str | None:
 
 def _records(m: dict) -> str | None:
     k = len(m["ids"])
-    if not len(m["Rs"]) == len(m["ws"]) == len(m["rows"]) == len(m["vals"]) == k:
-        return "ids, Rs, ws, rows and vals must be lists of one length"
+    if not len(m["Rs"]) == len(m["ws"]) == len(m["rows"]) == len(m["vals"]) == \
+            len(m["sigs"]) == k:
+        return "ids, Rs, ws, rows, vals and sigs must be lists of one length"
     for rows, vals in zip(m["rows"], m["vals"]):
         why = counts_layout(rows, vals)
         if why:
@@ -174,6 +185,10 @@ class Kind:
     about: str
     checks: tuple[Callable, ...] = ()  # across fields: (message) -> reason or None
     query: bool = False  # the reply of a queryable, not a publication
+    # sent once, never again: it waits for room in a full queue (blocking congestion
+    # control). Every other kind is sent again until it is answered (resend.py), so a
+    # full queue drops it: no sender stalls behind a receiver that is gone or starved.
+    once: bool = False
     segments: tuple[str, ...] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
@@ -243,8 +258,9 @@ for _k in (
                                      *OUTCOME),
          "the episode is over: the local reward, the last step's outcome"),
     Kind("hello", "module/*/hello", (E, G), "be ready to run episode e in generation g"),
-    Kind("abort", "module/*/abort", (Field("reason", STR),), "the world stops the run"),
-    Kind("bye", "module/*/bye", (), "the run is over"),
+    Kind("abort", "module/*/abort", (Field("reason", STR),), "the world stops the run",
+         once=True),
+    Kind("bye", "module/*/bye", (), "the run is over", once=True),
     # module -> module
     Kind("agree", "module/<dst>/agree/<src>",
          (SRC, E, G, Field("stage", STAGE, "after a step, or at the end"),
@@ -260,32 +276,41 @@ for _k in (
           Field("have", BITS, "the ids of the records it holds"),
           Field("ids", IDS, "the records sent: those the receiver lacks"),
           Field("Rs", FLOATS), Field("ws", WEIGHTS), Field("rows", ROWS_LIST),
-          Field("vals", VALS_LIST)),
+          Field("vals", VALS_LIST), Field("sigs", SIGS, "each record's, by its origin")),
          "one round of a flood (flood, flood-mean): records of other modules", (_records,)),
-    Kind("counts", "module/*/counts/<src>",
+    Kind("counts", "module/<dst>/counts/<src>",
          (SRC, E, G, Field("rows", ROWS), Field("vals", VALS)),
          "the sender's own counts, for the central learner", (_counts,)),
     Kind("ping", "module/*/ping/<src>", (SRC, G), "I hear the swarm, in generation g"),
     # module -> world
     Kind("ready", "world/ready/<src>",
-         (SRC, E, G, Field("cause", STR, "how the process before it died, or empty")),
-         "back at the start of e, hearing every other module"),
+         (SRC, E, G, Field("heard", IDS, "the other modules whose pings reached me"),
+          Field("cause", STR, "how the process before it died, or empty")),
+         "back at the start of e; ready to run it once ``heard`` is every other module"),
     Kind("act", "world/act/<src>", (SRC, E, G, Field("t", COUNT), Field("a", ACTION)),
          "the action of step t"),
+    Kind("report", "world/report/<src>",
+         (SRC, E, G, Field("forger", ID, "the module that sent it"),
+          Field("origin", ID, "the module the record claims to be from")),
+         "a record whose signature is not its origin's: dropped, and told the world",
+         once=True),
+    Kind("ended", "world/ended/<src>", (SRC, E, G),
+         "end(e) came: the world may stop sending it again"),
     Kind("done", "world/done/<src>",
          (SRC, E, G, Field("R", FLOAT, "the R its update used"),
           Field("rounds", COUNT, "the agreement rounds of the episode")),
          "updated: episode e is over for the sender"),
     Kind("theta", "world/theta/<src>",
          (SRC, G, Field("theta", THETA, "its final policy"),
-          Field("bad", MAP, "its dropped messages: reason -> count")),
+          Field("books", BOOKS, "what it dropped and sent again")),
          "the sender's final policy"),
     # the reply of the world's queryable
     Kind("config", "config",
          (Field("config", MAP, "every run setting, resolved"),
           Field("deadline", FLOAT, "seconds for an action"),
           Field("timeout", FLOAT, "seconds for any other message"),
-          Field("checkpoint_every", COUNT, "the world's checkpoint interval")),
+          Field("checkpoint_every", COUNT, "the world's checkpoint interval"),
+          Field("keys", PUBLIC_KEYS, "every module's public key, for signed records")),
          "the run's settings, from the world", query=True),
 ):
     register(_k)

@@ -13,11 +13,13 @@ import queue
 import re
 import socket
 import time
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass
 from typing import Callable, Iterator
 
+from ..resend import RELIABLE, Delivery, delivery_for
 from .keys import Keys
+from .kinds import TABLE
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 MODES = ("peer", "client")
@@ -25,10 +27,14 @@ ENDPOINT_RE = re.compile(r"^(tcp|udp|tls|quic|ws|unixsock-stream)/\S+$")
 ATOMIC = ("access_control",)  # config sections set whole, not key by key
 # Zenoh's runtime in one thread (its pools handed over to it), for the world and the
 # modules: many processes share the cores, and every thread more is a handoff and a
-# context switch per message (benchmarks/swarm.py). A router, which carries everyone's
-# messages, keeps Zenoh's default. A ZENOH_RUNTIME of the user's is kept.
+# context switch per message (benchmarks/swarm.py). A ZENOH_RUNTIME of the user's is kept.
 RUNTIME = ("(app: (worker_threads: 1), acc: (handover: app), tx: (handover: app), "
            "rx: (handover: app), net: (handover: app))")
+# A router's receiving threads: one per module, and two more. Zenoh sets a 10 s SO_LINGER
+# on its TCP links and closes a dead link in one of these threads, so close(2) blocks it
+# for 10 s while the socket holds unsent bytes. With Zenoh's 2, two dead modules
+# deafened the router to every live one (docs/faults.md, "Networks").
+ROUTER_RUNTIME = "(rx: (worker_threads: {}))"
 
 
 class ConnectError(RuntimeError):
@@ -44,6 +50,21 @@ def check_endpoint(endpoint: str, option: str) -> str:
 def use_lean_runtime() -> None:
     """Before this process's first session: Zenoh's runtime in one thread."""
     os.environ.setdefault("ZENOH_RUNTIME", RUNTIME)
+
+
+@contextmanager
+def router_runtime(modules: int) -> Iterator[None]:
+    """Around this process's first session: a receiving thread per module, and two. Zenoh
+    reads ZENOH_RUNTIME once, as the session opens; it is gone again after, so that the
+    processes this one starts (swarm run's world and modules) choose their own."""
+    if "ZENOH_RUNTIME" in os.environ:  # the user's
+        yield
+        return
+    os.environ["ZENOH_RUNTIME"] = ROUTER_RUNTIME.format(max(modules, 0) + 2)
+    try:
+        yield
+    finally:
+        del os.environ["ZENOH_RUNTIME"]
 
 
 def _leaves(d: dict, prefix: str = "") -> dict:
@@ -93,13 +114,32 @@ def session_config(mode: str, connect=(), listen=(), security: dict | None = Non
 
 
 def peer_listen(connect: str) -> list[str]:
-    """Where a peer listens for its peers: the host of the endpoint it connects to,
-    any free port (so peers on one machine talk directly, over loopback)."""
-    m = re.match(r"^tcp/(.+):\d+$", connect)
+    """Where a peer listens for its peers: any free port, on the address it reaches its
+    router from. A router on loopback (IPv4 or IPv6) keeps the peers on loopback; no
+    port opens beyond the interface the swarm already uses."""
+    m = re.match(r"^(tcp|udp)/(.+):\d+$", connect or "")
     if not m:
         return []
-    host = m.group(1)
-    return [f"tcp/{host}:0"] if host in ("127.0.0.1", "localhost") else ["tcp/0.0.0.0:0"]
+    proto, host = m.group(1), m.group(2)
+    bare = host[1:-1] if host.startswith("[") else host
+    if bare == "localhost" or _is_loopback(bare):
+        return [f"{proto}/{host}:0"]
+    try:  # the local address of the route to the router (connecting UDP sends nothing)
+        family = socket.AF_INET6 if ":" in bare else socket.AF_INET
+        with socket.socket(family, socket.SOCK_DGRAM) as s:
+            s.connect((bare, 9))
+            local = s.getsockname()[0]
+    except OSError:
+        return []  # no route: no peer links, everything through the router
+    return [f"{proto}/[{local}]:0" if ":" in local else f"{proto}/{local}:0"]
+
+
+def _is_loopback(host: str) -> bool:
+    import ipaddress
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
 
 
 def _listening(endpoint: str) -> bool:
@@ -149,8 +189,8 @@ def open_session(conf, what: str, retry_for: float = 0.0, connect: str | None = 
 def connect(role: str, name: str, *, listen: str | None = None, connect: str | None = None,
             mode: str | None = None, credentials: str | None = None,
             security: dict | None = None, user_config: str | None = None,
-            retry_for: float = 0.0, warn: Callable[[str], None] | None = None
-            ) -> Iterator["Bus"]:
+            retry_for: float = 0.0, warn: Callable[[str], None] | None = None,
+            modules: int = 0) -> Iterator["Bus"]:
     """A session of the swarm ``name`` for ``role`` (``router``, ``world`` or
     ``module-<i>``), as a Bus, closed on leaving.
 
@@ -158,7 +198,8 @@ def connect(role: str, name: str, *, listen: str | None = None, connect: str | N
     client with credentials (the router checks them), else as ``mode`` (default peer).
     ``credentials`` is the role's file (``security.load`` refuses another role's);
     ``security`` the same keys given directly (swarm run's router). Every collision
-    with ``user_config`` is reported through ``warn``. Failures are ConnectError."""
+    with ``user_config`` is reported through ``warn``. A router sizes its receiving
+    threads to ``modules``. Failures are ConnectError."""
     from .. import security as sec
     who = {"router": "the router", "world": "the world"}.get(role, role.replace("-", " "))
     try:
@@ -179,11 +220,13 @@ def connect(role: str, name: str, *, listen: str | None = None, connect: str | N
         raise ConnectError(str(e)) from None
     if retry_for and not listen:
         what += f" within {retry_for:g} s"
-    session = open_session(conf, what, retry_for, connect if auth and not listen else None, who)
+    with router_runtime(modules) if listen else nullcontext():
+        session = open_session(conf, what, retry_for, connect if auth and not listen else None,
+                               who)
     for key in clash:
         (warn or logging.getLogger("agreeswarm").warning)(collided(key))
     with session:
-        bus = Bus(session, Keys(name))
+        bus = Bus(session, Keys(name), delivery_for(listen or connect))
         try:
             yield bus
         finally:
@@ -199,21 +242,33 @@ class Item:
     payload: bytes | None
     alive: bool | None = None  # liveliness: True when a token appears, False when it goes
     query: object | None = None
+    tag: bytes | None = None  # the sample's attachment: POKE, ANSWER, or none
+
+
+# a message sent again carries one of these as its Zenoh attachment: POKE, sent again
+# because its answer did not come; ANSWER, a copy sent again to answer a POKE. A receiver
+# answers a copy of what it has already taken unless that copy is itself an ANSWER, so
+# two processes never answer each other's copies for ever.
+POKE, ANSWER = b"p", b"a"
 
 
 class Bus:
     """A process's connection: Zenoh callbacks put what arrives on one queue, unread.
 
     Everything else (decoding, checks, replies) happens in the caller's thread, in
-    ``next``. Publications use reliable, blocking congestion control, so a busy
-    receiver slows the sender down instead of losing a message.
+    ``next``. Publications are reliable. Their congestion control is the kind's
+    (``Kind.once``): a kind that is sent again until answered is dropped by a queue that
+    stays full, rather than block. A blocked put stalls the sender, and, in the router,
+    every later message of that sender, behind one dead or starved receiver
+    (docs/faults.md, "Networks").
     """
 
-    def __init__(self, session, keys: Keys):
+    def __init__(self, session, keys: Keys, delivery: Delivery = RELIABLE):
         import zenoh
         self._zenoh = zenoh
         self.session = session
         self.keys = keys
+        self.delivery = delivery
         self.q: queue.SimpleQueue = queue.SimpleQueue()
         self._decls: list = []
         self._pubs: dict[str, object] = {}
@@ -237,12 +292,14 @@ class Bus:
     def token(self, key: str) -> None:
         self._decls.append(self.session.liveliness().declare_token(key))
 
-    def put(self, key: str, payload: bytes) -> None:
+    def put(self, key: str, payload: bytes, tag: bytes | None = None) -> None:
         pub = self._pubs.get(key)
         if pub is None:
+            cc = self._zenoh.CongestionControl
+            once = TABLE[self.keys.parse(key)[0]].once
             pub = self._pubs[key] = self.session.declare_publisher(
-                key, congestion_control=self._zenoh.CongestionControl.BLOCK)
-        pub.put(payload)
+                key, congestion_control=cc.BLOCK if once else cc.DROP)
+        pub.put(payload, attachment=tag)
 
     def query(self, key: str, timeout: float) -> list[bytes]:
         """Payloads of the replies to a get on ``key`` within ``timeout`` seconds."""
@@ -265,7 +322,8 @@ class Bus:
         key = str(x.key_expr)
         if key.startswith(self.keys.root + "/alive/"):
             return Item(key, None, alive=x.kind == z.SampleKind.PUT)
-        return Item(key, x.payload.to_bytes())
+        tag = x.attachment
+        return Item(key, x.payload.to_bytes(), tag=None if tag is None else tag.to_bytes())
 
     def reply(self, query, key: str, payload: bytes) -> None:
         """Answer a query on ``key`` (the queryable's own key) and finish it."""

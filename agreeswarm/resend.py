@@ -1,0 +1,109 @@
+"""When to send a message again (no I/O): a retransmission timer per peer, and the round
+trip it learns from the answers (RFC 6298).
+
+The swarm's exchanges are requests that are answered: an observation by an action,
+an episode's end by its ``ended``, an agreement round by the neighbour's round. A
+process that has sent a request arms a timer for the peer; the answer stops it. A
+timer that fires means the request, or its answer, was lost: the process sends the
+request again, and the peer, hearing it twice, answers again. The first timeout is
+``initial``; after it, RTO = SRTT + 4 RTTVAR from the answers of requests sent once
+(Karn's rule), at least ``floor``; each try of the same request doubles it, up to
+``cap``. A timer that fires also doubles the RTO of the requests after it, until one is
+answered without being sent again: a peer that is slow, not lost, is not asked again
+and again.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+
+class Resend:
+    def __init__(self, initial: float = 0.05, floor: float = 0.005, cap: float = 1.0):
+        self.initial, self.floor, self.cap = initial, floor, cap
+        self.srtt: float | None = None
+        self.rttvar = 0.0
+        self.backoff = 1  # doubled by a timer that fires, reset by a clean answer
+        self.timers: dict = {}  # peer -> [sent at, due at, tries]
+
+    @property
+    def rto(self) -> float:
+        base = self.initial if self.srtt is None else max(self.srtt + 4 * self.rttvar,
+                                                          self.floor)
+        return min(base * self.backoff, self.cap)
+
+    def measured(self, rtt: float) -> None:
+        """A round trip of a request sent once."""
+        if self.srtt is None:
+            self.srtt, self.rttvar = rtt, rtt / 2
+        else:
+            self.rttvar = 0.75 * self.rttvar + 0.25 * abs(self.srtt - rtt)
+            self.srtt = 0.875 * self.srtt + 0.125 * rtt
+
+    def start(self, peers, now: float) -> None:
+        """Requests went to ``peers`` at ``now``: arm their timers."""
+        due = now + self.rto
+        for p in peers:
+            self.timers[p] = [now, due, 0]
+
+    def answered(self, peer, now: float) -> float | None:
+        """``peer`` answered: stop its timer, and learn the round trip if the request went
+        once. None when no timer was armed for it; else 0, or, when the request had to be
+        sent again, how long the answer took from the first send (a recovery)."""
+        t = self.timers.pop(peer, None)
+        if t is None:
+            return None
+        if t[2] == 0:
+            self.measured(now - t[0])
+            self.backoff = 1
+            return 0.0
+        return now - t[0]
+
+    def due(self, now: float) -> list:
+        """The peers whose timers fired: the RTO doubles, and each is re-armed with it."""
+        fired = [p for p, t in self.timers.items() if now >= t[1]]
+        if fired:
+            if self.rto < self.cap:
+                self.backoff *= 2
+            for p in fired:
+                t = self.timers[p]
+                t[2] += 1
+                t[1] = now + self.rto
+        return fired
+
+    def next_at(self) -> float:
+        """When the next timer fires (infinity when none is armed)."""
+        return min((t[1] for t in self.timers.values()), default=math.inf)
+
+    def clear(self) -> None:
+        self.timers.clear()
+
+    def waited(self, peer, now: float) -> float:
+        """How long ``peer``'s request has waited (0 when none is armed)."""
+        t = self.timers.get(peer)
+        return now - t[0] if t else 0.0
+
+
+@dataclass(frozen=True)
+class Delivery:
+    """How hard a process works to get its messages through, by its transport.
+
+    Over a reliable transport (TCP, TLS, QUIC) only a link that closes and opens again
+    loses messages: a timer waits long before it sends again. Over UDP any datagram may
+    be lost: every small message goes twice (the receiver drops the copy), and a lost
+    one is sent again after a few round trips."""
+    initial: float
+    floor: float
+    cap: float
+    copies: int
+
+    def timer(self) -> Resend:
+        return Resend(self.initial, self.floor, self.cap)
+
+
+RELIABLE = Delivery(initial=0.5, floor=0.2, cap=2.0, copies=1)
+LOSSY = Delivery(initial=0.05, floor=0.01, cap=1.0, copies=2)
+
+
+def delivery_for(endpoint: str | None) -> Delivery:
+    return LOSSY if (endpoint or "").startswith("udp/") else RELIABLE

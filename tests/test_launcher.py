@@ -1,0 +1,84 @@
+"""swarm run's process group: the zygote that forks the modules, and which exits the
+launcher starts again. Real processes, no swarm."""
+import os
+import signal
+import sys
+import time
+
+from agreeswarm import exits
+from agreeswarm.launcher import Forked, Swarm, _watch
+from agreeswarm.zygote import Zygote
+
+
+def wait(p, seconds=30.0):
+    limit = time.monotonic() + seconds
+    while p.poll() is None and time.monotonic() < limit:
+        time.sleep(0.02)
+    return p.returncode
+
+
+def test_a_module_that_exits_at_once_is_heard_even_before_it_is_registered():
+    """Its exit may reach the launcher before it has noted the pid: it is kept by pid."""
+    z = Zygote(sys.executable, "test", None)
+    try:
+        pids = [z.fork(f"module {k}", ["--id", "-1"]) for k in range(5)]  # exit 2 at once
+        assert [wait(Forked(pid, z)) for pid in pids] == [exits.USAGE] * 5
+    finally:
+        z.proc.kill()
+        z.proc.wait()
+        z.close()
+
+
+def test_the_modules_of_a_zygote_that_dies_are_seen_to_exit(tmp_path):
+    z = Zygote(sys.executable, "test", 0)  # a group of its own, killed whole at the end
+    try:
+        pid = z.fork("module 0", ["--id", "0", "--connect", "tcp/127.0.0.1:9", "--timeout",
+                                  "60", "--state", str(tmp_path / "state"),
+                                  "--parent", str(z.proc.pid)])  # as swarm run forks them
+        f = Forked(pid, z)
+        time.sleep(0.5)
+        assert f.poll() is None  # trying to reach a router that is not there
+        z.proc.kill()  # the zygote dies; its child dies with it (PR_SET_PDEATHSIG)
+        assert wait(f) is not None
+    finally:
+        try:
+            os.killpg(z.proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        z.proc.wait()
+        z.close()
+
+
+def test_ps_shows_each_process_by_role_id_and_swarm(tmp_path):
+    """What ps and top show: `swarm module 3 [net7]`, `swarm zygote [net7]`, not python."""
+    z = Zygote(sys.executable, "net7", 0)
+    try:
+        pid = z.fork("module 3", ["--id", "3", "--name", "net7", "--connect",
+                                  "tcp/127.0.0.1:9", "--timeout", "60", "--state",
+                                  str(tmp_path / "state")])
+        cmdline = f"/proc/{pid}/cmdline"
+        limit = time.monotonic() + 20
+        while "swarm module" not in open(cmdline).read() and time.monotonic() < limit:
+            time.sleep(0.05)  # the title is set as the module starts
+        assert open(cmdline).read().rstrip("\0") == "swarm module 3 [net7]"
+        assert open(f"/proc/{z.proc.pid}/cmdline").read().rstrip("\0") == \
+            "swarm zygote [net7]"
+    finally:
+        os.killpg(z.proc.pid, signal.SIGKILL)
+        z.proc.wait()
+        z.close()
+
+
+def test_a_module_that_cannot_run_is_not_started_again(tmp_path, capsys):
+    """Exit code 4 (its settings or its state folder): it would fail the same way again."""
+    sw = Swarm()
+    sw.start("the world server", [sys.executable, "-c", "import time; time.sleep(2)"])
+    sw.start("module 0", [sys.executable, "-c", f"import sys; sys.exit({exits.UNUSABLE})"])
+    sw.argv["module 0"] = ["--id", "0"]
+    try:
+        assert _watch(sw, tmp_path, restarts=3, timeout=10) == exits.OK
+    finally:
+        sw.stop()
+    err = capsys.readouterr().err
+    assert "cannot run with this run's settings or its state folder" in err
+    assert "starting it again" not in err

@@ -1,0 +1,50 @@
+"""The retransmission timer: a timer per peer, answers that stop it, round trips learnt
+from requests sent once, and a timeout that doubles at each try."""
+import math
+
+from agreeswarm.resend import Resend
+
+
+def test_a_peer_that_does_not_answer_is_due_again_and_again_each_time_later():
+    r = Resend(initial=0.05, floor=0.005, cap=1.0)
+    r.start([1, 2], now=0.0)
+    assert r.due(0.049) == [] and r.next_at() == 0.05
+    assert sorted(r.due(0.05)) == [1, 2]
+    assert r.answered(2, now=0.06) == 0.06  # after a resend: a recovery, no round trip learnt
+    assert r.srtt is None
+    assert r.due(0.149) == [] and r.due(0.151) == [1]  # 0.05 + 2 x 0.05
+    assert r.due(0.349) == [] and r.due(0.352) == [1]  # then 4 x 0.05
+    assert r.answered(3, now=1.0) is None  # no timer for it
+
+
+def test_a_timer_that_fires_slows_the_next_requests_until_a_clean_answer():
+    r = Resend(initial=0.05, floor=0.005, cap=1.0)
+    r.start([1], now=0.0)
+    assert r.due(0.05) == [1] and r.rto == 0.1
+    r.answered(1, now=0.07)  # after a resend: the RTO stays doubled
+    r.start([1], now=1.0)
+    assert r.next_at() == 1.1
+    r.answered(1, now=1.01)  # a clean answer: back to the round trip's
+    assert r.backoff == 1 and math.isclose(r.rto, 0.01 + 4 * 0.005)
+
+
+def test_round_trips_of_requests_sent_once_set_the_timeout():
+    r = Resend(initial=0.05, floor=0.005, cap=1.0)
+    for k in range(50):
+        r.start([7], now=float(k))
+        assert r.answered(7, now=k + 0.002) == 0.0
+    assert math.isclose(r.srtt, 0.002) and r.rttvar < 1e-4
+    assert r.rto == 0.005  # the floor, above SRTT + 4 RTTVAR
+    r.start([7], now=100.0)
+    r.measured(0.4)  # a slow answer widens it
+    assert 0.05 < r.rto <= 1.0
+    r.measured(30.0)
+    assert r.rto == 1.0  # at most the cap
+
+
+def test_how_long_a_request_has_waited():
+    r = Resend()
+    r.start([4], now=10.0)
+    assert r.waited(4, 10.25) == 0.25 and r.waited(5, 10.25) == 0.0
+    r.clear()
+    assert r.next_at() == math.inf
