@@ -243,7 +243,7 @@ class ModuleNode(Endpoint):
         heard = self.pings.get(w.g, set())
         if self.ping.due(now, len(heard)):
             self.send("ping", g=w.g)
-            self.send("ready", e=w.e, g=w.g, heard=sorted(heard), cause=self.cause)
+            self.send("ready", e=w.e, g=w.g, heard=sorted(heard - {self.i}), cause=self.cause)
             if w.e == self.cfg.episodes and heard >= set(range(self.n)) - {self.i}:
                 self._finish()
 

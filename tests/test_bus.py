@@ -51,9 +51,14 @@ def test_every_kind_round_trips():
         "hello": dict(e=3, g=1),
         "ready": dict(src=1, e=3, g=1, heard=[0, 2], cause=""),
     }
+    keys = Keys("x")
     for kind, fields in samples.items():
         msg = decode(kind, encode(kind, RUN, **fields), RUN, 6, fields.get("src"))
         assert {k: msg[k] for k in fields} == fields
+        key = keys.of(kind, **{k: v for k, v in (("dst", 0), ("src", fields.get("src")))
+                               if f"<{k}>" in kinds.kind(kind).key})
+        shown = json.loads(bus.zenoh_cli_decoder(key, encode(kind, RUN, **fields)))
+        assert shown["kind"] == kind and "error" not in shown, shown  # zenoh-cli can show it
 
 
 def pack(kind, run, **fields):

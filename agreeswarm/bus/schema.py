@@ -101,14 +101,25 @@ def _show(f: K.Field, v):
     if t is K.THETA:
         th = floats(v)
         return {"shape": [256, 9], "min": float(th.min()), "max": float(th.max())}
+    return _plain(v)
+
+
+def _plain(v):
+    """JSON's own types: other bytes (signatures, keys) as hex."""
+    if isinstance(v, bytes):
+        return v.hex()
+    if isinstance(v, list):
+        return [_plain(x) for x in v]
+    if isinstance(v, dict):
+        return {k: _plain(x) for k, x in v.items()}
     return v
 
 
 def zenoh_cli_decoder(key, payload: bytes) -> str:
     """zenoh-cli decoder ``swarm``: one message as one line of JSON.
 
-    Binary fields of floats are shown as lists (``theta`` by its shape and range). A
-    payload that is not one of ours is shown with the reason."""
+    Binary fields of floats are shown as lists (``theta`` by its shape and range), other
+    bytes as hex. A payload that is not one of ours is shown with the reason."""
     key = str(key)
     parts = key.split("/")
     name = None
@@ -128,7 +139,7 @@ def zenoh_cli_decoder(key, payload: bytes) -> str:
         return json.dumps(out)
     fields = {f.name: f for f in K.kind(name).fields}
     for k, v in msg.items():
-        out[k] = _show(fields[k], v) if k in fields else v
+        out[k] = _show(fields[k], v) if k in fields else _plain(v)
     return json.dumps(out, separators=(",", ":"))
 
 
