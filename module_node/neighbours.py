@@ -143,9 +143,12 @@ class Answers:
         """The world went on: it has my done."""
         self.until_heard.clear()
 
-    def due(self, now: float, kind: str) -> None:
+    def due(self, now: float, *kinds: str) -> None:
+        """The world has not gone on in time: my answers of ``kinds`` again."""
         for _ in self.until_heard.due(now):
-            self.node.again(self.held[kind][1], kind)
+            for kind in kinds:
+                if kind in self.held:
+                    self.node.again(self.held[kind][1], kind)
 
     def copy(self, kind: str, answer: str, of) -> None:
         """A copy of a request of the world's that I took already: my answer to it, again."""

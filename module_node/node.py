@@ -151,8 +151,8 @@ class ModuleNode(Endpoint):
         elif phase is Phase.FINISHED:
             if self.bye or not self.world_seen:
                 self.to(Phase.DONE)
-            else:
-                self.answers.due(now, "theta")
+            else:  # the last done too: nothing but bye says the world has it
+                self.answers.due(now, "done", "theta")
 
     def wake(self, now: float) -> float | None:
         if self.where.phase in (Phase.STOPPED, Phase.DONE):

@@ -10,17 +10,18 @@ from agreeswarm.bus import Keys, decode, encode
 from agreeswarm.config import RunConfig
 from agreeswarm.module_node.node import ModuleNode, NodeError, Phase, Stopped
 from agreeswarm.module_node.state import ModuleStates
-from scripted import RUN, ScriptedBus, alive, item
+from agreeswarm.resend import Delivery
+from scripted import PATIENT, RUN, ScriptedBus, alive, item
 
 KEYS = Keys("unit")
 
 
-def node(tmp_path, respond=None, timeout=3.0, i=0, **cfg):
+def node(tmp_path, respond=None, timeout=3.0, i=0, delivery=PATIENT, **cfg):
     c = RunConfig(**{**dict(modules=3, shape=(3, 1), steps=4, episodes=2, condition="dgaps"),
                      **cfg}).resolved()
     config = encode("config", RUN, config=c.to_dict(), deadline=5.0, timeout=timeout, keys=[],
                     checkpoint_every=0)
-    bus = ScriptedBus(KEYS, config, respond)
+    bus = ScriptedBus(KEYS, config, respond, delivery=delivery)
     bus.inbox = [alive(KEYS, None)]
     n = ModuleNode(bus, i, timeout=timeout, states=ModuleStates(tmp_path / f"m{i}", i))
     phases = []
@@ -82,6 +83,31 @@ def test_a_module_goes_from_hello_to_its_policy_through_every_phase(tmp_path):
     assert [(m["e"], m["t"]) for m in acts] == [(e, t) for e in range(E) for t in range(T)]
     assert [m["R"] for m in bus.messages("done", src=0)] == [3.0, 3.0]
     assert len(bus.messages("theta", src=0)) == 1
+
+
+def test_the_last_done_goes_again_with_the_policy_until_bye(tmp_path):
+    """The last episode's done is lost: no next observation will say the world has it, so
+    it goes again with the policy, until bye."""
+    quick = Delivery(initial=0.05, floor=0.05, cap=0.2, copies=1)
+    n, bus, phases, cfg = node(tmp_path, episodes=1, delivery=quick)
+    world = World(cfg)
+    policies = []
+
+    def respond(key, payload):
+        kind = KEYS.parse(key)[0]
+        if kind == "done" and not bus.messages("done", src=0)[1:]:
+            return None  # the first is lost
+        if kind == "theta":
+            policies.append(1)
+            if not bus.messages("done", src=0)[1:]:
+                return None  # the world waits for the done
+        return world(key, payload)
+    bus.respond = respond
+    bus.inbox += world.start()
+    n.run()
+    dones = bus.messages("done", src=0)
+    assert len(dones) >= 2 and {(m["e"], m["R"]) for m in dones} == {(0, 3.0)}
+    assert len(policies) >= 2 and phases[-1][0] is Phase.DONE
 
 
 def test_a_newer_hello_mid_episode_sends_the_module_back_to_its_start(tmp_path):
