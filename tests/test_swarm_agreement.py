@@ -60,5 +60,5 @@ def test_no_agreement_message_goes_to_or_from_the_world(tmp_path):
         assert dst != "world" and src is not None, key  # module to module
     to_world = {kind for _, (kind, dst, _) in kinds if dst == "world"}
     from_world = {kind for _, (kind, dst, src) in kinds if dst != "world" and src is None}
-    assert to_world <= {"ready", "act", "done", "theta"}, to_world
+    assert to_world <= {"ready", "act", "ended", "done", "theta", "report"}, to_world
     assert from_world <= {"obs", "end", "hello", "bye"}, from_world
