@@ -250,14 +250,15 @@ def _watch(swarm: Swarm, out: Path, restarts: int, timeout: float) -> int:
             if world.poll() is None:
                 print(f"swarm run: {n} (pid {p.pid}) {how}; no restarts left: the world "
                       f"ends the run when its rejoin timeout passes", file=sys.stderr)
-        if world.poll() is not None and world.returncode != 0:
-            print(f"swarm run: {WORLD} (pid {world.pid}) {describe(world.returncode)}; "
+        ended = world.poll()  # once: the world may exit between two looks
+        if ended is not None and ended != 0:
+            print(f"swarm run: {WORLD} (pid {world.pid}) {describe(ended)}; "
                   f"stopping the swarm; outputs so far in {out}; go on with: swarm run "
                   f"--resume {out}", file=sys.stderr)
             return exits.FAILED
-        if all(p.poll() is not None for p in swarm.procs.values()):
+        if ended == 0 and all(p.poll() is not None for p in swarm.procs.values()):
             return 0
-        if world.returncode == 0:
+        if ended == 0:
             finished_at = finished_at or time.monotonic()
             if time.monotonic() - finished_at > timeout:
                 waiting = [n for n, p in swarm.procs.items() if p.poll() is None]

@@ -6,7 +6,7 @@ import sys
 import time
 
 from agreeswarm import exits
-from agreeswarm.launcher import Forked, Swarm, _watch
+from agreeswarm.launcher import WORLD, Forked, Swarm, _watch
 from agreeswarm.zygote import Zygote
 
 
@@ -67,6 +67,27 @@ def test_ps_shows_each_process_by_role_id_and_swarm(tmp_path):
         os.killpg(z.proc.pid, signal.SIGKILL)
         z.proc.wait()
         z.close()
+
+
+def test_a_world_that_fails_between_two_looks_fails_the_run(tmp_path):
+    """The world exits with 1 just after the launcher last saw it running, when every
+    module has exited already: the run failed, not finished."""
+    class Late:  # running for its first two polls, then exited with 1
+        pid, returncode, polls = 1, None, 0
+
+        def poll(self):
+            self.polls += 1
+            self.returncode = 1 if self.polls > 2 else None
+            return self.returncode
+
+    class Stopped:  # a module the world stopped
+        pid, returncode = 2, exits.STOPPED
+
+        def poll(self):
+            return self.returncode
+    sw = Swarm()
+    sw.procs = {WORLD: Late(), "module 0": Stopped()}
+    assert _watch(sw, tmp_path, restarts=1, timeout=10) == exits.FAILED
 
 
 def test_a_module_that_cannot_run_is_not_started_again(tmp_path, capsys):

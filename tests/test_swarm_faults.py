@@ -154,7 +154,7 @@ def test_a_module_that_does_not_come_back_ends_the_run_cleanly(tmp_path):
         wait_for(lambda: module_pid(out, 3) not in (None, victim), 30, "module 3 back")
         os.kill(module_pid(out, 3), signal.SIGKILL)
         _, err = p.communicate(timeout=60)
-        assert p.returncode == 1
+        assert p.returncode == 1, err
         assert "module 3" in err and "SIGKILL" in err and "no restarts left" in err, err
         assert err.count("starting it again") == 1, err  # only module 3, once
         assert "go on with: swarm run --resume" in err
