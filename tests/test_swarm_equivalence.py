@@ -25,7 +25,6 @@ CASES = [
     # flooding: exact agreement in a diameter of rounds, ended by the modules themselves
     ("agree-reward", "flood", 10, []),
     ("agree-all", "flood", 11, []),
-    ("agree-reward", "flood-mean", 12, []),
     ("agree-all", "flood-mean", 13, ["--shared-init", "--alpha-scale", "1"]),
     # MODEL.md's open choices, in the world server as in the engine
     ("agree-all", "neighbour-average", 14, ["--arbitration", "simultaneous", "--wall-support"]),

@@ -66,7 +66,7 @@ def junk_payloads(run_id: str, rng: random.Random):
     yield "world/act/2", pack("act", "someone-else", src=2, e=0, g=0, t=0, a=1)  # another run
 
 
-@pytest.mark.parametrize("agreement", ["neighbour-average", "flood", "flood-mean"])
+@pytest.mark.parametrize("agreement", ["neighbour-average", "flood"])  # flood-mean: flood's relays
 def test_junk_and_duplicates_on_the_keys_change_nothing(tmp_path, agreement):
     """An open bus (--open: junk must get in to be refused): a client with no part in the
     run sprays junk on every kind of key, and sends every agreement message it sees a

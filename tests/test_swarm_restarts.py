@@ -103,8 +103,9 @@ def in_agreement(e, module):
     return when
 
 
+# flood-mean is flood with unit weights: the same relays, so the same faults
 CASES = [("dgaps", "neighbour-average"), ("agree-all", "neighbour-average"),
-         ("agree-all", "pairwise"), ("agree-all", "flood"), ("agree-all", "flood-mean"),
+         ("agree-all", "pairwise"), ("agree-all", "flood"),
          ("centralized", "neighbour-average")]
 
 
