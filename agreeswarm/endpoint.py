@@ -143,6 +143,14 @@ class Endpoint:
         """Is the message being handled one to answer, if it is a copy? (Not an ANSWER.)"""
         return self.tag != ANSWER
 
+    def copy_came(self, kind: str, answer: tuple[str, bytes] | None, answer_kind: str) -> None:
+        """A copy of a ``kind`` message I took already: a duplicate, counted. Unless the
+        copy is itself an ANSWER, its sender has not heard my ``answer`` (if I have one):
+        it goes again, as an ANSWER."""
+        self.tally.duplicate(kind)
+        if answer is not None and self.poked:
+            self.again(answer, answer_kind, answer=True)
+
     # --- the loop ------------------------------------------------------------------------
 
     def transition(self, now: float) -> None:

@@ -112,11 +112,7 @@ class Neighbours:
 
     def copy(self, kind: str, key, r: int, phase: int, src: int) -> None:
         """A neighbour sent again what I took already: it has not heard mine."""
-        node = self.node
-        node.tally.duplicate(kind)
-        sent = self.said.get((key, r, phase, src))
-        if sent is not None and node.poked:
-            node.again(sent, kind, answer=True)
+        self.node.copy_came(kind, self.said.get((key, r, phase, src)), kind)
 
 
 class Answers:
@@ -152,8 +148,6 @@ class Answers:
 
     def copy(self, kind: str, answer: str, of) -> None:
         """A copy of a request of the world's that I took already: my answer to it, again."""
-        node = self.node
-        node.tally.duplicate(kind)
         held = self.held.get(answer)
-        if held is not None and held[0] == of and node.poked:
-            node.again(held[1], answer, answer=True)
+        self.node.copy_came(kind, held[1] if held is not None and held[0] == of else None,
+                            answer)
