@@ -1,7 +1,8 @@
 """``swarm run``: the whole swarm on this machine, its processes in one group.
 
-It opens the Zenoh router (a session in router mode, in this process), then starts
-the world server and N module processes, all in one process group of its own. It
+It starts the world server, whose session is the swarm's Zenoh router (one hop from
+the world to each module), and N module processes, all in one process group of its
+own. It
 shows the world's progress and leaves the world's outputs. A module that dies is
 started again (``--restarts`` times at most), from its own state folder; the world
 sends everyone back to the start of the episode under way, and the run goes on as if
@@ -21,7 +22,7 @@ from pathlib import Path
 
 from . import checkpoint as ck
 from . import exits, security
-from .bus import ConnectError, connect
+from .bus.session import listening
 from .cli import UsageError, config_from_args, default_out, resume_config, run_flags
 from .outputs import prepare_out, result_line
 from .sim import resumable
@@ -152,8 +153,9 @@ def _prepare(args):
         args.trace
 
 
-def _security(args, s, cfg, out: Path, connect_to: str) -> dict | None:
-    """The router's keys, after writing everyone's credentials (None: an open bus)."""
+def _security(args, s, cfg, out: Path, connect_to: str) -> str | None:
+    """Write everyone's credentials, the world's (the router's) included; what to say
+    once the router is up (how to watch the swarm)."""
     if args.open:
         print(f"swarm run: --open: the bus is open; anyone who reaches {s.listen} can "
               f"publish as any module or as the world, and flood records are not signed",
@@ -165,14 +167,13 @@ def _security(args, s, cfg, out: Path, connect_to: str) -> dict | None:
                          "checks everyone: --mode peer needs --open")
     s.mode = "client"
     creds = out / "credentials"
-    keys = security.make_passwords(creds, s.name, cfg.modules, connect_to)
-    print(f"swarm run: a closed swarm; credentials in {creds}; to watch it:\n  "
-          f"{security.observer_command(creds / 'observer.json5', s.name)}", file=sys.stderr)
-    return keys
+    security.make_passwords(creds, s.name, cfg.modules, connect_to)
+    return (f"swarm run: a closed swarm; credentials in {creds}; to watch it:\n  "
+            f"{security.observer_command(creds / 'observer.json5', s.name)}")
 
 
-def _world_argv(args, s, cfg, out: Path, trace: bool, connect_to: str, common: list) -> list:
-    world = [sys.executable, "-m", "agreeswarm.world_server", "--connect", connect_to,
+def _world_argv(args, s, cfg, out: Path, trace: bool, common: list) -> list:
+    world = [sys.executable, "-m", "agreeswarm.world_server", "--listen", s.listen,
              "--deadline", repr(float(s.deadline)),
              "--rejoin-timeout", repr(float(s.rejoin_timeout)),
              "--checkpoint-every", str(s.checkpoint_every), *common, "--parent", str(os.getpid())]
@@ -189,37 +190,46 @@ def _world_argv(args, s, cfg, out: Path, trace: bool, connect_to: str, common: l
 def cmd_run(args) -> int:
     s, cfg, out, trace = _prepare(args)
     connect_to = s.listen.replace("/0.0.0.0:", "/127.0.0.1:")
-    router_keys = _security(args, s, cfg, out, connect_to)
+    if listening(connect_to):  # the world would fail to listen, after the modules started
+        raise StartError(f"swarm run: cannot start the router: something is listening at "
+                         f"{s.listen} already; give another --listen")
+    hint = _security(args, s, cfg, out, connect_to)
     common = ["--name", s.name, "--timeout", repr(float(s.timeout)), "--log-level",
               args.log_level]
     common += ["--zenoh-config", args.zenoh_config] if args.zenoh_config else []
     swarm = Swarm()
     try:
-        with connect("router", s.name, listen=s.listen, security=router_keys,
-                     user_config=args.zenoh_config, modules=cfg.modules,
-                     warn=lambda m: print(f"swarm run: {m}", file=sys.stderr)):
-            try:
-                swarm.start(WORLD, _world_argv(args, s, cfg, out, trace, connect_to, common))
-                swarm.start_zygote(f"{s.name}")
-                for i in range(cfg.modules):
-                    auth = [] if args.open else ["--credentials",
-                                                 str(out / "credentials" / f"module-{i}.json")]
-                    swarm.start_module(f"module {i}", [
-                        "--id", str(i), "--connect", connect_to, "--mode", s.mode,
-                        "--state", str(out / "modules" / str(i)), *auth, *common])
-                code = _watch(swarm, out, s.restarts, s.timeout)
-            except KeyboardInterrupt:
-                print(f"\nswarm run: interrupted; stopping the swarm; outputs so far in {out}; "
-                      f"go on with: swarm run --resume {out}", file=sys.stderr)
-                code = exits.INTERRUPTED
-            finally:
-                swarm.stop()
-    except ConnectError as e:
-        raise StartError(f"swarm run: cannot start the router: {e}") from None
+        swarm.start(WORLD, _world_argv(args, s, cfg, out, trace, common))
+        swarm.start_zygote(f"{s.name}")
+        for i in range(cfg.modules):
+            auth = [] if args.open else ["--credentials",
+                                         str(out / "credentials" / f"module-{i}.json")]
+            swarm.start_module(f"module {i}", [
+                "--id", str(i), "--connect", connect_to, "--mode", s.mode,
+                "--state", str(out / "modules" / str(i)), *auth, *common])
+        if hint:  # the command works once the world's router is up
+            _until_listening(swarm.procs[WORLD], connect_to, s.timeout)
+            print(hint, file=sys.stderr)
+        code = _watch(swarm, out, s.restarts, s.timeout)
+    except KeyboardInterrupt:
+        print(f"\nswarm run: interrupted; stopping the swarm; outputs so far in {out}; "
+              f"go on with: swarm run --resume {out}", file=sys.stderr)
+        code = exits.INTERRUPTED
+    finally:
+        swarm.stop()
     if code == 0:
         summary = json.loads((out / "summary.json").read_text())
         print(result_line(cfg.condition, summary, out))
     return code
+
+
+def _until_listening(world, endpoint: str, timeout: float) -> None:
+    """Wait for the world's router to listen at ``endpoint`` (a tcp or tls one), for
+    ``timeout`` at most, or until the world exits (``_watch`` tells why)."""
+    limit = time.monotonic() + timeout
+    while world.poll() is None and time.monotonic() < limit and \
+            endpoint.startswith(("tcp/", "tls/")) and not listening(endpoint):
+        time.sleep(0.1)
 
 
 def _watch(swarm: Swarm, out: Path, restarts: int, timeout: float) -> int:

@@ -1,13 +1,15 @@
 """The closed swarm: who each process is, and what it may say and hear (Zenoh 1.x).
 
-Every process proves who it is to the router: with a user name and password
-(``transport/auth/usrpwd``) on one machine, or with a certificate signed by the
-swarm's own authority (mutual TLS) across machines. The router enforces an access
+The world is the router. Every module and the observer proves who it is to it: with
+a user name and password (``transport/auth/usrpwd``) on one machine, or with a
+certificate signed by the swarm's own authority (mutual TLS) across machines. The
+world's credentials make it the router that checks them, and it enforces an access
 list that denies by default (``access_control``): module i may publish only what
 module i sends and subscribe only to what it receives; the world only the world's
 keys; the observer may subscribe to everything and query the settings, and publish
 nothing. Everyone talks through the router (client mode), so no direct link goes
-around the list.
+around the list. The world's own session is the router: its messages pass no
+check, and it publishes only the world's keys.
 
 A process's credentials are a Zenoh config file (JSON) holding just those keys, and
 ``metadata.swarm_role`` naming whose they are; the observer's is a whole config for
@@ -146,12 +148,12 @@ def observer_command(path: Path, name: str) -> str:
 # --- passwords, for a swarm on one machine ----------------------------------------------
 
 def make_passwords(folder: str | Path, name: str, n: int, endpoint: str) -> dict:
-    """A user and password for the world, each module and the observer, in ``folder``:
-    one credentials file each, and the router's users and access list. Returns the
-    router's security keys."""
+    """A user and password for each module and the observer, in ``folder``: one
+    credentials file each, and the world's, which makes it the router that checks them:
+    the users' table and the access list. Returns the world's keys."""
     d = _private_dir(Path(folder))
     users, signing = {}, _signing_keys(n)
-    for role in ["world", *(role_of_module(i) for i in range(n)), "observer"]:
+    for role in [*(role_of_module(i) for i in range(n)), "observer"]:
         users[role] = secrets.token_urlsafe(18)
         auth = {"transport": {"auth": {"usrpwd": {"user": role, "password": users[role]}}}}
         if role == "observer":
@@ -161,7 +163,7 @@ def make_passwords(folder: str | Path, name: str, n: int, endpoint: str) -> dict
     table = _write_private(d / "users.txt", "".join(f"{u}:{p}\n" for u, p in users.items()))
     router = {"transport": {"auth": {"usrpwd": {"dictionary_file": str(table)}}},
               "access_control": access_list(name, n)}
-    _write_private(d / "router.json", json.dumps(router, indent=2) + "\n")
+    _config_file(d / "world.json", "world", router, signing)
     return router
 
 

@@ -149,9 +149,10 @@ def register(sub) -> None:
 
 def _run_parser(sub) -> None:
     p = sub.add_parser(
-        "run", help="run the swarm: a router, the world server and one process per module",
-        description="Run a learning run as a swarm on this machine: an embedded Zenoh router, "
-                    "the world server and one OS process per module, learning over Zenoh. "
+        "run", help="run the swarm: the world server and one process per module",
+        description="Run a learning run as a swarm on this machine: the world server, whose "
+                    "session is the Zenoh router, and one OS process per module, learning "
+                    "over Zenoh. "
                     "It takes the run options of `swarm sim`, with the same defaults: the same "
                     "seed is the same run, with the same outputs. Its own --checkpoint-every "
                     "is the world's (default 10 episodes, against sim's 2000). A module that "

@@ -1,18 +1,22 @@
-"""Speed of the swarm beside the floors of its messages, measured in one run.
+"""Speed of the swarm beside the floors of its messages, measured in turns in one run.
 
-    python benchmarks/swarm.py [--sizes 15,20,40] [--episodes 30] [--quick]
+    python benchmarks/swarm.py [--sizes 15,20,40] [--episodes 30] [--pairs 3] [--quick]
 
-Prints:
-- the fan-out floor: one process sends a 40-byte message to each of N processes and
-  waits for their N replies (the messages of a timestep, with no work), and the round
-  floor: every module exchanges a message with each lattice neighbour of the start
-  rectangle (the messages of an agreement round, with no work); both with the
-  swarm's own session settings and Bus, through the router, open;
-- for each N, `dgaps` and `agree-all` with each scheme in the open swarm: episodes
-  per second, the mean timestep and its ratio to the fan-out floor, the mean
-  agreement round and its ratio to the round floor, and the agreement bytes sent per
-  episode (every agree/relay payload, heard by the observer);
-- the closed swarm (passwords and the access list) beside the open one at N = 15.
+Each turn measures, for each N, the floors and then every run; the summary gives the
+median of each ratio over the turns and its range. Printed:
+- the plain floor (``floors.py``): one process, a router on TCP loopback, sends a
+  40-byte message to each of N peer sessions and waits for their N replies; Zenoh's
+  default config and runtime, one hop;
+- the swarm's fan-out floor: the same with the swarm's settings (one hop, the
+  modules' one-thread runtime, Bus's callback and queue);
+- the round floor: every module exchanges a message with each lattice neighbour of
+  the start rectangle through the router (an agreement round with no work), with
+  the swarm's settings;
+- for each N, `dgaps` and `agree-all` with each scheme in the closed swarm (as
+  shipped), and the open one at N = 15: episodes per second, the mean timestep as a
+  ratio to the plain floor and to the swarm's floor, the mean agreement round as a
+  ratio to the plain floor and to the round floor, and the agreement bytes sent per
+  episode (every agree/relay payload, heard by the observer).
 
 A report, not a test: it asserts nothing.
 """
@@ -23,12 +27,16 @@ import json
 import os
 import signal
 import socket
+import statistics
 import subprocess
 import sys
 import tempfile
 import threading
 import time
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from floors import BY_NAME, fan_floor, python_loop_s  # noqa: E402
 
 ECHO = r"""
 import sys
@@ -73,7 +81,8 @@ def free_port() -> int:
 
 
 def start(argv, **kw) -> subprocess.Popen:
-    return subprocess.Popen(argv, start_new_session=True, stdin=subprocess.DEVNULL, **kw)
+    kw.setdefault("stdin", subprocess.DEVNULL)
+    return subprocess.Popen(argv, start_new_session=True, **kw)
 
 
 def stop(*procs) -> None:
@@ -99,48 +108,49 @@ import json, statistics, sys, time
 from agreeswarm import bus
 from agreeswarm.bus.session import open_session
 ep, name, n, rounds, k = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4]), int(sys.argv[5])
-bus.use_lean_runtime()
-with open_session(bus.session_config("client", connect=[ep]), "connect") as s:
+with bus.session.router_runtime(n), \
+        open_session(bus.session_config("router", listen=[ep]), "listen") as s:
     b = bus.Bus(s, bus.Keys(name))
     b.subscribe(f"swarm/{name}/world/**")
+    print("listening", flush=True)
+    sys.stdin.readline()  # every echo is there
     time.sleep(1.0)
     msg = b"x" * 40
     def fan(kind, payload):
         t0 = time.perf_counter()
         for i in range(n):
-            b.put(f"swarm/{name}/module/{i}/{kind}", payload)
+            s.put(f"swarm/{name}/module/{i}/{kind}", payload)  # go: not a kind of Bus's
         for _ in range(n):
             b.next(30.0)
         return time.perf_counter() - t0
     out = [fan("obs", msg) for _ in range(rounds + 50)][50:]
     go = [fan("go", bytes([k])) for _ in range(rounds // 10 + 5)][5:]
     for i in range(n):
-        b.put(f"swarm/{name}/module/{i}/stop", b"")
+        s.put(f"swarm/{name}/module/{i}/stop", b"")
     b.close()
 print(json.dumps([statistics.median(out), statistics.median(go)]))
 """
 
 
 def floors(n: int, shape: tuple[int, int], rounds: int = 400) -> tuple[float, float]:
-    """(fan-out floor ms, round floor ms), medians: processes as the swarm's, the router
-    in this one (as swarm run's), each other process with the swarm's session settings."""
-    from agreeswarm import bus
-    from agreeswarm.bus.session import open_session
+    """(fan-out floor ms, round floor ms), medians, with the swarm's settings: the sender
+    is the router (as the world is), the N are clients with the swarm's Bus."""
     name, ep = f"floor{os.getpid()}", f"tcp/127.0.0.1:{free_port()}"
     nb = neighbours(*shape)
-    with open_session(bus.session_config("router", listen=[ep]), "listen"):
+    ping = start([sys.executable, "-c", PINGER, ep, name, str(n), str(rounds),
+                  str(ROUNDS_PER_GO)], stdout=subprocess.PIPE, stdin=subprocess.PIPE, text=True)
+    echoes = []
+    try:
+        ping.stdout.readline()
         echoes = [start([sys.executable, "-c", ECHO, ep, name, str(i),
                          ",".join(map(str, nb[i]))], stdout=subprocess.PIPE, text=True)
                   for i in range(n)]
-        try:
-            for p in echoes:
-                p.stdout.readline()
-            ping = start([sys.executable, "-c", PINGER, ep, name, str(n), str(rounds),
-                          str(ROUNDS_PER_GO)], stdout=subprocess.PIPE, text=True)
-            out, _ = ping.communicate(timeout=600)
-            fan, go = json.loads(out)
-        finally:
-            stop(*echoes)
+        for p in echoes:
+            p.stdout.readline()
+        out, _ = ping.communicate("go\n", timeout=600)
+        fan, go = json.loads(out)
+    finally:
+        stop(ping, *echoes)
     return fan * 1e3, (go - fan) * 1e3 / ROUNDS_PER_GO
 
 
@@ -209,36 +219,65 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--sizes", default="15,20,40")
     ap.add_argument("--episodes", type=int, default=30)
+    ap.add_argument("--pairs", type=int, default=3, help="turns of floors and runs")
     ap.add_argument("--quick", action="store_true", help="15 modules, fewer schemes")
     a = ap.parse_args()
     sizes = [15] if a.quick else [int(x) for x in a.sizes.split(",")]
     schemes = ["flood"] if a.quick else ["neighbour-average", "pairwise", "flood",
                                          "flood-mean"]
     print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} at start; "
-          f"ZENOH_RUNTIME={os.environ.get('ZENOH_RUNTIME', '(the swarm default)')}")
-    for n in sizes:
-        shape = {15: (5, 3), 20: (5, 4), 40: (8, 5)}[n]
-        fan, rnd = floors(n, shape)
-        print(f"\n{n} modules: fan-out floor {fan:.3f} ms, round floor {rnd:.3f} ms "
-              f"(medians; Bus through the router, open)")
-        runs = [("dgaps", "neighbour-average", False)]
-        runs += [("agree-all", sch, False) for sch in schemes]
-        if n == 15:
-            runs += [("dgaps", "neighbour-average", True), ("agree-all", "flood", True)]
-        for cond, sch, closed in runs:
-            eps = a.episodes if sch not in ("neighbour-average", "pairwise") or \
-                cond == "dgaps" else max(4, a.episodes // 5)
-            s = swarm(n, cond, sch, eps, closed)
-            label = f"{cond}{'' if cond == 'dgaps' else ' ' + sch}{' (closed)' if closed else ''}"
-            line = (f"  {label:30s} {s['episodes_per_second']:6.2f} ep/s; step "
-                    f"{s['mean_step_ms']:.2f} ms ({s['mean_step_ms'] / fan:.2f}x floor)")
-            if s.get("mean_round_ms"):
-                line += (f"; round {s['mean_round_ms']:.2f} ms ({s['mean_round_ms'] / rnd:.2f}x "
-                         f"floor), {s['agreement_rounds_mean']:.1f} rounds, "
-                         f"{s['agreement_bytes_per_episode'] / 1e3:.1f} kB an episode")
-            line += f"; command {s['command_s']:.1f} s"
-            print(line, flush=True)
-    print(f"\nload average {os.getloadavg()[0]:.1f} at the end")
+          f"20M-iteration Python loop {python_loop_s():.2f} s; "
+          f"ZENOH_RUNTIME={os.environ.get('ZENOH_RUNTIME', '(the swarm default)')}", flush=True)
+    ratios: dict[tuple, list[float]] = {}
+    eps_s: dict[tuple, list[float]] = {}
+
+    def keep(key, value):
+        ratios.setdefault(key, []).append(value)
+
+    for turn in range(a.pairs):
+        for n in sizes:
+            shape = {15: (5, 3), 20: (5, 4), 40: (8, 5)}[n]
+            plain = fan_floor(n, BY_NAME["plain"])
+            fan, rnd = floors(n, shape)
+            keep((n, "swarm floor", "plain"), fan / plain)
+            keep((n, "round floor", "plain"), rnd / plain)
+            print(f"\nturn {turn + 1}, {n} modules: plain floor {plain:.3f} ms, swarm floor "
+                  f"{fan:.3f} ms ({fan / plain:.2f}x plain), round floor {rnd:.3f} ms "
+                  f"({rnd / plain:.2f}x plain)", flush=True)
+            runs = [("dgaps", "neighbour-average", True)]
+            runs += [("agree-all", sch, True) for sch in schemes]
+            if n == 15:
+                runs += [("dgaps", "neighbour-average", False), ("agree-all", "flood", False)]
+            for cond, sch, closed in runs:
+                eps = a.episodes if sch not in ("neighbour-average", "pairwise") or \
+                    cond == "dgaps" else max(4, a.episodes // 5)
+                s = swarm(n, cond, sch, eps, closed)
+                label = f"{cond}{'' if cond == 'dgaps' else ' ' + sch}" \
+                        f"{'' if closed else ' (open)'}"
+                step = s["mean_step_ms"]
+                keep((n, label, "step/plain"), step / plain)
+                keep((n, label, "step/swarm floor"), step / fan)
+                eps_s.setdefault((n, label), []).append(s["episodes_per_second"])
+                line = (f"  {label:30s} {s['episodes_per_second']:6.2f} ep/s; step "
+                        f"{step:.2f} ms ({step / plain:.2f}x plain, {step / fan:.2f}x swarm "
+                        f"floor)")
+                if s.get("mean_round_ms"):
+                    r = s["mean_round_ms"]
+                    keep((n, label, "round/plain"), r / plain)
+                    keep((n, label, "round/round floor"), r / rnd)
+                    line += (f"; round {r:.2f} ms ({r / plain:.2f}x plain, {r / rnd:.2f}x "
+                             f"round floor), {s['agreement_rounds_mean']:.1f} rounds, "
+                             f"{s['agreement_bytes_per_episode'] / 1e3:.1f} kB an episode")
+                line += f"; command {s['command_s']:.1f} s"
+                print(line, flush=True)
+    print(f"\nmedian [range] over {a.pairs} turns (loop now {python_loop_s():.2f} s, load "
+          f"average {os.getloadavg()[0]:.1f}):")
+    for (n, label, what), v in ratios.items():
+        print(f"  {n:3d} {label:30s} {what:18s} {statistics.median(v):5.2f}x "
+              f"[{min(v):.2f}, {max(v):.2f}]")
+    for (n, label), v in eps_s.items():
+        print(f"  {n:3d} {label:30s} episodes/s         {statistics.median(v):5.2f} "
+              f"[{min(v):.2f}, {max(v):.2f}]")
 
 
 if __name__ == "__main__":

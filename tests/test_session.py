@@ -10,7 +10,7 @@ EP = "tls/10.0.0.1:7447"
 
 
 def scripted(monkeypatch, opens, up):
-    """zenoh.open fails or succeeds as ``opens`` says, in turn; ``_listening`` answers
+    """zenoh.open fails or succeeds as ``opens`` says, in turn; ``listening`` answers
     from ``up``, in turn. Returns the list of calls made to zenoh.open."""
     opens, up, calls = list(opens), list(up), []
 
@@ -20,7 +20,7 @@ def scripted(monkeypatch, opens, up):
             return "session"
         raise zenoh.ZError("Unable to connect to any of [Single(tls/10.0.0.1:7447)]!")
     monkeypatch.setattr(zenoh, "open", fake_open)
-    monkeypatch.setattr(endpoint, "_listening", lambda ep: up.pop(0))
+    monkeypatch.setattr(endpoint, "listening", lambda ep: up.pop(0))
     monkeypatch.setattr(endpoint.time, "sleep", lambda s: None)
     return calls
 

@@ -2,9 +2,11 @@
 and the swarm commands' arguments (tests/test_bus.py has the wire without a swarm)."""
 import json
 import os
+import re
 import shlex
 import shutil
 import signal
+import socket
 import subprocess
 import threading
 
@@ -26,7 +28,7 @@ def test_the_observer_command_shows_a_live_swarm_and_may_not_publish(tmp_path):
     name, ep = unique_name("cli"), f"tcp/127.0.0.1:{free_port()}"
     out = tmp_path / "swarm"
     with Group() as g:
-        run = g.start(swarm_cmd("run", *SMALL, "--episodes", "60", "--condition",
+        run = g.start(swarm_cmd("run", *SMALL, "--episodes", "400", "--condition",
                                 "agree-reward", "--quiet", "--out", str(out), "--listen", ep,
                                 "--name", name),
                       stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -64,6 +66,48 @@ def test_the_observer_command_shows_a_live_swarm_and_may_not_publish(tmp_path):
     assert 0 <= kinds["act"]["a"] <= 8 and 0 <= kinds["obs"]["o"] <= 255
     s = json.loads((out / "summary.json").read_text())
     assert s["bad_messages"]["total"] == 0  # nobody heard the observer's junk
+
+
+def _sockets(port: int, listening: bool) -> set[int]:
+    """Pids with a TCP socket on loopback ``port``: listening on it, or connected to it."""
+    filt = f"sport = :{port}" if listening else f"dport = :{port}"
+    out = subprocess.run(["ss", "-Htnp", *(["-l"] if listening else ["state", "established"]),
+                          filt], capture_output=True, text=True, timeout=30).stdout
+    return {int(p) for p in re.findall(r"pid=(\d+)", out)}
+
+
+@pytest.mark.swarm
+def test_the_world_is_the_router_one_hop_from_each_module(tmp_path):
+    """swarm run's router is the world's session: the world listens on --listen, and
+    every module holds its link to the world itself; the launcher has neither."""
+    name, port = unique_name("hop"), free_port()
+    out = tmp_path / "swarm"
+    with Group() as g:
+        run = g.start(swarm_cmd("run", *SMALL, "--episodes", "400", "--quiet", "--out",
+                                str(out), "--listen", f"tcp/127.0.0.1:{port}", "--name", name),
+                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        pids = [out / "modules" / str(i) / "pid" for i in range(6)]
+        wait_for(lambda: all(p.exists() for p in pids) and len(_sockets(port, False)) >= 6,
+                 90, "the modules to connect")
+        modules = {int(p.read_text()) for p in pids}
+        (world,) = _sockets(port, True)
+        assert open(f"/proc/{world}/cmdline").read().startswith(f"swarm world [{name}]")
+        assert _sockets(port, False) == modules
+        assert run.pid not in _sockets(port, True) | _sockets(port, False)
+        assert run.poll() is None, "the run ended before it was looked at"
+
+
+def test_a_taken_listen_endpoint_fails_swarm_run_before_anything_starts(tmp_path):
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        r = subprocess.run(swarm_cmd("run", *SMALL, "--out", str(tmp_path / "r"), "--listen",
+                                     f"tcp/127.0.0.1:{port}"),
+                           capture_output=True, text=True, timeout=60)
+    assert r.returncode == 1
+    assert f"something is listening at tcp/127.0.0.1:{port} already" in r.stderr, r.stderr
+    assert "Traceback" not in r.stderr and not (tmp_path / "r" / "credentials").exists()
 
 
 @pytest.mark.parametrize("args,why", [

@@ -142,7 +142,7 @@ def _is_loopback(host: str) -> bool:
         return False
 
 
-def _listening(endpoint: str) -> bool:
+def listening(endpoint: str) -> bool:
     """Does something accept TCP connections at this tcp/ or tls/ endpoint?"""
     m = re.match(r"^(?:tcp|tls)/\[?([^\]]+?)\]?:(\d+)$", endpoint or "")
     if not m:
@@ -172,7 +172,7 @@ def open_session(conf, what: str, retry_for: float = 0.0, connect: str | None = 
         except zenoh.ZError as e:
             first = str(e).split("  at ")[0].strip().splitlines()
             why = first[0] if first else type(e).__name__
-            up = bool(connect) and _listening(connect)
+            up = bool(connect) and listening(connect)
             if up and was_up:
                 raise ConnectError(f"{who or 'this process'}: the router at {connect} refused "
                                    f"the session (wrong user, password or certificate, or "

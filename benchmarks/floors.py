@@ -1,0 +1,226 @@
+"""The floors of a swarm timestep: one process sends a 40-byte message to each of N
+processes and waits for their N replies, with no work (a timestep's observations and
+actions), for each transport setting the swarm supports.
+
+    python benchmarks/floors.py [--modules 15] [--pairs 3] [--rounds 500]
+
+Settings (``SETTINGS``), each a Zenoh config, a runtime and a link:
+- ``plain``: the plain floor. The sender's session is a router listening on TCP
+  loopback; the N are peer sessions connected to it; one hop; Zenoh's default config
+  and runtime; each reads a default (FIFO) subscriber on its main thread.
+- the others change one thing at a time: ``lean`` the swarm's one-thread runtime,
+  ``lowlatency`` Zenoh's low-latency transport (qos off on every session),
+  ``unixsock`` a Unix socket for TCP, ``callback`` the swarm's receive path (a
+  callback that puts on a queue), ``two-hops`` a router in a process of its own
+  between them (the swarm before one hop), ``swarm`` the swarm's own settings (one
+  hop, lean, callback, TCP).
+
+Measured in turns: every setting once, then again, ``--pairs`` times; each median of
+``--rounds`` timesteps is printed beside the plain floor of the same turn.
+A report, not a test: it asserts nothing.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+# a child: "router" (a router only), "echo" (answers each message), "ping" (the sender)
+CHILD = r"""
+import json, os, queue, statistics, sys, time
+import zenoh
+role, ep, conf_json, n, rounds, recv, listen = sys.argv[1:8]
+n, rounds = int(n), int(rounds)
+conf = zenoh.Config()
+for k, v in json.loads(conf_json).items():
+    conf.insert_json5(k, json.dumps(v))
+conf.insert_json5("scouting/multicast/enabled", "false")
+if listen == "1":
+    conf.insert_json5("mode", '"router"')
+    conf.insert_json5("listen/endpoints", json.dumps([ep]))
+else:
+    conf.insert_json5("connect/endpoints", json.dumps([ep]))
+
+def receiver(s, key):
+    if recv == "callback":
+        q = queue.SimpleQueue()
+        sub = s.declare_subscriber(key, zenoh.handlers.Callback(q.put, indirect=False))
+        return sub, q.get
+    sub = s.declare_subscriber(key)
+    return sub, sub.recv
+
+with zenoh.open(conf) as s:
+    if role == "router":
+        print("ready", flush=True)
+        sys.stdin.read()
+    elif role == "echo":
+        i = int(os.environ["ECHO_ID"])
+        sub, get = receiver(s, f"fl/m/{i}")
+        pub = s.declare_publisher(f"fl/w/{i}")
+        print("ready", flush=True)
+        while True:
+            x = get()
+            if x.payload.to_bytes() == b"stop":
+                break
+            pub.put(x.payload)
+    else:
+        sub, get = receiver(s, "fl/w/*")
+        pubs = [s.declare_publisher(f"fl/m/{i}") for i in range(n)]
+        sys.stdin.readline()  # every echo has subscribed
+        time.sleep(0.5)
+        msg = b"x" * 40
+        out = []
+        for r in range(rounds + 50):
+            t0 = time.perf_counter()
+            for p in pubs:
+                p.put(msg)
+            for _ in range(n):
+                get()
+            out.append(time.perf_counter() - t0)
+        for p in pubs:
+            p.put(b"stop")
+        time.sleep(0.2)
+        print(json.dumps(statistics.median(out[50:])), flush=True)
+"""
+LEAN = ("(app: (worker_threads: 1), acc: (handover: app), tx: (handover: app), "
+        "rx: (handover: app), net: (handover: app))")
+LOWLATENCY = {"transport/unicast/lowlatency": True, "transport/unicast/qos/enabled": False}
+
+
+@dataclass(frozen=True)
+class Setting:
+    name: str
+    config: dict = field(default_factory=dict)  # Zenoh keys on every session
+    runtime: str | None = None  # ZENOH_RUNTIME of the N and the sender (None: Zenoh's)
+    link: str = "tcp"  # tcp or unixsock
+    recv: str = "fifo"  # fifo (a default subscriber, read on the main thread) or callback
+    hops: int = 1  # 1: the sender is the router; 2: a router of its own between
+
+
+SETTINGS = [
+    Setting("plain"),
+    Setting("lean", runtime=LEAN),
+    Setting("lowlatency", config=LOWLATENCY),
+    Setting("lowlatency-lean", config=LOWLATENCY, runtime=LEAN),
+    Setting("unixsock", link="unixsock"),
+    Setting("callback", recv="callback"),
+    Setting("two-hops", hops=2),
+    # what swarm run does: one hop (the world is the router), the modules' lean runtime,
+    # the callback and queue of Bus, TCP, Zenoh's default transport
+    Setting("swarm", runtime=LEAN, recv="callback"),
+]
+BY_NAME = {s.name: s for s in SETTINGS}
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _start(argv, env, **kw) -> subprocess.Popen:
+    return subprocess.Popen(argv, start_new_session=True, env=env, **kw)
+
+
+def _stop(procs) -> None:
+    for p in procs:
+        try:
+            os.killpg(p.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        p.wait()
+
+
+def fan_floor(n: int, setting: Setting = SETTINGS[0], rounds: int = 500) -> float:
+    """The median of ``rounds`` timesteps of ``setting``, in ms."""
+    with tempfile.TemporaryDirectory() as tmp:
+        ep = f"unixsock-stream/{tmp}/r.sock" if setting.link == "unixsock" else \
+            f"tcp/127.0.0.1:{free_port()}"
+        env = dict(os.environ)
+        env.pop("ZENOH_RUNTIME", None)
+        if setting.runtime:
+            env["ZENOH_RUNTIME"] = setting.runtime
+        conf = json.dumps(setting.config)
+        procs = []
+        try:
+            if setting.hops == 2:  # a router alone; Zenoh's default runtime, as a router has
+                r_env = {k: v for k, v in env.items() if k != "ZENOH_RUNTIME"}
+                procs.append(_start([sys.executable, "-c", CHILD, "router", ep, conf, "0", "0",
+                                     setting.recv, "1"], r_env, stdout=subprocess.PIPE,
+                                    stdin=subprocess.PIPE, text=True))
+                procs[-1].stdout.readline()
+            # the sender: the router of a one-hop setting (Zenoh's runtime: a router's rx
+            # threads carry every link), else a client of the router
+            ping_env = env if setting.hops == 2 else \
+                {k: v for k, v in env.items() if k != "ZENOH_RUNTIME"}
+            ping = _start([sys.executable, "-c", CHILD, "ping", ep, conf, str(n), str(rounds),
+                           setting.recv, "1" if setting.hops == 1 else "0"], ping_env,
+                          stdout=subprocess.PIPE, stdin=subprocess.PIPE, text=True)
+            procs.append(ping)
+            time.sleep(0.5 if setting.hops == 1 else 0)
+            mode = {**setting.config, "mode": "peer" if setting.hops == 1 else "client"}
+            for i in range(n):
+                procs.append(_start([sys.executable, "-c", CHILD, "echo", ep, json.dumps(mode),
+                                     str(n), "0", setting.recv, "0"],
+                                    {**env, "ECHO_ID": str(i)}, stdout=subprocess.PIPE,
+                                    text=True))
+            for p in procs[-n:]:
+                p.stdout.readline()
+            try:
+                out, _ = ping.communicate("go\n", timeout=30 + rounds * 0.1)
+            except subprocess.TimeoutExpired:
+                return float("nan")  # a setting that hangs (printed as nan)
+            return json.loads(out.strip().splitlines()[-1]) * 1e3
+        finally:
+            _stop(procs)
+
+
+def python_loop_s() -> float:
+    t = time.perf_counter()
+    for _ in range(20_000_000):
+        pass
+    return time.perf_counter() - t
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--modules", type=int, default=15)
+    ap.add_argument("--pairs", type=int, default=3, help="turns of every setting")
+    ap.add_argument("--rounds", type=int, default=500)
+    ap.add_argument("--settings", default=",".join(s.name for s in SETTINGS),
+                    help="comma-separated, from: " + ", ".join(BY_NAME))
+    a = ap.parse_args()
+    chosen = [BY_NAME[x] for x in a.settings.split(",")]
+    if chosen[0].name != "plain":
+        chosen.insert(0, BY_NAME["plain"])
+    print(f"{a.modules} modules, {a.rounds} timesteps a measure; 20M-iteration Python loop "
+          f"{python_loop_s():.2f} s", flush=True)
+    ratios: dict[str, list[float]] = {s.name: [] for s in chosen}
+    for turn in range(a.pairs):
+        plain = fan_floor(a.modules, chosen[0], a.rounds)
+        print(f"turn {turn + 1}: plain {plain:.3f} ms", flush=True)
+        for s in chosen[1:]:
+            ms = fan_floor(a.modules, s, a.rounds)
+            ratios[s.name].append(ms / plain)
+            print(f"  {s.name:12s} {ms:.3f} ms = {ms / plain:.2f}x plain", flush=True)
+    print(f"\nmedian ratio to the plain floor [range], {a.pairs} turns "
+          f"(loop now {python_loop_s():.2f} s):")
+    for s in chosen[1:]:
+        r = ratios[s.name]
+        print(f"  {s.name:12s} {statistics.median(r):.2f}x [{min(r):.2f}, {max(r):.2f}]")
+
+
+if __name__ == "__main__":
+    main()
