@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import select
 import signal
 import socket
 import statistics
@@ -69,6 +70,8 @@ with zenoh.open(conf) as s:
         i = int(os.environ["ECHO_ID"])
         sub, get = receiver(s, f"fl/m/{i}")
         pub = s.declare_publisher(f"fl/w/{i}")
+        while not pub.matching_status.matching:  # the sender's subscriber is known here
+            time.sleep(0.01)
         print("ready", flush=True)
         while True:
             x = get()
@@ -78,8 +81,10 @@ with zenoh.open(conf) as s:
     else:
         sub, get = receiver(s, "fl/w/*")
         pubs = [s.declare_publisher(f"fl/m/{i}") for i in range(n)]
-        sys.stdin.readline()  # every echo has subscribed
-        time.sleep(0.5)
+        sys.stdin.readline()  # every echo is there
+        while not all(p.matching_status.matching for p in pubs):
+            time.sleep(0.01)
+        time.sleep(0.2)
         msg = b"x" * 40
         out = []
         for r in range(rounds + 50):
@@ -176,7 +181,10 @@ def fan_floor(n: int, setting: Setting = SETTINGS[0], rounds: int = 500) -> floa
                                      str(n), "0", setting.recv, "0"],
                                     {**env, "ECHO_ID": str(i)}, stdout=subprocess.PIPE,
                                     text=True))
-            for p in procs[-n:]:
+            limit = time.monotonic() + 60
+            for p in procs[-n:]:  # each says ready; one that cannot within a minute: nan
+                if not select.select([p.stdout], [], [], max(0, limit - time.monotonic()))[0]:
+                    return float("nan")
                 p.stdout.readline()
             try:
                 out, _ = ping.communicate("go\n", timeout=30 + rounds * 0.1)
@@ -214,12 +222,15 @@ def main() -> None:
         for s in chosen[1:]:
             ms = fan_floor(a.modules, s, a.rounds)
             ratios[s.name].append(ms / plain)
-            print(f"  {s.name:12s} {ms:.3f} ms = {ms / plain:.2f}x plain", flush=True)
+            print(f"  {s.name:16s} " + (f"{ms:.3f} ms = {ms / plain:.2f}x plain" if ms == ms
+                                         else "hung: no result within its time"), flush=True)
     print(f"\nmedian ratio to the plain floor [range], {a.pairs} turns "
           f"(loop now {python_loop_s():.2f} s):")
     for s in chosen[1:]:
-        r = ratios[s.name]
-        print(f"  {s.name:12s} {statistics.median(r):.2f}x [{min(r):.2f}, {max(r):.2f}]")
+        r = [x for x in ratios[s.name] if x == x]  # nan: a turn that hung
+        hung = len(ratios[s.name]) - len(r)
+        print(f"  {s.name:16s} " + (f"{statistics.median(r):.2f}x [{min(r):.2f}, {max(r):.2f}]"
+                                   if r else "-") + (f"; hung in {hung} turns" if hung else ""))
 
 
 if __name__ == "__main__":

@@ -20,6 +20,7 @@ from .analysis import (TESTS_PER_POLICY, analyse_run, gather, random_policy_base
 from . import sensitivity
 from .arms import ARMS, PROFILES, Profile
 from .claims import Evidence, judge
+from .cluster import ClusterError, check_address, runner
 from .report import Report, example_fig3a, write
 from .sweep import (SweepError, check_marker, clean_partial, fmt_time, plan, pool, run_tasks,
                     take_lock)
@@ -54,8 +55,11 @@ def write_report(out: Path, profile: Profile, seeds: int, D, timing: dict) -> No
 
 
 def reproduce(profile: str | Profile, out: str | Path, jobs: int | None = None,
-              seeds: int | None = None, progress: bool = True, report: bool = True) -> dict:
-    """Run (or resume) a reproduction and write its report; the Python API of the command."""
+              seeds: int | None = None, progress: bool = True, report: bool = True,
+              scheduler: str | None = None) -> dict:
+    """Run (or resume) a reproduction and write its report; the Python API of the command.
+    ``scheduler``: a Dask cluster's address for the runs (``cluster.py``); the local pool
+    of ``jobs`` processes without."""
     prof = PROFILES[profile] if isinstance(profile, str) else profile
     n_seeds = prof.seeds if seeds is None else seeds
     jobs = jobs or os.cpu_count() or 1
@@ -69,16 +73,19 @@ def reproduce(profile: str | Profile, out: str | Path, jobs: int | None = None,
         tasks = plan(out, prof, n_seeds, arms_of(prof))
         done = [t for t in tasks if t.done()]
         todo = [t for t in tasks if not t.done()]
-        if progress:
-            print(f"reproduce: profile {prof.name}, {len(tasks)} runs ({len(arms_of(prof))} arms x "
-                  f"{n_seeds} seeds): {len(done)} done already, {len(todo)} to run on {jobs} "
-                  f"processes" + (f" ({cleaned} unfinished removed)" if cleaned else ""),
-                  file=sys.stderr)
-        failures = run_tasks(todo, jobs, progress, len(done))
+        with runner(scheduler, jobs) as where:
+            if progress:
+                print(f"reproduce: profile {prof.name}, {len(tasks)} runs "
+                      f"({len(arms_of(prof))} arms x {n_seeds} seeds): {len(done)} done "
+                      f"already, {len(todo)} to run on {where.label}"
+                      + (f" ({cleaned} unfinished removed)" if cleaned else ""),
+                      file=sys.stderr)
+            failures = run_tasks(todo, where, progress, len(done))
         t_runs = time.perf_counter() - t0
         result = {"runs": len(tasks), "skipped": len(done), "ran": len(todo) - len(failures),
                   "failed": [(str(t.final), msg) for t, msg in failures],
-                  "run_seconds": round(t_runs, 1), "jobs": jobs, "out": str(out)}
+                  "run_seconds": round(t_runs, 1), "jobs": jobs, "out": str(out),
+                  "scheduler": scheduler}
         if failures:
             return result
         if report:
@@ -100,9 +107,13 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {out} exists and is not a folder")
     try:
-        res = reproduce(args.profile, out, args.jobs, args.seeds, progress=not args.quiet)
+        res = reproduce(args.profile, out, args.jobs, args.seeds, progress=not args.quiet,
+                        scheduler=args.scheduler)
     except SweepError as e:
         raise UsageError(str(e)) from None
+    except ClusterError as e:
+        print(f"swarm reproduce: {e}", file=sys.stderr)
+        return 1
     if res["failed"]:
         for run, msg in res["failed"]:
             print(f"swarm reproduce: run {run} failed: {msg}", file=sys.stderr)
@@ -149,5 +160,16 @@ def register(sub) -> None:
     p.add_argument("--seeds", type=int_at_least("--seeds", 2, " (for standard errors)"),
                    default=None,
                    help="runs per condition (default: the profile's, 10; tiny: 2)")
+    p.add_argument("--scheduler", type=_address, default=None, metavar="ADDRESS",
+                   help="run on a Dask cluster: tcp://HOST:PORT (a running scheduler) or "
+                        "local:N (N worker processes here); needs the extra .[cluster]. "
+                        "Default: a local pool of --jobs processes")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(func=cmd_reproduce)
+
+
+def _address(text: str) -> str:
+    try:
+        return check_address(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e).removeprefix("--scheduler ")) from None

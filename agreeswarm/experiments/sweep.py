@@ -1,4 +1,5 @@
-"""The sweep: one learning run per arm and seed, resumable, on a pool of processes.
+"""The sweep: one learning run per arm and seed, resumable, on a pool of processes or a
+Dask cluster (``cluster.py``).
 
 Each run is one call of ``simulate`` into its own folder,
 
@@ -107,8 +108,10 @@ def fmt_time(s: float) -> str:
 class SweepProgress:
     """Overall progress on stderr, weighted by each run's estimated cost, with an ETA."""
 
-    def __init__(self, tasks: list[Task], n_done_before: int, enabled: bool = True):
+    def __init__(self, tasks: list[Task], n_done_before: int, enabled: bool = True,
+                 status=None):
         self.tasks = tasks
+        self.status = status or (lambda: "")  # more to say: a cluster's workers
         self.total = sum(t.cost for t in tasks)
         self.finished: set[int] = set()
         self.n_before = n_done_before
@@ -140,7 +143,8 @@ class SweepProgress:
         left = el * (1 - frac) / frac if frac > 0.005 else math.nan
         bar = "#" * int(frac * 24)
         line = (f"reproduce [{bar:<24}] {self.n_before + len(self.finished)}/{self.n_all} runs"
-                f"  {100 * frac:5.1f}%  elapsed {fmt_time(el)}  left ~{fmt_time(left)}")
+                f"  {100 * frac:5.1f}%  elapsed {fmt_time(el)}  left ~{fmt_time(left)}"
+                f"{self.status()}")
         sys.stderr.write(("\r" + line + "  ") if self.tty else (line + "\n"))
         sys.stderr.flush()
 
@@ -156,35 +160,43 @@ def pool(jobs: int) -> cf.ProcessPoolExecutor:
     return cf.ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("fork"))
 
 
-def run_tasks(tasks: list[Task], jobs: int, progress: bool = True,
+def run_tasks(tasks: list[Task], runner, progress: bool = True,
               n_done_before: int = 0) -> list[tuple[Task, str]]:
-    """Run the tasks on ``jobs`` processes, longest first; return the failures."""
+    """Run the tasks on ``runner`` (``cluster.runner``: the local pool or a Dask cluster),
+    longest first; return the failures. A remote run's files come back to be written
+    here."""
+    from .cluster import run_remote, write_files
     todo = sorted(tasks, key=lambda t: -t.cost)
-    bar = SweepProgress(todo, n_done_before, enabled=progress)
+    bar = SweepProgress(todo, n_done_before, enabled=progress, status=runner.status)
     failures: list[tuple[Task, str]] = []
     if not todo:
         return failures
-    executor = pool(jobs)
-    try:
-        futures = {executor.submit(_run_task, t.cfg.to_dict(), str(t.final), str(t.tmp)): i
+    ex = runner.executor
+    if runner.remote:
+        futures = {ex.submit(run_remote, t.cfg.to_dict()): i for i, t in enumerate(todo)}
+    else:
+        futures = {ex.submit(_run_task, t.cfg.to_dict(), str(t.final), str(t.tmp)): i
                    for i, t in enumerate(todo)}
-        pending = set(futures)
+    pending = set(futures)
+    try:
         while pending:
             finished, pending = cf.wait(pending, timeout=0.5, return_when=cf.FIRST_COMPLETED)
             for fut in finished:
                 i = futures[fut]
                 bar.finished.add(i)
                 try:
-                    fut.result()
+                    result = fut.result()
+                    if runner.remote:
+                        write_files(result, todo[i].tmp, todo[i].final)
                 except Exception as e:  # a failed run is reported, the rest go on
                     failures.append((todo[i], f"{type(e).__name__}: {e}"))
             bar.update(force=bool(finished) and bar.tty)
     except BaseException:
-        executor.shutdown(wait=False, cancel_futures=True)
+        for fut in pending:
+            fut.cancel()
         raise
     finally:
         bar.close()
-    executor.shutdown(wait=True)
     return failures
 
 
