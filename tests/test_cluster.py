@@ -60,31 +60,23 @@ def tables(out: Path) -> dict[str, str]:
     return got
 
 
-@pytest.fixture(scope="module")
-def local_tiny(tmp_path_factory):
-    out = tmp_path_factory.mktemp("local") / "tiny"
-    assert main(["reproduce", "--profile", "tiny", "--out", str(out), "--jobs", "2",
-                 "--quiet"]) == 0
-    return out
-
-
 @pytest.mark.swarm
-def test_a_sweep_on_a_dask_cluster_gives_the_tables_of_the_local_pool(tmp_path, local_tiny):
+def test_a_sweep_on_a_dask_cluster_gives_the_tables_of_the_local_pool(tmp_path, tiny):
     with Group() as g:
         address, _ = start_cluster(g, tmp_path)
         workers_up(address, 2)
         out = tmp_path / "tiny"
         assert main(["reproduce", "--profile", "tiny", "--out", str(out), "--scheduler",
                      address, "--quiet"]) == 0
-    assert len(tables(out)) > len(TABLES) and tables(out) == tables(local_tiny)
+    assert len(tables(out)) > len(TABLES) and tables(out) == tables(tiny)
     # every file of every run came back from its worker
     assert sorted(p.relative_to(out) for p in (out / "runs").rglob("*") if p.is_file()) == \
-        sorted(p.relative_to(local_tiny) for p in (local_tiny / "runs").rglob("*")
+        sorted(p.relative_to(tiny) for p in (tiny / "runs").rglob("*")
                if p.is_file())
 
 
 @pytest.mark.swarm
-def test_a_worker_killed_mid_sweep_changes_nothing(tmp_path, local_tiny):
+def test_a_worker_killed_mid_sweep_changes_nothing(tmp_path, tiny):
     out = tmp_path / "tiny"
     with Group() as g:
         address, workers = start_cluster(g, tmp_path)
@@ -98,7 +90,7 @@ def test_a_worker_killed_mid_sweep_changes_nothing(tmp_path, local_tiny):
         os.killpg(workers[0].pid, signal.SIGKILL)  # mid-sweep: its run goes elsewhere
         _, err = sweep.communicate(timeout=300)
     assert sweep.returncode == 0, err
-    assert tables(out) == tables(local_tiny)
+    assert tables(out) == tables(tiny)
 
 
 def test_an_address_with_an_unknown_scheme_is_refused_naming_it(capsys):

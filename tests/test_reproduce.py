@@ -26,13 +26,6 @@ def _done(out: Path) -> dict[Path, int]:
     return {p.parent: p.stat().st_mtime_ns for p in (out / "runs").glob("*/*/seed*/summary.json")}
 
 
-@pytest.fixture(scope="module")
-def tiny(tmp_path_factory):
-    out = tmp_path_factory.mktemp("repro") / "tiny"
-    assert main(["reproduce", "--profile", "tiny", "--out", str(out), "--jobs", "2"]) == 0
-    return out
-
-
 def test_tiny_profile_writes_the_report_and_every_figure(tiny):
     assert len(_done(tiny)) == TINY_RUNS
     for name in FIGURES:

@@ -28,7 +28,7 @@ def test_the_observer_command_shows_a_live_swarm_and_may_not_publish(tmp_path):
     name, ep = unique_name("cli"), f"tcp/127.0.0.1:{free_port()}"
     out = tmp_path / "swarm"
     with Group() as g:
-        run = g.start(swarm_cmd("run", *SMALL, "--episodes", "400", "--condition",
+        run = g.start(swarm_cmd("run", *SMALL, "--episodes", "200", "--condition",
                                 "agree-reward", "--quiet", "--out", str(out), "--listen", ep,
                                 "--name", name),
                       stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

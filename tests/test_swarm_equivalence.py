@@ -23,7 +23,7 @@ CASES = [
     ("agree-reward-step", "pairwise", 8, []),
     ("centralized", "neighbour-average", 9, ["--central-form", "sum"]),
     # flooding: exact agreement in a diameter of rounds, ended by the modules themselves
-    ("agree-reward", "flood", 10, []),
+    # (agree-reward's flood: below, with MODEL.md's choices)
     ("agree-all", "flood", 11, []),
     ("agree-all", "flood-mean", 13, ["--shared-init", "--alpha-scale", "1"]),
     # MODEL.md's open choices, in the world server as in the engine

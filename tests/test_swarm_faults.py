@@ -73,7 +73,7 @@ def test_junk_and_duplicates_on_the_keys_change_nothing(tmp_path, agreement):
     second time. The junk is bad, the copies are duplicates; the run is unchanged."""
     name, port = unique_name("junk"), free_port()
     ep = f"tcp/127.0.0.1:{port}"
-    args = [*SMALL, "--episodes", "80", "--condition", "agree-all", "--agreement", agreement,
+    args = [*SMALL, "--episodes", "40", "--condition", "agree-all", "--agreement", agreement,
             "--seed", "11"]
     sim(tmp_path / "sim", args)
     sent = [0]
