@@ -135,11 +135,13 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def _start(argv, env, **kw) -> subprocess.Popen:
-    return subprocess.Popen(argv, start_new_session=True, env=env, **kw)
+def start(argv, **kw) -> subprocess.Popen:
+    """A process in a session of its own, ended by ``stop`` (its group's id)."""
+    kw.setdefault("stdin", subprocess.DEVNULL)
+    return subprocess.Popen(argv, start_new_session=True, **kw)
 
 
-def _stop(procs) -> None:
+def stop(*procs) -> None:
     for p in procs:
         try:
             os.killpg(p.pid, signal.SIGKILL)
@@ -153,34 +155,30 @@ def fan_floor(n: int, setting: Setting = SETTINGS[0], rounds: int = 500) -> floa
     with tempfile.TemporaryDirectory() as tmp:
         ep = f"unixsock-stream/{tmp}/r.sock" if setting.link == "unixsock" else \
             f"tcp/127.0.0.1:{free_port()}"
-        env = dict(os.environ)
-        env.pop("ZENOH_RUNTIME", None)
-        if setting.runtime:
-            env["ZENOH_RUNTIME"] = setting.runtime
+        zenohs = {k: v for k, v in os.environ.items() if k != "ZENOH_RUNTIME"}  # a router's
+        env = {**zenohs, **({"ZENOH_RUNTIME": setting.runtime} if setting.runtime else {})}
         conf = json.dumps(setting.config)
         procs = []
         try:
             if setting.hops == 2:  # a router alone; Zenoh's default runtime, as a router has
-                r_env = {k: v for k, v in env.items() if k != "ZENOH_RUNTIME"}
-                procs.append(_start([sys.executable, "-c", CHILD, "router", ep, conf, "0", "0",
-                                     setting.recv, "1"], r_env, stdout=subprocess.PIPE,
+                procs.append(start([sys.executable, "-c", CHILD, "router", ep, conf, "0", "0",
+                                    setting.recv, "1"], env=zenohs, stdout=subprocess.PIPE,
                                     stdin=subprocess.PIPE, text=True))
                 procs[-1].stdout.readline()
             # the sender: the router of a one-hop setting (Zenoh's runtime: a router's rx
             # threads carry every link), else a client of the router
-            ping_env = env if setting.hops == 2 else \
-                {k: v for k, v in env.items() if k != "ZENOH_RUNTIME"}
-            ping = _start([sys.executable, "-c", CHILD, "ping", ep, conf, str(n), str(rounds),
-                           setting.recv, "1" if setting.hops == 1 else "0"], ping_env,
+            ping = start([sys.executable, "-c", CHILD, "ping", ep, conf, str(n), str(rounds),
+                          setting.recv, "1" if setting.hops == 1 else "0"],
+                         env=env if setting.hops == 2 else zenohs,
                           stdout=subprocess.PIPE, stdin=subprocess.PIPE, text=True)
             procs.append(ping)
             time.sleep(0.5 if setting.hops == 1 else 0)
             mode = {**setting.config, "mode": "peer" if setting.hops == 1 else "client"}
             for i in range(n):
-                procs.append(_start([sys.executable, "-c", CHILD, "echo", ep, json.dumps(mode),
-                                     str(n), "0", setting.recv, "0"],
-                                    {**env, "ECHO_ID": str(i)}, stdout=subprocess.PIPE,
-                                    text=True))
+                procs.append(start([sys.executable, "-c", CHILD, "echo", ep, json.dumps(mode),
+                                    str(n), "0", setting.recv, "0"],
+                                   env={**env, "ECHO_ID": str(i)}, stdout=subprocess.PIPE,
+                                   text=True))
             limit = time.monotonic() + 60
             for p in procs[-n:]:  # each says ready; one that cannot within a minute: nan
                 if not select.select([p.stdout], [], [], max(0, limit - time.monotonic()))[0]:
@@ -192,7 +190,7 @@ def fan_floor(n: int, setting: Setting = SETTINGS[0], rounds: int = 500) -> floa
                 return float("nan")  # a setting that hangs (printed as nan)
             return json.loads(out.strip().splitlines()[-1]) * 1e3
         finally:
-            _stop(procs)
+            stop(*procs)
 
 
 def python_loop_s() -> float:

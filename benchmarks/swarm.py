@@ -25,8 +25,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
-import socket
 import statistics
 import subprocess
 import sys
@@ -36,7 +34,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from floors import BY_NAME, fan_floor, python_loop_s  # noqa: E402
+from floors import BY_NAME, fan_floor, free_port, python_loop_s, start, stop  # noqa: E402
 
 ECHO = r"""
 import sys
@@ -72,26 +70,6 @@ with open_session(bus.session_config("client", connect=[ep]), "connect") as s:
     b.close()
 """
 ROUNDS_PER_GO = 20
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def start(argv, **kw) -> subprocess.Popen:
-    kw.setdefault("stdin", subprocess.DEVNULL)
-    return subprocess.Popen(argv, start_new_session=True, **kw)
-
-
-def stop(*procs) -> None:
-    for p in procs:
-        try:
-            os.killpg(p.pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
-        p.wait()
 
 
 def neighbours(w: int, h: int) -> dict[int, list[int]]:

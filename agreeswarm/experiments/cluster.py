@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import hashlib
-import multiprocessing
 import re
 import shutil
 import tempfile
@@ -88,11 +87,13 @@ def write_files(files: dict[str, bytes], tmp: Path, final: Path) -> None:
 class Runner:
     """An executor for the sweep's runs, and what the progress line says of it."""
 
-    remote = False
-
     def __init__(self, executor: cf.Executor, label: str, client=None):
         self.executor, self.label, self.client = executor, label, client
-        self.remote = client is not None
+
+    @property
+    def remote(self) -> bool:
+        """Do the runs go to other processes' folders (a Dask cluster's workers)?"""
+        return self.client is not None
 
     def status(self) -> str:
         """Workers and the runs under way, for the progress line (remote only)."""
@@ -111,9 +112,14 @@ class Runner:
 def runner(scheduler: str | None, jobs: int) -> Iterator[Runner]:
     """The local pool of ``jobs`` processes, or the Dask cluster at ``scheduler``."""
     if not scheduler:
-        with cf.ProcessPoolExecutor(max_workers=jobs,
-                                    mp_context=multiprocessing.get_context("fork")) as ex:
+        from .sweep import pool
+        ex = pool(jobs)
+        try:
             yield Runner(ex, f"{jobs} processes")
+        except BaseException:  # Ctrl-C: the runs under way are not waited for
+            ex.shutdown(wait=False, cancel_futures=True)
+            raise
+        ex.shutdown(wait=True)
         return
     check_address(scheduler)
     try:
