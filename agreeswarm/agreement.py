@@ -36,25 +36,27 @@ def pair_phases(diag: bool) -> int:
     return 8 if diag else 4
 
 
-@njit(cache=True)
-def neighbour_average(values, i, nbrs, n, out):
-    """out = (x_i + sum_j x_j) / (n_i + 1) over rows ``nbrs[:n]`` of ``values``.
+@njit(cache=True, inline='always')
+def neighbour_average(values, i, table, n, out):
+    """out[i] = (x_i + sum_j x_j) / (n_i + 1) over the rows ``table[i, :n]`` of ``values``.
 
-    ``nbrs`` lists the neighbours in ascending id order. A module node passes its
-    own row and its neighbours' rows stacked; the engine passes the whole robot.
+    ``table[i]`` lists the neighbours in ascending id order. A module node passes its
+    own row and its neighbours' rows stacked; the engine passes the whole robot. (Rows
+    by index, not views: a round runs this for every module, hundreds of times.)
     """
     for d in range(values.shape[1]):
         s = values[i, d]
         for a in range(n):
-            s += values[nbrs[a], d]
-        out[d] = s / (n + 1)
+            s += values[table[i, a], d]
+        out[i, d] = s / (n + 1)
 
 
-@njit(cache=True)
+@njit(cache=True, inline='always')
 def pair_average(values, i, j, out):
-    """Both ends of a pair take their mean (the paper's Eq. 5); symmetric bit for bit."""
+    """out[i] is the mean of rows i and j: both ends of a pair take it (the paper's
+    Eq. 5); symmetric bit for bit."""
     for d in range(values.shape[1]):
-        out[d] = (values[i, d] + values[j, d]) / 2.0
+        out[i, d] = (values[i, d] + values[j, d]) / 2.0
 
 
 @njit(cache=True)
@@ -88,7 +90,7 @@ def round_into(values, table, counts, links, out, spare):
     n = values.shape[0]
     if links == LINK_NEIGHBOURS:
         for i in range(n):
-            neighbour_average(values, i, table[i], counts[i], out[i])
+            neighbour_average(values, i, table, counts[i], out)
         return
     # an even number of phases; after each the values sit in out, spare, out, ...
     src = values
@@ -97,9 +99,10 @@ def round_into(values, table, counts, links, out, spare):
         for i in range(n):
             j = table[i, phase]
             if j >= 0:
-                pair_average(src, i, j, dst[i])
+                pair_average(src, i, j, dst)
             else:
-                dst[i] = src[i]
+                for d in range(src.shape[1]):
+                    dst[i, d] = src[i, d]
         src = dst
     out[:] = spare
 

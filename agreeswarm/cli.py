@@ -224,7 +224,8 @@ def register(sub) -> None:
                                    "Writes config.json, summary.json, curve.csv, curve.png, "
                                    "policies.npz (and trace.jsonl with --trace) and "
                                    "checkpoint.npz into --out. Ctrl-C stops after the "
-                                   "episode under way; --resume goes on.")
+                                   "block of episodes under way (at most 64); --resume "
+                                   "goes on.")
     add_run_options(p)
     p.add_argument("--checkpoint-every", type=int_at_least("--checkpoint-every", 0),
                    default=CHECKPOINT_EVERY, metavar="K",

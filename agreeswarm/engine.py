@@ -20,11 +20,11 @@ from . import streams
 from .agreement import agree_end, agreement_round, central_counts, exchange_table, mean_of
 from .conditions import condition
 from .config import RunConfig
-from .gaps import choose_action, gaps_update, initial_thetas, rates
+from .gaps import cached_policy, gaps_update, initial_thetas, rates, sample
 from .lattice import (N_ACT, N_OBS, arbitrate, grid_for, local_rewards, observe_all, reset,
                       start_positions)
 from .schemes import scheme
-from .state import Counts, Draws, Learners, Robot, Rules, Trace
+from .state import Counts, Draws, Learners, Results, Robot, Rules, Trace
 
 # the kinds of conditions.REWARDS / COUNTS that the compiled code has a branch for, as
 # the integers it reads (a scheme family's is its record's ``engine``); a run whose
@@ -45,7 +45,7 @@ def policy_step(robot, learners, beta, u_t, order_t, trace, t):
     obs, act = trace.obs[t], trace.act[t]
     observe_all(robot.grid, robot.ox, robot.pos, robot.phys, obs)
     for i in range(robot.pos.shape[0]):
-        act[i] = choose_action(learners.theta[learners.table[i], obs[i]], beta, u_t[i])
+        act[i] = sample(cached_policy(learners, beta, learners.table[i], obs[i]), u_t[i])
     trace.pos[t][:] = robot.pos
     arbitrate(robot.grid, robot.ox, robot.pos, act, order_t, trace.moved[t], robot.phys)
 
@@ -80,11 +80,12 @@ def run_episode(robot, learners, counts, rules, draws, alpha, beta, trace):
     used, rounds = end_of_episode(robot, learners, counts, rules, local, running[:, 0], rows,
                                   alpha, beta)
     rounds += rules.step_exchanges * steps
-    for o in rows:  # leave the count tables zero for the next episode
+    for o in rows:  # leave the count tables zero, and the policy cache empty, for the next
         counts.C[:, o, :] = 0.0
         counts.N_o[:, o] = 0.0
         counts.C_agreed[:, o, :] = 0.0
         counts.N_agreed[:, o] = 0.0
+        learners.known[:, o] = False
     return local, used, rounds
 
 
@@ -114,8 +115,25 @@ def end_of_episode(robot, learners, counts, rules, local, running, rows, alpha, 
             C, N_o = counts.C_agreed[i], counts.N_agreed[i]
         else:
             C, N_o = counts.C_agreed[0], counts.N_agreed[0]
-        gaps_update(learners.theta[learners.table[i]], C, N_o, used[i], alpha, beta)
+        k = learners.table[i]
+        gaps_update(learners.theta[k], C, N_o, used[i], alpha, beta, learners.pi[k],
+                    learners.known[k])
     return used, rounds
+
+
+@njit(cache=True)
+def run_block(robot, learners, counts, rules, u, order, alphas, betas, traces, out):
+    """Episodes one after another, as many as ``alphas``: episode b draws ``u[b]`` and
+    ``order[b]``, writes its steps into ``traces`` (arrays with a leading episode axis)
+    and its results into row b of ``out`` (a Results)."""
+    for b in range(alphas.shape[0]):
+        trace = Trace(traces.pos[b], traces.obs[b], traces.act[b], traces.moved[b])
+        local, used, rounds = run_episode(robot, learners, counts, rules,
+                                          Draws(u[b], order[b]), alphas[b], betas[b], trace)
+        out.local[b] = local
+        out.used[b] = used
+        out.rounds[b] = rounds
+        out.final[b] = robot.pos
 
 
 def rules_of(cfg: RunConfig) -> Rules:
@@ -146,12 +164,39 @@ class EpisodeRecord:
 
 
 @dataclass
-class Engine:
-    """A learning run held in memory; ``episodes()`` yields one EpisodeRecord each.
+class Block:
+    """Episodes ``first .. first + len(alpha) - 1``, run by one call of the compiled
+    code; every array has a leading episode axis. The arrays are the engine's buffers:
+    the next ``Engine.run`` writes over them."""
+    first: int
+    alpha: np.ndarray
+    beta: np.ndarray
+    results: Results
+    trace: Trace
+    orders: np.ndarray
 
-    ``snapshot()`` and ``restore()`` take and give back everything that goes on bit for
-    bit: theta, and the streams' states at the start of the block of draws under way
-    with the episode to run next.
+    def __len__(self) -> int:
+        return len(self.alpha)
+
+    def record(self, b: int) -> EpisodeRecord:
+        """Episode ``first + b``, copied out of the buffers."""
+        r, t = self.results, self.trace
+        return EpisodeRecord(self.first + b, float(self.alpha[b]), float(self.beta[b]),
+                             r.local[b].copy(), r.used[b].copy(), int(r.rounds[b]),
+                             t.pos[b].copy(), t.obs[b].copy(), t.act[b].copy(),
+                             self.orders[b].copy(), t.moved[b].copy(), r.final[b].copy())
+
+
+@dataclass
+class Engine:
+    """A learning run held in memory.
+
+    ``run()`` runs the next episodes, as many as one call of the compiled code can take
+    (up to the end of the block of draws under way), and returns them as a Block;
+    ``episodes()`` yields one EpisodeRecord at a time, each with theta updated to its
+    end. ``snapshot()`` and ``restore()`` take and give back everything that goes on
+    bit for bit: theta, and the streams' states at the start of the block of draws
+    under way with the episode to run next.
     """
     cfg: RunConfig
     theta: np.ndarray = field(init=False)
@@ -164,14 +209,17 @@ class Engine:
         self.robot = Robot(grid=grid, ox=ox, pos=start.copy(), start=start, phys=c.physics())
         self.theta = initial_thetas(c)
         table = np.zeros(n, np.int64) if len(self.theta) == 1 else np.arange(n, dtype=np.int64)
-        self.learners = Learners(theta=self.theta, table=table)
+        self.learners = Learners.of(self.theta, table)
         self.counts = Counts(np.zeros((n, N_OBS, N_ACT)), np.zeros((n, N_OBS)),
                              np.zeros((n, N_OBS, N_ACT)), np.zeros((n, N_OBS)))
         self.rules = rules_of(c)
+        self.scaled = condition(c.condition).scaled_alpha
         self.action_rngs = [streams.module_actions(c.seed, i) for i in range(n)]
         self.world_rng = streams.world(c.seed)
         self.next = 0  # the episode to run next
         self.block = None  # (first episode, states before it, u, orders) of the draws made
+        self._trace = Trace.empty(c.steps, n, episodes=BLOCK)
+        self._results = Results.empty(BLOCK, n)
 
     def _draw(self, e0: int):
         """Draw the numbers of the episodes from e0 on, a block at a time."""
@@ -180,29 +228,42 @@ class Engine:
         states = self._states()
         u = np.stack([r.random(b * T) for r in self.action_rngs], axis=1).reshape(b, T, n)
         orders = streams.orders(self.world_rng, n, b * T).reshape(b, T, n)
-        self.block = (e0, states, u, orders)
+        alpha, beta = np.array([rates(c, e, self.scaled) for e in range(e0, e0 + b)]).T
+        self.block = (e0, states, u, orders, alpha.copy(), beta.copy())
 
     def _states(self) -> dict:
         return {"actions": [r.bit_generator.state for r in self.action_rngs],
                 "world": self.world_rng.bit_generator.state}
 
+    def run(self, stop: int | None = None) -> Block:
+        """Run the episodes from ``self.next`` until ``stop`` (default: the run's end) or
+        the end of the block of draws under way, whichever comes first."""
+        stop = self.cfg.episodes if stop is None else min(stop, self.cfg.episodes)
+        e = self.next
+        if e >= stop:
+            raise ValueError(f"no episode to run: the next is {e}, the stop {stop}")
+        if self.block is None or not 0 <= e - self.block[0] < len(self.block[2]):
+            self._draw(e)
+        e0, _, u, orders, alpha, beta = self.block
+        b0, b1 = e - e0, min(stop - e0, len(u))
+        k = b1 - b0
+        trace = Trace(*(a[:k] for a in self._trace))
+        results = Results(*(a[:k] for a in self._results))
+        run_block(self.robot, self.learners, self.counts, self.rules, u[b0:b1], orders[b0:b1],
+                  alpha[b0:b1], beta[b0:b1], trace, results)
+        self.next = e + k
+        return Block(e, alpha[b0:b1], beta[b0:b1], results, trace, orders[b0:b1])
+
+    def blocks(self, every: int = 0):
+        """Run to the end a Block at a time; with ``every``, no block crosses a multiple
+        of it (where a caller takes its checkpoints)."""
+        while self.next < self.cfg.episodes:
+            yield self.run((self.next // every + 1) * every if every else None)
+
     def episodes(self):
-        c = self.cfg
-        trace = Trace.empty(c.steps, c.modules)
-        while self.next < c.episodes:
-            e = self.next
-            if self.block is None or not 0 <= e - self.block[0] < len(self.block[2]):
-                self._draw(e)
-            e0, _, u, orders = self.block
-            alpha, beta = rates(c, e)
-            local, used, rounds = run_episode(self.robot, self.learners, self.counts,
-                                              self.rules, Draws(u[e - e0], orders[e - e0]),
-                                              alpha, beta, trace)
-            self.next = e + 1
-            # copies: the buffers are reused by the next episode
-            yield EpisodeRecord(e, alpha, beta, local, used, int(rounds), trace.pos.copy(),
-                                trace.obs.copy(), trace.act.copy(), orders[e - e0],
-                                trace.moved.copy(), self.robot.pos.copy())
+        """Run to the end one episode at a time: theta is that after each as it comes."""
+        while self.next < self.cfg.episodes:
+            yield self.run(self.next + 1).record(0)
 
     def snapshot(self) -> tuple[dict, dict]:
         """(JSON-able stream state, arrays) to go on from episode ``self.next``."""

@@ -113,7 +113,7 @@ def run_test_episode(theta: np.ndarray, cfg: RunConfig, k: int, length: int | No
     robot = Robot(grid=grid, ox=ox, pos=start.copy(), start=start, phys=cfg.physics())
     u, order = episode_draws(cfg.seed, k, n, L)
     trace = Trace.empty(L, n, extra_row=True)
-    rollout(robot, Learners(theta, np.arange(n, dtype=np.int64)), b, Draws(u, order), trace)
+    rollout(robot, Learners.of(theta, np.arange(n, dtype=np.int64)), b, Draws(u, order), trace)
     return EvalEpisode(k, trace.pos, trace.obs, trace.act, order, trace.moved)
 
 

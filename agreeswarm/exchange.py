@@ -249,13 +249,13 @@ def _mix(rule, own: Values, others: list[Values]) -> Values:
     """My share of one exchange: ``rule`` (neighbour_average or pair_average) applied to
     my row and the others' rows, stacked in the order given."""
     M = np.stack([own.x, *(v.x for v in others)])
-    out = np.empty(M.shape[1])
+    out = np.empty((1, M.shape[1]))
     if rule is pair_average:
         pair_average(M, 0, 1, out)
     else:
         n = len(others)
-        neighbour_average(M, 0, np.arange(1, n + 1, dtype=np.int64), n, out)
-    return Values(out)
+        neighbour_average(M, 0, np.arange(1, n + 1, dtype=np.int64)[None], n, out)
+    return Values(out[0])
 
 
 class Flood:

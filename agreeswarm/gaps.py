@@ -28,11 +28,9 @@ def policy_row(theta_row, beta, out):
         out[a] /= s
 
 
-@njit(cache=True)
-def choose_action(theta_row, beta, u):
-    """The first a with u < cumsum(pi(o, .))[a]; u is one draw of the module's stream."""
-    p = np.empty(theta_row.shape[0])
-    policy_row(theta_row, beta, p)
+@njit(cache=True, inline='always')
+def sample(p, u):
+    """The first a with u < cumsum(p)[a]; u is one draw of the module's stream."""
     c = 0.0
     for a in range(p.shape[0]):
         c += p[a]
@@ -42,21 +40,45 @@ def choose_action(theta_row, beta, u):
 
 
 @njit(cache=True)
-def gaps_update(theta, C, N_o, R, alpha, beta):
+def choose_action(theta_row, beta, u):
+    """An action drawn from pi(. | o) with the draw ``u``."""
+    p = np.empty(theta_row.shape[0])
+    policy_row(theta_row, beta, p)
+    return sample(p, u)
+
+
+@njit(cache=True, inline='always')
+def cached_policy(learners, beta, k, o):
+    """pi(. | o) of table k, which stays fixed for an episode: worked out on the first
+    visit to o, kept in ``learners.pi[k, o]`` (``known[k, o]`` set) and read from there
+    after. The caller clears ``known`` whenever theta or beta changes."""
+    if not learners.known[k, o]:
+        policy_row(learners.theta[k, o], beta, learners.pi[k, o])
+        learners.known[k, o] = True
+    return learners.pi[k, o]
+
+
+@njit(cache=True)
+def gaps_update(theta, C, N_o, R, alpha, beta, pi=None, known=None):
     """theta(o, a) += alpha R (C(o, a) - pi(o, a) N(o)), in place.
 
     Rows with N(o) = 0 change by exactly zero, so they are skipped. ``pi`` is that
     of the theta and beta which generated the episode (each row is read before it
-    is written).
+    is written): taken from the episode's cache (``cached_policy``) where ``known``,
+    worked out again otherwise.
     """
     p = np.empty(theta.shape[1])
     for o in range(theta.shape[0]):
         n = N_o[o]
         if n == 0.0:
             continue
-        policy_row(theta[o], beta, p)
+        if known is not None and known[o]:
+            row = pi[o]
+        else:
+            policy_row(theta[o], beta, p)
+            row = p
         for a in range(theta.shape[1]):
-            theta[o, a] += alpha * R * (C[o, a] - p[a] * n)
+            theta[o, a] += alpha * R * (C[o, a] - row[a] * n)
 
 
 def schedule(start: float, end: float, episodes: int, e: int) -> float:
@@ -65,11 +87,12 @@ def schedule(start: float, end: float, episodes: int, e: int) -> float:
     return start + (end - start) * frac
 
 
-def rates(cfg, e: int) -> tuple[float, float]:
+def rates(cfg, e: int, scaled: bool | None = None) -> tuple[float, float]:
     """(alpha used in the update, beta) of episode e of the run ``cfg`` (a RunConfig);
-    conditions with ``scaled_alpha`` (agree-all) multiply alpha by ``alpha_scale``."""
+    conditions with ``scaled_alpha`` (agree-all) multiply alpha by ``alpha_scale``
+    (``scaled``: the condition's scaled_alpha, when the caller has looked it up)."""
     alpha = schedule(cfg.alpha_start, cfg.alpha_end, cfg.alpha_episodes, e)
-    if condition(cfg.condition).scaled_alpha:
+    if condition(cfg.condition).scaled_alpha if scaled is None else scaled:
         alpha *= cfg.alpha_scale
     return alpha, schedule(cfg.beta_start, cfg.beta_end, cfg.beta_episodes, e)
 

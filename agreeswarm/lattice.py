@@ -26,7 +26,7 @@ N_OBS = 256
 N_ACT = 9
 
 
-@njit(cache=True)
+@njit(cache=True, inline='always')
 def occupant(grid, ox, x, y):
     """Module id in cell (x, y), or -1. The wall (y < 0) holds no module."""
     gx = x + ox
@@ -35,12 +35,12 @@ def occupant(grid, ox, x, y):
     return grid[gx, y] - 1
 
 
-@njit(cache=True)
+@njit(cache=True, inline='always')
 def occupied(grid, ox, x, y):
     return occupant(grid, ox, x, y) >= 0
 
 
-@njit(cache=True)
+@njit(cache=True, inline='always')
 def held(grid, ox, x, y, wall_support):
     """Can a module hold on to cell (x, y)? A module there, or the wall if it supports."""
     return occupied(grid, ox, x, y) or (wall_support and y < 0)
@@ -50,20 +50,15 @@ def held(grid, ox, x, y, wall_support):
 def observation(grid, ox, x, y, true_corners):
     """o = sum b_k 2**(k-1). A corner counts only when a face next to it is occupied,
     unless ``true_corners`` (the corners seen as they are)."""
-    face = np.zeros(10, dtype=np.bool_)
-    for k in (1, 3, 5, 7):
-        face[k] = occupied(grid, ox, x + OFFSETS[k, 0], y + OFFSETS[k, 1])
-    face[9] = face[1]  # k = 8 is followed by k = 1
-    o = 0
-    for k in range(1, 9):
-        if k % 2 == 1:
-            b = face[k]
-        else:
-            b = occupied(grid, ox, x + OFFSETS[k, 0], y + OFFSETS[k, 1]) and (
-                true_corners or face[k - 1] or face[k + 1])
-        if b:
-            o += 1 << (k - 1)
-    return o
+    n, e = occupied(grid, ox, x, y + 1), occupied(grid, ox, x + 1, y)
+    s, w = occupied(grid, ox, x, y - 1), occupied(grid, ox, x - 1, y)
+    # corner k counts when faces k - 1 or k + 1 confirm it (scalars: this runs every
+    # module-step, and an array here would be allocated each time)
+    ne = occupied(grid, ox, x + 1, y + 1) and (true_corners or n or e)
+    se = occupied(grid, ox, x + 1, y - 1) and (true_corners or e or s)
+    sw = occupied(grid, ox, x - 1, y - 1) and (true_corners or s or w)
+    nw = occupied(grid, ox, x - 1, y + 1) and (true_corners or w or n)
+    return (n * 1 + ne * 2 + e * 4 + se * 8 + s * 16 + sw * 32 + w * 64 + nw * 128)
 
 
 @njit(cache=True)
@@ -72,12 +67,55 @@ def observe_all(grid, ox, pos, phys, out):
         out[i] = observation(grid, ox, pos[i, 0], pos[i, 1], phys.true_corners)
 
 
+def _ring_tables() -> np.ndarray:
+    """(2, 256) bool: for each occupancy of the 8 cells around a module (bit k - 1 for
+    cell k), are the module's neighbours (faces; [1]: faces and corners) joined to each
+    other through occupied cells of that ring alone?"""
+    out = np.zeros((2, 256), dtype=np.bool_)
+    for d, diag in enumerate((False, True)):
+        for mask in range(256):
+            ring = [k for k in range(1, 9) if mask >> (k - 1) & 1]
+            nbrs = [k for k in ring if diag or k % 2 == 1]
+            todo, seen = nbrs[:1], set(nbrs[:1])
+            while todo:
+                a = todo.pop()
+                for b in ring:
+                    dx, dy = abs(OFFSETS[a] - OFFSETS[b])
+                    if b not in seen and (max(dx, dy) == 1 if diag else dx + dy == 1):
+                        seen.add(b)
+                        todo.append(b)
+            out[d, mask] = all(k in seen for k in nbrs)
+    return out
+
+
+RING_JOINED = _ring_tables()
+
+
+@njit(cache=True)
+def ring_mask(grid, ox, x, y):
+    """The occupancy of the 8 cells around (x, y): bit k - 1 for cell k."""
+    m = 0
+    for k in range(1, 9):
+        if occupied(grid, ox, x + OFFSETS[k, 0], y + OFFSETS[k, 1]):
+            m |= 1 << (k - 1)
+    return m
+
+
 @njit(cache=True)
 def connected_without(grid, ox, pos, mover, diag):
     """Are all modules but ``mover`` (-1: none left out) connected to each other, through
-    faces, or faces and corners when ``diag``?"""
+    faces, or faces and corners when ``diag``?
+
+    With a mover, the robot must be connected on entry, as MODEL.md's invariant keeps
+    it. Then the answer is yes when the mover's neighbours are joined through its ring
+    of 8 cells (any path through the mover goes round it instead), which decides most
+    moves without a search of the whole robot.
+    """
     n = pos.shape[0]
     if n - (mover >= 0) <= 1:
+        return True
+    if mover >= 0 and RING_JOINED[1 if diag else 0,
+                                  ring_mask(grid, ox, pos[mover, 0], pos[mover, 1])]:
         return True
     seen = np.zeros(n, dtype=np.bool_)
     stack = np.empty(n, dtype=np.int64)

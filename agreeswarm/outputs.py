@@ -120,10 +120,11 @@ class CurveWriter:
         if not append:
             self.w.writerow(CURVE_COLUMNS)
 
-    def row(self, episode, local_rewards, rewards, alpha, beta, rounds):
-        self.w.writerow([episode, repr(float(np.mean(local_rewards))),
-                         repr(float(np.mean(rewards))), repr(float(alpha)), repr(float(beta)),
-                         int(rounds)])
+    def rows(self, first, com, reward_used, alpha, beta, rounds):
+        """Episodes first, first + 1, ...: each column a sequence of plain numbers."""
+        self.w.writerows([e, repr(c), repr(r), repr(a), repr(b), k] for e, c, r, a, b, k in
+                         zip(range(first, first + len(com)), com, reward_used, alpha, beta,
+                             rounds))
         self.f.flush()
 
     def close(self):
@@ -273,14 +274,24 @@ class RunRecorder:
         self.bar = Progress(self.episodes, label=self.label, enabled=progress, done=self.done)
 
     def episode(self, e, local_rewards, rewards, alpha, beta, rounds) -> None:
-        com = float(np.mean(local_rewards))
-        for c, v in zip(CURVE_COLUMNS, (e, com, float(np.mean(rewards)), alpha, beta, rounds)):
-            self.cols[c][e] = v
+        self.episodes_from(e, np.asarray(local_rewards)[None], np.asarray(rewards)[None],
+                           [alpha], [beta], [rounds])
+
+    def episodes_from(self, first, local_rewards, rewards, alpha, beta, rounds) -> None:
+        """Episodes first, first + 1, ...: ``local_rewards`` and ``rewards`` (B, N), the
+        others (B,). (A row's mean along axis 1 is np.mean of that row, bit for bit.)"""
+        com = np.mean(local_rewards, axis=1).tolist()
+        cols = (com, np.mean(rewards, axis=1).tolist(), [float(a) for a in alpha],
+                [float(b) for b in beta], [int(k) for k in rounds])
+        end = first + len(com)
+        self.cols["episode"][first:end] = np.arange(first, end)
+        for c, v in zip(CURVE_COLUMNS[1:], cols):
+            self.cols[c][first:end] = v
         if self.curve:
-            self.curve.row(e, local_rewards, rewards, alpha, beta, rounds)
-        self.done = e + 1
+            self.curve.rows(first, *cols)
+        self.done = end
         if self.bar:
-            self.bar.update(1, com)
+            self.bar.update(len(com), com)
 
     def offsets(self) -> dict:
         """The output files' sizes now (every finished episode is in them)."""

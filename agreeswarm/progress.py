@@ -14,9 +14,12 @@ class Progress:
         self.done = self.first = done  # a resumed run starts where it stopped
         self.recent = deque(maxlen=100)
 
-    def update(self, n: int = 1, com: float | None = None) -> None:
+    def update(self, n: int = 1, com: float | list[float] | None = None) -> None:
+        """``n`` more episodes done; ``com``: the last one's CoM, or a list of each one's."""
         self.done += n
-        if com is not None:
+        if isinstance(com, list):
+            self.recent.extend(com)
+        elif com is not None:
             self.recent.append(com)
         now = time.perf_counter()
         if self.enabled and (now - self.last >= self.every or self.done >= self.total):

@@ -68,7 +68,8 @@ def simulate(cfg: RunConfig, out: str | Path | None = None, *, trace: bool = Fal
              plot: bool = True) -> RunResult:
     """Run ``cfg`` in process. With ``out``, write config/summary/curve/policies (and trace)
     and checkpoints; ``resume`` goes on from ``out``'s checkpoint. ``should_stop()`` is
-    asked after every episode (for a clean stop on a signal). ``plot``: draw curve.png
+    asked after every block of episodes (a call of the compiled code: at most
+    engine.BLOCK episodes, some milliseconds), for a clean stop on a signal. ``plot``: draw curve.png
     (a sweep's runs leave their curves to its report)."""
     cfg = cfg.resolved()
     engine = Engine(cfg)
@@ -100,13 +101,12 @@ def simulate(cfg: RunConfig, out: str | Path | None = None, *, trace: bool = Fal
     rec.start(progress)
     status = "complete"
     try:
-        for ep in engine.episodes():
-            rec.episode(ep.episode, ep.local_rewards, ep.rewards, ep.alpha, ep.beta, ep.rounds)
+        # a block of episodes per call of the compiled code; none crosses a checkpoint
+        for blk in engine.blocks(checkpoint_every):
+            r = blk.results
+            rec.episodes_from(blk.first, r.local, r.used, blk.alpha, blk.beta, r.rounds)
             if rec.trace:
-                for t in range(cfg.steps):
-                    rec.trace.step(ep.episode, t, ep.positions[t], ep.observations[t],
-                                   ep.actions[t], ep.orders[t], ep.moved[t])
-                rec.trace.end(ep.episode, ep.final_positions, ep.local_rewards, ep.rewards)
+                write_trace(rec.trace, blk)
             if checkpoint_every and engine.next % checkpoint_every == 0:
                 save_checkpoint()
             if should_stop is not None and should_stop() and engine.next < cfg.episodes:
@@ -119,6 +119,16 @@ def simulate(cfg: RunConfig, out: str | Path | None = None, *, trace: bool = Fal
     summary = rec.finish(wall0 + time.perf_counter() - t0, theta, plot=plot,
                          condition=cfg.condition, engine="sim", status=status)
     return RunResult(cfg, rec.cols, theta, summary, out_dir)
+
+
+def write_trace(trace, blk) -> None:
+    """A block's episodes into trace.jsonl, step by step."""
+    for b in range(len(blk)):
+        ep = blk.record(b)
+        for t in range(len(ep.actions)):
+            trace.step(ep.episode, t, ep.positions[t], ep.observations[t], ep.actions[t],
+                       ep.orders[t], ep.moved[t])
+        trace.end(ep.episode, ep.final_positions, ep.local_rewards, ep.rewards)
 
 
 def load_run(run_dir: str | Path) -> RunResult:

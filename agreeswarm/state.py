@@ -34,9 +34,17 @@ class Robot(NamedTuple):
 
 
 class Learners(NamedTuple):
-    """The policies: module i acts with ``theta[table[i]]``."""
+    """The policies: module i acts with ``theta[table[i]]``. theta and beta stay fixed
+    within an episode, so pi(. | o) is worked out once per table and observation and
+    kept in ``pi`` while ``known`` (gaps.cached_policy)."""
     theta: np.ndarray  # (tables, 256, 9): one table per module, or one shared
     table: np.ndarray  # (N,) int64
+    pi: np.ndarray  # (tables, 256, 9)
+    known: np.ndarray  # (tables, 256) bool, all false between episodes
+
+    @classmethod
+    def of(cls, theta: np.ndarray, table: np.ndarray) -> "Learners":
+        return cls(theta, table, np.empty_like(theta), np.zeros(theta.shape[:2], np.bool_))
 
 
 class Counts(NamedTuple):
@@ -74,7 +82,25 @@ class Trace(NamedTuple):
     moved: np.ndarray  # (T, N) bool
 
     @classmethod
-    def empty(cls, steps: int, n: int, extra_row: bool = False) -> "Trace":
-        return cls(np.empty((steps + extra_row, n, 2), dtype=np.int64),
-                   np.empty((steps, n), dtype=np.int64), np.empty((steps, n), dtype=np.int64),
-                   np.empty((steps, n), dtype=np.bool_))
+    def empty(cls, steps: int, n: int, extra_row: bool = False, episodes: int | None = None
+              ) -> "Trace":
+        """A trace of one episode, or (``episodes``) of a block of them: each array then
+        has a leading episode axis."""
+        e = () if episodes is None else (episodes,)
+        return cls(np.empty(e + (steps + extra_row, n, 2), dtype=np.int64),
+                   np.empty(e + (steps, n), dtype=np.int64),
+                   np.empty(e + (steps, n), dtype=np.int64),
+                   np.empty(e + (steps, n), dtype=np.bool_))
+
+
+class Results(NamedTuple):
+    """What each episode of a block ended with (a leading episode axis)."""
+    local: np.ndarray  # (B, N) the local rewards R^i
+    used: np.ndarray  # (B, N) the R each module used
+    rounds: np.ndarray  # (B,) int64 agreement rounds
+    final: np.ndarray  # (B, N, 2) the positions at the end
+
+    @classmethod
+    def empty(cls, episodes: int, n: int) -> "Results":
+        return cls(np.empty((episodes, n)), np.empty((episodes, n)),
+                   np.empty(episodes, dtype=np.int64), np.empty((episodes, n, 2), np.int64))

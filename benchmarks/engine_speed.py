@@ -1,51 +1,110 @@
-"""Episodes per second of the in-process engine, on one core, for every condition.
+"""Episodes per second of ``swarm sim`` on one core, for every condition, beside an
+earlier build of the engine measured in the same run.
 
-    python benchmarks/engine_speed.py [--episodes 3000] [--modules 15]
+    git worktree add /tmp/base <earlier commit>
+    python benchmarks/engine_speed.py --baseline /tmp/base [--episodes 3000] [--pairs 3]
 
-The goal is at least 1,000 episodes per second for 15 modules, T = 50.
-The first call of each condition compiles (or loads Numba's cache) and is not timed.
+Each figure is ``simulate()`` itself, as ``swarm sim`` runs it: the compiled engine, the
+curve written to a run folder, the checkpoint and the policies at the end (no plot).
+15 modules, T = 50, the default rates. Every condition is run with
+``neighbour-average``, and every condition that accepts it with ``flood``.
+
+The machine's speed drifts, so the two builds run in turns: a process of the earlier
+build runs every condition, then one of this build, ``--pairs`` times. Each row gives
+both medians and the median ratio with its range over the turns. The first call of
+each condition in a process compiles (or loads Numba's cache) and is not timed. The time
+of a 20-million-iteration Python loop is printed before and after.
+
+A report, not a test: it asserts nothing. The goal (issue 21) is 3,000 episodes/s for
+every row, and three times the earlier build.
 """
+from __future__ import annotations
+
 import argparse
+import json
+import statistics
+import subprocess
+import sys
 import time
+from pathlib import Path
 
-import numpy as np
+ROOT = Path(__file__).resolve().parent.parent
 
+# a child: put the build's source first on sys.path, then time simulate() per spec
+CHILD = r"""
+import json, sys, tempfile, time
+src, episodes, specs = sys.argv[1], int(sys.argv[2]), json.loads(sys.argv[3])
+sys.path.insert(0, src)
+import agreeswarm
+assert agreeswarm.__file__.startswith(src), agreeswarm.__file__
 from agreeswarm import RunConfig
-from agreeswarm import CONDITIONS
-from agreeswarm.engine import Engine
+from agreeswarm.sim import simulate
+out = []
+for cond, sch in specs:
+    kw = dict(condition=cond, agreement=sch, seed=1)
+    with tempfile.TemporaryDirectory() as d:
+        simulate(RunConfig(**kw, episodes=3), f"{d}/warm", plot=False)
+        t = time.perf_counter()
+        res = simulate(RunConfig(**kw, episodes=episodes), f"{d}/run", plot=False)
+        dt = time.perf_counter() - t
+    out.append([episodes / dt, float(res.summary["final_com_displacement"])])
+print(json.dumps(out))
+"""
 
 
-def measure(cfg: RunConfig) -> tuple[float, float, float]:
-    """(episodes/s, mean agreement rounds, mean CoM displacement)."""
-    for _ in Engine(RunConfig(**{**cfg.to_dict(), "episodes": 2})).episodes():
-        pass  # warm up: load the compiled code
-    eng = Engine(cfg)
-    rounds, com = [], []
-    t0 = time.perf_counter()
-    for rec in eng.episodes():
-        rounds.append(rec.rounds)
-        com.append(rec.local_rewards.mean())
-    dt = time.perf_counter() - t0
-    return cfg.episodes / dt, float(np.mean(rounds)), float(np.mean(com))
+def specs() -> list[tuple[str, str]]:
+    from agreeswarm import CONDITIONS
+    from agreeswarm.conditions import condition
+    rows = [(c, "neighbour-average") for c in CONDITIONS]
+    return rows + [(c, "flood") for c in CONDITIONS if not condition(c).step_exchanges]
+
+
+def measure(src: Path, episodes: int, rows) -> list[list[float]]:
+    r = subprocess.run([sys.executable, "-c", CHILD, str(src), str(episodes), json.dumps(rows)],
+                       capture_output=True, text=True, cwd="/")
+    if r.returncode:
+        sys.exit(f"the build in {src} failed:\n{r.stderr}")
+    return json.loads(r.stdout)
+
+
+def loop_s() -> float:
+    t = time.perf_counter()
+    for _ in range(20_000_000):
+        pass
+    return time.perf_counter() - t
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--baseline", type=Path, metavar="DIR",
+                   help="a checkout (git worktree) of the build to compare with")
     p.add_argument("--episodes", type=int, default=3000)
-    p.add_argument("--modules", type=int, default=15)
-    p.add_argument("--agreement", default="neighbour-average")
+    p.add_argument("--pairs", type=int, default=3, help="turns of the two builds")
     args = p.parse_args()
-    print(f"{args.modules} modules, {args.episodes} episodes per condition, one core, "
-          f"Fig. 4 rates (alpha 0.1->0.01, beta 1->3 over 1,500 episodes), {args.agreement}")
-    print(f"{'condition':<18} {'episodes/s':>10} {'us/module-step':>15} {'rounds':>7} {'CoM':>6}")
-    for cond in CONDITIONS:
-        cfg = RunConfig(modules=args.modules, episodes=args.episodes, condition=cond,
-                        agreement=args.agreement, alpha_start=0.1, alpha_end=0.01,
-                        alpha_episodes=1500, beta_episodes=1500, alpha_scale=1.0, seed=1)
-        eps, rounds, com = measure(cfg)
-        steps = cfg.resolved().steps
-        print(f"{cond:<18} {eps:10.0f} {1e6 / (eps * steps * args.modules):15.3f} "
-              f"{rounds:7.0f} {com:6.2f}", flush=True)
+    rows = specs()
+    builds = {"this": ROOT} | ({"baseline": args.baseline.resolve()} if args.baseline else {})
+    print(f"15 modules, T = 50, {args.episodes} episodes a run, swarm sim's path, one core; "
+          f"{args.pairs} turns; builds: " + ", ".join(f"{k} {v}" for k, v in builds.items()))
+    print(f"20M-iteration Python loop: {loop_s():.2f} s")
+    got: dict[str, list] = {k: [] for k in builds}
+    for turn in range(args.pairs):
+        for name in reversed(builds):  # the baseline first in each turn
+            got[name].append(measure(builds[name], args.episodes, rows))
+        print(f"turn {turn + 1}/{args.pairs} done", file=sys.stderr, flush=True)
+    print(f"20M-iteration Python loop: {loop_s():.2f} s")
+    head = f"{'condition':<18} {'scheme':<18} {'this ep/s':>9} {'CoM':>5}"
+    if args.baseline:
+        head += f" {'baseline':>9} {'ratio':>6} {'range':>12}"
+    print(head)
+    for i, (cond, sch) in enumerate(rows):
+        this = [t[i][0] for t in got["this"]]
+        line = f"{cond:<18} {sch:<18} {statistics.median(this):9.0f} {got['this'][0][i][1]:5.2f}"
+        if args.baseline:
+            base = [t[i][0] for t in got["baseline"]]
+            ratio = [a / b for a, b in zip(this, base)]
+            line += (f" {statistics.median(base):9.0f} {statistics.median(ratio):5.2f}x"
+                     f" [{min(ratio):.2f}, {max(ratio):.2f}]")
+        print(line, flush=True)
 
 
 if __name__ == "__main__":

@@ -20,9 +20,9 @@ def table(cells, scheme):
 
 def test_neighbour_average_round_is_the_plain_mean_with_neighbours():
     vals = np.array([[1.0, 10.0], [2.0, 20.0], [6.0, 60.0]])
-    out = np.empty(2)
-    neighbour_average(vals, 0, np.array([1, 2]), 2, out)
-    assert out.tolist() == [3.0, 30.0]
+    out = np.zeros((3, 2))
+    neighbour_average(vals, 0, np.array([[1, 2], [0, -1], [0, -1]]), 2, out)
+    assert out.tolist() == [[3.0, 30.0], [0.0, 0.0], [0.0, 0.0]]  # row i only
 
 
 @pytest.mark.parametrize("cells", [start_positions(5, 3).tolist(), ARM])
