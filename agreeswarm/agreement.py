@@ -37,6 +37,15 @@ def pair_phases(diag: bool) -> int:
 
 
 @njit(cache=True, inline='always')
+def neighbour_mean(values, i, d, table, n):
+    """(x_i + sum_j x_j) / (n_i + 1) of column d over the rows ``table[i, :n]``."""
+    s = values[i, d]
+    for a in range(n):
+        s += values[table[i, a], d]
+    return s / (n + 1)
+
+
+@njit(cache=True, inline='always')
 def neighbour_average(values, i, table, n, out):
     """out[i] = (x_i + sum_j x_j) / (n_i + 1) over the rows ``table[i, :n]`` of ``values``.
 
@@ -45,10 +54,7 @@ def neighbour_average(values, i, table, n, out):
     by index, not views: a round runs this for every module, hundreds of times.)
     """
     for d in range(values.shape[1]):
-        s = values[i, d]
-        for a in range(n):
-            s += values[table[i, a], d]
-        out[i, d] = s / (n + 1)
+        out[i, d] = neighbour_mean(values, i, d, table, n)
 
 
 @njit(cache=True, inline='always')
@@ -68,20 +74,27 @@ def exchange_table(grid, ox, pos, links, diag):
     or -1; ``counts[i]`` is the number of phases.
     """
     n = pos.shape[0]
-    table = np.full((n, MAX_LINKS), -1, dtype=np.int64)
-    counts = np.zeros(n, dtype=np.int64)
+    table = np.empty((n, MAX_LINKS), dtype=np.int64)
+    counts = np.empty(n, dtype=np.int64)
+    exchange_table_into(grid, ox, pos, links, diag, table, counts)
+    return table, counts
+
+
+@njit(cache=True)
+def exchange_table_into(grid, ox, pos, links, diag, table, counts):
+    """``exchange_table`` into the caller's arrays (the engine's step exchanges)."""
+    table[:] = -1
     phases = 8 if diag else 4
-    for i in range(n):
+    for i in range(pos.shape[0]):
         if links == LINK_NEIGHBOURS:
             counts[i] = neighbours(grid, ox, pos, i, table[i], diag)
         else:
             for phase in range(phases):
                 table[i, phase] = pair_partner(grid, ox, pos, i, phase)
             counts[i] = phases
-    return table, counts
 
 
-@njit(cache=True)
+@njit(cache=True, inline='always')
 def round_into(values, table, counts, links, out, spare):
     """One synchronous round for every module (rows); the result goes to ``out``.
 
@@ -117,10 +130,11 @@ def agreement_round(values, table, counts, links):
 
 @njit(cache=True)
 def converged(prev, new, tol):
-    """MODEL.md's stopping rule on the rewards: max_i |R_i(r) - R_i(r-1)| <= tol."""
+    """MODEL.md's stopping rule on the rewards: max_i |R_i(r) - R_i(r-1)| <= tol. The
+    rewards are a column (N, 1), as the rounds carry them."""
     d = 0.0
     for i in range(prev.shape[0]):
-        v = abs(new[i] - prev[i])
+        v = abs(new[i, 0] - prev[i, 0])
         if v > d:
             d = v
     return d <= tol
@@ -142,7 +156,7 @@ def agree_rewards(R, table, counts, links, tol, max_rounds):
     while True:
         round_into(cur, table, counts, links, nxt, spare)
         rounds += 1
-        done = is_last_round(cur[:, 0], nxt[:, 0], rounds, tol, max_rounds)
+        done = is_last_round(cur, nxt, rounds, tol, max_rounds)
         cur, nxt = nxt, cur
         if done:
             break
@@ -331,8 +345,10 @@ def agree_end(robot, rules, counts, local, rows, with_counts, out_R):
     if with_counts:
         weighted_counts(counts.C, counts.N_o, w, rows, flood_scale(w), counts.C_agreed[0],
                         counts.N_agreed[0])
+        C, N = counts.C_agreed, counts.N_agreed
         for i in range(1, local.shape[0]):  # every module computes the same values
             for o in rows:
-                counts.C_agreed[i, o] = counts.C_agreed[0, o]
-                counts.N_agreed[i, o] = counts.N_agreed[0, o]
+                for a in range(C.shape[2]):
+                    C[i, o, a] = C[0, o, a]
+                N[i, o] = N[0, o]
     return flood_rounds(robot.grid, robot.ox, robot.pos, diag)

@@ -6,7 +6,8 @@ Alg. 2) and the GAPS update. It calls the same rule functions as the world serve
 and the module nodes (lattice, gaps, agreement), compiled together by Numba, and it
 branches only on the condition's and the scheme's records (``state.Rules``). Random
 numbers come from MODEL.md's numpy streams, drawn in blocks outside the compiled
-code, so the swarm, drawing one at a time, gets the same numbers.
+code, so the swarm, drawing one at a time, gets the same numbers; ``run_block`` runs
+a block of episodes in one call, so Python is visited once per block, not per episode.
 """
 from __future__ import annotations
 
@@ -17,7 +18,8 @@ import numpy as np
 from numba import njit
 
 from . import streams
-from .agreement import agree_end, agreement_round, central_counts, exchange_table, mean_of
+from .agreement import (MAX_LINKS, agree_end, central_counts, exchange_table_into, mean_of,
+                        round_into)
 from .conditions import condition
 from .config import RunConfig
 from .gaps import cached_policy, gaps_update, initial_thetas, rates, sample
@@ -59,7 +61,9 @@ def run_episode(robot, learners, counts, rules, draws, alpha, beta, trace):
     n, steps = robot.pos.shape[0], draws.u.shape[0]
     reset(robot.grid, robot.ox, robot.pos, robot.start)
     seen = np.zeros(N_OBS, dtype=np.bool_)
-    running = np.zeros((n, 1))  # agree-reward-step's estimates
+    running = np.zeros((n, 1))  # agree-reward-step's estimates, and room for its rounds
+    after, spare = np.empty((n, 1)), np.empty((n, 1))
+    table, n_links = np.empty((n, MAX_LINKS), np.int64), np.empty(n, np.int64)
     for t in range(steps):
         policy_step(robot, learners, beta, draws.u[t], draws.order[t], trace, t)
         for i in range(n):
@@ -71,22 +75,33 @@ def run_episode(robot, learners, counts, rules, draws, alpha, beta, trace):
             for i in range(n):
                 # this step's own displacement (an exact integer), as a module node adds it
                 running[i, 0] += robot.pos[i, 0] - trace.pos[t, i, 0]
-            table, n_links = exchange_table(robot.grid, robot.ox, robot.pos, rules.links,
-                                            robot.phys.connectivity == 8)
+            exchange_table_into(robot.grid, robot.ox, robot.pos, rules.links,
+                                robot.phys.connectivity == 8, table, n_links)
             for _ in range(rules.step_exchanges):
-                running = agreement_round(running, table, n_links, rules.links)
+                round_into(running, table, n_links, rules.links, after, spare)
+                running[:] = after
     local = local_rewards(robot.pos, robot.start)
     rows = np.nonzero(seen)[0]
     used, rounds = end_of_episode(robot, learners, counts, rules, local, running[:, 0], rows,
                                   alpha, beta)
     rounds += rules.step_exchanges * steps
-    for o in rows:  # leave the count tables zero, and the policy cache empty, for the next
-        counts.C[:, o, :] = 0.0
-        counts.N_o[:, o] = 0.0
-        counts.C_agreed[:, o, :] = 0.0
-        counts.N_agreed[:, o] = 0.0
-        learners.known[:, o] = False
+    clear_rows(counts, learners, rows)
     return local, used, rounds
+
+
+@njit(cache=True)
+def clear_rows(counts, learners, rows):
+    """Leave the count tables zero, and the policy cache empty, for the next episode
+    (element by element: a slice per row would cost reference counts)."""
+    for o in rows:
+        for i in range(counts.C.shape[0]):
+            for a in range(counts.C.shape[2]):
+                counts.C[i, o, a] = 0.0
+                counts.C_agreed[i, o, a] = 0.0
+            counts.N_o[i, o] = 0.0
+            counts.N_agreed[i, o] = 0.0
+        for k in range(learners.known.shape[0]):
+            learners.known[k, o] = False
 
 
 @njit(cache=True)
@@ -217,7 +232,8 @@ class Engine:
         self.action_rngs = [streams.module_actions(c.seed, i) for i in range(n)]
         self.world_rng = streams.world(c.seed)
         self.next = 0  # the episode to run next
-        self.block = None  # (first episode, states before it, u, orders) of the draws made
+        # the draws made: (first episode, streams' states before it, u, orders, alpha, beta)
+        self.block = None
         self._trace = Trace.empty(c.steps, n, episodes=BLOCK)
         self._results = Results.empty(BLOCK, n)
 

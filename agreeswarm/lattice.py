@@ -102,9 +102,10 @@ def ring_mask(grid, ox, x, y):
 
 
 @njit(cache=True)
-def connected_without(grid, ox, pos, mover, diag):
+def connected_without(grid, ox, pos, mover, diag, work):
     """Are all modules but ``mover`` (-1: none left out) connected to each other, through
-    faces, or faces and corners when ``diag``?
+    faces, or faces and corners when ``diag``? ``work``: int64 scratch of 2 N (a step
+    of the world asks this for many moves: one allocation per step, not per search).
 
     With a mover, the robot must be connected on entry, as MODEL.md's invariant keeps
     it. Then the answer is yes when the mover's neighbours are joined through its ring
@@ -117,22 +118,22 @@ def connected_without(grid, ox, pos, mover, diag):
     if mover >= 0 and RING_JOINED[1 if diag else 0,
                                   ring_mask(grid, ox, pos[mover, 0], pos[mover, 1])]:
         return True
-    seen = np.zeros(n, dtype=np.bool_)
-    stack = np.empty(n, dtype=np.int64)
+    for j in range(n):  # work[j]: j was seen; work[n + t]: the stack
+        work[j] = 0
     start = 0 if mover != 0 else 1
-    seen[start] = True
-    stack[0] = start
+    work[start] = 1
+    work[n] = start
     top = 1
     count = 1
     step = 1 if diag else 2  # faces only (1, 3, 5, 7), or corners too
     while top > 0:
         top -= 1
-        j = stack[top]
+        j = work[n + top]
         for k in range(1, 9, step):
             m = occupant(grid, ox, pos[j, 0] + OFFSETS[k, 0], pos[j, 1] + OFFSETS[k, 1])
-            if m >= 0 and m != mover and not seen[m]:
-                seen[m] = True
-                stack[top] = m
+            if m >= 0 and m != mover and work[m] == 0:
+                work[m] = 1
+                work[n + top] = m
                 top += 1
                 count += 1
     return count == n - (mover >= 0)
@@ -159,9 +160,10 @@ def _touches_another(grid, ox, i, x, y, diag):
 
 
 @njit(cache=True)
-def move_is_legal(grid, ox, pos, i, k, phys):
+def move_is_legal(grid, ox, pos, i, k, phys, work):
     """MODEL.md's three conditions for module ``i`` moving into its cell ``k`` (1..8),
-    under the world's choices ``phys`` (wall support, connectivity)."""
+    under the world's choices ``phys`` (wall support, connectivity); ``work`` is
+    connected_without's scratch."""
     px, py = pos[i, 0], pos[i, 1]
     qx, qy = px + OFFSETS[k, 0], py + OFFSETS[k, 1]
     wall = phys.wall_support
@@ -199,7 +201,7 @@ def move_is_legal(grid, ox, pos, i, k, phys):
     diag = phys.connectivity == 8
     if wall and not _touches_another(grid, ox, i, qx, qy, diag):
         return False  # it held on to the wall only, and would arrive alone
-    return connected_without(grid, ox, pos, i, diag)
+    return connected_without(grid, ox, pos, i, diag, work)
 
 
 @njit(cache=True)
@@ -210,9 +212,9 @@ def _place(grid, ox, pos, i, x, y):
 
 
 @njit(cache=True)
-def move(grid, ox, pos, i, k, phys):
+def move(grid, ox, pos, i, k, phys, work):
     """Try module ``i``'s action ``k``; return True when its cell changed."""
-    if k <= 0 or not move_is_legal(grid, ox, pos, i, k, phys):
+    if k <= 0 or not move_is_legal(grid, ox, pos, i, k, phys, work):
         return False
     _place(grid, ox, pos, i, pos[i, 0] + OFFSETS[k, 0], pos[i, 1] + OFFSETS[k, 1])
     return True
@@ -224,8 +226,8 @@ def valid(grid, ox, pos, phys):
     tether is kept."""
     if not tethered(pos, -1, -1):
         return False
-    return phys.connectivity == 0 or connected_without(grid, ox, pos, -1,
-                                                       phys.connectivity == 8)
+    return phys.connectivity == 0 or connected_without(
+        grid, ox, pos, -1, phys.connectivity == 8, np.empty(2 * pos.shape[0], np.int64))
 
 
 SEQUENTIAL, SIMULTANEOUS, SIMULTANEOUS_GREEDY = 0, 1, 2  # Physics.arbitration
@@ -242,18 +244,19 @@ def arbitrate(grid, ox, pos, actions, order, moved, phys):
     every move of the step fails. simultaneous-greedy: the same checks, then the moves
     are made one by one in ``order`` while the configuration stays valid.
     """
+    n = pos.shape[0]
+    work = np.empty(2 * n, dtype=np.int64)
     if phys.arbitration == SEQUENTIAL:
         for t in range(order.shape[0]):
             i = order[t]
-            moved[i] = move(grid, ox, pos, i, actions[i], phys)
+            moved[i] = move(grid, ox, pos, i, actions[i], phys, work)
         return
-    n = pos.shape[0]
     go = np.zeros(n, dtype=np.bool_)
     to = np.empty((n, 2), dtype=np.int64)
     for i in range(n):
         moved[i] = False
         k = actions[i]
-        if k > 0 and move_is_legal(grid, ox, pos, i, k, phys):
+        if k > 0 and move_is_legal(grid, ox, pos, i, k, phys, work):
             go[i] = True
             to[i, 0], to[i, 1] = pos[i, 0] + OFFSETS[k, 0], pos[i, 1] + OFFSETS[k, 1]
     clash = np.zeros(n, dtype=np.bool_)
@@ -412,7 +415,8 @@ class Lattice:
                                self.phys.true_corners))
 
     def is_legal(self, i: int, k: int) -> bool:
-        return k == 0 or bool(move_is_legal(self.grid, self.ox, self.pos, i, k, self.phys))
+        return k == 0 or bool(move_is_legal(self.grid, self.ox, self.pos, i, k, self.phys,
+                                            np.empty(2 * self.n, np.int64)))
 
     def step(self, actions, order) -> np.ndarray:
         """Arbitrate one timestep; return which modules moved."""

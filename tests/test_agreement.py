@@ -91,5 +91,5 @@ def test_convergence_rule_and_round_cap():
     cur = R.reshape(-1, 1)
     for r in range(1, r_loose + 1):
         nxt = agreement_round(cur, links, counts, NEIGHBOUR_AVERAGE)
-        assert converged(cur[:, 0], nxt[:, 0], 1e-2) == (r == r_loose)
+        assert converged(cur, nxt, 1e-2) == (r == r_loose)
         cur = nxt
