@@ -1,0 +1,99 @@
+"""Is the engine bit for bit what it was? A digest of every episode of many runs, for
+this build and (``--baseline``) an earlier one, compared.
+
+    git worktree add /tmp/base <earlier commit>
+    python benchmarks/engine_digest.py --baseline /tmp/base
+
+The runs: every condition with every scheme it accepts (300 episodes), every
+combination of MODEL.md's world choices with dgaps and agree-all (150), 20 modules,
+the central learner's sum form, a shared start, and two runs of 2,000 episodes. The
+digest of a run hashes each episode's local rewards, rewards used, rounds, alpha, beta,
+positions, observations, actions, orders and moves, then the final policies.
+
+Prints one line per run that differs, then how many were compared; exits 1 if any
+differs. A check for whoever changes the engine's speed, not a test: the equivalence
+tests compare the engine with the swarm, this compares it with itself.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+CHILD = r"""
+import hashlib, itertools, json, sys
+src = sys.argv[1]
+sys.path.insert(0, src)
+import numpy as np
+import agreeswarm
+assert agreeswarm.__file__.startswith(src), agreeswarm.__file__
+from agreeswarm import CONDITIONS, RunConfig
+from agreeswarm.config import ConfigError
+from agreeswarm.engine import Engine
+
+def runs():
+    for cond, sch in itertools.product(CONDITIONS, ["neighbour-average", "pairwise", "flood",
+                                                    "flood-mean"]):
+        yield dict(condition=cond, agreement=sch, episodes=300, seed=3)
+    for arb, wall, corners, conn in itertools.product(
+            ["sequential", "simultaneous", "simultaneous-greedy"], [False, True],
+            ["confirmed", "true"], ["4", "8", "tether"]):
+        for cond in ["dgaps", "agree-all"]:
+            yield dict(condition=cond, arbitration=arb, wall_support=wall, corners=corners,
+                       connectivity=conn, episodes=150, seed=5)
+    yield dict(condition="agree-all", modules=20, episodes=200, seed=2,
+               agreement="neighbour-average")
+    yield dict(condition="centralized", central_form="sum", episodes=200, seed=2)
+    yield dict(condition="agree-reward", shared_init=True, episodes=200, seed=2)
+    yield dict(condition="agree-all", episodes=2000, seed=1, alpha_scale=10)
+    yield dict(condition="dgaps", episodes=2000, seed=1)
+
+out = {}
+for kw in runs():
+    try:
+        eng = Engine(RunConfig(**kw))
+    except ConfigError:
+        continue  # a combination the settings refuse
+    h = hashlib.sha256()
+    for r in eng.episodes():
+        for a in (r.local_rewards, r.rewards, np.array([r.rounds, r.alpha, r.beta]),
+                  r.positions, r.observations, r.actions, r.orders, r.moved,
+                  r.final_positions):
+            h.update(np.ascontiguousarray(a).tobytes())
+    h.update(eng.policies().tobytes())
+    out[json.dumps(kw, sort_keys=True)] = h.hexdigest()
+print(json.dumps(out))
+"""
+
+
+def digests(src: Path) -> dict[str, str]:
+    r = subprocess.run([sys.executable, "-c", CHILD, str(src)], capture_output=True, text=True,
+                       cwd="/")
+    if r.returncode:
+        sys.exit(f"the build in {src} failed:\n{r.stderr}")
+    return json.loads(r.stdout)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--baseline", type=Path, required=True, metavar="DIR",
+                   help="a checkout (git worktree) of the build to compare with")
+    args = p.parse_args()
+    print(f"digests of this build ({ROOT}) and of {args.baseline} ...", file=sys.stderr)
+    this, base = digests(ROOT), digests(args.baseline.resolve())
+    differ = [k for k in this if base.get(k) != this[k]]
+    missing = sorted(set(base) ^ set(this))
+    for k in differ:
+        print(f"differs: {k}")
+    for k in missing:
+        print(f"in one build only: {k}")
+    print(f"{len(this)} runs compared, {len(differ)} differ")
+    sys.exit(1 if differ or missing else 0)
+
+
+if __name__ == "__main__":
+    main()
