@@ -221,13 +221,13 @@ def move(grid, ox, pos, i, k, phys, work):
 
 
 @njit(cache=True)
-def valid(grid, ox, pos, phys):
+def valid(grid, ox, pos, phys, work):
     """The invariants of the whole configuration: tethered, and connected unless only the
-    tether is kept."""
+    tether is kept (``work``: connected_without's scratch)."""
     if not tethered(pos, -1, -1):
         return False
-    return phys.connectivity == 0 or connected_without(
-        grid, ox, pos, -1, phys.connectivity == 8, np.empty(2 * pos.shape[0], np.int64))
+    return phys.connectivity == 0 or connected_without(grid, ox, pos, -1,
+                                                       phys.connectivity == 8, work)
 
 
 SEQUENTIAL, SIMULTANEOUS, SIMULTANEOUS_GREEDY = 0, 1, 2  # Physics.arbitration
@@ -270,7 +270,7 @@ def arbitrate(grid, ox, pos, actions, order, moved, phys):
             if go[i] and not clash[i]:
                 _place(grid, ox, pos, i, to[i, 0], to[i, 1])
                 moved[i] = True
-        if not valid(grid, ox, pos, phys):
+        if not valid(grid, ox, pos, phys, work):
             for i in range(n):
                 if moved[i]:
                     _place(grid, ox, pos, i, start[i, 0], start[i, 1])
@@ -280,7 +280,7 @@ def arbitrate(grid, ox, pos, actions, order, moved, phys):
         i = order[t]
         if go[i] and not clash[i]:
             _place(grid, ox, pos, i, to[i, 0], to[i, 1])
-            if valid(grid, ox, pos, phys):
+            if valid(grid, ox, pos, phys, work):
                 moved[i] = True
             else:
                 _place(grid, ox, pos, i, start[i, 0], start[i, 1])
@@ -426,7 +426,7 @@ class Lattice:
         return moved
 
     def valid(self) -> bool:
-        return bool(valid(self.grid, self.ox, self.pos, self.phys))
+        return bool(valid(self.grid, self.ox, self.pos, self.phys, np.empty(2 * self.n, np.int64)))
 
     def neighbours(self, i: int) -> list[int]:
         n = neighbours(self.grid, self.ox, self.pos, i, self._nbr, self.phys.connectivity == 8)

@@ -69,8 +69,8 @@ def simulate(cfg: RunConfig, out: str | Path | None = None, *, trace: bool = Fal
     """Run ``cfg`` in process. With ``out``, write config/summary/curve/policies (and trace)
     and checkpoints; ``resume`` goes on from ``out``'s checkpoint. ``should_stop()`` is
     asked after every block of episodes (a call of the compiled code: at most
-    engine.BLOCK episodes, some milliseconds), for a clean stop on a signal. ``plot``: draw curve.png
-    (a sweep's runs leave their curves to its report)."""
+    engine.BLOCK episodes, some milliseconds), for a clean stop on a signal. ``plot``:
+    draw curve.png (a sweep's runs leave their curves to its report)."""
     cfg = cfg.resolved()
     engine = Engine(cfg)
     saved = None

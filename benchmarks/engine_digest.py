@@ -17,12 +17,12 @@ tests compare the engine with the swarm, this compares it with itself.
 from __future__ import annotations
 
 import argparse
-import json
-import subprocess
 import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from engine_speed import in_build  # noqa: E402
 
 CHILD = r"""
 import hashlib, itertools, json, sys
@@ -71,11 +71,7 @@ print(json.dumps(out))
 
 
 def digests(src: Path) -> dict[str, str]:
-    r = subprocess.run([sys.executable, "-c", CHILD, str(src)], capture_output=True, text=True,
-                       cwd="/")
-    if r.returncode:
-        sys.exit(f"the build in {src} failed:\n{r.stderr}")
-    return json.loads(r.stdout)
+    return in_build(src, CHILD)
 
 
 def main() -> None:

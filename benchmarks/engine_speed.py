@@ -25,10 +25,11 @@ import json
 import statistics
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from floors import python_loop_s  # noqa: E402
 
 # a child: put the build's source first on sys.path, then time simulate() per spec
 CHILD = r"""
@@ -59,19 +60,18 @@ def specs() -> list[tuple[str, str]]:
     return rows + [(c, "flood") for c in CONDITIONS if not condition(c).step_exchanges]
 
 
-def measure(src: Path, episodes: int, rows) -> list[list[float]]:
-    r = subprocess.run([sys.executable, "-c", CHILD, str(src), str(episodes), json.dumps(rows)],
-                       capture_output=True, text=True, cwd="/")
+def in_build(src: Path, child: str, *args: str):
+    """Run ``child`` (which puts ``src`` first on sys.path) in a process of its own; the
+    JSON it prints."""
+    r = subprocess.run([sys.executable, "-c", child, str(src), *args], capture_output=True,
+                       text=True, cwd="/")
     if r.returncode:
         sys.exit(f"the build in {src} failed:\n{r.stderr}")
     return json.loads(r.stdout)
 
 
-def loop_s() -> float:
-    t = time.perf_counter()
-    for _ in range(20_000_000):
-        pass
-    return time.perf_counter() - t
+def measure(src: Path, episodes: int, rows) -> list[list[float]]:
+    return in_build(src, CHILD, str(episodes), json.dumps(rows))
 
 
 def main() -> None:
@@ -85,13 +85,13 @@ def main() -> None:
     builds = {"this": ROOT} | ({"baseline": args.baseline.resolve()} if args.baseline else {})
     print(f"15 modules, T = 50, {args.episodes} episodes a run, swarm sim's path, one core; "
           f"{args.pairs} turns; builds: " + ", ".join(f"{k} {v}" for k, v in builds.items()))
-    print(f"20M-iteration Python loop: {loop_s():.2f} s")
+    print(f"20M-iteration Python loop: {python_loop_s():.2f} s")
     got: dict[str, list] = {k: [] for k in builds}
     for turn in range(args.pairs):
         for name in reversed(builds):  # the baseline first in each turn
             got[name].append(measure(builds[name], args.episodes, rows))
         print(f"turn {turn + 1}/{args.pairs} done", file=sys.stderr, flush=True)
-    print(f"20M-iteration Python loop: {loop_s():.2f} s")
+    print(f"20M-iteration Python loop: {python_loop_s():.2f} s")
     head = f"{'condition':<18} {'scheme':<18} {'this ep/s':>9} {'CoM':>5}"
     if args.baseline:
         head += f" {'baseline':>9} {'ratio':>6} {'range':>12}"
