@@ -26,7 +26,7 @@ from .zygote import StartError
 
 # modules with a register(subparsers) function, one per group of subcommands
 SUBCOMMAND_MODULES = ["agreeswarm.cli", "agreeswarm.swarm_cli", "agreeswarm.experiments",
-                      "agreeswarm.evaluate", "agreeswarm.render"]
+                      "agreeswarm.evaluate", "agreeswarm.render", "agreeswarm.watch.command"]
 
 
 class UsageError(Exception):
@@ -111,10 +111,33 @@ def add_run_options(p: argparse.ArgumentParser, episodes_default: int | None = N
     g.add_argument("--out", help="output folder (default runs/<condition>-s<seed>-<time>)")
     g.add_argument("--force", action="store_true", help="write into a non-empty --out")
     g.add_argument("--trace", action="store_true", help="also write trace.jsonl")
+    add_tensorboard_option(g)
     g.add_argument("--quiet", action="store_true", help="no progress bar")
     g.add_argument("--resume", metavar="DIR",
                    help="go on with the run in DIR from its last checkpoint (its settings; "
                         "only --episodes may change, to extend it)")
+
+
+def add_tensorboard_option(g) -> None:
+    from .tblog import IMAGE_EVERY
+    g.add_argument("--tensorboard", type=int_at_least("--tensorboard", 0), nargs="?",
+                   const=IMAGE_EVERY, metavar="K",
+                   help=f"also write TensorBoard event files into the run folder: each "
+                        f"episode's curve.csv row as scalars, and the end configuration as an "
+                        f"image every K episodes (default {IMAGE_EVERY}; 0: none). Needs "
+                        f"pip install 'agreeswarm[tb]'")
+
+
+def tensorboard_from(args) -> int | None:
+    """--tensorboard's K, or None without it; a UsageError when tensorboardX is missing."""
+    k = getattr(args, "tensorboard", None)
+    if k is not None:
+        from .tblog import TensorBoardError, require
+        try:
+            require()
+        except TensorBoardError as e:
+            raise UsageError(str(e)) from None
+    return k
 
 
 def run_fields() -> tuple[str, ...]:
@@ -206,10 +229,11 @@ def cmd_sim(args: argparse.Namespace) -> int:
     else:
         cfg = config_from_args(args)
         out = Path(args.out) if args.out else default_out(cfg)
+    tensorboard = tensorboard_from(args)
     with StopOnSignals() as stop:
         res = simulate(cfg, out, trace=args.trace, force=args.force, progress=not args.quiet,
                        resume=bool(args.resume), checkpoint_every=args.checkpoint_every,
-                       should_stop=stop)
+                       should_stop=stop, tensorboard=tensorboard)
     print(result_line(cfg.condition, res.summary, out))
     if res.summary["status"] == "interrupted":
         print(f"swarm sim: interrupted; go on with: swarm sim --resume {out}", file=sys.stderr)

@@ -72,6 +72,10 @@ class Tally:
                 "duplicates": dict(self.duplicates),
                 "slowest_ms": round(1e3 * self.slowest, 3)}
 
+    def totals(self) -> dict:
+        """The counts a watcher sees (the ``status`` kind): bad, late, sent again."""
+        return {"bad": self.total, "late": self.late, "resent": sum(self.resent.values())}
+
     def restore(self, books: dict) -> None:
         self.counts, self.late = dict(books["bad"]), books["late"]
         self.resent, self.duplicates = dict(books["resent"]), dict(books["duplicates"])
@@ -131,6 +135,12 @@ class Endpoint:
         sent = self.message(kind, dst, **fields)
         self.bus.put(*sent)
         return sent
+
+    def show(self, kind: str, fields: Callable[[], dict]) -> None:
+        """A message for watchers (``Kind.to_watchers``): ``fields()`` is made and sent only
+        while someone subscribes to it. Otherwise it costs a dict lookup."""
+        if self.bus.watched(self.keys.of(kind, src=self.src)):
+            self.send(kind, **fields())
 
     def again(self, sent: tuple[str, bytes], kind: str, answer: bool = False) -> None:
         """A message sent before, sent again: a POKE (its answer did not come), or the

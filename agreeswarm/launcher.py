@@ -3,7 +3,8 @@
 It starts the world server, whose session is the swarm's Zenoh router (one hop from
 the world to each module), and N module processes, all in one process group of its
 own. It
-shows the world's progress and leaves the world's outputs. A module that dies is
+shows the world's progress (or, with ``--watch``, the live view of ``swarm watch``) and
+leaves the world's outputs. A module that dies is
 started again (``--restarts`` times at most), from its own state folder; the world
 sends everyone back to the start of the episode under way, and the run goes on as if
 nothing had happened. When the world dies, or on Ctrl-C, it names the child and why,
@@ -18,12 +19,15 @@ import signal
 import subprocess
 import sys
 import time
+from contextlib import nullcontext
 from pathlib import Path
+from typing import Callable
 
 from . import checkpoint as ck
 from . import exits, security
 from .bus.session import listening
-from .cli import UsageError, config_from_args, default_out, resume_config, run_flags
+from .cli import (UsageError, config_from_args, default_out, resume_config, run_flags,
+                  tensorboard_from)
 from .outputs import prepare_out, result_line
 from .sim import resumable
 from .swarm_settings import settings, user_config_readable
@@ -143,6 +147,7 @@ def _prepare(args):
     anything is written or started."""
     s = settings(args, "run")
     user_config_readable(args.zenoh_config)
+    tensorboard_from(args)  # tensorboardX is there, before anything starts
     if args.resume:
         cfg, out = resume_config(args)
         saved = resumable(cfg, out)
@@ -182,7 +187,8 @@ def _world_argv(args, s, cfg, out: Path, trace: bool, common: list) -> list:
     else:
         world += [*run_flags(cfg), "--out", str(out), "--prepared"] + (["--trace"] if trace
                                                                         else [])
-    world += ["--quiet"] if args.quiet else []
+    world += ["--quiet"] if args.quiet or args.watch else []  # --watch: the view shows it
+    world += ["--tensorboard", str(args.tensorboard)] if args.tensorboard is not None else []
     world += [] if args.open else ["--credentials", str(out / "credentials" / "world.json")]
     return world
 
@@ -207,10 +213,12 @@ def cmd_run(args) -> int:
             swarm.start_module(f"module {i}", [
                 "--id", str(i), "--connect", connect_to, "--mode", s.mode,
                 "--state", str(out / "modules" / str(i)), *auth, *common])
-        if hint:  # the command works once the world's router is up
+        if hint or args.watch:  # these work once the world's router is up
             _until_listening(swarm.procs[WORLD], connect_to, s.timeout)
+        if hint and not args.watch:
             print(hint, file=sys.stderr)
-        code = _watch(swarm, out, s.restarts, s.timeout)
+        with _view(args, s.name, connect_to, out, cfg.episodes) as tick:
+            code = _supervise(swarm, out, s.restarts, s.timeout, tick)
     except KeyboardInterrupt:
         print(f"\nswarm run: interrupted; stopping the swarm; outputs so far in {out}; "
               f"go on with: swarm run --resume {out}", file=sys.stderr)
@@ -232,9 +240,20 @@ def _until_listening(world, endpoint: str, timeout: float) -> None:
         time.sleep(0.1)
 
 
-def _watch(swarm: Swarm, out: Path, restarts: int, timeout: float) -> int:
+def _view(args, name: str, endpoint: str, out: Path, episodes: int):
+    """--watch: the live view, whose ``tick`` the loop calls; else a tick that does nothing."""
+    if not args.watch:
+        return nullcontext(lambda: None)
+    from .watch.command import RunView
+    creds = out / "credentials" / "observer.json5"
+    return RunView(name, endpoint, None if args.open else str(creds), episodes)
+
+
+def _supervise(swarm: Swarm, out: Path, restarts: int, timeout: float,
+               tick: Callable[[], None] = lambda: None) -> int:
     """Wait for the world to finish and the modules to follow; start again a module that
-    dies (``restarts`` times at most); 1 if the world fails, or a module for good."""
+    dies (``restarts`` times at most); 1 if the world fails, or a module for good.
+    ``tick()`` comes after each look (the live view)."""
     world = swarm.procs[WORLD]
     left = {n: restarts for n in swarm.procs if n.startswith("module")}
     gone: set[str] = set()  # modules dead for good: the world ends the run without them
@@ -276,3 +295,4 @@ def _watch(swarm: Swarm, out: Path, restarts: int, timeout: float) -> int:
                       file=sys.stderr)
                 return 1
         time.sleep(0.05)
+        tick()

@@ -241,16 +241,20 @@ class RunRecorder:
     ``offsets()`` are the files' sizes, for a checkpoint; given a checkpoint's
     ``resume`` (episode, offsets) the files are cut back to it and appended to.
     ``finish()`` writes summary.json, curve.png (unless ``plot`` is false) and, given
-    theta, policies.npz.
+    theta, policies.npz. ``tensorboard`` (the tags, ``tblog.TAGS`` or ``SWARM_TAGS``)
+    writes an event file too, with the end configuration as an image every
+    ``images`` episodes (``shape``: the start rectangle's).
     """
 
     def __init__(self, out: Path | None, episodes: int, *, trace: bool, title: str,
-                 label: str = "", resume: tuple[int, dict] | None = None):
+                 label: str = "", resume: tuple[int, dict] | None = None,
+                 tensorboard: tuple[str, ...] | None = None, images: int = 0,
+                 shape: tuple[int, int] = (5, 3)):
         self.out, self.title, self.label = out, title, label
         self.cols = {c: np.empty(episodes) for c in CURVE_COLUMNS}
         self.episodes = episodes
         self.done = 0
-        self.curve = self.trace = self.bar = None
+        self.curve = self.trace = self.bar = self.tb = None
         if out is None:
             return
         if resume is not None:
@@ -268,18 +272,27 @@ class RunRecorder:
         self.curve = CurveWriter(out / "curve.csv", append=resume is not None)
         if trace:
             self.trace = TraceWriter(out / "trace.jsonl", append=resume is not None)
+        if tensorboard:
+            from .tblog import EventWriter
+            self.tb = EventWriter(out, tensorboard, shape, images, first=self.done)
 
     def start(self, progress: bool) -> None:
         from .progress import Progress
         self.bar = Progress(self.episodes, label=self.label, enabled=progress, done=self.done)
 
-    def episode(self, e, local_rewards, rewards, alpha, beta, rounds) -> None:
+    def episode(self, e, local_rewards, rewards, alpha, beta, rounds, final=None,
+                step_ms=None) -> None:
         self.episodes_from(e, np.asarray(local_rewards)[None], np.asarray(rewards)[None],
-                           [alpha], [beta], [rounds])
+                           [alpha], [beta], [rounds],
+                           None if final is None else np.asarray(final)[None],
+                           None if step_ms is None else [step_ms])
 
-    def episodes_from(self, first, local_rewards, rewards, alpha, beta, rounds) -> None:
+    def episodes_from(self, first, local_rewards, rewards, alpha, beta, rounds, final=None,
+                      step_ms=None) -> None:
         """Episodes first, first + 1, ...: ``local_rewards`` and ``rewards`` (B, N), the
-        others (B,). (A row's mean along axis 1 is np.mean of that row, bit for bit.)"""
+        others (B,); for TensorBoard, ``final`` (B, N, 2) the end configurations and, in
+        the swarm, ``step_ms`` (B,). (A row's mean along axis 1 is np.mean of that row,
+        bit for bit.)"""
         com = np.mean(local_rewards, axis=1).tolist()
         cols = (com, np.mean(rewards, axis=1).tolist(), [float(a) for a in alpha],
                 [float(b) for b in beta], [int(k) for k in rounds])
@@ -289,6 +302,9 @@ class RunRecorder:
             self.cols[c][first:end] = v
         if self.curve:
             self.curve.rows(first, *cols)
+        if self.tb:
+            self.tb.episodes(first, [*cols, *([step_ms] if step_ms is not None else [])],
+                             final)
         self.done = end
         if self.bar:
             self.bar.update(len(com), com)
@@ -300,6 +316,8 @@ class RunRecorder:
             if w:
                 w.f.flush()
                 out[name] = w.f.tell()
+        if self.tb:
+            self.tb.flush()
         return out
 
     def curve_so_far(self) -> dict[str, np.ndarray]:
@@ -309,7 +327,7 @@ class RunRecorder:
         if self.bar:
             self.bar.close()
             self.bar = None
-        for w in (self.curve, self.trace):
+        for w in (self.curve, self.trace, self.tb):
             if w:
                 w.close()
 

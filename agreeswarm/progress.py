@@ -1,9 +1,20 @@
 """A one-line progress bar on stderr: episodes, episodes per second, recent CoM, time left."""
 from __future__ import annotations
 
+import math
 import sys
 import time
 from collections import deque
+
+
+def fmt_time(s: float) -> str:
+    """Seconds as m:ss, or h:mm:ss; ``?`` when not finite."""
+    if not math.isfinite(s):
+        return "?"
+    s = int(round(s))
+    h, rest = divmod(s, 3600)
+    m, sec = divmod(rest, 60)
+    return f"{h}:{m:02d}:{sec:02d}" if h else f"{m}:{sec:02d}"
 
 
 class Progress:

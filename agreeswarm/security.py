@@ -77,7 +77,7 @@ def access_list(name: str, n: int, subject_key: str = "usernames") -> dict:
                   (["declare_queryable", "reply"], [f"{S}/config"]),
                   (["liveliness_token"], [f"{S}/alive/world"]),
                   (["declare_liveliness_subscriber", "liveliness_query"], [f"{S}/alive/**"])],
-         egress=[(["put", "delete"], [key(k) for k in module_sends if not k.to_modules]),
+         egress=[(["put", "delete"], [key(k) for k in module_sends if k.to_world]),
                  (["query"], [f"{S}/config"]),
                  (DECLARATIONS, [f"{S}/**"])])
     for i in range(n):

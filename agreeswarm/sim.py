@@ -24,6 +24,7 @@ from . import checkpoint as ck
 from .config import ConfigError, RunConfig
 from .engine import Engine
 from .outputs import OutputError, RunRecorder, prepare_out, read_curve, write_config
+from .tblog import TAGS
 
 CHECKPOINT_EVERY = 2000  # episodes: a few milliseconds each, a second or so of learning
 
@@ -65,12 +66,13 @@ def resumable(cfg: RunConfig, out: Path) -> ck.Checkpoint:
 def simulate(cfg: RunConfig, out: str | Path | None = None, *, trace: bool = False,
              force: bool = False, progress: bool = False, resume: bool = False,
              checkpoint_every: int = CHECKPOINT_EVERY, should_stop=None,
-             plot: bool = True) -> RunResult:
+             plot: bool = True, tensorboard: int | None = None) -> RunResult:
     """Run ``cfg`` in process. With ``out``, write config/summary/curve/policies (and trace)
     and checkpoints; ``resume`` goes on from ``out``'s checkpoint. ``should_stop()`` is
     asked after every block of episodes (a call of the compiled code: at most
     engine.BLOCK episodes, some milliseconds), for a clean stop on a signal. ``plot``:
-    draw curve.png (a sweep's runs leave their curves to its report)."""
+    draw curve.png (a sweep's runs leave their curves to its report). ``tensorboard``:
+    TensorBoard event files too, an image every that many episodes (0: none)."""
     cfg = cfg.resolved()
     engine = Engine(cfg)
     saved = None
@@ -85,7 +87,9 @@ def simulate(cfg: RunConfig, out: str | Path | None = None, *, trace: bool = Fal
         out_dir = None
     rec = RunRecorder(out_dir, cfg.episodes, trace=trace, label=f"{cfg.condition} ",
                       title=f"{cfg.condition}, {cfg.modules} modules, T={cfg.steps}",
-                      resume=(saved.episode, saved.meta["outputs"]) if saved else None)
+                      resume=(saved.episode, saved.meta["outputs"]) if saved else None,
+                      tensorboard=None if tensorboard is None else TAGS,
+                      images=tensorboard or 0, shape=cfg.shape)
     if out_dir is not None:
         write_config(out_dir, cfg.to_dict(), engine="sim")
     wall0 = saved.meta["wall_time"] if saved else 0.0
@@ -104,7 +108,7 @@ def simulate(cfg: RunConfig, out: str | Path | None = None, *, trace: bool = Fal
         # a block of episodes per call of the compiled code; none crosses a checkpoint
         for blk in engine.blocks(checkpoint_every):
             r = blk.results
-            rec.episodes_from(blk.first, r.local, r.used, blk.alpha, blk.beta, r.rounds)
+            rec.episodes_from(blk.first, r.local, r.used, blk.alpha, blk.beta, r.rounds, r.final)
             if rec.trace:
                 write_trace(rec.trace, blk)
             if checkpoint_every and engine.next % checkpoint_every == 0:

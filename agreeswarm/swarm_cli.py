@@ -15,7 +15,8 @@ from pathlib import Path
 
 from . import exits, security
 from .bus import DEFAULT_ENDPOINT, DEFAULT_NAME, ConnectError, connect
-from .cli import UsageError, add_run_options, config_from_args, default_out, resume_config
+from .cli import (UsageError, add_run_options, config_from_args, default_out, resume_config,
+                  tensorboard_from)
 from .endpoint import setup_logging
 from .outputs import prepare_out, result_line
 from .sim import resumable
@@ -49,6 +50,7 @@ def cmd_world(args) -> int:
     if s.listen and s.connect:
         raise UsageError("give --listen (be the router) or --connect (use one), not both")
     user_config_readable(args.zenoh_config)
+    tensorboard = tensorboard_from(args)
     set_title(f"swarm world [{s.name}]")
     saved = None
     if args.resume:
@@ -72,7 +74,7 @@ def cmd_world(args) -> int:
                 bus, cfg, out, trace=trace, progress=not args.quiet, deadline=s.deadline,
                 timeout=s.timeout, endpoint=listen or s.connect,
                 rejoin_timeout=s.rejoin_timeout, checkpoint_every=s.checkpoint_every,
-                resume=saved, verify_keys=keys).run()
+                resume=saved, verify_keys=keys, tensorboard=tensorboard).run()
     except (ConnectError, WorldError) as e:
         print(f"swarm world: {e}; outputs so far in {out}; go on with --resume {out}",
               file=sys.stderr)
@@ -159,6 +161,9 @@ def _run_parser(sub) -> None:
                     "dies is started again; --resume DIR goes on with a stopped run.")
     add_run_options(p)
     add_options(p, "run")
+    p.add_argument("--watch", action="store_true",
+                   help="show the live view of swarm watch in place of the progress bar: q "
+                        "goes back to the bar, Ctrl-C stops the run")
     p.add_argument("--open", action="store_true",
                    help="an open bus, as before credentials: anyone who reaches the router may "
                         "speak as any process (for tests that inject messages)")

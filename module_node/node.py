@@ -44,7 +44,6 @@ from .neighbours import Answers, Neighbours
 from .state import ModuleStates, StateError
 
 
-
 class NodeError(EndpointError):
     """The module cannot go on; the message says why."""
 
@@ -335,8 +334,9 @@ class ModuleNode(Endpoint):
         self.learner.update(R, ep.alpha, ep.beta, C, N_o)
         self._save(w.e + 1)
         self.nbrs.resend.clear()
-        self.answers.send("done", w.e, e=w.e, g=w.g, R=float(R),
-                          rounds=cond.step_exchanges * self.cfg.steps + rounds)
+        rounds += cond.step_exchanges * self.cfg.steps
+        self.answers.send("done", w.e, e=w.e, g=w.g, R=float(R), rounds=rounds)
+        self.show("status", lambda: dict(e=w.e, g=w.g, rounds=rounds, **self.tally.totals()))
         self.inbox.counts.clear()
         w.e += 1
         if w.e == self.cfg.episodes:

@@ -25,6 +25,10 @@ class ScriptedBus:
         self.inbox: list[Item] = []
         self.sent: list[tuple[str, bytes]] = []
         self.replies: list[bytes] = []
+        self.watchers = False  # does anyone subscribe to the watch/... kinds?
+
+    def watched(self, key):
+        return self.watchers
 
     def query(self, key, timeout):
         return [self.config] if self.config is not None else []

@@ -6,7 +6,7 @@ import sys
 import time
 
 from agreeswarm import exits
-from agreeswarm.launcher import WORLD, Forked, Swarm, _watch
+from agreeswarm.launcher import WORLD, Forked, Swarm, _supervise
 from agreeswarm.zygote import Zygote
 
 
@@ -87,7 +87,7 @@ def test_a_world_that_fails_between_two_looks_fails_the_run(tmp_path):
             return self.returncode
     sw = Swarm()
     sw.procs = {WORLD: Late(), "module 0": Stopped()}
-    assert _watch(sw, tmp_path, restarts=1, timeout=10) == exits.FAILED
+    assert _supervise(sw, tmp_path, restarts=1, timeout=10) == exits.FAILED
 
 
 def test_a_module_that_cannot_run_is_not_started_again(tmp_path, capsys):
@@ -97,7 +97,7 @@ def test_a_module_that_cannot_run_is_not_started_again(tmp_path, capsys):
     sw.start("module 0", [sys.executable, "-c", f"import sys; sys.exit({exits.UNUSABLE})"])
     sw.argv["module 0"] = ["--id", "0"]
     try:
-        assert _watch(sw, tmp_path, restarts=3, timeout=10) == exits.OK
+        assert _supervise(sw, tmp_path, restarts=3, timeout=10) == exits.OK
     finally:
         sw.stop()
     err = capsys.readouterr().err

@@ -85,6 +85,25 @@ def test_a_module_goes_from_hello_to_its_policy_through_every_phase(tmp_path):
     assert len(bus.messages("theta", src=0)) == 1
 
 
+def test_a_module_sends_its_status_only_while_someone_watches(tmp_path):
+    """Unwatched, no status goes out; watched, one after each update, with its books."""
+    for watched in (False, True):
+        n, bus, phases, cfg = node(tmp_path / str(watched))
+        bus.watchers = watched
+        world = World(cfg)
+        bus.respond = world
+        bus.inbox += world.start()
+        n.run()
+        status = bus.messages("status", src=0)
+        dones = bus.messages("done", src=0)
+        if not watched:
+            assert status == [] and "status" not in bus.kinds()
+        else:
+            assert [(m["e"], m["rounds"]) for m in status] == \
+                [(m["e"], m["rounds"]) for m in dones]
+            assert all(m["bad"] == m["late"] == 0 for m in status)
+
+
 def test_the_last_done_goes_again_with_the_policy_until_bye(tmp_path):
     """The last episode's done is lost: no next observation will say the world has it, so
     it goes again with the policy, until bye."""

@@ -61,4 +61,6 @@ def test_no_agreement_message_goes_to_or_from_the_world(tmp_path):
     to_world = {kind for _, (kind, dst, _) in kinds if dst == "world"}
     from_world = {kind for _, (kind, dst, src) in kinds if dst != "world" and src is None}
     assert to_world <= {"ready", "act", "ended", "done", "theta", "report"}, to_world
-    assert from_world <= {"obs", "end", "hello", "bye"}, from_world
+    # subscribed to swarm/<name>/**, the listener is a watcher: it gets the watch/ kinds
+    assert from_world <= {"obs", "end", "hello", "bye", "frame", "episode"}, from_world
+    assert {"frame", "episode"} <= from_world

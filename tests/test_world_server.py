@@ -28,6 +28,8 @@ class Modules:
 
     def __call__(self, key, payload):
         kind, dst, _ = self.keys.parse(key)
+        if dst is None:  # for watchers, not modules
+            return []
         m = decode(kind, payload)
         run, out = m["run"], []
         targets = range(N) if dst == "*" else [int(dst)]
@@ -235,3 +237,29 @@ def test_a_token_of_a_module_outside_the_run_changes_nothing(tmp_path):
     assert summary["status"] == "complete"
     assert summary["restarts"] == [] and summary["replays"] == []
     assert Phase.ASSEMBLING not in [p for p, *_ in phases]
+
+
+def test_the_world_sends_frames_and_episodes_only_while_someone_watches(tmp_path):
+    """Unwatched, nothing of the watch/... kinds goes out. Watched, a frame after every
+    step (the configuration trace.jsonl holds next) and each episode's row of curve.csv."""
+    from agreeswarm.bus import frame_arrays
+    from agreeswarm.outputs import read_curve, read_trace
+    for d in ("unwatched", "watched"):
+        (tmp_path / d).mkdir()
+    w, bus, _ = world(tmp_path / "unwatched")
+    w.run()
+    assert not {"frame", "episode"} & set(bus.kinds())
+    w, bus, _ = world(tmp_path / "watched")
+    w.trace = True
+    bus.watchers = True
+    w.run()
+    frames = bus.messages("frame")
+    assert [(m["e"], m["t"]) for m in frames] == [(e, t) for e in range(E)
+                                                  for t in range(1, T + 1)]
+    trace = read_trace(tmp_path / "watched" / "trace.jsonl")
+    after = [r["positions"] for r in trace if r.get("end") or r["t"] > 0]
+    assert [frame_arrays(m)[0].tolist() for m in frames] == after
+    curve = read_curve(tmp_path / "watched" / "curve.csv")
+    episodes = bus.messages("episode")
+    assert [m["com"] for m in episodes] == curve["com_displacement"].tolist()
+    assert [m["restarts"] for m in episodes] == [[0] * N] * E

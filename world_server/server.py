@@ -34,13 +34,14 @@ import numpy as np
 
 from agreeswarm import checkpoint as ck
 from agreeswarm import streams
-from agreeswarm.bus import PROTOCOL, Bus, encode, floats, new_run_id
+from agreeswarm.bus import PROTOCOL, Bus, encode, floats, frame_fields, new_run_id
 from agreeswarm.conditions import condition
 from agreeswarm.config import RunConfig
 from agreeswarm.endpoint import Endpoint, EndpointError, Where
 from agreeswarm.gaps import rates
 from agreeswarm.outputs import RunRecorder, write_config
 from agreeswarm.schemes import scheme
+from agreeswarm.tblog import SWARM_TAGS
 
 
 from .books import Books
@@ -66,13 +67,15 @@ class WorldServer(Handlers, Endpoint):
     def __init__(self, bus: Bus, cfg: RunConfig, out: Path, *, trace: bool = False,
                  progress: bool = True, deadline: float = 5.0, timeout: float = 60.0,
                  endpoint: str = "", rejoin_timeout: float = 60.0, checkpoint_every: int = 10,
-                 resume: ck.Checkpoint | None = None, verify_keys: list[bytes] = ()):
+                 resume: ck.Checkpoint | None = None, verify_keys: list[bytes] = (),
+                 tensorboard: int | None = None):
         super().__init__(bus, "world", timeout)
         self.cfg = cfg.resolved()
         self.cond, self.scheme = condition(self.cfg.condition), scheme(self.cfg.agreement)
         self.out, self.trace, self.progress = Path(out), trace, progress
         self.deadline, self.endpoint = deadline, endpoint
         self.rejoin_timeout, self.every, self.resumed = rejoin_timeout, checkpoint_every, resume
+        self.tensorboard = tensorboard  # event files too, an image every that many episodes
         self.n = self.cfg.modules
         self.everyone = set(range(self.n))
         self.verify_keys = list(verify_keys)  # handed to the modules: signed records
@@ -114,7 +117,8 @@ class WorldServer(Handlers, Endpoint):
                                title=f"{cfg.condition}, {cfg.modules} modules, T={cfg.steps} "
                                      f"(swarm)",
                                resume=(resume.episode, resume.meta["outputs"]) if resume
-                               else None)
+                               else None, shape=cfg.shape, images=self.tensorboard or 0,
+                               tensorboard=None if self.tensorboard is None else SWARM_TAGS)
         write_config(self.out, cfg.to_dict(), engine="swarm", swarm=k.name,
                      endpoint=self.endpoint, protocol=PROTOCOL)
         self.bus.serve(k.config)
@@ -325,6 +329,8 @@ class WorldServer(Handlers, Endpoint):
         moved = ep.step(w.t, acts)
         if self.rec.trace is not None:
             self.rec.trace.step(w.e, w.t, before, obs, acts, ep.orders[w.t], moved)
+        self.show("frame", lambda: dict(e=w.e, g=w.g, t=w.t + 1,
+                                        **frame_fields(ep.lat.pos, moved, acts)))
         self.books.phases[2] += time.perf_counter() - t1
         if w.t + 1 < self.cfg.steps:
             self.to(Phase.STEP, t=w.t + 1)
@@ -335,7 +341,8 @@ class WorldServer(Handlers, Endpoint):
     def _end(self) -> None:
         """end to every module: its local reward, its last outcome, its final links."""
         ep, w = self.ep, self.where
-        self.books.step_time += time.perf_counter() - self.clock[0]
+        ep.step_s = time.perf_counter() - self.clock[0]
+        self.books.step_time += ep.step_s
         local, mean, links = ep.end()
         self.dones = {}
         self.clock[0] = time.perf_counter()
@@ -354,7 +361,22 @@ class WorldServer(Handlers, Endpoint):
         self.books.end_rounds += rounds - self.cond.step_exchanges * self.cfg.steps
         if self.rec.trace is not None:
             self.rec.trace.end(self.where.e, ep.lat.pos, ep.local, used)
-        self.rec.episode(self.where.e, ep.local, used, ep.alpha, ep.beta, rounds)
+        step_ms = 1e3 * ep.step_s / self.cfg.steps
+        self.rec.episode(self.where.e, ep.local, used, ep.alpha, ep.beta, rounds,
+                         final=ep.lat.pos, step_ms=step_ms)
+        self.show("episode", lambda: self._episode_shown(rounds, step_ms))
+
+    def _episode_shown(self, rounds: int, step_ms: float) -> dict:
+        """The episode just recorded, for watchers: its row of curve.csv, and more."""
+        w, c = self.where, self.rec.cols
+        restarts = [0] * self.n
+        for r in self.books.restarts:
+            restarts[r["module"]] += 1
+        return dict(e=w.e, g=w.g, com=float(c["com_displacement"][w.e]),
+                    used=float(c["reward_used"][w.e]), alpha=float(c["alpha"][w.e]),
+                    beta=float(c["beta"][w.e]), rounds=int(rounds), step_ms=float(step_ms),
+                    episodes=self.cfg.episodes, restarts=restarts,
+                    wall=float(self.wall0 + time.perf_counter() - self.t0))
 
     # --- the end of the run ---------------------------------------------------------------
 

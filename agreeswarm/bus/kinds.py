@@ -10,7 +10,8 @@ A key pattern lies under ``swarm/<name>/``. ``<dst>`` is the receiving module's 
 ``<src>`` the sending module's, and ``*`` every module. The pattern says who sends
 and who receives: a kind with ``<src>`` is sent by module ``<src>``, any other by the
 world; ``world/...`` goes to the world, ``module/<dst>/...`` to module ``<dst>``,
-``module/*/...`` to every module.
+``module/*/...`` to every module, and ``watch/...`` to whoever watches (``swarm watch``,
+zenoh-cli): it is sent only while someone subscribes to it (``Bus.watched``).
 """
 from __future__ import annotations
 
@@ -82,6 +83,12 @@ def _length(size: int, what: str):
     return rule
 
 
+def _even(size: int, what: str):
+    def rule(f, v, n):
+        return None if len(v) % size == 0 and (n is None or len(v) == size * n) else what
+    return rule
+
+
 def _stage(f, v, n):
     return None if v in STAGES else f"stage {v!r} is not step or end"
 
@@ -131,6 +138,11 @@ VALS_LIST = Type("list of vals", list, ok=_bins)
 BOOKS = Type("books", dict, ok=lambda v: all(type(k) is str for k in v),
              about="`bad`, `resent`, `duplicates`: reason or kind -> count; `late`: count; "
                    "`slowest_ms`: the longest a message took to be recovered")
+POSITIONS = Type("positions", bytes, rule=_even(4, "positions must hold 2 int16 per module"),
+                 about="x, y per module by id, little-endian int16")
+ACTIONS = Type("actions", bytes, about="one uint8 per module by id; 255 when none was taken")
+COUNTS = Type("counts", list, ok=_ints, rule=lambda f, v, n: None if all(c >= 0 for c in v)
+              else f"{f} holds a negative count", about="ints >= 0")
 THETA = Type("theta", bytes, rule=_length(8 * 256 * 9, "theta must hold 256 x 9 float64"),
              about="256 x 9 little-endian float64, row-major")
 
@@ -210,13 +222,24 @@ class Kind:
 
     @property
     def receiver(self) -> str:
-        if self.segments[0] == "world" or self.query:
-            return "world" if not self.query else "the querier"
+        if self.query:
+            return "the querier"
+        if self.to_world or self.to_watchers:
+            return "world" if self.to_world else "watchers"
         return "every module" if self.segments[1] == "*" else "module <dst>"
 
     @property
     def to_modules(self) -> bool:
         return self.segments[0] == "module"
+
+    @property
+    def to_world(self) -> bool:
+        return self.segments[0] == "world"
+
+    @property
+    def to_watchers(self) -> bool:
+        """Sent only while someone subscribes: a swarm nobody watches sends none."""
+        return self.segments[0] == "watch"
 
 
 # every message about an episode carries its generation g: the world starts a new one
@@ -304,6 +327,29 @@ for _k in (
          (SRC, G, Field("theta", THETA, "its final policy"),
           Field("books", BOOKS, "what it dropped and sent again")),
          "the sender's final policy"),
+    # for watchers (swarm watch): sent only while one subscribes
+    Kind("frame", "watch/frame",
+         (E, G, Field("t", COUNT, "the time: the configuration after step t - 1, 1 .. T"),
+          Field("positions", POSITIONS, "every module's cell after the step"),
+          Field("moved", BITS, "the modules whose move of step t - 1 was made"),
+          Field("actions", ACTIONS, "every module's action of step t - 1")),
+         "the lattice after a step, as trace.jsonl has it"),
+    Kind("episode", "watch/episode",
+         (E, G, Field("com", FLOAT, "the CoM displacement: curve.csv's com_displacement"),
+          Field("used", FLOAT, "the mean R used in the updates: reward_used"),
+          Field("alpha", FLOAT), Field("beta", FLOAT),
+          Field("rounds", COUNT, "agreement_rounds"),
+          Field("step_ms", FLOAT, "the episode's mean timestep, in milliseconds"),
+          Field("episodes", COUNT, "E, the run's episodes"),
+          Field("wall", FLOAT, "seconds of the run so far"),
+          Field("restarts", COUNTS, "each module's restarts so far, by id")),
+         "an episode recorded in curve.csv"),
+    Kind("status", "watch/module/<src>",
+         (SRC, E, G, Field("bad", COUNT, "bad messages it dropped so far"),
+          Field("late", COUNT, "late messages it dropped so far"),
+          Field("resent", COUNT, "messages it sent again so far"),
+          Field("rounds", COUNT, "the agreement rounds of episode e")),
+         "the sender's own books, after its update of episode e"),
     # the reply of the world's queryable
     Kind("config", "config",
          (Field("config", MAP, "every run setting, resolved"),

@@ -83,6 +83,24 @@ def floats(data: bytes) -> np.ndarray:
     return np.frombuffer(data, "<f8")
 
 
+def frame_fields(positions, moved, actions) -> dict:
+    """A frame's ``positions``, ``moved`` and ``actions`` fields, from (N, 2) cells, (N,)
+    bools and (N,) actions (-1: none taken)."""
+    acts = np.asarray(actions)
+    return {"positions": np.asarray(positions, dtype="<i2").tobytes(),
+            "moved": np.packbits(np.asarray(moved, dtype=bool), bitorder="little").tobytes(),
+            "actions": np.where(acts < 0, 255, acts).astype(np.uint8).tobytes()}
+
+
+def frame_arrays(msg: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(positions (N, 2), moved (N,), actions (N,), -1 where none was taken) of a frame."""
+    pos = np.frombuffer(msg["positions"], "<i2").reshape(-1, 2).astype(np.int64)
+    n = len(pos)
+    moved = np.unpackbits(np.frombuffer(msg["moved"], np.uint8), bitorder="little")[:n]
+    acts = np.frombuffer(msg["actions"], np.uint8).astype(np.int64)
+    return pos, moved.astype(bool), np.where(acts == 255, -1, acts)
+
+
 def new_run_id() -> str:
     return secrets.token_hex(8)
 

@@ -272,14 +272,22 @@ class Bus:
         self.q: queue.SimpleQueue = queue.SimpleQueue()
         self._decls: list = []
         self._pubs: dict[str, object] = {}
+        self._matching: dict[str, list[bool]] = {}
 
     def _handler(self):
         # called on Zenoh's own thread (not a Python thread of zenoh-python's between):
         # it only hands the sample over
         return self._zenoh.handlers.Callback(self.q.put, indirect=False)
 
-    def subscribe(self, key: str) -> None:
-        self._decls.append(self.session.declare_subscriber(key, self._handler()))
+    def subscribe(self, key: str):
+        """Samples on ``key`` into the queue; the subscriber, for ``unsubscribe``."""
+        sub = self.session.declare_subscriber(key, self._handler())
+        self._decls.append(sub)
+        return sub
+
+    def unsubscribe(self, sub) -> None:
+        self._decls.remove(sub)
+        sub.undeclare()
 
     def watch(self, key: str) -> None:
         """Liveliness of the tokens on ``key``, including those that exist already."""
@@ -292,14 +300,30 @@ class Bus:
     def token(self, key: str) -> None:
         self._decls.append(self.session.liveliness().declare_token(key))
 
-    def put(self, key: str, payload: bytes, tag: bytes | None = None) -> None:
+    def _publisher(self, key: str):
         pub = self._pubs.get(key)
         if pub is None:
             cc = self._zenoh.CongestionControl
             once = TABLE[self.keys.parse(key)[0]].once
             pub = self._pubs[key] = self.session.declare_publisher(
                 key, congestion_control=cc.BLOCK if once else cc.DROP)
-        pub.put(payload, attachment=tag)
+        return pub
+
+    def put(self, key: str, payload: bytes, tag: bytes | None = None) -> None:
+        self._publisher(key).put(payload, attachment=tag)
+
+    def watched(self, key: str) -> bool:
+        """Does anyone subscribe to ``key`` now? Zenoh's matching status of its publisher,
+        kept by a listener (on Zenoh's thread, it only stores the flag), so that asking
+        costs a dict lookup: a process builds a watchers' message only when it is true."""
+        flag = self._matching.get(key)
+        if flag is None:
+            pub = self._publisher(key)
+            flag = self._matching[key] = [False]
+            self._decls.append(pub.declare_matching_listener(
+                lambda status: flag.__setitem__(0, status.matching)))
+            flag[0] = flag[0] or pub.matching_status.matching  # a match before the listener
+        return flag[0]
 
     def query(self, key: str, timeout: float) -> list[bytes]:
         """Payloads of the replies to a get on ``key`` within ``timeout`` seconds."""
@@ -340,3 +364,4 @@ class Bus:
                 pass
         self._decls.clear()
         self._pubs.clear()
+        self._matching.clear()

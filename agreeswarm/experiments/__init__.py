@@ -15,6 +15,7 @@ import textwrap
 import time
 from pathlib import Path
 
+from ..progress import fmt_time
 from .analysis import (TESTS_PER_POLICY, analyse_run, gather, random_policy_baseline,
                        shared_level, tables, time_to)
 from . import sensitivity
@@ -22,8 +23,7 @@ from .arms import ARMS, PROFILES, Profile
 from .claims import Evidence, judge
 from .cluster import ClusterError, check_address, runner
 from .report import Report, example_fig3a, write
-from .sweep import (SweepError, check_marker, clean_partial, fmt_time, plan, pool, run_tasks,
-                    take_lock)
+from .sweep import SweepError, check_marker, clean_partial, plan, pool, run_tasks, take_lock
 
 __all__ = ["ARMS", "PROFILES", "plan", "reproduce", "shared_level", "time_to"]
 
@@ -56,10 +56,11 @@ def write_report(out: Path, profile: Profile, seeds: int, D, timing: dict) -> No
 
 def reproduce(profile: str | Profile, out: str | Path, jobs: int | None = None,
               seeds: int | None = None, progress: bool = True, report: bool = True,
-              scheduler: str | None = None) -> dict:
+              scheduler: str | None = None, tensorboard: int | None = None) -> dict:
     """Run (or resume) a reproduction and write its report; the Python API of the command.
     ``scheduler``: a Dask cluster's address for the runs (``cluster.py``); the local pool
-    of ``jobs`` processes without."""
+    of ``jobs`` processes without. ``tensorboard``: every run writes TensorBoard event
+    files too, with an image every that many episodes (0: none)."""
     prof = PROFILES[profile] if isinstance(profile, str) else profile
     n_seeds = prof.seeds if seeds is None else seeds
     jobs = jobs or os.cpu_count() or 1
@@ -80,7 +81,7 @@ def reproduce(profile: str | Profile, out: str | Path, jobs: int | None = None,
                       f"already, {len(todo)} to run on {where.label}"
                       + (f" ({cleaned} unfinished removed)" if cleaned else ""),
                       file=sys.stderr)
-            failures = run_tasks(todo, where, progress, len(done))
+            failures = run_tasks(todo, where, progress, len(done), tensorboard)
         t_runs = time.perf_counter() - t0
         result = {"runs": len(tasks), "skipped": len(done), "ran": len(todo) - len(failures),
                   "failed": [(str(t.final), msg) for t, msg in failures],
@@ -102,13 +103,13 @@ def reproduce(profile: str | Profile, out: str | Path, jobs: int | None = None,
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
-    from ..cli import UsageError
+    from ..cli import UsageError, tensorboard_from
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {out} exists and is not a folder")
     try:
         res = reproduce(args.profile, out, args.jobs, args.seeds, progress=not args.quiet,
-                        scheduler=args.scheduler)
+                        scheduler=args.scheduler, tensorboard=tensorboard_from(args))
     except SweepError as e:
         raise UsageError(str(e)) from None
     except ClusterError as e:
@@ -165,6 +166,8 @@ def register(sub) -> None:
                         "local:N (N worker processes here); needs the extra .[cluster]. "
                         "Default: a local pool of --jobs processes")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    from ..cli import add_tensorboard_option
+    add_tensorboard_option(p)
     p.set_defaults(func=cmd_reproduce)
 
 

@@ -15,11 +15,11 @@ from pathlib import Path
 import numpy as np
 
 from ..outputs import final_window, provenance, write_json
+from ..progress import fmt_time
 from .analysis import (COMPARISON_HEADER, FINAL_HEADER, SMOOTH_WINDOW, ArmData, Tables,
                        group_levels, num)
 from .arms import ARMS, FIGURES, TABLE1_NAMES, Profile
 from .claims import ALPHA, REPRODUCED, THRESHOLDS, Claim
-from .sweep import fmt_time
 
 
 @dataclass

@@ -16,13 +16,13 @@ from pathlib import Path
 import numpy as np
 
 from ..outputs import provenance, write_json
+from ..progress import fmt_time
 from ..stats import mean_se, welch
 from .analysis import ArmData, num, random_policy_baseline
 from .arms import SECT42, Arm, Profile, fig4_schedule
 from .claims import (NOT, REPRODUCED, Evidence, agreement_above_common, agreement_matches_central,
                      agreement_matches_common, better, dgaps_near_random, ms, p_text)
 from .report import md_table, plot, write_csv
-from .sweep import fmt_time
 
 # setting -> the RunConfig fields it changes from the defaults
 SETTINGS = {

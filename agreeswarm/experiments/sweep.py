@@ -25,6 +25,7 @@ from pathlib import Path
 
 from ..config import RunConfig
 from ..outputs import write_json
+from ..progress import fmt_time
 from .arms import ARMS, Arm, Profile, episode_cost
 
 LOCK = ".reproduce.lock"
@@ -62,7 +63,7 @@ def plan(out: Path, profile: Profile, seeds: int | None = None,
             for arm in (ARMS if arms is None else arms).values() for s in range(n)]
 
 
-def _run_task(cfg_dict: dict, final: str, tmp: str) -> dict:
+def _run_task(cfg_dict: dict, final: str, tmp: str, tensorboard: int | None = None) -> dict:
     """Worker: one learning run into ``tmp``, renamed to ``final`` when complete."""
     from ..sim import simulate
     final_p, tmp_p = Path(final), Path(tmp)
@@ -70,7 +71,8 @@ def _run_task(cfg_dict: dict, final: str, tmp: str) -> dict:
         shutil.rmtree(tmp_p)
     # no curve.png: 150 runs would spend most of a tiny profile drawing them, and the
     # report draws every curve
-    res = simulate(RunConfig.from_dict(cfg_dict), out=tmp_p, force=True, plot=False)
+    res = simulate(RunConfig.from_dict(cfg_dict), out=tmp_p, force=True, plot=False,
+                   tensorboard=tensorboard)
     if final_p.exists():  # never a finished run: those are skipped
         shutil.rmtree(final_p)
     os.rename(tmp_p, final_p)
@@ -94,15 +96,6 @@ class _CurveCounter:
         lines += chunk.count(b"\n")
         self.state[path] = (off + len(chunk), lines)
         return max(0, lines - 1)  # the header
-
-
-def fmt_time(s: float) -> str:
-    if not math.isfinite(s):
-        return "?"
-    s = int(round(s))
-    h, rest = divmod(s, 3600)
-    m, sec = divmod(rest, 60)
-    return f"{h}:{m:02d}:{sec:02d}" if h else f"{m}:{sec:02d}"
 
 
 class SweepProgress:
@@ -161,10 +154,10 @@ def pool(jobs: int) -> cf.ProcessPoolExecutor:
 
 
 def run_tasks(tasks: list[Task], runner, progress: bool = True,
-              n_done_before: int = 0) -> list[tuple[Task, str]]:
+              n_done_before: int = 0, tensorboard: int | None = None) -> list[tuple[Task, str]]:
     """Run the tasks on ``runner`` (``cluster.runner``: the local pool or a Dask cluster),
     longest first; return the failures. A remote run's files come back to be written
-    here."""
+    here. ``tensorboard``: each run writes event files too (``simulate``'s)."""
     from .cluster import run_remote, write_files
     todo = sorted(tasks, key=lambda t: -t.cost)
     bar = SweepProgress(todo, n_done_before, enabled=progress, status=runner.status)
@@ -173,10 +166,11 @@ def run_tasks(tasks: list[Task], runner, progress: bool = True,
         return failures
     ex = runner.executor
     if runner.remote:
-        futures = {ex.submit(run_remote, t.cfg.to_dict()): i for i, t in enumerate(todo)}
-    else:
-        futures = {ex.submit(_run_task, t.cfg.to_dict(), str(t.final), str(t.tmp)): i
+        futures = {ex.submit(run_remote, t.cfg.to_dict(), tensorboard): i
                    for i, t in enumerate(todo)}
+    else:
+        futures = {ex.submit(_run_task, t.cfg.to_dict(), str(t.final), str(t.tmp),
+                             tensorboard): i for i, t in enumerate(todo)}
     pending = set(futures)
     try:
         while pending:

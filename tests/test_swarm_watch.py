@@ -1,0 +1,138 @@
+"""swarm watch and swarm run --watch on a live swarm, read off a tmux pane: the lattice
+and the curve are drawn and change, the cells drawn are trace.jsonl's, q and Ctrl-C do
+what they say. And the swarm's TensorBoard event file, read back against curve.csv.
+
+Each test runs its own tmux server (``-L``), and ends every process of its panes by
+session id, and the server, whatever the outcome."""
+from __future__ import annotations
+
+import shlex
+import shutil
+import subprocess
+import time
+
+import numpy as np
+import pytest
+
+from agreeswarm.outputs import read_curve, read_trace
+from screen import drawn_cells
+from swarmutil import (Group, free_port, kill_session, our_processes, swarm_cmd, unique_name,
+                       wait_for)
+
+pytestmark = [pytest.mark.swarm,
+              pytest.mark.skipif(shutil.which("tmux") is None, reason="needs tmux")]
+N = 15
+
+
+class Tmux:
+    """A tmux server of the test's own, one pane per command."""
+
+    def __init__(self):
+        self.sock = unique_name("tmux")
+
+    def __call__(self, *args) -> str:
+        return subprocess.run(["tmux", "-L", self.sock, *args], capture_output=True,
+                              text=True, timeout=10).stdout
+
+    def start(self, command: str, width: int = 150, height: int = 42) -> None:
+        self("new-session", "-d", "-x", str(width), "-y", str(height), command)
+
+    def screen(self) -> list[str]:
+        return self("capture-pane", "-p").splitlines()
+
+    def close(self) -> None:
+        pane = self("display-message", "-p", "#{pane_pid}").strip()
+        server = self("display-message", "-p", "#{pid}").strip()
+        if pane.isdigit():
+            kill_session(int(pane))
+        self("kill-server")
+        if server.isdigit():
+            kill_session(int(server))
+
+
+@pytest.fixture
+def tmux():
+    t = Tmux()
+    try:
+        yield t
+    finally:
+        t.close()
+
+
+def shell(argv: list[str], log, stderr: bool = True) -> str:
+    """A pane's command: ``argv``, its stderr into ``log`` (or on the pane), its exit code
+    after it; the pane stays to be read."""
+    into = f" 2>{log}" if stderr else ""
+    return f"{shlex.join(argv)}{into}; echo exit=$? >> {log}; sleep 600"
+
+
+def test_swarm_watch_draws_the_live_swarm_as_its_trace_has_it(tmp_path, tmux):
+    out, port, name = tmp_path / "run", free_port(), unique_name()
+    log = tmp_path / "watch.log"
+    with Group() as g:
+        run = g.start(swarm_cmd("run", "--episodes", "30", "--trace", "--tensorboard", "10",
+                                "--out", str(out), "--listen", f"tcp/127.0.0.1:{port}",
+                                "--name", name, "--quiet"),
+                      stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        wait_for((out / "credentials" / "observer.json5").exists, 60, "the credentials")
+        tmux.start(shell(swarm_cmd("watch", str(out)), log))
+        screens = []
+        limit = time.monotonic() + 120
+        while run.poll() is None and time.monotonic() < limit:
+            screens.append(tmux.screen())
+            time.sleep(0.7)
+        assert run.wait(timeout=60) == 0, run.stderr.read()
+        wait_for(lambda: "exit=" in log.read_text(), 30, "swarm watch to end")
+    drawn = [d for d in (drawn_cells(s, N) for s in screens) if d is not None]
+    curves = {line.strip("│ ") for s in screens for line in s if "episodes 0.." in line}
+    last = "\n".join(screens[-1] if screens else [])
+    assert len({(e, t) for e, t, _ in drawn}) >= 3, \
+        f"the lattice did not change:\n{last}\n{log.read_text()}"
+    assert len(curves) >= 3, "the curve did not grow"
+    assert any("learning curve" in line for s in screens for line in s)
+    trace = read_trace(out / "trace.jsonl")
+    at = {(r["episode"], r["t"]): r["positions"] for r in trace if not r.get("end")}
+    at.update({(r["episode"], 50): r["positions"] for r in trace if r.get("end")})
+    for e, t, pos in drawn:
+        assert (pos == np.array(at[(e, t)])).all(), f"episode {e} t {t}: not the trace's cells"
+    text = log.read_text()
+    assert "the world has gone" in text and "exit=0" in text, text
+    # the swarm's event file: curve.csv, and each episode's mean step time
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+    acc = EventAccumulator(str(out), size_guidance={"scalars": 0, "images": 0})
+    acc.Reload()
+    curve = read_curve(out / "curve.csv")
+    for tag in ("com_displacement", "reward_used", "alpha", "beta", "agreement_rounds"):
+        assert np.array_equal(np.float32([e.value for e in acc.Scalars(tag)]),
+                              np.float32(curve[tag])), tag
+    step_ms = [e.value for e in acc.Scalars("step_ms")]
+    assert len(step_ms) == 30 and min(step_ms) > 0
+    assert [im.step for im in acc.Images("end_configuration")] == [9, 19, 29]
+
+
+def test_swarm_run_watch_q_gives_the_bar_back_and_ctrl_c_stops_the_run(tmp_path, tmux):
+    out, port, name = tmp_path / "run", free_port(), unique_name()
+    log = tmp_path / "run.log"
+    argv = swarm_cmd("run", "--watch", "--episodes", "400", "--out", str(out), "--listen",
+                     f"tcp/127.0.0.1:{port}", "--name", name)
+    tmux.start(shell(argv, log, stderr=False))  # the progress bar is on stderr
+
+    def shows(text: str):
+        return lambda: any(text in line for line in tmux.screen())
+    wait_for(shows("q: back to the progress bar"), 90, "the live view")
+    wait_for(shows("· t "), 60, "a lattice")
+    tmux("send-keys", "q")
+
+    def bar() -> int | None:  # the episodes the progress bar shows
+        found = [x for x in tmux.screen() if x.startswith("agree-all [") and "/400" in x]
+        return int(found[-1].split("/400")[0].split()[-1]) if found else None
+    wait_for(lambda: bar() is not None, 30, "the progress bar")
+    assert not shows("q: back to the progress bar")()
+    first = bar()
+    wait_for(lambda: bar() > first, 60, "the run to go on after q")
+    tmux("send-keys", "C-c")
+    wait_for(lambda: log.exists() and "exit=" in log.read_text(), 60, "swarm run to stop")
+    assert "exit=130" in log.read_text()
+    assert shows("interrupted; stopping the swarm")(), tmux.screen()
+    assert (out / "checkpoint.npz").exists()
+    wait_for(lambda: not our_processes(name), 10, "every process of the swarm to end")
