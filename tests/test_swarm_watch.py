@@ -34,17 +34,22 @@ class Tmux:
         return subprocess.run(["tmux", "-L", self.sock, *args], capture_output=True,
                               text=True, timeout=10).stdout
 
-    def start(self, command: str, width: int = 150, height: int = 42) -> None:
-        self("new-session", "-d", "-x", str(width), "-y", str(height), command)
+    def start(self, command: str, width: int = 150, height: int = 42,
+              pane: str = "main") -> None:
+        self("new-session", "-d", "-s", pane, "-x", str(width), "-y", str(height), command)
 
-    def screen(self) -> list[str]:
-        return self("capture-pane", "-p").splitlines()
+    def screen(self, pane: str = "main") -> list[str]:
+        return self("capture-pane", "-p", "-t", pane).splitlines()
+
+    def keys(self, *keys: str, pane: str = "main") -> None:
+        self("send-keys", "-t", pane, *keys)
 
     def close(self) -> None:
-        pane = self("display-message", "-p", "#{pane_pid}").strip()
+        panes = self("list-panes", "-a", "-F", "#{pane_pid}").split()
         server = self("display-message", "-p", "#{pid}").strip()
-        if pane.isdigit():
-            kill_session(int(pane))
+        for pid in panes:
+            if pid.isdigit():
+                kill_session(int(pid))
         self("kill-server")
         if server.isdigit():
             kill_session(int(server))
@@ -70,7 +75,7 @@ def test_swarm_watch_draws_the_live_swarm_as_its_trace_has_it(tmp_path, tmux):
     out, port, name = tmp_path / "run", free_port(), unique_name()
     log = tmp_path / "watch.log"
     with Group() as g:
-        run = g.start(swarm_cmd("run", "--episodes", "30", "--trace", "--tensorboard", "10",
+        run = g.start(swarm_cmd("run", "--episodes", "40", "--trace", "--tensorboard", "10",
                                 "--out", str(out), "--listen", f"tcp/127.0.0.1:{port}",
                                 "--name", name, "--quiet"),
                       stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -106,8 +111,8 @@ def test_swarm_watch_draws_the_live_swarm_as_its_trace_has_it(tmp_path, tmux):
         assert np.array_equal(np.float32([e.value for e in acc.Scalars(tag)]),
                               np.float32(curve[tag])), tag
     step_ms = [e.value for e in acc.Scalars("step_ms")]
-    assert len(step_ms) == 30 and min(step_ms) > 0
-    assert [im.step for im in acc.Images("end_configuration")] == [9, 19, 29]
+    assert len(step_ms) == 40 and min(step_ms) > 0
+    assert [im.step for im in acc.Images("end_configuration")] == [9, 19, 29, 39]
 
 
 def test_swarm_run_watch_q_gives_the_bar_back_and_ctrl_c_stops_the_run(tmp_path, tmux):
@@ -121,7 +126,14 @@ def test_swarm_run_watch_q_gives_the_bar_back_and_ctrl_c_stops_the_run(tmp_path,
         return lambda: any(text in line for line in tmux.screen())
     wait_for(shows("q: back to the progress bar"), 90, "the live view")
     wait_for(shows("· t "), 60, "a lattice")
-    tmux("send-keys", "q")
+    # a second view, swarm watch's: Ctrl-C ends it, and the run goes on
+    other = tmp_path / "watch.log"
+    tmux.start(shell(swarm_cmd("watch", str(out)), other), pane="other")
+    wait_for(lambda: any("· t " in x for x in tmux.screen("other")), 60, "swarm watch's lattice")
+    tmux.keys("C-c", pane="other")
+    wait_for(lambda: other.exists() and "exit=" in other.read_text(), 30, "swarm watch to end")
+    assert "exit=0" in other.read_text() and "interrupted" in other.read_text()
+    tmux.keys("q")
 
     def bar() -> int | None:  # the episodes the progress bar shows
         found = [x for x in tmux.screen() if x.startswith("agree-all [") and "/400" in x]
@@ -130,7 +142,7 @@ def test_swarm_run_watch_q_gives_the_bar_back_and_ctrl_c_stops_the_run(tmp_path,
     assert not shows("q: back to the progress bar")()
     first = bar()
     wait_for(lambda: bar() > first, 60, "the run to go on after q")
-    tmux("send-keys", "C-c")
+    tmux.keys("C-c")
     wait_for(lambda: log.exists() and "exit=" in log.read_text(), 60, "swarm run to stop")
     assert "exit=130" in log.read_text()
     assert shows("interrupted; stopping the swarm")(), tmux.screen()

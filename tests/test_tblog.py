@@ -110,3 +110,19 @@ def test_a_resumed_run_replaces_the_episodes_it_runs_again(tmp_path):
     events = _accumulator(tmp_path).Scalars("com_displacement")
     assert [e.step for e in events] == list(range(100))
     assert [e.value for e in events] == [0.0] * 60 + [1.0] * 40
+
+
+def test_swarm_reproduce_writes_an_event_file_into_every_run(tmp_path):
+    out = tmp_path / "repro"
+    assert main(["reproduce", "--profile", "tiny", "--out", str(out), "--jobs", "2", "--quiet",
+                 "--tensorboard", "0"]) == 0
+    runs = sorted(p.parent for p in (out / "runs").glob("*/*/seed*/curve.csv"))
+    assert runs
+    for run in runs:
+        assert len(list(run.glob("events.out.tfevents.*"))) == 1, run
+    for run in runs[:3]:
+        acc = _accumulator(run)
+        curve = read_curve(run / "curve.csv")
+        assert np.array_equal(np.float32([e.value for e in acc.Scalars("com_displacement")]),
+                              np.float32(curve["com_displacement"])), run
+        assert acc.Tags()["images"] == []  # --tensorboard 0: no images
