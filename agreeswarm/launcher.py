@@ -35,6 +35,7 @@ from .zygote import StartError, Zygote
 
 STOP_GRACE = 3.0  # seconds between SIGTERM and SIGKILL for the children
 WORLD = "the world server"
+LOG = "swarm.log"  # with --watch: every child's stderr, and the launcher's own lines
 
 
 def describe(code: int) -> str:
@@ -75,23 +76,25 @@ class Swarm:
     """The children of ``swarm run``, in one process group that is always stopped whole.
 
     Modules are forked by a zygote (``agreeswarm.zygote``) that has imported and
-    compiled everything once; without one they start as processes of their own."""
+    compiled everything once; without one they start as processes of their own.
+    ``log``: a file for every child's stderr (``--watch``), else the launcher's."""
 
-    def __init__(self):
+    def __init__(self, log=None):
         self.procs: dict[str, subprocess.Popen | Forked] = {}
         self.argv: dict[str, list[str]] = {}
         self.pgid: int | None = None
         self.zygote: Zygote | None = None
+        self.log = log
 
     def start(self, name: str, argv: list[str]) -> None:
-        p = subprocess.Popen(argv, stdin=subprocess.DEVNULL,
+        p = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stderr=self.log,
                              process_group=0 if self.pgid is None else self.pgid)
         if self.pgid is None:
             self.pgid = p.pid
         self.procs[name] = p
 
     def start_zygote(self, label: str) -> None:
-        self.zygote = Zygote(sys.executable, label, self.pgid)
+        self.zygote = Zygote(sys.executable, label, self.pgid, stderr=self.log)
 
     def start_module(self, name: str, argv: list[str], extra: tuple[str, ...] = ()) -> None:
         """``argv``: the arguments of ``swarm module``, kept for a restart; ``extra``:
@@ -203,7 +206,8 @@ def cmd_run(args) -> int:
     common = ["--name", s.name, "--timeout", repr(float(s.timeout)), "--log-level",
               args.log_level]
     common += ["--zenoh-config", args.zenoh_config] if args.zenoh_config else []
-    swarm = Swarm()
+    log = open(out / LOG, "a") if args.watch else None  # the view shows its last lines
+    swarm = Swarm(log)
     try:
         swarm.start(WORLD, _world_argv(args, s, cfg, out, trace, common))
         swarm.start_zygote(f"{s.name}")
@@ -217,14 +221,16 @@ def cmd_run(args) -> int:
             _until_listening(swarm.procs[WORLD], connect_to, s.timeout)
         if hint and not args.watch:
             print(hint, file=sys.stderr)
-        with _view(args, s.name, connect_to, out, cfg.episodes) as tick:
-            code = _supervise(swarm, out, s.restarts, s.timeout, tick)
+        with _view(args, s, connect_to, out, cfg.episodes) as tick:
+            code = _supervise(swarm, out, s.restarts, s.timeout, tick, _say(log))
     except KeyboardInterrupt:
         print(f"\nswarm run: interrupted; stopping the swarm; outputs so far in {out}; "
               f"go on with: swarm run --resume {out}", file=sys.stderr)
         code = exits.INTERRUPTED
     finally:
         swarm.stop()
+        if log is not None:
+            log.close()
     if code == 0:
         summary = json.loads((out / "summary.json").read_text())
         print(result_line(cfg.condition, summary, out))
@@ -233,27 +239,42 @@ def cmd_run(args) -> int:
 
 def _until_listening(world, endpoint: str, timeout: float) -> None:
     """Wait for the world's router to listen at ``endpoint`` (a tcp or tls one), for
-    ``timeout`` at most, or until the world exits (``_watch`` tells why)."""
+    ``timeout`` at most, or until the world exits (``_supervise`` tells why)."""
     limit = time.monotonic() + timeout
     while world.poll() is None and time.monotonic() < limit and \
             endpoint.startswith(("tcp/", "tls/")) and not listening(endpoint):
         time.sleep(0.1)
 
 
-def _view(args, name: str, endpoint: str, out: Path, episodes: int):
+def _view(args, s, endpoint: str, out: Path, episodes: int):
     """--watch: the live view, whose ``tick`` the loop calls; else a tick that does nothing."""
     if not args.watch:
         return nullcontext(lambda: None)
     from .watch.command import RunView
     creds = out / "credentials" / "observer.json5"
-    return RunView(name, endpoint, None if args.open else str(creds), episodes)
+    return RunView(s.name, endpoint, None if args.open else str(creds), episodes, out / LOG,
+                   s.timeout)
+
+
+def _say(log) -> Callable[[str], None]:
+    """How the launcher says what happens: on stderr, or with the view on, into ``log``
+    beside the children's lines (the view shows them, and prints them when it ends)."""
+    if log is None:
+        return lambda line: print(line, file=sys.stderr)
+
+    def say(line: str) -> None:
+        log.write(line + "\n")
+        log.flush()
+    return say
 
 
 def _supervise(swarm: Swarm, out: Path, restarts: int, timeout: float,
-               tick: Callable[[], None] = lambda: None) -> int:
+               tick: Callable[[], None] = lambda: None,
+               say: Callable[[str], None] | None = None) -> int:
     """Wait for the world to finish and the modules to follow; start again a module that
     dies (``restarts`` times at most); 1 if the world fails, or a module for good.
-    ``tick()`` comes after each look (the live view)."""
+    ``tick()`` comes after each look (the live view); ``say`` tells what happened."""
+    say = say or _say(None)
     world = swarm.procs[WORLD]
     left = {n: restarts for n in swarm.procs if n.startswith("module")}
     gone: set[str] = set()  # modules dead for good: the world ends the run without them
@@ -265,25 +286,24 @@ def _supervise(swarm: Swarm, out: Path, restarts: int, timeout: float,
             how = describe(p.returncode)
             if p.returncode == exits.UNUSABLE:  # it would fail the same way again
                 gone.add(n)
-                print(f"swarm run: {n} (pid {p.pid}) cannot run with this run's settings or "
-                      f"its state folder (its error is above); it is not started again",
-                      file=sys.stderr)
+                say(f"swarm run: {n} (pid {p.pid}) cannot run with this run's settings or "
+                    f"its state folder (its error is above); it is not started again")
                 continue
             if world.poll() is None and left[n] > 0:
                 left[n] -= 1
-                print(f"swarm run: {n} (pid {p.pid}) {how}; starting it again "
-                      f"({restarts - left[n]} of {restarts})", file=sys.stderr)
+                say(f"swarm run: {n} (pid {p.pid}) {how}; starting it again "
+                    f"({restarts - left[n]} of {restarts})")
                 swarm.restart(n, ["--cause", f"{n} (pid {p.pid}) {how}"])
                 continue
             gone.add(n)
             if world.poll() is None:
-                print(f"swarm run: {n} (pid {p.pid}) {how}; no restarts left: the world "
-                      f"ends the run when its rejoin timeout passes", file=sys.stderr)
+                say(f"swarm run: {n} (pid {p.pid}) {how}; no restarts left: the world "
+                    f"ends the run when its rejoin timeout passes")
         ended = world.poll()  # once: the world may exit between two looks
         if ended is not None and ended != 0:
-            print(f"swarm run: {WORLD} (pid {world.pid}) {describe(ended)}; "
-                  f"stopping the swarm; outputs so far in {out}; go on with: swarm run "
-                  f"--resume {out}", file=sys.stderr)
+            say(f"swarm run: {WORLD} (pid {world.pid}) {describe(ended)}; "
+                f"stopping the swarm; outputs so far in {out}; go on with: swarm run "
+                f"--resume {out}")
             return exits.FAILED
         if ended == 0 and all(p.poll() is not None for p in swarm.procs.values()):
             return 0
@@ -291,8 +311,7 @@ def _supervise(swarm: Swarm, out: Path, restarts: int, timeout: float,
             finished_at = finished_at or time.monotonic()
             if time.monotonic() - finished_at > timeout:
                 waiting = [n for n, p in swarm.procs.items() if p.poll() is None]
-                print(f"swarm run: {', '.join(waiting)} did not exit after the run",
-                      file=sys.stderr)
+                say(f"swarm run: {', '.join(waiting)} did not exit after the run")
                 return 1
         time.sleep(0.05)
         tick()

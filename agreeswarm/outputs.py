@@ -27,7 +27,7 @@ class OutputError(RuntimeError):
 
 # what a run writes, and what other commands derive from it: stale after a new run
 RUN_FILES = ("config.json", "summary.json", "curve.csv", "curve.png", "policies.npz",
-             "trace.jsonl", "eval.json", "checkpoint.npz")
+             "trace.jsonl", "eval.json", "checkpoint.npz", "swarm.log")
 DERIVED_DIRS = ("render", "modules", "credentials")  # derived, or the swarm's own state
 
 

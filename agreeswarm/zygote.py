@@ -122,11 +122,12 @@ class Zygote:
     Every exit it reports is kept by pid, whenever it comes: a module that dies at
     once may be reported before the launcher has heard it was started."""
 
-    def __init__(self, py: str, label: str, pgid: int | None, timeout: float = 60.0):
+    def __init__(self, py: str, label: str, pgid: int | None, timeout: float = 60.0,
+                 stderr=None):
         r, w = os.pipe()
         self.proc = subprocess.Popen([py, "-m", "agreeswarm.zygote", str(w), str(os.getpid()),
                                       label], stdin=subprocess.PIPE, pass_fds=(w,),
-                                     process_group=pgid)
+                                     process_group=pgid, stderr=stderr)
         os.close(w)
         self._r, self._buf = r, b""
         os.set_blocking(r, False)

@@ -6,8 +6,11 @@ Each test runs its own tmux server (``-L``), and ends every process of its panes
 session id, and the server, whatever the outcome."""
 from __future__ import annotations
 
+import os
+import re
 import shlex
 import shutil
+import signal
 import subprocess
 import time
 
@@ -16,8 +19,8 @@ import pytest
 
 from agreeswarm.outputs import read_curve, read_trace
 from screen import drawn_cells
-from swarmutil import (Group, free_port, kill_session, our_processes, swarm_cmd, unique_name,
-                       wait_for)
+from swarmutil import (Group, free_port, kill_session, module_pid, our_processes, swarm_cmd,
+                       unique_name, wait_for)
 
 pytestmark = [pytest.mark.swarm,
               pytest.mark.skipif(shutil.which("tmux") is None, reason="needs tmux")]
@@ -116,6 +119,9 @@ def test_swarm_watch_draws_the_live_swarm_as_its_trace_has_it(tmp_path, tmux):
 
 
 def test_swarm_run_watch_q_gives_the_bar_back_and_ctrl_c_stops_the_run(tmp_path, tmux):
+    """The view of swarm run --watch: a second view ends on Ctrl-C, and the run goes on; a
+    module killed shows in the view, by the launcher's line and in the table; q gives the
+    bar back, with the view's lines printed; Ctrl-C stops the run, every process of it."""
     out, port, name = tmp_path / "run", free_port(), unique_name()
     log = tmp_path / "run.log"
     argv = swarm_cmd("run", "--watch", "--episodes", "400", "--out", str(out), "--listen",
@@ -133,6 +139,14 @@ def test_swarm_run_watch_q_gives_the_bar_back_and_ctrl_c_stops_the_run(tmp_path,
     tmux.keys("C-c", pane="other")
     wait_for(lambda: other.exists() and "exit=" in other.read_text(), 30, "swarm watch to end")
     assert "exit=0" in other.read_text() and "interrupted" in other.read_text()
+    # a module killed: the launcher's line in the view, its restart in the table
+    os.kill(module_pid(out, 3), signal.SIGKILL)
+    wait_for(shows("module 3 (pid"), 60, "the launcher's line in the view")
+
+    def restarts(i: int) -> int | None:
+        rows = [re.search(rf"│\s+{i}\s+(?:yes|no)\s+(\d+)\s", x) for x in tmux.screen()]
+        return next((int(r.group(1)) for r in rows if r), None)
+    wait_for(lambda: restarts(3) == 1, 90, "module 3's restart in the modules table")
     tmux.keys("q")
 
     def bar() -> int | None:  # the episodes the progress bar shows
@@ -140,6 +154,7 @@ def test_swarm_run_watch_q_gives_the_bar_back_and_ctrl_c_stops_the_run(tmp_path,
         return int(found[-1].split("/400")[0].split()[-1]) if found else None
     wait_for(lambda: bar() is not None, 30, "the progress bar")
     assert not shows("q: back to the progress bar")()
+    assert shows("starting it again (1 of 3)")(), "the lines the view showed, after it"
     first = bar()
     wait_for(lambda: bar() > first, 60, "the run to go on after q")
     tmux.keys("C-c")

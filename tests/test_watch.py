@@ -141,3 +141,13 @@ def test_no_swarm_at_the_endpoint_is_said_plainly(capsys):
     assert main(["watch", "--connect", ep, "--timeout", "1"]) == 1
     err = capsys.readouterr().err
     assert "swarm watch: cannot reach" in err and ep in err
+
+
+def test_a_burst_of_module_lines_leaves_the_launchers_on_screen():
+    from agreeswarm.watch.command import last_lines
+    lines = ["module 1: joined", "swarm run: module 3 (pid 9) was killed by SIGKILL; starting "
+             "it again (1 of 3)"] + [f"module {i}: back to episode 5 (generation 1)"
+                                     for i in range(15)]
+    shown = last_lines(lines)
+    assert shown[0].startswith("swarm run: module 3") and len(shown) == 4
+    assert shown[1:] == lines[-3:]

@@ -23,8 +23,11 @@ from ..cli import UsageError, finite_float, int_at_least
 from .seen import Seen
 
 WATCHED = ("frame", "episode", "status")  # the kinds a watcher subscribes to
+LAUNCHER = "swarm run: "  # how the launcher's own lines begin
 QUIT_KEYS = ("q", "Q")
 ASK_FOR = 5.0  # seconds for the world's config reply
+MESSAGES = 3  # of the launcher's lines, and of the others, in swarm run --watch's view
+SHOWN_AFTER = 20  # of the lines the view showed, printed when it ends
 
 
 @contextmanager
@@ -124,19 +127,31 @@ def draw(live, watcher: Watcher, keys: str) -> None:
     live.update(screen(watcher.seen, watcher.name, keys), refresh=True)
 
 
+def last_lines(lines: list[str], n: int = MESSAGES) -> list[str]:
+    """The last ``n`` of the launcher's own lines (a module restarted, the world failed),
+    then the last ``n`` of the others: a burst of the modules' lines does not push the
+    launcher's off the screen."""
+    ours = [x for x in lines if x.startswith(LAUNCHER)]
+    return ours[-n:] + [x for x in lines if not x.startswith(LAUNCHER)][-n:]
+
+
 class RunView:
     """The view of ``swarm run --watch``, as a context manager that yields ``tick``, which
     the launcher calls between its looks at the processes. ``q`` ends the view for the
     progress bar, drawn from the episodes the world sends (the lattice and the modules'
-    books are no longer asked for). Ctrl-C is the launcher's, as without a view."""
+    books are no longer asked for). Ctrl-C is the launcher's, as without a view.
+
+    The swarm's stderr goes to ``log`` meanwhile: the view shows its last lines, the bar
+    has them printed above it, and the lines the view showed are printed when it ends."""
     KEYS = "q: back to the progress bar · Ctrl-C: stop the run"
 
     def __init__(self, name: str, endpoint: str, config: str | None, episodes: int,
-                 refresh: float = 4.0):
-        self.args = (name, endpoint, config)
+                 log: Path, timeout: float = 60.0, refresh: float = 4.0):
+        self.args, self.timeout = (name, endpoint, config), timeout
         self.episodes, self.period = episodes, 1.0 / refresh
         self.live = self.bar = self.w = None
         self.drawn = 0.0
+        self.log, self.read, self.shown = log, 0, []  # lines seen while the view was on
 
     def __enter__(self):
         from contextlib import ExitStack
@@ -145,26 +160,44 @@ class RunView:
         try:
             bus = self.stack.enter_context(connect("observer", name, connect=endpoint,
                                                    mode="client", user_config=config,
-                                                   retry_for=10.0))
-            self.w = Watcher(bus, name)
-        except ConnectError as e:
+                                                   retry_for=self.timeout))
+            self.w = Watcher(bus, name, timeout=self.timeout)  # the world may be starting
+        except ConnectError as e:  # the swarm's lines are still printed, as they come
             self.stack.close()
             print(f"swarm run: no live view: {e}", file=sys.stderr)
-            return lambda: None
+            return self.tick
         self.key = self.stack.enter_context(keypresses())
         self.live = live_view(self.w, self.KEYS)
         self.live.start()
         return self.tick
 
+    def lines(self) -> list[str]:
+        """The log's lines written since the last look (whole lines only)."""
+        try:
+            with open(self.log, "rb") as f:
+                f.seek(self.read)
+                chunk = f.read()
+        except OSError:
+            return []
+        whole = chunk[:chunk.rfind(b"\n") + 1]
+        self.read += len(whole)
+        return whole.decode(errors="replace").splitlines()
+
     def tick(self) -> None:
+        if self.w is None:  # no view: the swarm's lines only
+            self._print(self.lines())
+            return
         self.w.pump(0)
         if self.live is not None:
+            self.shown += self.lines()
+            self.w.seen.messages = last_lines(self.shown)
             if self.key() in QUIT_KEYS:
                 self._to_bar()
             elif time.monotonic() >= self.drawn + self.period:
                 draw(self.live, self.w, self.KEYS)
                 self.drawn = time.monotonic()
             return
+        self._print(self.lines())
         seen, done = self.w.seen, self.w.seen.done()
         if done > self.bar.done:
             com = [seen.curve[e] for e in range(self.bar.done, done) if e in seen.curve]
@@ -172,16 +205,34 @@ class RunView:
 
     def _to_bar(self) -> None:
         from ..progress import Progress
-        self.live.stop()
-        self.live = None
+        self._stop_view()
         self.w.unfollow("frame")  # only the episodes now: nobody asks the rest of them
         self.w.unfollow("status")
         self.bar = Progress(self.episodes, label=f"{self.w.seen.config['condition']} ",
                             done=self.w.seen.done())
 
+    def _stop_view(self) -> None:
+        """Off the screen; what the swarm said meanwhile goes to the terminal."""
+        self.live.stop()
+        self.live = None
+        self.shown += self.lines()
+        for line in self.shown[-SHOWN_AFTER:]:
+            print(line, file=sys.stderr)
+        if len(self.shown) > SHOWN_AFTER:
+            print(f"swarm run: {len(self.shown) - SHOWN_AFTER} lines more in {self.log}",
+                  file=sys.stderr)
+        self.shown = []
+
+    @staticmethod
+    def _print(lines: list[str]) -> None:
+        for line in lines:  # above the bar, if there is one: it draws itself again
+            sys.stderr.write(f"\r\x1b[K{line}\n")
+
     def __exit__(self, *exc) -> None:
         if self.live is not None:
-            self.live.stop()
+            self._stop_view()
+        else:
+            self._print(self.lines())
         if self.bar is not None:
             self.bar.close()
         if self.w is not None:

@@ -43,6 +43,7 @@ class Seen:
     last: dict | None = None  # the newest episode message
     world_alive: bool = True
     bad: int = 0  # messages the watcher could not read
+    messages: list = field(default_factory=list)  # the swarm's last lines (swarm run --watch)
     clock: list = field(default_factory=list)  # (wall, e) of recent episodes
 
     def __post_init__(self):

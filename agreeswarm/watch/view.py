@@ -147,4 +147,6 @@ def screen(seen: Seen, name: str, keys: str) -> Group:
     foot = Text(keys, style="dim")
     if seen.bad:
         foot.append(f" · {seen.bad} messages unreadable", style="red")
-    return Group(header(seen, name), body, foot)
+    said = [Text(line, "bold yellow" if line.startswith("swarm run: ") else "yellow",
+                 overflow="ellipsis", no_wrap=True) for line in seen.messages]
+    return Group(header(seen, name), body, *said, foot)
