@@ -151,3 +151,15 @@ def test_a_burst_of_module_lines_leaves_the_launchers_on_screen():
     shown = last_lines(lines)
     assert shown[0].startswith("swarm run: module 3") and len(shown) == 4
     assert shown[1:] == lines[-3:]
+
+
+def test_an_svg_that_cannot_be_written_is_said_and_nothing_else_fails(tmp_path, capsys):
+    from agreeswarm.watch.command import save_svg
+
+    class W:
+        seen = Seen(RunConfig(episodes=10).resolved().to_dict())
+        name = "default"
+    save_svg(W, "q", str(tmp_path / "no" / "such" / "dir" / "x.svg"))
+    assert "cannot write --svg" in capsys.readouterr().err
+    save_svg(W, "q", str(tmp_path / "x.svg"))
+    assert (tmp_path / "x.svg").read_text().startswith("<svg")

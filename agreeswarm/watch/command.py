@@ -331,7 +331,10 @@ def save_svg(w: Watcher, keys: str, path: str, width: int = 124) -> None:
     with open(os.devnull, "w") as null:
         console = Console(record=True, width=width, file=null)
         console.print(screen(w.seen, w.name, keys))
-        console.save_svg(path, title="swarm watch")
+        try:
+            console.save_svg(path, title="swarm watch")
+        except OSError as e:  # the view has ended all the same
+            print(f"swarm watch: cannot write --svg {path}: {e.strerror}", file=sys.stderr)
 
 
 def _backfill(w: Watcher, run_dir: Path) -> None:
