@@ -8,7 +8,6 @@ it says ready with each ping.
 """
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 
 from agreeswarm.bus import BadMessage, decode
@@ -24,15 +23,10 @@ class ConfigUnusable(ValueError):
 def fetch_config(bus, i: int, timeout: float) -> tuple[dict, RunConfig]:
     """(the world's reply, the run's settings), asked until ``timeout``; TimeoutError if
     no world answers, ConfigUnusable if its settings cannot be used."""
-    limit = time.monotonic() + timeout
-    while True:
-        replies = bus.query(bus.keys.config, timeout=1.0)
-        if replies:
-            break
-        if time.monotonic() >= limit:
-            raise TimeoutError(f"module {i}: no world server answered on {bus.keys.config} "
-                               f"within {timeout:g} s")
-        time.sleep(0.2)
+    replies = bus.ask(bus.keys.config, timeout)
+    if not replies:
+        raise TimeoutError(f"module {i}: no world server answered on {bus.keys.config} "
+                           f"within {timeout:g} s")
     try:
         msg = decode("config", replies[0])
         cfg = RunConfig.from_dict(msg["config"], "the world's config").resolved()

@@ -33,6 +33,8 @@ class ScriptedBus:
     def query(self, key, timeout):
         return [self.config] if self.config is not None else []
 
+    ask = query  # no process to wait for here: the config is there, or it never comes
+
     def watch(self, key):
         pass
 

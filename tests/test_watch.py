@@ -92,7 +92,7 @@ def test_the_drawn_lattice_is_trace_jsonl_cell_for_cell(tmp_path):
 
 def test_the_curve_shows_the_episodes_and_their_100_episode_mean():
     com = np.r_[np.zeros(100), np.full(100, 4.0)]
-    rows, low, high = curve_rows(np.arange(200), com, width=20, height=5)
+    rows, low, high = curve_rows(com, width=20, height=5)
     assert (low, high) == (0.0, 4.0)
     assert rows[-1].startswith("•") and rows[0].endswith("•")  # the mean climbs to 4
     assert all(len(r) == 20 for r in rows)
@@ -144,11 +144,13 @@ def test_no_swarm_at_the_endpoint_is_said_plainly(capsys):
 
 
 def test_a_burst_of_module_lines_leaves_the_launchers_on_screen():
-    from agreeswarm.watch.command import last_lines
+    from agreeswarm.watch.command import Shown
     lines = ["module 1: joined", "swarm run: module 3 (pid 9) was killed by SIGKILL; starting "
              "it again (1 of 3)"] + [f"module {i}: back to episode 5 (generation 1)"
                                      for i in range(15)]
-    shown = last_lines(lines)
+    kept = Shown()
+    kept.add(lines)
+    shown = kept.on_screen()
     assert shown[0].startswith("swarm run: module 3") and len(shown) == 4
     assert shown[1:] == lines[-3:]
 

@@ -333,6 +333,17 @@ class Bus:
                 out.append(reply.ok.payload.to_bytes())
         return out
 
+    def ask(self, key: str, timeout: float) -> list[bytes]:
+        """``query`` again every second until a reply comes, for ``timeout`` seconds at
+        most ([] if none came): a process that is still starting has not declared its
+        queryable yet, and Zenoh then answers nothing at once."""
+        limit = time.monotonic() + timeout
+        while True:
+            replies = self.query(key, 1.0)
+            if replies or time.monotonic() >= limit:
+                return replies
+            time.sleep(0.2)
+
     def next(self, timeout: float | None) -> Item | None:
         """The next arrival, or None after ``timeout`` seconds."""
         try:

@@ -12,6 +12,7 @@ import sys
 import termios
 import time
 import tty
+from collections import deque
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Callable, Iterator
@@ -57,12 +58,9 @@ class Watcher:
 
     def __init__(self, bus, name: str, every: int = 1, timeout: float = ASK_FOR):
         self.bus, self.name, self.keys = bus, name, Keys(name)
-        limit = time.monotonic() + timeout
-        while not (replies := bus.query(self.keys.config, 1.0)):
-            if time.monotonic() >= limit:  # no queryable yet: the world may be starting
-                raise ConnectError(f"no world of swarm {name!r} answered within "
-                                   f"{timeout:g} s")
-            time.sleep(0.2)
+        replies = bus.ask(self.keys.config, timeout)  # the world may be starting
+        if not replies:
+            raise ConnectError(f"no world of swarm {name!r} answered within {timeout:g} s")
         try:
             reply = decode("config", replies[0])
         except BadMessage as e:
@@ -127,12 +125,24 @@ def draw(live, watcher: Watcher, keys: str) -> None:
     live.update(screen(watcher.seen, watcher.name, keys), refresh=True)
 
 
-def last_lines(lines: list[str], n: int = MESSAGES) -> list[str]:
-    """The last ``n`` of the launcher's own lines (a module restarted, the world failed),
-    then the last ``n`` of the others: a burst of the modules' lines does not push the
-    launcher's off the screen."""
-    ours = [x for x in lines if x.startswith(LAUNCHER)]
-    return ours[-n:] + [x for x in lines if not x.startswith(LAUNCHER)][-n:]
+class Shown:
+    """The swarm's lines while the view is on, kept as far as they are shown: the last
+    MESSAGES of the launcher's own (a module restarted, the world failed) and of the
+    others, so that a burst of the modules' lines does not push the launcher's off the
+    screen; and the last SHOWN_AFTER of all, printed when the view ends."""
+
+    def __init__(self):
+        self.ours, self.others = deque(maxlen=MESSAGES), deque(maxlen=MESSAGES)
+        self.tail, self.count = deque(maxlen=SHOWN_AFTER), 0
+
+    def add(self, lines: list[str]) -> None:
+        for x in lines:
+            (self.ours if x.startswith(LAUNCHER) else self.others).append(x)
+        self.tail.extend(lines)
+        self.count += len(lines)
+
+    def on_screen(self) -> list[str]:
+        return [*self.ours, *self.others]
 
 
 class RunView:
@@ -151,7 +161,7 @@ class RunView:
         self.episodes, self.period = episodes, 1.0 / refresh
         self.live = self.bar = self.w = None
         self.drawn = 0.0
-        self.log, self.read, self.shown = log, 0, []  # lines seen while the view was on
+        self.log, self.read, self.shown = log, 0, Shown()
 
     def __enter__(self):
         from contextlib import ExitStack
@@ -189,8 +199,8 @@ class RunView:
             return
         self.w.pump(0)
         if self.live is not None:
-            self.shown += self.lines()
-            self.w.seen.messages = last_lines(self.shown)
+            self.shown.add(self.lines())
+            self.w.seen.messages = self.shown.on_screen()
             if self.key() in QUIT_KEYS:
                 self._to_bar()
             elif time.monotonic() >= self.drawn + self.period:
@@ -215,13 +225,13 @@ class RunView:
         """Off the screen; what the swarm said meanwhile goes to the terminal."""
         self.live.stop()
         self.live = None
-        self.shown += self.lines()
-        for line in self.shown[-SHOWN_AFTER:]:
+        self.shown.add(self.lines())
+        for line in self.shown.tail:
             print(line, file=sys.stderr)
-        if len(self.shown) > SHOWN_AFTER:
-            print(f"swarm run: {len(self.shown) - SHOWN_AFTER} lines more in {self.log}",
+        if self.shown.count > SHOWN_AFTER:
+            print(f"swarm run: {self.shown.count - SHOWN_AFTER} lines more in {self.log}",
                   file=sys.stderr)
-        self.shown = []
+        self.shown = Shown()
 
     @staticmethod
     def _print(lines: list[str]) -> None:

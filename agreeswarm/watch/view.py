@@ -12,6 +12,7 @@ from rich.panel import Panel
 from rich.table import Table
 from rich.text import Text
 
+from ..lattice import local_rewards, start_positions
 from ..outputs import smooth
 from ..progress import fmt_time
 from ..render import text_frame
@@ -45,12 +46,12 @@ def lattice(seen: Seen) -> Panel:
     text = Text("\n").join(Text(line, "grey50" if line.startswith("#") else "")
                            for line in art.splitlines())
     text.highlight_regex(r"\d+[↑↗→↘↓↙←↖]", "bold dark_orange")
-    com = float(f.positions[:, 0].mean() - (seen.config["shape"][0] - 1) / 2)
+    com = float(local_rewards(f.positions, start_positions(*seen.config["shape"])).mean())
     return Panel(text, title=f"episode {f.e} · t {f.t}/{seen.steps} · x from {x0}",
                  subtitle=f"CoM {com:+.2f}", title_align="left", subtitle_align="left")
 
 
-def curve_rows(episodes: np.ndarray, com: np.ndarray, width: int = CURVE_WIDTH,
+def curve_rows(com: np.ndarray, width: int = CURVE_WIDTH,
                height: int = CURVE_HEIGHT) -> tuple[list[str], float, float]:
     """The curve as text: each column a bin of episodes, ``·`` their mean CoM and ``•``
     the 100-episode mean at the bin's last episode. (rows top first, low, high)."""
@@ -79,7 +80,7 @@ def curve(seen: Seen) -> Panel:
     if len(com) == 0:
         return Panel(Text("waiting for the first episode ...", style="dim"),
                      title="learning curve", title_align="left")
-    rows, low, high = curve_rows(episodes, com)
+    rows, low, high = curve_rows(com)
     text = Text()
     for k, r in enumerate(rows):
         label = f"{high:+6.2f} " if k == 0 else f"{low:+6.2f} " if k == len(rows) - 1 \
