@@ -9,9 +9,9 @@ image, ``end_configuration``.
 tensorboardX (the ``tb`` extra) gives the protocol buffers: the file's header, the
 images, and the reference each scalar event is checked against in the tests. The
 scalar events themselves are encoded a block at a time by compiled code
-(``encode_scalars``), bytes identical to tensorboardX's: at some 20 microseconds an
-event through Python's protobuf, one per episode would slow the engine by a tenth or
-more. Records are framed as TensorBoard reads them: length, masked CRC-32C of it, data,
+(``encode_scalars``), bytes identical to tensorboardX's: through its protocol buffers
+and framing an event takes some 50 times as long (``benchmarks/tensorboard_cost.py
+--parts``). Records are framed as TensorBoard reads them: length, masked CRC-32C of it, data,
 masked CRC-32C of that.
 """
 from __future__ import annotations
