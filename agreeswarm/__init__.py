@@ -6,8 +6,7 @@ The Python API, for notebooks::
     run = simulate(RunConfig(condition="agree-all", episodes=2000, seed=1))
     run.curve["com_displacement"], run.theta, run.summary
 """
-__version__ = "0.1.0"
-
+from .version import __version__
 from .conditions import TABLE as _TABLE  # noqa: E402
 from .config import ConfigError, RunConfig  # noqa: E402
 from .sim import RunResult, load_run, simulate  # noqa: E402

@@ -8,7 +8,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import importlib
-import math
 import os
 import signal
 import sys
@@ -16,64 +15,18 @@ import time
 from pathlib import Path
 
 from . import exits
+from .args import OneLineParser, finite_float, int_at_least, int_value
 from .checkpoint import CheckpointError
 from .conditions import ConditionError
 from .config import ConfigError, RunConfig, field_types, load_toml, parse_shape
+from .exits import StartError, UsageError
 from .outputs import OutputError, result_line
 from .security import SecurityError
 from .swarm_settings import LAUNCH_KEYS, SettingError
-from .zygote import StartError
 
 # modules with a register(subparsers) function, one per group of subcommands
 SUBCOMMAND_MODULES = ["agreeswarm.cli", "agreeswarm.swarm_cli", "agreeswarm.experiments",
                       "agreeswarm.evaluate", "agreeswarm.render", "agreeswarm.watch.command"]
-
-
-class UsageError(Exception):
-    """Bad input from the user: printed as one line, exit code 2."""
-
-
-class OneLineParser(argparse.ArgumentParser):
-    """argparse, but a usage error is one line that names the problem (exit code 2)."""
-
-    def error(self, message):
-        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
-
-
-def int_at_least(name: str, low: int, why: str = ""):
-    """An argparse type: an integer >= low, or a one-line error naming the option."""
-    def parse(text):
-        try:
-            v = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be an integer, got {text!r}") from None
-        if v < low:
-            raise argparse.ArgumentTypeError(f"{name} must be at least {low}{why}, got {v}")
-        return v
-    return parse
-
-
-def int_value(name: str):
-    """An argparse type: any integer (RunConfig checks its range), or a one-line error."""
-    def parse(text):
-        try:
-            return int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be an integer, got {text!r}") from None
-    return parse
-
-
-def finite_float(name: str):
-    """An argparse type: a finite number, or a one-line error naming the option."""
-    def parse(text):
-        try:
-            v = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be a number, got {text!r}") from None
-        if not math.isfinite(v):
-            raise argparse.ArgumentTypeError(f"{name} must be finite, got {text!r}")
-        return v
-    return parse
 
 
 def _option_type(name: str, base: type):
@@ -299,7 +252,4 @@ def main(argv: list[str] | None = None, parser: argparse.ArgumentParser | None =
 
 
 if __name__ == "__main__":
-    # `python -m agreeswarm.cli`: run the imported module's main, so that the errors the
-    # subcommands raise (agreeswarm.cli.UsageError) are the ones caught there
-    from agreeswarm.cli import main as _main
-    sys.exit(_main())
+    sys.exit(main())

@@ -238,10 +238,10 @@ def _check_numbers(c: RunConfig) -> None:
 def check_dispatch(cond, sch) -> None:
     """Refuse, before anything runs, a condition or scheme whose reward, counts or
     agreement family has no code in the engine or in a module: the engine names the
-    kinds it compiles in its ``HANDLES``, a module in ``inputs.py``, and a family's
+    kinds it compiles in ``state.HANDLES``, a module in ``inputs.py``, and a family's
     record names its code in both (schemes.FAMILIES)."""
     from . import inputs
-    from .engine import HANDLES as engine
+    from .state import HANDLES as engine
     fam = sch.fam
     for where, reward, counts, family in (
             ("the engine (agreeswarm/engine.py)", engine["reward"], engine["counts"],

@@ -26,16 +26,9 @@ from .gaps import cached_policy, gaps_update, initial_thetas, rates, sample
 from .lattice import (N_ACT, N_OBS, arbitrate, grid_for, local_rewards, observe_all, reset,
                       start_positions)
 from .schemes import scheme
-from .state import Counts, Draws, Learners, Results, Robot, Rules, Trace
+from .state import (C_AGREED, C_CENTRAL, C_OWN, HANDLES, R_AGREED, R_MEAN, R_RUNNING,
+                    Counts, Draws, Learners, Results, Robot, Rules, Trace)
 
-# the kinds of conditions.REWARDS / COUNTS that the compiled code has a branch for, as
-# the integers it reads (a scheme family's is its record's ``engine``); a run whose
-# condition needs a kind missing here is refused when it is configured
-# (config.check_dispatch)
-R_OWN, R_MEAN, R_RUNNING, R_AGREED = range(4)
-C_OWN, C_AGREED, C_CENTRAL = range(3)
-HANDLES = {"reward": {"own": R_OWN, "mean": R_MEAN, "running": R_RUNNING, "agreed": R_AGREED},
-           "counts": {"own": C_OWN, "agreed": C_AGREED, "central": C_CENTRAL}}
 BLOCK = 64  # episodes of random numbers drawn per numpy call
 
 

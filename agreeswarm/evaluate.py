@@ -38,7 +38,7 @@ from .engine import policy_step
 from .gaps import rates
 from .lattice import grid_for, local_rewards, reset, start_positions
 from .state import Draws, Learners, Robot, Trace
-from .cli import finite_float, int_at_least
+from .args import finite_float, int_at_least
 from .outputs import write_json
 
 TEST_LENGTH_FACTOR = 3  # a test lasts 3 T steps
@@ -239,7 +239,7 @@ def summary_lines(res: dict) -> list[str]:
 # ---------------------------------------------------------------- the command
 
 def cmd_eval(args: argparse.Namespace) -> int:
-    from .cli import UsageError
+    from .exits import UsageError
     run_dir = Path(args.run_dir)
     if not run_dir.is_dir():
         raise UsageError(f"RUN_DIR {run_dir} is not a folder")

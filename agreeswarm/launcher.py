@@ -26,12 +26,12 @@ from typing import Callable
 from . import checkpoint as ck
 from . import exits, security
 from .bus.session import listening
-from .cli import (UsageError, config_from_args, default_out, resume_config, run_flags,
-                  tensorboard_from)
+from .cli import config_from_args, default_out, resume_config, run_flags, tensorboard_from
+from .exits import StartError, UsageError
 from .outputs import prepare_out, result_line
 from .sim import resumable
 from .swarm_settings import settings, user_config_readable
-from .zygote import StartError, Zygote
+from .zygote import Zygote
 
 STOP_GRACE = 3.0  # seconds between SIGTERM and SIGKILL for the children
 WORLD = "the world server"
@@ -93,8 +93,9 @@ class Swarm:
             self.pgid = p.pid
         self.procs[name] = p
 
-    def start_zygote(self, label: str) -> None:
-        self.zygote = Zygote(sys.executable, label, self.pgid, stderr=self.log)
+    def start_zygote(self, label: str, entry: str) -> None:
+        """The fork server; each module it forks runs ``entry`` (``zygote.load_entry``)."""
+        self.zygote = Zygote(sys.executable, label, entry, self.pgid, stderr=self.log)
 
     def start_module(self, name: str, argv: list[str], extra: tuple[str, ...] = ()) -> None:
         """``argv``: the arguments of ``swarm module``, kept for a restart; ``extra``:
@@ -196,7 +197,8 @@ def _world_argv(args, s, cfg, out: Path, trace: bool, common: list) -> list:
     return world
 
 
-def cmd_run(args) -> int:
+def cmd_run(args, module_entry: str) -> int:
+    """``swarm run``; each module process runs ``module_entry`` (``swarm module``'s)."""
     s, cfg, out, trace = _prepare(args)
     connect_to = s.listen.replace("/0.0.0.0:", "/127.0.0.1:")
     if listening(connect_to):  # the world would fail to listen, after the modules started
@@ -210,7 +212,7 @@ def cmd_run(args) -> int:
     swarm = Swarm(log)
     try:
         swarm.start(WORLD, _world_argv(args, s, cfg, out, trace, common))
-        swarm.start_zygote(f"{s.name}")
+        swarm.start_zygote(s.name, module_entry)
         for i in range(cfg.modules):
             auth = [] if args.open else ["--credentials",
                                          str(out / "credentials" / f"module-{i}.json")]

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__
+from .version import __version__
 
 CURVE_COLUMNS = ("episode", "com_displacement", "reward_used", "alpha", "beta",
                  "agreement_rounds")

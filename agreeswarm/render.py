@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .cli import finite_float, int_at_least
+from .args import finite_float, int_at_least
 from .lattice import ACTION_NAMES
 
 ARROWS = {1: "↑", 2: "↗", 3: "→", 4: "↘", 5: "↓", 6: "↙", 7: "←", 8: "↖"}
@@ -231,7 +231,7 @@ def _int_list(text: str) -> list[int]:
 
 
 def cmd_render(args: argparse.Namespace) -> int:
-    from .cli import UsageError
+    from .exits import UsageError
     from .outputs import read_trace
     path = Path(args.path)
     if not path.exists():

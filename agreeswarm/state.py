@@ -55,6 +55,16 @@ class Counts(NamedTuple):
     N_agreed: np.ndarray  # (N, 256)
 
 
+# the kinds of conditions.REWARDS / COUNTS that the compiled code has a branch for, as
+# the integers it reads in ``Rules`` (a scheme family's is its record's ``engine``); a run
+# whose condition needs a kind missing here is refused when it is configured
+# (config.check_dispatch)
+R_OWN, R_MEAN, R_RUNNING, R_AGREED = range(4)
+C_OWN, C_AGREED, C_CENTRAL = range(3)
+HANDLES = {"reward": {"own": R_OWN, "mean": R_MEAN, "running": R_RUNNING, "agreed": R_AGREED},
+           "counts": {"own": C_OWN, "agreed": C_AGREED, "central": C_CENTRAL}}
+
+
 class Rules(NamedTuple):
     """A condition and an agreement scheme as integers (conditions.py, schemes.py)."""
     reward: int  # conditions.REWARDS index

@@ -15,13 +15,13 @@ from pathlib import Path
 
 from . import exits, security
 from .bus import DEFAULT_ENDPOINT, DEFAULT_NAME, ConnectError, connect
-from .cli import (UsageError, add_run_options, config_from_args, default_out, resume_config,
-                  tensorboard_from)
+from .cli import add_run_options, config_from_args, default_out, resume_config, tensorboard_from
 from .endpoint import setup_logging
+from .exits import StartError, UsageError
 from .outputs import prepare_out, result_line
 from .sim import resumable
 from .swarm_settings import add_options, settings, user_config_readable
-from .zygote import StartError, die_with_parent, set_title
+from .zygote import die_with_parent, set_title
 
 
 def _sigterm_is_interrupt() -> None:
@@ -36,7 +36,7 @@ def _sigterm_is_interrupt() -> None:
 def cmd_run(args) -> int:
     from .launcher import cmd_run as run
     _sigterm_is_interrupt()  # stopped from outside: stop the swarm as on Ctrl-C
-    return run(args)
+    return run(args, MODULE_ENTRY)
 
 
 def cmd_world(args) -> int:
@@ -229,10 +229,19 @@ def _module_parser(sub) -> None:
     m.set_defaults(func=cmd_module)
 
 
-def entry(command: str) -> None:
-    """``python -m agreeswarm.world_server`` / ``agreeswarm.module_node``: as ``swarm <command>``,
-    without importing the other subcommands."""
-    from .cli import OneLineParser, main
+def entry(command: str, argv: list[str] | None = None) -> None:
+    """``python -m agreeswarm.world_server`` / ``agreeswarm.module_node``: as ``swarm <command>``
+    (with ``argv``, default this process's), without importing the other subcommands."""
+    from .args import OneLineParser
+    from .cli import main
     parser = OneLineParser(prog="swarm")
     register(parser.add_subparsers(dest="command"))
-    sys.exit(main([command, *sys.argv[1:]], parser))
+    sys.exit(main([command, *(sys.argv[1:] if argv is None else argv)], parser))
+
+
+def module_entry(argv: list[str]) -> None:
+    """``swarm module ARGV``: the entry point that swarm run's zygote forks into."""
+    entry("module", argv)
+
+
+MODULE_ENTRY = f"{__name__}:module_entry"  # as the zygote is given it

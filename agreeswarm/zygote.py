@@ -21,10 +21,9 @@ import signal
 import subprocess
 import sys
 import time
+from importlib import import_module
 
-
-class StartError(RuntimeError):
-    """A part of the swarm could not be started; the message says which and why."""
+from .exits import StartError
 
 
 def die_with_parent(pid: int | None) -> None:
@@ -49,8 +48,15 @@ def set_title(title: str) -> None:
 
 # --- the fork server ------------------------------------------------------------------
 
-def _child(argv: list[str], out_fd: int) -> None:
-    """In the forked child: become ``swarm module ARGV``, and never return."""
+def load_entry(spec: str):
+    """``package.module:function``, imported: what each child runs."""
+    module, _, name = spec.partition(":")
+    return getattr(import_module(module), name)
+
+
+def _child(run, argv: list[str], out_fd: int) -> None:
+    """In the forked child: become ``run(ARGV)`` (``swarm module ARGV``), and never
+    return."""
     os.close(out_fd)
     fd = os.open(os.devnull, os.O_RDONLY)
     os.dup2(fd, 0)
@@ -59,9 +65,8 @@ def _child(argv: list[str], out_fd: int) -> None:
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     code = 1
     try:
-        from .swarm_cli import entry
         sys.argv = ["swarm", *argv]
-        entry("module")
+        run(argv)
     except SystemExit as e:
         code = e.code if isinstance(e.code, int) else 1
     except BaseException:
@@ -77,8 +82,8 @@ def main() -> None:
     out_fd = int(sys.argv[1])
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # no threads to lose in a fork
     die_with_parent(int(sys.argv[2]))
-    set_title(f"swarm zygote [{sys.argv[3] if len(sys.argv) > 3 else ''}]")
-    from .module_node import node  # noqa: F401  (imported once, for every child)
+    set_title(f"swarm zygote [{sys.argv[3]}]")
+    run = load_entry(sys.argv[4])  # imported once, for every child
     from .module_node.learner import warm_up
     warm_up()
     out = os.fdopen(out_fd, "w", buffering=1)
@@ -101,7 +106,7 @@ def main() -> None:
                 cmd = json.loads(line)
                 pid = os.fork()
                 if pid == 0:
-                    _child(cmd["argv"], out_fd)
+                    _child(run, cmd["argv"], out_fd)
                 say(started=cmd["start"], pid=pid)
         while True:  # reap
             try:
@@ -122,11 +127,11 @@ class Zygote:
     Every exit it reports is kept by pid, whenever it comes: a module that dies at
     once may be reported before the launcher has heard it was started."""
 
-    def __init__(self, py: str, label: str, pgid: int | None, timeout: float = 60.0,
-                 stderr=None):
+    def __init__(self, py: str, label: str, entry: str, pgid: int | None,
+                 timeout: float = 60.0, stderr=None):
         r, w = os.pipe()
         self.proc = subprocess.Popen([py, "-m", "agreeswarm.zygote", str(w), str(os.getpid()),
-                                      label], stdin=subprocess.PIPE, pass_fds=(w,),
+                                      label, entry], stdin=subprocess.PIPE, pass_fds=(w,),
                                      process_group=pgid, stderr=stderr)
         os.close(w)
         self._r, self._buf = r, b""

@@ -7,6 +7,7 @@ import time
 
 from agreeswarm import exits
 from agreeswarm.launcher import WORLD, Forked, Swarm, _supervise
+from agreeswarm.swarm_cli import MODULE_ENTRY
 from agreeswarm.zygote import Zygote
 
 
@@ -19,7 +20,7 @@ def wait(p, seconds=30.0):
 
 def test_a_module_that_exits_at_once_is_heard_even_before_it_is_registered():
     """Its exit may reach the launcher before it has noted the pid: it is kept by pid."""
-    z = Zygote(sys.executable, "test", None)
+    z = Zygote(sys.executable, "test", MODULE_ENTRY, None)
     try:
         pids = [z.fork(f"module {k}", ["--id", "-1"]) for k in range(5)]  # exit 2 at once
         assert [wait(Forked(pid, z)) for pid in pids] == [exits.USAGE] * 5
@@ -30,7 +31,7 @@ def test_a_module_that_exits_at_once_is_heard_even_before_it_is_registered():
 
 
 def test_the_modules_of_a_zygote_that_dies_are_seen_to_exit(tmp_path):
-    z = Zygote(sys.executable, "test", 0)  # a group of its own, killed whole at the end
+    z = Zygote(sys.executable, "test", MODULE_ENTRY, 0)  # a group of its own, killed whole at the end
     try:
         pid = z.fork("module 0", ["--id", "0", "--connect", "tcp/127.0.0.1:9", "--timeout",
                                   "60", "--state", str(tmp_path / "state"),
@@ -51,7 +52,7 @@ def test_the_modules_of_a_zygote_that_dies_are_seen_to_exit(tmp_path):
 
 def test_ps_shows_each_process_by_role_id_and_swarm(tmp_path):
     """What ps and top show: `swarm module 3 [net7]`, `swarm zygote [net7]`, not python."""
-    z = Zygote(sys.executable, "net7", 0)
+    z = Zygote(sys.executable, "net7", MODULE_ENTRY, 0)
     try:
         pid = z.fork("module 3", ["--id", "3", "--name", "net7", "--connect",
                                   "tcp/127.0.0.1:9", "--timeout", "60", "--state",

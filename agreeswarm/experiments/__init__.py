@@ -23,7 +23,8 @@ from .arms import ARMS, PROFILES, Profile
 from .claims import Evidence, judge
 from .cluster import ClusterError, check_address, runner
 from .report import Report, example_fig3a, write
-from .sweep import SweepError, check_marker, clean_partial, plan, pool, run_tasks, take_lock
+from .cluster import pool
+from .sweep import SweepError, check_marker, clean_partial, plan, run_tasks, take_lock
 
 __all__ = ["ARMS", "PROFILES", "plan", "reproduce", "shared_level", "time_to"]
 
@@ -103,7 +104,8 @@ def reproduce(profile: str | Profile, out: str | Path, jobs: int | None = None,
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
-    from ..cli import UsageError, tensorboard_from
+    from ..cli import tensorboard_from
+    from ..exits import UsageError
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {out} exists and is not a folder")
@@ -128,7 +130,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def register(sub) -> None:
-    from ..cli import int_at_least
+    from ..args import int_at_least
     from ..evaluate import CRITERION
     lines = [f"  {p.name:6s} {p.fig2_episodes:>7,} episodes for Fig. 2/3b, {p.fig4_episodes:>6,} "
              f"for Fig. 4/Table 1, {p.seeds} seeds" for p in PROFILES.values()]

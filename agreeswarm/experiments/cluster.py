@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import hashlib
+import multiprocessing
 import re
 import shutil
 import tempfile
@@ -29,6 +30,11 @@ ADDRESS_RE = re.compile(r"^(?:(tcp|tls)://\[?[^\s/\]]+\]?:\d+|local:(\d+))$")
 
 class ClusterError(RuntimeError):
     """A cluster that cannot run this sweep; the message names what and why."""
+
+
+def pool(jobs: int) -> cf.ProcessPoolExecutor:
+    """The local pool: ``jobs`` processes forked from this one."""
+    return cf.ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("fork"))
 
 
 def check_address(text: str) -> str:
@@ -113,7 +119,6 @@ class Runner:
 def runner(scheduler: str | None, jobs: int) -> Iterator[Runner]:
     """The local pool of ``jobs`` processes, or the Dask cluster at ``scheduler``."""
     if not scheduler:
-        from .sweep import pool
         ex = pool(jobs)
         try:
             yield Runner(ex, f"{jobs} processes")

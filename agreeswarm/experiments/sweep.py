@@ -15,7 +15,6 @@ from __future__ import annotations
 import concurrent.futures as cf
 import json
 import math
-import multiprocessing
 import os
 import shutil
 import sys
@@ -147,10 +146,6 @@ class SweepProgress:
             if self.tty:
                 sys.stderr.write("\n")
             sys.stderr.flush()
-
-
-def pool(jobs: int) -> cf.ProcessPoolExecutor:
-    return cf.ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("fork"))
 
 
 def run_tasks(tasks: list[Task], runner, progress: bool = True,

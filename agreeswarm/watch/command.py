@@ -20,7 +20,8 @@ from typing import Callable, Iterator
 from .. import exits
 from ..bus import DEFAULT_NAME, BadMessage, ConnectError, Keys, check_endpoint, connect, decode
 from ..bus.session import listening
-from ..cli import UsageError, finite_float, int_at_least
+from ..args import finite_float, int_at_least
+from ..exits import UsageError
 from .seen import Seen
 
 WATCHED = ("frame", "episode", "status")  # the kinds a watcher subscribes to
