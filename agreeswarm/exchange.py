@@ -19,8 +19,12 @@ bit and the modules end at the round the engine reports.
 - ``Flood``: every module relays the records ``(j, R_j, w_j, C_j)`` it knows to the
   neighbours that lack them, until all hold all N; then each takes the weighted
   mean (``agreement.weighted_mean``), summing in ascending id.
+
+Both are an ``Exchange``, the protocol a module node drives.
 """
 from __future__ import annotations
+
+from typing import ClassVar, NamedTuple, Protocol
 
 import numpy as np
 
@@ -98,6 +102,44 @@ class Values:
         return cls(x)
 
 
+class Exchange(Protocol):
+    """One module's share of one agreement, as a module node drives it: it sends what
+    ``outgoing()`` lists to ``partners()``, hands each neighbour's message (its fields, as
+    that neighbour's ``outgoing()`` made them) to ``accept()``, and calls ``advance()``
+    once ``ready()``, until ``done``; then ``result()``."""
+    round: int  # the round under way, from 1
+    phase: int  # the phase of the round under way (pairwise has several)
+    done: bool
+    forged: list[tuple[int, int]]  # (sender, origin) of records whose signature failed
+
+    @classmethod
+    def begin(cls, i: int, values: Values, links: list[int], scheme, cfg, fixed: int = 0,
+              sign=None, check=None) -> "Exchange":
+        """Module i's exchange of ``scheme`` with ``links`` in a run of ``cfg``."""
+
+    def partners(self) -> list[int]:
+        """Who I exchange with in the phase under way."""
+
+    def outgoing(self) -> list[tuple[int, dict]]:
+        """The messages of the phase under way: (destination, fields)."""
+
+    def accept(self, src: int, m: dict) -> bool:
+        """File a partner's message: True; False for a copy of one filed or combined
+        already; Refused for anything else."""
+
+    def ready(self) -> bool:
+        """Has every message of the phase under way come?"""
+
+    def missing(self) -> list[int]:
+        """The partners whose message of the phase under way has not come."""
+
+    def advance(self) -> None:
+        """Combine the phase's messages; on to the next phase, the next round, or done."""
+
+    def result(self) -> tuple[Values, int]:
+        """(my values at the end, the rounds it took)."""
+
+
 def _bits(flags: list[bool]) -> bytes:
     return np.packbits(np.asarray(flags, dtype=bool), bitorder="little").tobytes()
 
@@ -114,6 +156,9 @@ class Rounds:
     to MODEL.md's convergence rule, decided among the modules as the module docstring
     says; ``n_modules`` sets the window W = N - 1.
     """
+    # each message carries only its sender's own values, which the access list binds to
+    # it: nothing is signed, so nothing is forged
+    forged: ClassVar[tuple] = ()
 
     def __init__(self, i: int, values: Values, links: list[int], pairwise: bool, *,
                  n_modules: int, tol: float = 0.0, max_rounds: int = 1, fixed: int = 0):
@@ -258,6 +303,25 @@ def _mix(rule, own: Values, others: list[Values]) -> Values:
     return Values(out[0])
 
 
+class Record(NamedTuple):
+    """Module j's record in a flood, as it travels: relayed as received, unpacked once."""
+    R: float
+    w: float  # n_j + 1, or 1 for the plain mean
+    rows: bytes  # its counts on the wire (Values.wire)
+    vals: bytes
+    sig: bytes  # by its origin, over the rest (signing.py); empty when unsigned
+
+    @property
+    def signed(self) -> tuple:
+        """What the signature covers (with the run, the generation, the episode and j)."""
+        return self[:4]
+
+
+def records(m: dict):
+    """(j, Record) of every record a relay carries."""
+    return zip(m["ids"], map(Record, m["Rs"], m["ws"], m["rows"], m["vals"], m["sigs"]))
+
+
 class Flood:
     """Module ``i``'s relay of records to its lattice neighbours ``links`` (ascending ids).
 
@@ -281,8 +345,7 @@ class Flood:
         w = 1.0 if unit else len(self.links) + 1.0
         rows, vals = values.wire()
         sig = sign(values.R, w, rows, vals) if sign else b""
-        # records as they travel (R, w, rows, vals, sig): relayed as received, unpacked once
-        self.known: dict[int, tuple] = {i: (values.R, w, rows, vals, sig)}
+        self.known: dict[int, Record] = {i: Record(values.R, w, rows, vals, sig)}
         self.check = check
         self.forged: list[tuple[int, int]] = []
         self.counts = values.has_counts
@@ -316,9 +379,9 @@ class Flood:
             self.has[j].update(send)
             recs = [self.known[k] for k in send]
             out.append((j, {"round": self.round, "complete": complete, "have": have,
-                            "ids": send, "Rs": [r[0] for r in recs],
-                            "ws": [r[1] for r in recs], "rows": [r[2] for r in recs],
-                            "vals": [r[3] for r in recs], "sigs": [r[4] for r in recs]}))
+                            "ids": send, "Rs": [r.R for r in recs],
+                            "ws": [r.w for r in recs], "rows": [r.rows for r in recs],
+                            "vals": [r.vals for r in recs], "sigs": [r.sig for r in recs]}))
         return out
 
     def accept(self, src: int, m: dict) -> bool:
@@ -358,15 +421,14 @@ class Flood:
             m = self.inbox.pop((self.round, j))
             self.heard.add((self.round, j))
             sent = set(m["ids"])  # what j holds now, as far as I can believe it
-            for rec in zip(m["ids"], m["Rs"], m["ws"], m["rows"], m["vals"], m["sigs"]):
-                k = rec[0]
-                if k in self.known and self.known[k][:4] == rec[1:5]:
+            for k, rec in records(m):
+                if k in self.known and self.known[k].signed == rec.signed:
                     continue  # a record I hold, relayed again: nothing to check
-                if self.check and not self.check(k, rec[5], *rec[1:5]):
+                if self.check and not self.check(k, rec.sig, *rec.signed):
                     self.forged.append((j, k))
                     sent.discard(k)  # j may lack the true one: it gets it from me
                 elif k not in self.known:
-                    self.known[k] = rec[1:]
+                    self.known[k] = rec
             self.has[j].update(np.flatnonzero(_unbits(m["have"], self.n)).tolist())
             self.has[j].update(sent)
             if complete and m["complete"]:
@@ -380,16 +442,16 @@ class Flood:
     def result(self) -> tuple[Values, int]:
         """(the weighted mean of every record, the rounds I took)."""
         ids = sorted(self.known)
-        R = np.array([self.known[j][0] for j in ids])
-        w = np.array([self.known[j][1] for j in ids])
+        R = np.array([self.known[j].R for j in ids])
+        w = np.array([self.known[j].w for j in ids])
         if not self.counts:
             return Values.reward(float(weighted_mean(R, w))), self.rounds
         C = np.zeros((len(ids), N_OBS, N_ACT))
         N_o = np.zeros((len(ids), N_OBS))
         for k, j in enumerate(ids):
-            _, _, rows, vals, _ = self.known[j]
-            r = np.frombuffer(rows, np.uint8)
-            v = np.frombuffer(vals, "<f8").reshape(len(r), ROW_WIDTH)
+            rec = self.known[j]
+            r = np.frombuffer(rec.rows, np.uint8)
+            v = np.frombuffer(rec.vals, "<f8").reshape(len(r), ROW_WIDTH)
             N_o[k, r], C[k, r] = v[:, 0], v[:, 1:]
         rows = np.flatnonzero(N_o.sum(axis=0)).astype(np.int64)
         out_C, out_N = np.zeros((N_OBS, N_ACT)), np.zeros(N_OBS)

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 from .agreement import FLOOD, LINK_NEIGHBOURS, LINK_PAIRS, ROUNDS
 from .conditions import load_plugins  # plugins may add schemes too
-from .exchange import Flood, Rounds
+from .exchange import Exchange, Flood, Rounds
 
 
 class SchemeError(ValueError):
@@ -33,7 +33,7 @@ class Family:
     name: str
     wire: str  # the message kind its exchanges travel in (bus/kinds.py)
     engine: int | None  # its code in agreement.agree_end (None: the engine has none)
-    protocol: type | None  # a module's share of one exchange (None: the node has none)
+    protocol: type[Exchange] | None  # a module's share of one exchange (None: none)
     in_steps: bool  # usable for the exchanges after every step (agree-reward-step)
 
 

@@ -29,7 +29,7 @@ def fetch_config(bus, i: int, timeout: float) -> tuple[dict, RunConfig]:
                            f"within {timeout:g} s")
     try:
         msg = decode("config", replies[0])
-        cfg = RunConfig.from_dict(msg["config"], "the world's config").resolved()
+        cfg = RunConfig.from_dict(msg.config, "the world's config").resolved()
     except (BadMessage, ConfigError, TypeError) as e:
         raise ConfigUnusable(f"module {i}: the world's config is unusable: {e}") from None
     if not 0 <= i < cfg.modules:

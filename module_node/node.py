@@ -1,22 +1,25 @@
 """A module node: one robot module as its own process, with its own theta and random
-stream (``learner.py``). Each episode it receives its observation, answers with an
-action, hears what its move did, runs its condition's exchange with its neighbours
-(``neighbours.py``, ``agreeswarm/exchange.py``) and updates (``agreeswarm/inputs.py``).
+stream (``learner.py``).
 
-A phase machine (``Phase``; docs/protocol.md draws it): the handlers file what arrives
-(``inbox.py``), and ``transition`` makes every move:
+Its episode reads top to bottom in ``_episode``: T timesteps (its observation in, its
+action out, what its move did, and with step exchanges an agreement after each step),
+then its condition's end (an agreement with its neighbours, ``_exchange``; everyone's
+counts, ``_gather``; or nothing), the GAPS update (``agreeswarm/inputs.py``) and done.
+It is a generator: where it must wait for a message it yields a ``Wait``, and the node
+goes on with it once what it waits for has come. Everything that arrives is filed by
+the handlers (``inbox.py``); what it sends is kept to send again (``outbox.py``).
+
+The node's phases (``Phase``; docs/protocol.md draws them), and ``transition``:
 
 - WAITING for the world's hello (episode e, generation g newer than mine).
 - JOINING: back to my saved state at the start of e; ping every other module until
-  all have reached me, saying ready with each ping; obs(e, 0) starts ACTING (at the
-  end of the run, e = E, ready is all: I send my policy again, FINISHED).
-- ACTING t: obs(t) in, act(t) out; with step exchanges, EXCHANGING on step t - 1;
-  then ACTING t + 1, or after the last step ENDING.
-- ENDING: end(e) in; the last step exchange, then the condition's end: EXCHANGING
-  (agreement), GATHERING (everyone's counts, for the central learner), or nothing.
-- The update, done(e) out; ACTING 0 of e + 1, or after the last episode FINISHED.
+  all have reached me, saying ready with each ping; obs(e, 0) starts my episodes (at
+  the end of the run, e = E, ready is all: I send my policy again, FINISHED).
+- ACTING t, EXCHANGING, ENDING, GATHERING: where the episode waits (its obs(t), a
+  round of an exchange, its end, everyone's counts). After the last episode FINISHED.
 - FINISHED: my policy sent; the world's bye (or its leaving) makes it DONE.
-- A newer hello at any time: JOINING again. abort: my policy, then STOPPED.
+- A newer hello at any time: JOINING again (the episode under way is dropped). abort:
+  my policy, then STOPPED.
 
 Every waiting phase has a patience: ``timeout`` to join, twice it during an episode
 (the world, which hears everyone, gives up on a stalled episode first). While the
@@ -26,21 +29,23 @@ from __future__ import annotations
 
 import enum
 import time
+from dataclasses import dataclass
+from typing import Callable, Generator
 
 from agreeswarm import inputs
 from agreeswarm.bus import Bus
 from agreeswarm.conditions import condition
 from agreeswarm.config import RunConfig
 from agreeswarm.endpoint import Endpoint, EndpointError, Where
-from agreeswarm.exchange import Values
+from agreeswarm.exchange import Exchange, Values
 from agreeswarm.gaps import rates
 from agreeswarm.schemes import scheme
 from agreeswarm.signing import Signer, Verifier, for_episode
 
-from .inbox import Inbox
+from .inbox import Exchanges, Filed, Inbox
 from .joining import ConfigUnusable, Pings, fetch_config
 from .learner import Learner, warm_up
-from .neighbours import Answers, Neighbours
+from .outbox import Answers, Neighbours
 from .state import ModuleStates, StateError
 
 
@@ -63,6 +68,17 @@ class Phase(enum.Enum):
      DONE) = range(10)
 
 
+@dataclass
+class Wait:
+    """What my episode waits for: ``ready()``. Until then, each time the node is woken,
+    ``meanwhile(now)`` sends again what has waited too long for its answer."""
+    ready: Callable[[], bool]
+    meanwhile: Callable[[float], None] = lambda now: None
+
+
+Waits = Generator[Wait, None, None]
+
+
 class ModuleNode(Endpoint):
     HANDLERS = {"obs": "_on_obs", "end": "_on_end", "agree": "_on_agree", "relay": "_on_relay",
                 "counts": "_on_counts", "ping": "_on_ping", "hello": "_on_hello",
@@ -77,8 +93,11 @@ class ModuleNode(Endpoint):
         self.signer = Signer(signing_key) if signing_key else None
         self.verifier: Verifier | None = None  # once the world's config names the keys
         self.where = Where(0, -1, Phase.CONFIG)
-        self.cfg: RunConfig | None = None
-        self.cond = self.scheme = self.learner = None
+        self.cfg: RunConfig | None = None  # the world's settings, and what they make:
+        self.cond = self.scheme = self.learner = self.plan = None
+        self.inbox: Inbox | None = None  # what came and waits to be taken
+        self.nbrs: Neighbours | None = None  # my rounds and counts, sent again when late
+        self.answers = Answers(self)  # my answers to the world, sent again when asked
         self.every = 0  # the world's checkpoint interval
         # what the handlers record
         self.asked: tuple[int, int] | None = None  # the world's last hello (e, g)
@@ -87,10 +106,9 @@ class ModuleNode(Endpoint):
         self.world_gone: float | None = None  # when the world's token vanished
         self.pings: dict[int, set[int]] = {}  # generation -> modules heard
         self.ping = Pings()
-        self.inbox: Inbox | None = None  # what came and waits to be taken
-        self.ep: inputs.Gathered | None = None  # the episode under way
-        self.nbrs = Neighbours(self)  # my rounds and counts, sent again when late
-        self.answers = Answers(self)  # my answers to the world, sent again when asked
+        # my episodes from the one joined (``_episodes``), and what they wait for
+        self.running: Waits | None = None
+        self.waiting: Wait | None = None
 
     # --- the run ------------------------------------------------------------------------
 
@@ -121,37 +139,25 @@ class ModuleNode(Endpoint):
             self._join(*self.asked)
         elif phase is Phase.JOINING:
             if (w.e, 0) in self.inbox.obs:
-                self._begin_episode()
+                self.running = self._episodes()
+                self._go_on(now)
             else:
                 self._ping(now)
-        elif phase is Phase.ACTING:
-            if (w.e, w.t) in self.inbox.obs:
-                self.answers.heard()
-                self._act(w.t)
-            else:
-                self.answers.due(now, "done")
-        elif phase is Phase.EXCHANGING:
-            done = self.nbrs.step()
-            if done == "round":
-                self.to(Phase.EXCHANGING)  # a fresh patience for each round
-            elif done is not None:
-                self._exchanged(*done)
-            else:
-                key, ex = self.inbox.exchange
-                self.nbrs.due(now, self.scheme.fam.wire, key, ex.round, ex.phase)
-        elif phase is Phase.ENDING:
-            if w.e in self.inbox.ends:
-                self._ended()
-        elif phase is Phase.GATHERING:
-            if set(range(self.n)) - {self.i} <= set(self.inbox.counts):
-                self._update()
-            else:
-                self.nbrs.due(now, "counts", "counts", w.e, 0)
         elif phase is Phase.FINISHED:
             if self.bye or not self.world_seen:
                 self.to(Phase.DONE)
             else:  # the last done too: nothing but bye says the world has it
                 self.answers.due(now, "done", "theta")
+        elif self.running is not None:
+            self._go_on(now)
+
+    def _go_on(self, now: float) -> None:
+        """What my episode waits for has come: it goes on to its next wait. Not yet: what
+        has waited too long goes again."""
+        if self.waiting is None or self.waiting.ready():
+            self.waiting = next(self.running, None)
+        else:
+            self.waiting.meanwhile(now)
 
     def wake(self, now: float) -> float | None:
         if self.where.phase in (Phase.STOPPED, Phase.DONE):
@@ -197,6 +203,136 @@ class ModuleNode(Endpoint):
                                      f"{sorted(others - set(self.inbox.counts))}"}[w.phase]
         return f"module {i}: waited {self.patience:g} s for {what}"
 
+    # --- my episodes, top to bottom ----------------------------------------------------
+
+    def _episodes(self) -> Waits:
+        """My episodes from the one I joined at to the last; then my policy."""
+        w = self.where
+        while w.e < self.cfg.episodes:
+            yield from self._episode(w.e)
+            w.e += 1
+        self._finish()
+
+    def _episode(self, e: int) -> Waits:
+        """Episode e: T timesteps, then my condition's end, the GAPS update and done."""
+        cfg, cond, lr, g = self.cfg, self.cond, self.learner, self.where.g
+        T = cfg.steps
+        self.pings = {h: p for h, p in self.pings.items() if h > g}
+        lr.clear()
+        ep = inputs.Gathered(*rates(cfg, e), summed=cfg.central_form == "sum")
+        for t in range(T):
+            obs = yield from self._observation(e, t)
+            if t > 0:
+                self._outcome(ep, obs)  # what my move of step t - 1 did
+            a = lr.choose(obs.o, ep.beta)
+            self.answers.send("act", (e, t), e=e, g=g, t=t, a=a)
+            if t > 0 and cond.step_exchanges:  # agreement on the running reward
+                v, _ = yield from self._exchange((e, "step", t - 1),
+                                                 Values.reward(ep.running), obs.links)
+                ep.running = v.R
+        self.to(Phase.ENDING)
+        yield Wait(lambda: e in self.inbox.ends)
+        end = self.inbox.take_end(e)
+        self._outcome(ep, end)  # my last move
+        ep.R, ep.mean, ep.links = end.R, end.mean, end.links
+        if cond.step_exchanges:
+            v, _ = yield from self._exchange((e, "step", T - 1), Values.reward(ep.running),
+                                             end.links)
+            ep.running = v.R
+        rounds = cond.step_exchanges * T
+        if cond.agrees_at_end:
+            ep.agreed, r = yield from self._exchange(
+                (e, "end", T), lr.values(ep.R, cond.counts == "agreed"), ep.links)
+            rounds += r
+        elif cond.counts in inputs.GATHERS_ALL:
+            ep.parts = yield from self._gather(e, lr.values(ep.R, True))
+        self._update(e, ep, rounds)
+
+    def _observation(self, e: int, t: int) -> Waits:
+        """obs(e, t), once it has come. Meanwhile my last done goes again while the world
+        has not gone on: its next observation says it has it."""
+        self.to(Phase.ACTING, t=t)
+        yield Wait(lambda: (e, t) in self.inbox.obs, lambda now: self.answers.due(now, "done"))
+        self.answers.heard()
+        return self.inbox.take_obs(e, t)
+
+    def _outcome(self, ep: inputs.Gathered, m) -> None:
+        """What the world did with my last action: forget it if it was never taken, and
+        add my displacement to the running reward."""
+        if m.missed:
+            self.learner.uncount_last()
+        ep.running += m.dx
+
+    def _exchange(self, key, v: Values, links: list[int]) -> Waits:
+        """Exchange ``key`` = (e, stage, t) with my links, run by my scheme's protocol round
+        by round; returns (my values after it, its rounds)."""
+        e, stage, t = key
+        g, sch = self.where.g, self.scheme
+        ex: Exchange = sch.fam.protocol.begin(
+            self.i, v, links, sch, self.cfg, fixed=self.cond.step_exchanges if stage == "step"
+            else 0, **for_episode(self.signer, self.verifier, self.run_id, g, e, self.i))
+        self.to(Phase.EXCHANGING)
+        for src, why in self.inbox.begin(key, ex):  # what came early, refused
+            self.tally.bad(self.keys.of(sch.fam.wire, dst=self.i, src=src), why)
+        self.nbrs.send_round(key, ex, g)
+        told = 0
+        while not ex.done:
+            yield Wait(ex.ready, lambda now: self.nbrs.due(now, sch.fam.wire, key, ex.round,
+                                                           ex.phase))
+            ex.advance()
+            told = self._report_forged(ex.forged, told)
+            if not ex.done:
+                self.to(Phase.EXCHANGING)  # a fresh patience for each round
+                self.nbrs.send_round(key, ex, g)
+        self.inbox.ended()
+        self.nbrs.ended(key)
+        return ex.result()
+
+    def _report_forged(self, forged: list[tuple[int, int]], told: int) -> int:
+        """Records whose signature is not their origin's, from ``told`` on: counted,
+        logged, and told the world (so that a stall names the forger)."""
+        for forger, origin in forged[told:]:
+            self.tally.bad(self.keys.of("relay", dst=self.i, src=forger),
+                           f"a forged record (of module {origin}, from module {forger})")
+            self.send("report", e=self.where.e, g=self.where.g, forger=forger, origin=origin)
+        return len(forged)
+
+    def _gather(self, e: int, own: Values) -> Waits:
+        """Everyone's own counts, for the central learner: mine to every other module;
+        returns all of them, in id order."""
+        others = [j for j in range(self.n) if j != self.i]
+        self.nbrs.send_counts(e, self.where.g, *own.wire(), others,
+                              [j for j in others if j not in self.inbox.counts])
+        self.to(Phase.GATHERING)
+        yield Wait(lambda: set(others) <= set(self.inbox.counts),
+                   lambda now: self.nbrs.due(now, "counts", "counts", e, 0))
+        return [own if j == self.i else self.inbox.counts[j] for j in range(self.n)]
+
+    def _update(self, e: int, ep: inputs.Gathered, rounds: int) -> None:
+        """The GAPS update with my condition's inputs; my state saved for e + 1; done(e)."""
+        cond, g = self.cond, self.where.g
+        try:
+            R = inputs.REWARD[cond.reward](ep)
+        except ValueError as err:
+            raise NodeError(f"module {self.i}: {err} for {cond.name}") from None
+        C, N_o = inputs.COUNTS[cond.counts](ep)
+        self.learner.update(R, ep.alpha, ep.beta, C, N_o)
+        self._save(e + 1)
+        self.nbrs.resend.clear()
+        self.answers.send("done", e, e=e, g=g, R=float(R), rounds=rounds)
+        self.show("status", lambda: dict(e=e, g=g, rounds=rounds, **self.tally.totals()))
+        self.inbox.counts.clear()
+
+    def _finish(self) -> None:
+        """My policy is on its way: the world may now go."""
+        self._send_policy()
+        self.to(Phase.FINISHED)
+
+    def _send_policy(self) -> None:
+        g = self.where.g
+        self.answers.send("theta", g, g=g, theta=self.learner.theta.astype("<f8").tobytes(),
+                          books=self.tally.books())
+
     # --- joining ---------------------------------------------------------------------------
 
     def _fetch_config(self) -> None:
@@ -206,21 +342,24 @@ class ModuleNode(Endpoint):
             raise NodeError(str(e)) from None
         except ConfigUnusable as e:
             raise Unusable(str(e)) from None
-        self.run_id, self.cfg, self.n = msg["run"], cfg, cfg.modules
-        self.timeout = max(self.timeout, float(msg["timeout"]))
-        self.every = msg["checkpoint_every"]
+        self.run_id, self.cfg, self.n = msg.run, cfg, cfg.modules
+        self.timeout = max(self.timeout, float(msg.timeout))
+        self.every = msg.checkpoint_every
         try:
             self.states.check(self.run_id, cfg.to_dict())
         except StateError as e:
             raise Unusable(str(e)) from None
         self.cond, self.scheme = condition(cfg.condition), scheme(cfg.agreement)
+        self.plan = Exchanges(cfg.steps, bool(self.cond.step_exchanges),
+                              self.cond.agrees_at_end, self.scheme.fam.wire, self.scheme.name)
         self.learner = Learner(cfg, self.i)
-        self.inbox = Inbox(self)
-        if msg["keys"]:  # a closed swarm: relayed records are checked against these
-            if len(msg["keys"]) != cfg.modules:
+        self.inbox = Inbox(self.plan, 0, self.where.g)
+        self.nbrs = Neighbours(self, self.i, self.scheme.fam.wire)
+        if msg.keys:  # a closed swarm: relayed records are checked against these
+            if len(msg.keys) != cfg.modules:
                 raise Unusable(f"module {self.i}: the world's config names "
-                               f"{len(msg['keys'])} keys for {cfg.modules} modules")
-            self.verifier = Verifier(msg["keys"])
+                               f"{len(msg.keys)} keys for {cfg.modules} modules")
+            self.verifier = Verifier(msg.keys)
 
     def _join(self, e: int, g: int) -> None:
         """Back to my state at the start of e, for generation g; the pings start."""
@@ -228,10 +367,11 @@ class ModuleNode(Endpoint):
             self.log.info(f"module {self.i}: back to episode {e} (generation {g})")
         self.where.e, self.where.g = e, g
         self._restore(e)
-        self.inbox = Inbox(self, e)
+        self.inbox = Inbox(self.plan, e, g)
         self.nbrs.clear()
         self.answers.clear()
         self.ping = Pings()
+        self.running = self.waiting = None  # the episode under way, if any, is dropped
         self.to(Phase.JOINING, t=0)
 
     def _ping(self, now: float) -> None:
@@ -262,123 +402,6 @@ class ModuleNode(Endpoint):
         self.states.save(e, self.run_id, self.cfg.to_dict(), self.learner.theta,
                          self.learner.rng.bit_generator.state, self.every)
 
-    # --- an episode --------------------------------------------------------------------
-
-    def _begin_episode(self) -> None:
-        self.pings = {g: p for g, p in self.pings.items() if g > self.where.g}
-        self.learner.clear()
-        self.ep = inputs.Gathered(*rates(self.cfg, self.where.e),
-                                  summed=self.cfg.central_form == "sum")
-        self.to(Phase.ACTING, t=0)
-
-    def _act(self, t: int) -> None:
-        """obs(t) is in: what my last move did, then my action for step t."""
-        w = self.where
-        m = self.inbox.take_obs(w.e, t)
-        if t > 0:
-            self._outcome(m)
-        a = self.learner.choose(m["o"], self.ep.beta)
-        self.answers.send("act", (w.e, t), e=w.e, g=w.g, t=t, a=a)
-        if t > 0 and self.cond.step_exchanges:
-            self._begin_exchange("step", t - 1, Values.reward(self.ep.running), m["links"])
-        else:
-            self._after_step(t)
-
-    def _after_step(self, t: int) -> None:
-        if t + 1 < self.cfg.steps:
-            self.to(Phase.ACTING, t=t + 1)
-        else:
-            self.to(Phase.ENDING)
-
-    def _outcome(self, m: dict) -> None:
-        """What the world did with my last action: forget it if it was never taken,
-        and add my displacement to the running reward."""
-        if m["missed"]:
-            self.learner.uncount_last()
-        self.ep.running += m["dx"]
-
-    def _ended(self) -> None:
-        """end(e) is in: the last step's outcome and exchange, then the condition's end."""
-        m, ep = self.inbox.take_end(self.where.e), self.ep
-        self._outcome(m)
-        ep.R, ep.mean, ep.links = m["R"], m["mean"], m["links"]
-        if self.cond.step_exchanges:
-            self._begin_exchange("step", self.cfg.steps - 1, Values.reward(ep.running),
-                                 m["links"])
-        else:
-            self._condition_end()
-
-    def _condition_end(self) -> None:
-        """Agreement at the end, everyone's counts, or straight to the update."""
-        cond, ep = self.cond, self.ep
-        if cond.agrees_at_end:
-            self._begin_exchange("end", self.cfg.steps,
-                                 self.learner.values(ep.R, cond.counts == "agreed"), ep.links)
-        elif cond.counts in inputs.GATHERS_ALL:
-            self.nbrs.send_counts(*self.learner.values(ep.R, True).wire())
-            self.to(Phase.GATHERING)
-        else:
-            self._update()
-
-    def _update(self, rounds: int = 0) -> None:
-        """The GAPS update with the condition's inputs; done(e); the next episode."""
-        w, cond, ep = self.where, self.cond, self.ep
-        if w.phase is Phase.GATHERING:
-            own = self.learner.values(ep.R, True)
-            ep.parts = [own if j == self.i else self.inbox.counts[j] for j in range(self.n)]
-        try:
-            R = inputs.REWARD[cond.reward](ep)
-        except ValueError as e:
-            raise NodeError(f"module {self.i}: {e} for {cond.name}") from None
-        C, N_o = inputs.COUNTS[cond.counts](ep)
-        self.learner.update(R, ep.alpha, ep.beta, C, N_o)
-        self._save(w.e + 1)
-        self.nbrs.resend.clear()
-        rounds += cond.step_exchanges * self.cfg.steps
-        self.answers.send("done", w.e, e=w.e, g=w.g, R=float(R), rounds=rounds)
-        self.show("status", lambda: dict(e=w.e, g=w.g, rounds=rounds, **self.tally.totals()))
-        self.inbox.counts.clear()
-        w.e += 1
-        if w.e == self.cfg.episodes:
-            self._finish()
-        else:
-            self._begin_episode()
-
-    def _finish(self) -> None:
-        """My policy is on its way: the world may now go."""
-        self._send_policy()
-        self.to(Phase.FINISHED)
-
-    def _send_policy(self) -> None:
-        g = self.where.g
-        self.answers.send("theta", g, g=g, theta=self.learner.theta.astype("<f8").tobytes(),
-                          books=self.tally.books())
-
-    # --- an exchange ------------------------------------------------------------------
-
-    def _begin_exchange(self, stage: str, t: int, v: Values, links: list[int]) -> None:
-        """One exchange with my links, run by the scheme family's protocol."""
-        sch = self.scheme
-        fixed = self.cond.step_exchanges if stage == "step" else 0
-        ex = sch.fam.protocol.begin(self.i, v, links, sch, self.cfg, fixed=fixed,
-                                    **for_episode(self.signer, self.verifier, self.run_id,
-                                                  self.where.g, self.where.e, self.i))
-        self.to(Phase.EXCHANGING)
-        self.nbrs.begin((self.where.e, stage, t), ex)
-
-    def _exchanged(self, key, values: Values, rounds: int) -> None:
-        """An exchange is over: what it leads to."""
-        e, stage, t = key
-        if stage == "end":
-            self.ep.agreed = values
-            self._update(rounds)
-            return
-        self.ep.running = values.R
-        if t == self.cfg.steps - 1:
-            self._condition_end()
-        else:
-            self._after_step(t + 1)
-
     # --- the handlers: each files what arrived, or refuses it ------------------------
 
     def on_alive(self, key: str, alive: bool) -> None:
@@ -396,55 +419,64 @@ class ModuleNode(Endpoint):
                 self.world_gone = time.monotonic()
 
     def _on_obs(self, m, src):
-        if self.inbox.file_obs(m) is False:  # the world has not heard my action
-            self.answers.copy("obs", "act", (m["e"], m["t"]))
+        filed = self.inbox.file_obs(m)
+        if filed is Filed.LATE:
+            self.tally.late += 1
+        elif filed is Filed.COPY:  # the world has not heard my action
+            self.answers.copy("obs", "act", (m.e, m.t))
 
     def _on_end(self, m, src):
-        filed = self.inbox.file_end(m)
-        if filed is None:
+        filed = self.inbox.file_end(m, self.where.e)
+        if filed is Filed.LATE:
+            self.tally.late += 1
             return
-        self.send("ended", e=m["e"], g=m["g"])  # the world may stop sending it
-        if filed is False:
-            self.answers.copy("end", "done", m["e"])
+        self.send("ended", e=m.e, g=m.g)  # the world may stop sending it
+        if filed is Filed.COPY:
+            self.answers.copy("end", "done", m.e)
 
     def _on_agree(self, m, src):
-        self._on_round("agree", (m["e"], m["stage"], m["t"]), m["phase"], src, m)
+        self._on_round("agree", (m.e, m.stage, m.t), m.phase, src, m)
 
     def _on_relay(self, m, src):
-        self._on_round("relay", (m["e"], "end", self.cfg.steps), 0, src, m)
+        self._on_round("relay", (m.e, "end", self.cfg.steps), 0, src, m)
 
     def _on_round(self, kind: str, key, phase: int, src: int, m) -> None:
         filed = self.inbox.file_agreement(kind, key, src, m)
-        if filed:
+        if filed is Filed.NEW:
             x = self.inbox.exchange
             if x is not None and x[0] == key:
                 self.nbrs.heard(src)
-        elif filed is False:
-            self.nbrs.copy(kind, key, m["round"], phase, src)
+        elif filed is Filed.COPY:
+            self.nbrs.copy(kind, key, m.round, phase, src)
+        else:
+            self.tally.late += 1
 
     def _on_counts(self, m, src):
-        filed = self.inbox.file_counts(m, src, self.cond.counts in inputs.GATHERS_ALL)
-        if filed:
+        filed = self.inbox.file_counts(m, src, self.where.e,
+                                       self.cond.counts in inputs.GATHERS_ALL)
+        if filed is Filed.NEW:
             self.nbrs.heard(src)
-        elif filed is False:
-            self.nbrs.copy("counts", "counts", m["e"], 0, src)
+        elif filed is Filed.COPY:
+            self.nbrs.copy("counts", "counts", m.e, 0, src)
+        else:
+            self.tally.late += 1
 
     def _on_hello(self, m, src):
         newest = max(self.where.g, self.asked[1] if self.asked else -1)
-        if m["g"] < newest:
+        if m.g < newest:
             self.tally.late += 1
             return
-        self.asked = (m["e"], m["g"])
+        self.asked = (m.e, m.g)
 
     def _on_ping(self, m, src):
-        heard = self.pings.setdefault(m["g"], set())
-        if self.where.phase is Phase.FINISHED and m["g"] == self.where.g and src not in heard:
+        heard = self.pings.setdefault(m.g, set())
+        if self.where.phase is Phase.FINISHED and m.g == self.where.g and src not in heard:
             # back at the end, I ping no more: a module that joins late must hear me too
             self.send("ping", g=self.where.g)
         heard.add(src)
 
     def _on_abort(self, m, src):
-        self.stop_reason = m["reason"]
+        self.stop_reason = m.reason
 
     def _on_bye(self, m, src):
         self.bye = True

@@ -51,8 +51,8 @@ def init(self, *a, sign=None, **kw):
     floods[0] += 1
     if how == "own" and self.i == me:
         R, w, rows, vals, _ = self.known[me]
-        self.known[me] = (R, w, rows, vals, FOREIGN.sign("another run", 0, 0, me, R, w,
-                                                         rows, vals))
+        self.known[me] = exchange.Record(R, w, rows, vals, FOREIGN.sign("another run", 0, 0,
+                                                                        me, R, w, rows, vals))
 
 
 def fake_of(self):
@@ -63,7 +63,7 @@ def fake_of(self):
     first = self.round == 1 or always
     if how == "forge" and first:  # signed by me, or unsigned in an open swarm
         if self.sign_mine is None:
-            self.known[victim] = (99.0, 1.0, b"", b"", b"")
+            self.known[victim] = exchange.Record(99.0, 1.0, b"", b"", b"")
             return self.known[victim]
         return 99.0, 1.0, b"", b"", self.sign_mine(99.0, 1.0, b"", b"")
     if how == "foreign" and first:
@@ -102,5 +102,4 @@ def lie(self):
 exchange.Flood.__init__, exchange.Flood.outgoing = init, lie
 from agreeswarm.swarm_cli import entry  # noqa: E402
 
-sys.argv = ["swarm", *args]
-entry("module")
+entry("module", args)

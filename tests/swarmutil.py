@@ -141,7 +141,7 @@ def run_id_of(session, name: str, stop) -> str | None:
     while not stop.is_set():
         for reply in session.get(f"swarm/{name}/config", timeout=0.5):
             if reply.ok is not None:
-                return bus.decode("config", reply.ok.payload.to_bytes())["run"]
+                return bus.decode("config", reply.ok.payload.to_bytes()).run
     return None
 
 

@@ -54,7 +54,7 @@ def test_every_kind_round_trips():
     keys = Keys("x")
     for kind, fields in samples.items():
         msg = decode(kind, encode(kind, RUN, **fields), RUN, 6, fields.get("src"))
-        assert {k: msg[k] for k in fields} == fields
+        assert {k: getattr(msg, k) for k in fields} == fields
         key = keys.of(kind, **{k: v for k, v in (("dst", 0), ("src", fields.get("src")))
                                if f"<{k}>" in kinds.kind(kind).key})
         shown = json.loads(bus.zenoh_cli_decoder(key, encode(kind, RUN, **fields)))
@@ -152,7 +152,7 @@ def test_a_new_kind_in_the_table_is_parsed_checked_decoded_guarded_and_documente
     assert key == "swarm/lab/module/2/wave/5"
     assert k.parse(key) == ("wave", "2", 5)  # the parser
     good = encode("wave", RUN, src=5, e=1, g=0, n=3)
-    assert decode("wave", good, RUN, 6, 5)["n"] == 3
+    assert decode("wave", good, RUN, 6, 5).n == 3
     with pytest.raises(BadMessage, match="field 'n' is negative"):  # the checks
         decode("wave", encode("wave", RUN, src=5, e=1, g=0, n=-1), RUN, 6, 5)
     with pytest.raises(BadMessage, match="does not match the key"):

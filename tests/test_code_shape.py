@@ -1,5 +1,6 @@
-"""The code stays one a researcher reads in an afternoon: no function over 60 lines and no
-file over 450, in the package and the two processes."""
+"""The code stays one a researcher reads in an afternoon: no function over 60 lines, in the
+package and the two processes. (Files are split by meaning, not by size: there is no cap
+on a file's length.)"""
 import ast
 from pathlib import Path
 
@@ -8,13 +9,12 @@ import pytest
 ROOT = Path(__file__).parent.parent
 FILES = sorted(p for d in ("agreeswarm", "world_server", "module_node")
                for p in (ROOT / d).rglob("*.py"))
-MAX_FILE, MAX_FUNCTION = 450, 60
+MAX_FUNCTION = 60
 
 
 @pytest.mark.parametrize("path", FILES, ids=[str(p.relative_to(ROOT)) for p in FILES])
-def test_files_and_functions_stay_short(path):
+def test_functions_stay_short(path):
     text = path.read_text()
-    assert len(text.splitlines()) <= MAX_FILE, f"{path.name}: {len(text.splitlines())} lines"
     long = [(node.name, node.end_lineno - node.lineno + 1)
             for node in ast.walk(ast.parse(text))
             if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef))

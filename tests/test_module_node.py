@@ -54,15 +54,15 @@ class World:
         kind = KEYS.parse(key)[0]
         m = decode(kind, payload)
         T = self.cfg.steps
-        if kind == "ready" and m["e"] < self.cfg.episodes:
-            return [self.obs(m["e"], 0)]
+        if kind == "ready" and m.e < self.cfg.episodes:
+            return [self.obs(m.e, 0)]
         if kind == "act":
-            if m["t"] + 1 < T:
-                return [self.obs(m["e"], m["t"] + 1)]
-            return [item(KEYS, "end", dst=0, e=m["e"], g=self.g, R=3.0, mean=None, dx=1,
+            if m.t + 1 < T:
+                return [self.obs(m.e, m.t + 1)]
+            return [item(KEYS, "end", dst=0, e=m.e, g=self.g, R=3.0, mean=None, dx=1,
                          missed=False, links=[])]
-        if kind == "done" and m["e"] + 1 < self.cfg.episodes:
-            return [self.obs(m["e"] + 1, 0)]
+        if kind == "done" and m.e + 1 < self.cfg.episodes:
+            return [self.obs(m.e + 1, 0)]
         if kind == "theta":
             return [item(KEYS, "bye")]
 
@@ -80,8 +80,8 @@ def test_a_module_goes_from_hello_to_its_policy_through_every_phase(tmp_path):
     want += [(Phase.FINISHED, E, T - 1), (Phase.DONE, E, T - 1)]
     assert phases == want, phases
     acts = bus.messages("act", src=0)
-    assert [(m["e"], m["t"]) for m in acts] == [(e, t) for e in range(E) for t in range(T)]
-    assert [m["R"] for m in bus.messages("done", src=0)] == [3.0, 3.0]
+    assert [(m.e, m.t) for m in acts] == [(e, t) for e in range(E) for t in range(T)]
+    assert [m.R for m in bus.messages("done", src=0)] == [3.0, 3.0]
     assert len(bus.messages("theta", src=0)) == 1
 
 
@@ -99,9 +99,9 @@ def test_a_module_sends_its_status_only_while_someone_watches(tmp_path):
         if not watched:
             assert status == [] and "status" not in bus.kinds()
         else:
-            assert [(m["e"], m["rounds"]) for m in status] == \
-                [(m["e"], m["rounds"]) for m in dones]
-            assert all(m["bad"] == m["late"] == 0 for m in status)
+            assert [(m.e, m.rounds) for m in status] == \
+                [(m.e, m.rounds) for m in dones]
+            assert all(m.bad == m.late == 0 for m in status)
 
 
 def test_the_last_done_goes_again_with_the_policy_until_bye(tmp_path):
@@ -125,7 +125,7 @@ def test_the_last_done_goes_again_with_the_policy_until_bye(tmp_path):
     bus.inbox += world.start()
     n.run()
     dones = bus.messages("done", src=0)
-    assert len(dones) >= 2 and {(m["e"], m["R"]) for m in dones} == {(0, 3.0)}
+    assert len(dones) >= 2 and {(m.e, m.R) for m in dones} == {(0, 3.0)}
     assert len(policies) >= 2 and phases[-1][0] is Phase.DONE
 
 
@@ -139,7 +139,7 @@ def test_a_newer_hello_mid_episode_sends_the_module_back_to_its_start(tmp_path):
     def respond(key, payload):
         kind = KEYS.parse(key)[0]
         m = decode(kind, payload)
-        if kind == "act" and (m["e"], m["t"], m["g"]) == (1, 2, 0) and not asked:
+        if kind == "act" and (m.e, m.t, m.g) == (1, 2, 0) and not asked:
             asked.append(1)
             world.g = 1
             return world.start(e=1)
@@ -148,11 +148,11 @@ def test_a_newer_hello_mid_episode_sends_the_module_back_to_its_start(tmp_path):
     bus.inbox += world.start()
     n.run()
     acts = bus.messages("act", src=0)
-    first = [m["a"] for m in acts if m["e"] == 1 and m["g"] == 0]
-    again = [m["a"] for m in acts if m["e"] == 1 and m["g"] == 1]
+    first = [m.a for m in acts if m.e == 1 and m.g == 0]
+    again = [m.a for m in acts if m.e == 1 and m.g == 1]
     assert len(first) == 3 and again[:3] == first and len(again) == cfg.steps
     assert (Phase.JOINING, 1, 0) in phases
-    assert [(m["e"], m["g"]) for m in bus.messages("ready", src=0)] == [(0, 0), (1, 1)]
+    assert [(m.e, m.g) for m in bus.messages("ready", src=0)] == [(0, 0), (1, 1)]
 
 
 def test_a_module_sent_back_to_the_end_of_the_run_sends_its_policy_again(tmp_path):
@@ -175,9 +175,9 @@ def test_a_module_sent_back_to_the_end_of_the_run_sends_its_policy_again(tmp_pat
     assert time.monotonic() - t0 < 3.0  # not a timeout: it finished
     ready = bus.messages("ready", src=0)
     policies = bus.messages("theta", src=0)
-    assert {(m["e"], m["g"]) for m in ready} == {(E, g)} and ready[-1]["heard"] == [1, 2]
-    assert len(policies) == 1 and policies[0]["g"] == g
-    assert np.array_equal(np.frombuffer(policies[0]["theta"], "<f8").reshape(256, 9), theta)
+    assert {(m.e, m.g) for m in ready} == {(E, g)} and ready[-1].heard == [1, 2]
+    assert len(policies) == 1 and policies[0].g == g
+    assert np.array_equal(np.frombuffer(policies[0].theta, "<f8").reshape(256, 9), theta)
     assert len(bus.messages("ping", src=0)) == 2  # one while joining, one for module 2 after
 
 
@@ -208,7 +208,7 @@ def test_an_exchange_whose_messages_came_early_goes_on_without_waiting(tmp_path)
     n.run()
     assert time.monotonic() - t0 < 5.0
     (done,) = bus.messages("done", src=0)
-    assert done["R"] == (2 * 1.0 + 2 * -1.0) / 4 and done["rounds"] == 2
+    assert done.R == (2 * 1.0 + 2 * -1.0) / 4 and done.rounds == 2
     assert n.tally.total == 0
 
 

@@ -92,12 +92,12 @@ class Killer:
 
 
 def mid_episode(e):
-    return lambda kind, key, m: kind == "obs" and m["e"] == e and m["t"] == T // 2
+    return lambda kind, key, m: kind == "obs" and m.e == e and m.t == T // 2
 
 
 def in_agreement(e, module):
     def when(kind, key, m):
-        if m.get("e") != e or m.get("src") != module:
+        if getattr(m, "e", None) != e or getattr(m, "src", None) != module:
             return False
         return kind in ("agree", "relay", "counts") or kind == "done"
     return when

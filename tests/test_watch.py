@@ -62,9 +62,9 @@ def test_every_k_shows_every_kth_step_and_the_last():
 def test_episodes_per_second_and_time_left_come_from_the_worlds_clock():
     seen = Seen(RunConfig(episodes=100).resolved().to_dict())
     for e in range(10):
-        seen.on("episode", dict(e=e, g=0, com=0.1 * e, used=0.0, alpha=0.1, beta=1.0,
-                                rounds=3, step_ms=2.0, episodes=100, wall=2.0 * e,
-                                restarts=[0] * 14 + [e // 5]))
+        seen.on("episode", decode("episode", encode(
+            "episode", "r", e=e, g=0, com=0.1 * e, used=0.0, alpha=0.1, beta=1.0, rounds=3,
+            step_ms=2.0, episodes=100, wall=2.0 * e, restarts=[0] * 14 + [e // 5])))
     assert seen.rate() == pytest.approx(0.5)
     assert seen.left() == pytest.approx(90 / 0.5)
     assert seen.modules[14].restarts == 1 and seen.done() == 10

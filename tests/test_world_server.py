@@ -31,23 +31,23 @@ class Modules:
         if dst is None:  # for watchers, not modules
             return []
         m = decode(kind, payload)
-        run, out = m["run"], []
+        run, out = m.run, []
         targets = range(N) if dst == "*" else [int(dst)]
         for i in targets:
-            if (kind, i, m.get("e")) in self.skip:
+            if (kind, i, getattr(m, "e", None)) in self.skip:
                 continue
-            if kind == "hello" and (m["g"], i) not in self.hellos:
-                self.hellos.add((m["g"], i))
-                out.append(item(self.keys, "ready", src=i, run=run, e=m["e"], g=m["g"],
+            if kind == "hello" and (m.g, i) not in self.hellos:
+                self.hellos.add((m.g, i))
+                out.append(item(self.keys, "ready", src=i, run=run, e=m.e, g=m.g,
                                 cause="", heard=[j for j in range(N) if j != i]))
             elif kind == "obs":
-                out.append(item(self.keys, "act", src=i, run=run, e=m["e"], g=m["g"], t=m["t"],
+                out.append(item(self.keys, "act", src=i, run=run, e=m.e, g=m.g, t=m.t,
                                 a=0))
             elif kind == "end":
-                out.append(item(self.keys, "done", src=i, run=run, e=m["e"], g=m["g"],
-                                R=m["R"], rounds=0))
-                if m["e"] == E - 1 and ("theta", i, m["g"]) not in self.skip:
-                    out.append(item(self.keys, "theta", src=i, run=run, g=m["g"], theta=THETA,
+                out.append(item(self.keys, "done", src=i, run=run, e=m.e, g=m.g,
+                                R=m.R, rounds=0))
+                if m.e == E - 1 and ("theta", i, m.g) not in self.skip:
+                    out.append(item(self.keys, "theta", src=i, run=run, g=m.g, theta=THETA,
                                     books=BOOKS))
             elif kind == "bye":
                 out.append(alive(self.keys, i, False))  # they leave, so the world may too
@@ -95,8 +95,8 @@ def test_a_policy_before_the_end_of_the_run_is_refused(tmp_path):
     keys = Keys("unit")
 
     def early(kind, m, i):
-        if kind == "end" and m["e"] == 0 and i == 1:
-            return [item(keys, "theta", src=1, run=m["run"], g=0, theta=THETA, books=BOOKS)]
+        if kind == "end" and m.e == 0 and i == 1:
+            return [item(keys, "theta", src=1, run=m.run, g=0, theta=THETA, books=BOOKS)]
     w, bus, _ = world(tmp_path, Modules(keys, extra=early))
     summary = w.run()
     assert summary["status"] == "complete"
@@ -112,13 +112,13 @@ def test_a_module_lost_after_the_last_episode_sends_everyone_back_to_the_end(tmp
     answered = set()
 
     def lost(kind, m, i):
-        if kind == "end" and m["e"] == E - 1 and m["g"] == 0 and i == 2:
+        if kind == "end" and m.e == E - 1 and m.g == 0 and i == 2:
             return [alive(keys, 2, False), alive(keys, 2, True)]
-        if kind == "hello" and m["g"] == 1 and i not in answered:
+        if kind == "hello" and m.g == 1 and i not in answered:
             answered.add(i)
-            stale = [item(keys, "theta", src=0, run=m["run"], g=0, theta=THETA, books=BOOKS)]
+            stale = [item(keys, "theta", src=0, run=m.run, g=0, theta=THETA, books=BOOKS)]
             return (stale if i == 0 else []) + [
-                item(keys, "theta", src=i, run=m["run"], g=1, theta=THETA, books=BOOKS)]
+                item(keys, "theta", src=i, run=m.run, g=1, theta=THETA, books=BOOKS)]
     modules = Modules(keys, skip=[("theta", 2, 0)], extra=lost)
     w, bus, phases = world(tmp_path, modules)
     summary = w.run()
@@ -126,16 +126,16 @@ def test_a_module_lost_after_the_last_episode_sends_everyone_back_to_the_end(tmp
     assert [(r["module"], r["episode"], r["generation"]) for r in summary["restarts"]] == \
         [(2, E, 1)]
     hellos = bus.messages("hello")
-    assert {(h["e"], h["g"]) for h in hellos} == {(0, 0), (E, 1)}
+    assert {(h.e, h.g) for h in hellos} == {(0, 0), (E, 1)}
     assert summary["late_messages"] >= 1 and set(w.thetas) == {0, 1, 2}
-    assert all(t["g"] == 1 for t in w.thetas.values())
+    assert all(t.g == 1 for t in w.thetas.values())
 
 
 def test_a_module_lost_mid_episode_makes_the_episode_run_again(tmp_path):
     keys = Keys("unit")
 
     def lost(kind, m, i):
-        if kind == "obs" and (m["e"], m["t"], m["g"]) == (1, 1, 0) and i == 1:
+        if kind == "obs" and (m.e, m.t, m.g) == (1, 1, 0) and i == 1:
             return [alive(keys, 1, False), alive(keys, 1, True)]
     w, bus, phases = world(tmp_path, Modules(keys, extra=lost))
     summary = w.run()
@@ -143,8 +143,8 @@ def test_a_module_lost_mid_episode_makes_the_episode_run_again(tmp_path):
     assert [(r["module"], r["episode"], r["generation"]) for r in summary["restarts"]] == \
         [(1, 1, 1)]
     assert (Phase.ASSEMBLING, 1, 1) in phases
-    again = [m for m in bus.messages("obs", dst=0) if m["e"] == 1]
-    assert [(m["t"], m["g"]) for m in again] == [(0, 0), (1, 0), (0, 1), (1, 1), (2, 1)]
+    again = [m for m in bus.messages("obs", dst=0) if m.e == 1]
+    assert [(m.t, m.g) for m in again] == [(0, 0), (1, 0), (0, 1), (1, 1), (2, 1)]
 
 
 def test_modules_cut_off_are_named_whether_their_tokens_went_or_not(tmp_path):
@@ -154,7 +154,7 @@ def test_modules_cut_off_are_named_whether_their_tokens_went_or_not(tmp_path):
     keys = Keys("unit")
 
     def cut(kind, m, i):
-        if kind == "obs" and (m["e"], m["t"], m["g"]) == (1, 1, 0) and i == 2:
+        if kind == "obs" and (m.e, m.t, m.g) == (1, 1, 0) and i == 2:
             return [alive(keys, 2, False)]
     modules = Modules(keys, skip=[("hello", 1, 1), ("hello", 2, 1)], extra=cut)
     w, bus, _ = world(tmp_path, modules, rejoin_timeout=0.3)
@@ -182,8 +182,8 @@ def test_copies_and_unexpected_actions_are_told_apart(tmp_path):
     keys = Keys("unit")
 
     def odd(kind, m, i):
-        if kind == "obs" and i == 0 and (m["e"], m["t"]) == (0, 1):
-            run = m["run"]
+        if kind == "obs" and i == 0 and (m.e, m.t) == (0, 1):
+            run = m.run
             return [item(keys, "act", src=0, run=run, e=0, g=0, t=0, a=0),  # a copy
                     item(keys, "act", src=0, run=run, e=0, g=0, t=2, a=1),  # not yet
                     item(keys, "act", src=0, run=run, e=0, g=0, t=1, a=0),  # step 1's
@@ -209,7 +209,7 @@ def test_an_observation_whose_action_does_not_come_is_sent_again(tmp_path):
             out = super().__call__(key, payload)
             kind, dst, _ = self.keys.parse(key)
             m = decode(kind, payload)
-            if kind == "obs" and dst == "1" and (m["e"], m["t"]) == (0, 1) and not lost:
+            if kind == "obs" and dst == "1" and (m.e, m.t) == (0, 1) and not lost:
                 lost.append(1)
                 return [x for x in out if not x.key.endswith("/act/1")]
             return out
@@ -217,7 +217,7 @@ def test_an_observation_whose_action_does_not_come_is_sent_again(tmp_path):
     w, bus, _ = world(tmp_path, Lossy(keys), delivery=quick)
     summary = w.run()
     assert summary["status"] == "complete" and summary["missed_actions"] == 0
-    obs = [m for m in bus.messages("obs", dst=1) if (m["e"], m["t"]) == (0, 1)]
+    obs = [m for m in bus.messages("obs", dst=1) if (m.e, m.t) == (0, 1)]
     assert len(obs) == 2  # the first, and the one sent again
     assert summary["recovered"]["world"]["resent"]["obs"] == 1
     assert 0.0 < summary["recovered"]["slowest_ms"] < 1000
@@ -229,7 +229,7 @@ def test_a_token_of_a_module_outside_the_run_changes_nothing(tmp_path):
     keys = Keys("unit")
 
     def strangers(kind, m, i):
-        if kind == "obs" and i == 0 and (m["e"], m["t"]) == (0, 1):
+        if kind == "obs" and i == 0 and (m.e, m.t) == (0, 1):
             return [alive(keys, 99), alive(keys, 99, False), alive(keys, N),
                     alive(keys, N, False)]
     w, bus, phases = world(tmp_path, Modules(keys, extra=strangers))
@@ -254,12 +254,12 @@ def test_the_world_sends_frames_and_episodes_only_while_someone_watches(tmp_path
     bus.watchers = True
     w.run()
     frames = bus.messages("frame")
-    assert [(m["e"], m["t"]) for m in frames] == [(e, t) for e in range(E)
+    assert [(m.e, m.t) for m in frames] == [(e, t) for e in range(E)
                                                   for t in range(1, T + 1)]
     trace = read_trace(tmp_path / "watched" / "trace.jsonl")
     after = [r["positions"] for r in trace if r.get("end") or r["t"] > 0]
     assert [frame_arrays(m)[0].tolist() for m in frames] == after
     curve = read_curve(tmp_path / "watched" / "curve.csv")
     episodes = bus.messages("episode")
-    assert [m["com"] for m in episodes] == curve["com_displacement"].tolist()
-    assert [m["restarts"] for m in episodes] == [[0] * N] * E
+    assert [m.com for m in episodes] == curve["com_displacement"].tolist()
+    assert [m.restarts for m in episodes] == [[0] * N] * E

@@ -11,7 +11,7 @@ world sees none of it. Only the paper's idealised baselines (``common-reward``,
 as ``swarm sim``.
 
 The world is a phase machine (``Phase``; docs/protocol.md draws it). Its handlers
-(``handlers.py``) record what arrives; ``transition`` makes every move:
+(the ``_on_*`` methods, at the end) record what arrives; ``transition`` makes every move:
 
 - ASSEMBLING: hello(e, g) until every module is ready; then STEP 0 (POLICIES at e = E).
 - STEP t: obs(t) out, then the actions until all are in or the deadline passes;
@@ -27,6 +27,7 @@ The world is a phase machine (``Phase``; docs/protocol.md draws it). Its handler
 """
 from __future__ import annotations
 
+import enum
 import time
 from pathlib import Path
 
@@ -34,7 +35,7 @@ import numpy as np
 
 from agreeswarm import checkpoint as ck
 from agreeswarm import streams
-from agreeswarm.bus import PROTOCOL, Bus, encode, floats, frame_fields, new_run_id
+from agreeswarm.bus import PROTOCOL, BadMessage, Bus, encode, floats, frame_fields, new_run_id
 from agreeswarm.conditions import condition
 from agreeswarm.config import RunConfig
 from agreeswarm.endpoint import Endpoint, EndpointError, Where
@@ -43,22 +44,33 @@ from agreeswarm.outputs import RunRecorder, write_config
 from agreeswarm.schemes import scheme
 from agreeswarm.tblog import SWARM_TAGS
 
-
 from .books import Books
 from .episode import Episode, warm_up
-from .handlers import Handlers
-from .phases import NEEDS_EVERYONE, Phase, ids
 
 HELLO_EVERY = 0.1  # seconds, while the swarm assembles
 MAX_REPLAYS = 3  # of one episode; a stall that comes back each time is not transient
 ABORT_WAIT = 3.0  # seconds for the policies of the modules still there, after abort
 
 
+class Phase(enum.Enum):
+    """The world's phases, in the order a run goes through them (the docstring above)."""
+    ASSEMBLING, STEP, ENDING, POLICIES, ABORTING, LINGERING, DONE = range(7)
+
+
+NEEDS_EVERYONE = (Phase.STEP, Phase.ENDING, Phase.POLICIES)
+
+
+def ids(ids) -> str:
+    """'module 3' or 'modules 1, 4', for messages."""
+    ids = sorted(ids)
+    return ("module " if len(ids) == 1 else "modules ") + ", ".join(map(str, ids))
+
+
 class WorldError(EndpointError):
     """The run cannot go on; the message says why (and names the modules)."""
 
 
-class WorldServer(Handlers, Endpoint):
+class WorldServer(Endpoint):
     HANDLERS = {"ready": "_on_ready", "act": "_on_act", "ended": "_on_ended", "done": "_on_done",
                 "theta": "_on_theta", "report": "_on_report"}
     ACCEPTS = ("world",)
@@ -355,8 +367,8 @@ class WorldServer(Handlers, Endpoint):
 
     def _record_episode(self) -> None:
         ep = self.ep
-        used = np.array([self.dones[i]["R"] for i in range(self.n)])
-        rounds = max(d["rounds"] for d in self.dones.values())  # the last to finish's
+        used = np.array([self.dones[i].R for i in range(self.n)])
+        rounds = max(d.rounds for d in self.dones.values())  # the last to finish's
         self.books.end_time += time.perf_counter() - self.clock[0]
         self.books.end_rounds += rounds - self.cond.step_exchanges * self.cfg.steps
         if self.rec.trace is not None:
@@ -397,7 +409,7 @@ class WorldServer(Handlers, Endpoint):
         self._checkpoint(wall)
         self.rec.close()
         theta = self._thetas() if self.thetas else None
-        modules = {j: t["books"] for j, t in self.thetas.items()}
+        modules = {j: t.books for j, t in self.thetas.items()}
         return self.rec.finish(wall, theta, condition=self.cfg.condition, engine="swarm",
                                status=status, **self.books.summary(
                                    self.rec.done, self.cfg.steps, self.tally, modules))
@@ -416,13 +428,121 @@ class WorldServer(Handlers, Endpoint):
         """The policies heard; NaN for a module that sent none."""
         out = np.full((self.n, 256, 9), np.nan)
         for i, m in self.thetas.items():
-            out[i] = floats(m["theta"]).reshape(256, 9)
+            out[i] = floats(m.theta).reshape(256, 9)
         return out
 
-    # --- the handlers: each records what arrived, or refuses it -----------------------
+    # --- the handlers: each records what arrived, or refuses it (BadMessage) ------------
+    # None changes the flow, which ``transition`` decides. A message of an older generation
+    # is late: dropped, and counted apart. A copy of one taken already (a module sent it
+    # again, its POKE or its ANSWER) is a duplicate: dropped, and counted as one, not as bad.
 
     def on_query(self, query) -> None:
         self.bus.reply(query, self.keys.config, encode(
             "config", self.run_id, config=self.cfg.to_dict(), deadline=float(self.deadline),
             timeout=float(self.timeout), checkpoint_every=int(self.every),
             keys=self.verify_keys))
+
+    def on_alive(self, key: str, alive: bool) -> None:
+        i = self.keys.module_of_token(key)
+        if i is None or i >= self.n:  # not a module of this run
+            return
+        w = self.where
+        if alive:
+            self.alive.add(i)
+            return
+        self.alive.discard(i)
+        self.ready.discard(i)  # a new process must say ready again
+        self.reached.discard(i)
+        if w.phase in NEEDS_EVERYONE and not (w.phase is Phase.POLICIES and i in self.thetas):
+            self.lost.add(i)
+        elif w.phase is Phase.ASSEMBLING:
+            self.books.restart(i, w.e, w.g, "its liveliness token vanished while the swarm "
+                                            "assembled")
+
+    def _on_ready(self, m, src):
+        w = self.where
+        if w.phase is not Phase.ASSEMBLING or (m.e, m.g) != (w.e, w.g):
+            self.tally.late += 1  # a ready for an earlier hello
+            return
+        self.reached.add(src)
+        if set(m.heard) | {src} == self.everyone:
+            self.ready.add(src)
+        if m.cause:
+            self.books.cause_of_restart(src, m.cause)
+
+    def _answered(self, src: int) -> bool:
+        """Module src answered the world's last request to it: its timer stops. False when
+        none was armed (the answer came before, and this is its copy)."""
+        took = self.resend.answered(src, time.monotonic())
+        if took:
+            self.tally.recovered(took)
+        return took is not None
+
+    def _on_act(self, m, src):
+        w, e, t = self.where, m.e, m.t
+        if m.g != w.g:
+            self.tally.late += 1  # of a generation dropped
+        elif w.phase is Phase.STEP and (e, t) == (w.e, w.t):
+            if src in self.acts and self.acts[src] != m.a:
+                raise BadMessage(f"a second action for episode {e} step {t}")
+            if src in self.acts:
+                self.tally.duplicate("act")
+                return
+            self.acts[src] = m.a
+            self._answered(src)
+        elif src in self.taken.get((e, t), ()):
+            self.tally.duplicate("act")  # taken already: a copy, sent again
+        elif (e == w.e and (t < w.t or w.phase is not Phase.STEP)) or e == w.e - 1:
+            self.tally.late += 1  # after its deadline: already counted as missed
+        else:
+            raise BadMessage(f"an action for episode {e} step {t} during episode {w.e} "
+                             f"step {w.t}")
+
+    def _on_ended(self, m, src):
+        w = self.where
+        if m.g != w.g:
+            self.tally.late += 1
+        elif m.e > w.e:
+            raise BadMessage(f"episode {m.e} ended during episode {w.e}")
+        elif not (m.e == w.e and w.phase is Phase.ENDING and src not in self.dones
+                  and self._answered(src)):
+            self.tally.duplicate("ended")
+
+    def _on_done(self, m, src):
+        w = self.where
+        if m.g != w.g:
+            self.tally.late += 1
+        elif m.e < w.e or (m.e == w.e and src in self.dones and self.dones[src] == m):
+            self.tally.duplicate("done")  # sent again, its end having come twice
+        elif m.e != w.e or w.phase is not Phase.ENDING:
+            raise BadMessage(f"episode {m.e} done during episode {w.e}")
+        elif src in self.dones:
+            raise BadMessage("a second done")
+        else:
+            self.dones[src] = m
+            self._answered(src)
+
+    def _on_theta(self, m, src):
+        w = self.where
+        aborting = w.phase is Phase.ABORTING
+        if m.g != w.g and not aborting:
+            self.tally.late += 1  # sent before everyone went back to an episode
+            return
+        if src in self.thetas and self.thetas[src] == m:
+            self.tally.duplicate("theta")
+            return
+        E = self.cfg.episodes
+        # after the last episode's end, or after everyone went back to the end of the run
+        last = (w.e == E - 1 and w.phase is Phase.ENDING) or w.e == E
+        if not (aborting or last) or src in self.thetas:
+            raise BadMessage("a policy before the end of the run, or a second one")
+        self.thetas[src] = m
+        self._answered(src)
+
+    def _on_report(self, m, src):
+        """Module src dropped a record that module m.forger sent as module
+        m.origin's, with a signature that is not the origin's."""
+        if self.books.forgery(m.forger, m.origin, src, m.e):
+            self.log.warning(f"world: module {src} reports that module {m.forger} sent a "
+                             f"record of module {m.origin} that module {m.origin} did "
+                             f"not sign (episode {m.e})")

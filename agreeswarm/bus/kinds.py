@@ -16,7 +16,7 @@ zenoh-cli): it is sent only while someone subscribes to it (``Bus.watched``).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import Callable, NamedTuple
 
 PROTOCOL = 5  # the wire's version: every payload's first element
 
@@ -164,16 +164,15 @@ def counts_layout(rows: bytes, vals: bytes) -> str | None:
     return None
 
 
-def _counts(m: dict) -> str | None:
-    return counts_layout(m["rows"], m["vals"])
+def _counts(m) -> str | None:
+    return counts_layout(m.rows, m.vals)
 
 
-def _records(m: dict) -> str | None:
-    k = len(m["ids"])
-    if not len(m["Rs"]) == len(m["ws"]) == len(m["rows"]) == len(m["vals"]) == \
-            len(m["sigs"]) == k:
+def _records(m) -> str | None:
+    k = len(m.ids)
+    if not len(m.Rs) == len(m.ws) == len(m.rows) == len(m.vals) == len(m.sigs) == k:
         return "ids, Rs, ws, rows, vals and sigs must be lists of one length"
-    for rows, vals in zip(m["rows"], m["vals"]):
+    for rows, vals in zip(m.rows, m.vals):
         why = counts_layout(rows, vals)
         if why:
             return why
@@ -195,13 +194,16 @@ class Kind:
     key: str  # the pattern under swarm/<name>/
     fields: tuple[Field, ...]
     about: str
-    checks: tuple[Callable, ...] = ()  # across fields: (message) -> reason or None
+    checks: tuple[Callable, ...] = ()  # across fields: (message view) -> reason or None
     query: bool = False  # the reply of a queryable, not a publication
     # sent once, never again: it waits for room in a full queue (blocking congestion
     # control). Every other kind is sent again until it is answered (resend.py), so a
     # full queue drops it: no sender stalls behind a receiver that is gone or starved.
     once: bool = False
     segments: tuple[str, ...] = field(init=False, repr=False, compare=False)
+    # the typed view of a decoded payload (``schema.decode``): a NamedTuple of the protocol
+    # version ``v``, the run id ``run``, then the fields in order, each with its Python type
+    view: type = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
         object.__setattr__(self, "segments", tuple(self.key.split("/")))
@@ -211,6 +213,7 @@ class Kind:
         if self.sent_by_module != ("src" in names):
             raise ValueError(f"kind {self.name!r}: a kind with <src> in its key carries src, "
                              f"and only it")
+        object.__setattr__(self, "view", view_of(self.name, self.fields))
 
     @property
     def sent_by_module(self) -> bool:
@@ -240,6 +243,13 @@ class Kind:
     def to_watchers(self) -> bool:
         """Sent only while someone subscribes: a swarm nobody watches sends none."""
         return self.segments[0] == "watch"
+
+
+def view_of(name: str, fields: tuple[Field, ...]) -> type:
+    """The typed view of a kind's payload: ``Obs(v, run, e, g, t, o, ...)``."""
+    title = "".join(part.title() for part in name.split("-"))
+    return NamedTuple(title, [("v", int), ("run", str),
+                              *((f.name, f.type.py) for f in fields)])
 
 
 # every message about an episode carries its generation g: the world starts a new one

@@ -36,10 +36,10 @@ def _plan(k: K.Kind):
 
 
 def decode(kind: str, payload: bytes, run: str | None = None, n_modules: int | None = None,
-           src: int | None = None) -> dict:
-    """Check a payload of ``kind`` and return its fields by name; BadMessage names what is
-    wrong. ``run`` and ``n_modules`` are checked when given; ``src``, the sender id of
-    the key, must equal the payload's."""
+           src: int | None = None):
+    """Check a payload of ``kind`` and return its typed view (``Kind.view``: ``m.e``,
+    ``m.rows``, ...); BadMessage names what is wrong. ``run`` and ``n_modules`` are checked
+    when given; ``src``, the sender id of the key, must equal the payload's."""
     k = K.kind(kind)
     try:
         values = msgpack.unpackb(payload)
@@ -62,13 +62,14 @@ def decode(kind: str, payload: bytes, run: str | None = None, n_modules: int | N
                 raise BadMessage(f"field {name!r} must be {t.__name__}, got {type(v).__name__}")
             if f is not None and f.type.ok is not None and not f.type.ok(v):
                 raise BadMessage(f"field {name!r} must be {f.type.name}, got {type(v).__name__}")
-    msg = dict(zip(names, values))
-    if run is not None and msg["run"] != run:
+    msg = k.view._make(values)
+    if run is not None and msg.run != run:
         raise BadMessage("from another run (run id differs)")
-    if src is not None and msg.get("src") != src:
-        raise BadMessage(f"sender id {msg['src']!r} does not match the key's {src}")
+    if src is not None and getattr(msg, "src", None) != src:
+        raise BadMessage(f"sender id {getattr(msg, 'src', None)!r} does not match the key's "
+                         f"{src}")
     for f in rules:
-        why = f.type.rule(f.name, msg[f.name], n_modules)
+        why = f.type.rule(f.name, getattr(msg, f.name), n_modules)
         if why:
             raise BadMessage(why)
     for check in k.checks:
@@ -92,12 +93,12 @@ def frame_fields(positions, moved, actions) -> dict:
             "actions": np.where(acts < 0, 255, acts).astype(np.uint8).tobytes()}
 
 
-def frame_arrays(msg: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def frame_arrays(msg) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(positions (N, 2), moved (N,), actions (N,), -1 where none was taken) of a frame."""
-    pos = np.frombuffer(msg["positions"], "<i2").reshape(-1, 2).astype(np.int64)
+    pos = np.frombuffer(msg.positions, "<i2").reshape(-1, 2).astype(np.int64)
     n = len(pos)
-    moved = np.unpackbits(np.frombuffer(msg["moved"], np.uint8), bitorder="little")[:n]
-    acts = np.frombuffer(msg["actions"], np.uint8).astype(np.int64)
+    moved = np.unpackbits(np.frombuffer(msg.moved, np.uint8), bitorder="little")[:n]
+    acts = np.frombuffer(msg.actions, np.uint8).astype(np.int64)
     return pos, moved.astype(bool), np.where(acts == 255, -1, acts)
 
 
@@ -156,7 +157,7 @@ def zenoh_cli_decoder(key, payload: bytes) -> str:
         out.update(error=str(e), bytes=len(payload))
         return json.dumps(out)
     fields = {f.name: f for f in K.kind(name).fields}
-    for k, v in msg.items():
+    for k, v in msg._asdict().items():
         out[k] = _show(fields[k], v) if k in fields else _plain(v)
     return json.dumps(out, separators=(",", ":"))
 

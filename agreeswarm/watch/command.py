@@ -66,8 +66,8 @@ class Watcher:
             reply = decode("config", replies[0])
         except BadMessage as e:
             raise ConnectError(f"the world's config reply is not one of ours: {e}") from None
-        self.run = reply["run"]
-        self.seen = Seen(reply["config"], every)
+        self.run = reply.run
+        self.seen = Seen(reply.config, every)
         self.subs: dict[str, object] = {}
         for kind in WATCHED:
             self.follow(kind)

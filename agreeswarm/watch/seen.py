@@ -61,7 +61,7 @@ class Seen:
     def steps(self) -> int:
         return int(self.config["steps"])
 
-    def on(self, kind: str, msg: dict, src: int | None = None) -> None:
+    def on(self, kind: str, msg, src: int | None = None) -> None:
         """A message of ``kind``, decoded and checked."""
         if kind == "frame":
             self._on_frame(msg)
@@ -69,29 +69,29 @@ class Seen:
             self._on_episode(msg)
         elif kind == "status":
             b = self.modules[src]
-            b.bad, b.late, b.resent, b.rounds, b.e = (msg["bad"], msg["late"], msg["resent"],
-                                                      msg["rounds"], msg["e"])
+            b.bad, b.late, b.resent, b.rounds, b.e = (msg.bad, msg.late, msg.resent,
+                                                      msg.rounds, msg.e)
 
-    def _on_frame(self, msg: dict) -> None:
+    def _on_frame(self, msg) -> None:
         f = self.frame
-        if f is not None and (msg["g"], msg["e"], msg["t"]) < (f.g, f.e, f.t):
+        if f is not None and (msg.g, msg.e, msg.t) < (f.g, f.e, f.t):
             return  # older than what is shown (a new generation replays from step 0)
-        t = msg["t"]
+        t = msg.t
         if t % self.every and t != self.steps:
             return
         pos, moved, acts = frame_arrays(msg)
         if len(pos) != self.n:
             self.bad += 1
             return
-        self.frame = Frame(msg["e"], msg["g"], t, pos, moved, acts)
+        self.frame = Frame(msg.e, msg.g, t, pos, moved, acts)
 
-    def _on_episode(self, msg: dict) -> None:
-        self.curve[msg["e"]] = msg["com"]
+    def _on_episode(self, msg) -> None:
+        self.curve[msg.e] = msg.com
         self.last = msg
-        for b, r in zip(self.modules, msg["restarts"]):
+        for b, r in zip(self.modules, msg.restarts):
             b.restarts = r
-        self.clock.append((msg["wall"], msg["e"]))
-        while self.clock and self.clock[0][0] < msg["wall"] - RATE_WINDOW and \
+        self.clock.append((msg.wall, msg.e))
+        while self.clock and self.clock[0][0] < msg.wall - RATE_WINDOW and \
                 len(self.clock) > 2:
             self.clock.pop(0)
 
@@ -116,7 +116,7 @@ class Seen:
 
     def done(self) -> int:
         """Episodes finished, as the newest episode message says."""
-        return self.last["e"] + 1 if self.last else 0
+        return self.last.e + 1 if self.last else 0
 
     def left(self) -> float | None:
         """Seconds left at the current rate."""
