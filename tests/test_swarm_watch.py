@@ -150,7 +150,7 @@ def test_swarm_run_watch_q_gives_the_bar_back_and_ctrl_c_stops_the_run(tmp_path,
     tmux.keys("q")
 
     def bar() -> int | None:  # the episodes the progress bar shows
-        found = [x for x in tmux.screen() if x.startswith("agree-all [") and "/400" in x]
+        found = [x for x in tmux.screen() if x.startswith("agree-all ") and "/400 episodes" in x]
         return int(found[-1].split("/400")[0].split()[-1]) if found else None
     wait_for(lambda: bar() is not None, 30, "the progress bar")
     assert not shows("q: back to the progress bar")()

@@ -17,14 +17,13 @@ import json
 import math
 import os
 import shutil
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 from ..config import RunConfig
 from ..outputs import write_json
-from ..progress import fmt_time
+from ..progress import Bar, fmt_time
 from .arms import ARMS, Arm, Profile, episode_cost
 
 LOCK = ".reproduce.lock"
@@ -98,10 +97,13 @@ class _CurveCounter:
 
 
 class SweepProgress:
-    """Overall progress on stderr, weighted by each run's estimated cost, with an ETA."""
+    """Overall progress on stderr, weighted by each run's estimated cost, with an ETA: a
+    live bar on a terminal, else a plain line every ``PLAIN_EVERY`` seconds and at the
+    end. ``console``: a ``rich`` Console (default one on stderr)."""
+    PLAIN_EVERY = 10.0
 
     def __init__(self, tasks: list[Task], n_done_before: int, enabled: bool = True,
-                 status=None):
+                 status=None, console=None):
         self.tasks = tasks
         self.status = status or (lambda: "")  # more to say: a cluster's workers
         self.total = sum(t.cost for t in tasks)
@@ -109,11 +111,11 @@ class SweepProgress:
         self.n_before = n_done_before
         self.n_all = n_done_before + len(tasks)
         self.counter = _CurveCounter()
-        self.enabled = enabled
-        self.tty = sys.stderr.isatty()
+        self.bar = Bar("reproduce", 24, enabled, every=0.5, plain_every=self.PLAIN_EVERY,
+                       console=console)
         self.t0 = time.perf_counter()
-        self.last = 0.0
-        self.every = 0.5 if self.tty else 10.0
+        self.bar.last = 0.0  # the first look draws at once
+        self.tty = self.bar.tty
 
     def fraction_done(self) -> float:
         done = 0.0
@@ -125,27 +127,22 @@ class SweepProgress:
                 done += min(ep, t.cfg.episodes) * episode_cost(t.cfg)
         return done / self.total if self.total else 1.0
 
-    def update(self, force: bool = False) -> None:
-        now = time.perf_counter()
-        if not self.enabled or (not force and now - self.last < self.every):
-            return
-        self.last = now
+    def state(self) -> tuple[float, str]:
+        """(fraction done, by cost; the text: runs done, percent, elapsed, left, status)."""
         frac = self.fraction_done()
-        el = now - self.t0
+        el = time.perf_counter() - self.t0
         left = el * (1 - frac) / frac if frac > 0.005 else math.nan
-        bar = "#" * int(frac * 24)
-        line = (f"reproduce [{bar:<24}] {self.n_before + len(self.finished)}/{self.n_all} runs"
-                f"  {100 * frac:5.1f}%  elapsed {fmt_time(el)}  left ~{fmt_time(left)}"
-                f"{self.status()}")
-        sys.stderr.write(("\r" + line + "  ") if self.tty else (line + "\n"))
-        sys.stderr.flush()
+        return frac, (f"{self.n_before + len(self.finished)}/{self.n_all} runs  "
+                      f"{100 * frac:5.1f}%  elapsed {fmt_time(el)}  left ~{fmt_time(left)}"
+                      f"{self.status()}")
+
+    def update(self, force: bool = False) -> None:
+        if self.bar.due(force):
+            self.bar.show(*self.state())
 
     def close(self) -> None:
-        if self.enabled:
-            self.update(force=True)
-            if self.tty:
-                sys.stderr.write("\n")
-            sys.stderr.flush()
+        if self.bar.due(force=True):
+            self.bar.close(*self.state())
 
 
 def run_tasks(tasks: list[Task], runner, progress: bool = True,

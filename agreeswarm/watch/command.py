@@ -234,10 +234,12 @@ class RunView:
                   file=sys.stderr)
         self.shown = Shown()
 
-    @staticmethod
-    def _print(lines: list[str]) -> None:
-        for line in lines:  # above the bar, if there is one: it draws itself again
-            sys.stderr.write(f"\r\x1b[K{line}\n")
+    def _print(self, lines: list[str]) -> None:
+        for line in lines:  # above the bar, if there is one: rich draws it again below
+            if self.bar is not None:
+                self.bar.print(line)
+            else:
+                print(line, file=sys.stderr)
 
     def __exit__(self, *exc) -> None:
         if self.live is not None:
