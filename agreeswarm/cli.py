@@ -246,8 +246,9 @@ def main(argv: list[str] | None = None, parser: argparse.ArgumentParser | None =
     except StartError as e:  # a part that could not start: not the user's argument
         print(f"{e}", file=sys.stderr)
         return exits.FAILED
-    except KeyboardInterrupt:
-        print(f"swarm {args.command}: interrupted", file=sys.stderr)
+    except KeyboardInterrupt:  # a child of swarm run (--parent) leaves it to the launcher
+        if not getattr(args, "parent", None):
+            print(f"swarm {args.command}: interrupted", file=sys.stderr)
         return exits.INTERRUPTED
 
 

@@ -226,8 +226,9 @@ def cmd_run(args, module_entry: str) -> int:
         with _view(args, s, connect_to, out, cfg.episodes) as tick:
             code = _supervise(swarm, out, s.restarts, s.timeout, tick, _say(log))
     except KeyboardInterrupt:
-        print(f"\nswarm run: interrupted; stopping the swarm; outputs so far in {out}; "
-              f"go on with: swarm run --resume {out}", file=sys.stderr)
+        off_bar = "\n" if sys.stderr.isatty() else ""  # off the line of the world's bar
+        print(f"{off_bar}swarm run: interrupted; stopping the swarm; outputs so far in {out}; "
+              f"go on with: swarm run --resume {out}", file=sys.stderr)  # the children: quiet
         code = exits.INTERRUPTED
     finally:
         swarm.stop()

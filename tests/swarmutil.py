@@ -145,17 +145,28 @@ def run_id_of(session, name: str, stop) -> str | None:
     return None
 
 
-def kill_session(sid: int) -> None:
-    """SIGKILL every process group of session ``sid`` (a launcher started in a session of
-    its own keeps its children in a group of theirs, in the same session)."""
-    groups = set()
+def in_session(sid: int) -> list[int]:
+    """Pids of the processes of session ``sid``, whatever their group."""
+    pids = []
     for d in Path("/proc").iterdir():
         if d.name.isdigit():
             try:
                 if os.getsid(int(d.name)) == sid:
-                    groups.add(os.getpgid(int(d.name)))
+                    pids.append(int(d.name))
             except OSError:
                 continue
+    return pids
+
+
+def kill_session(sid: int) -> None:
+    """SIGKILL every process group of session ``sid`` (a launcher started in a session of
+    its own keeps its children in a group of theirs, in the same session)."""
+    groups = set()
+    for pid in in_session(sid):
+        try:
+            groups.add(os.getpgid(pid))
+        except OSError:
+            continue
     for g in groups:
         try:
             os.killpg(g, signal.SIGKILL)

@@ -180,3 +180,23 @@ def test_every_command_has_help(capsys):
         assert "usage: swarm " + name in capsys.readouterr().out, name
     r = swarm("--help")  # and once through the installed entry point
     assert r.returncode == 0 and "usage: swarm" in r.stdout
+
+
+@pytest.mark.parametrize("command", ["module", "world"])
+def test_ctrl_c_is_said_by_a_part_alone_and_left_to_swarm_run_by_its_children(
+        capsys, monkeypatch, command):
+    """Interrupted, a swarm world or module says so; one of swarm run's (--parent) leaves
+    the one line to the launcher. Both exit 130."""
+    from agreeswarm import swarm_cli
+    from agreeswarm.args import OneLineParser
+
+    def interrupted(args):
+        raise KeyboardInterrupt
+    monkeypatch.setattr(swarm_cli, f"cmd_{command}", interrupted)
+    parser = OneLineParser(prog="swarm")
+    swarm_cli.register(parser.add_subparsers(dest="command"))
+    ids = ["--id", "0"] if command == "module" else []
+    assert main([command, *ids], parser) == 130
+    assert capsys.readouterr().err == f"swarm {command}: interrupted\n"
+    assert main([command, *ids, "--parent", "4242"], parser) == 130
+    assert capsys.readouterr().err == ""

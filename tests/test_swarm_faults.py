@@ -7,6 +7,7 @@ modules that come back)."""
 import os
 import queue
 import random
+import re
 import signal
 import subprocess
 import threading
@@ -18,9 +19,9 @@ import pytest
 
 from agreeswarm import bus, exits
 from agreeswarm.outputs import read_curve, read_trace
-from swarmutil import (SMALL, Group, assert_same_run, free_port, module_pid, open_when_up,
-                       our_processes, run, run_id_of, sim, summary, swarm_cmd, unique_name,
-                       wait_for)
+from swarmutil import (SMALL, Group, assert_same_run, free_port, in_session, kill_session,
+                       module_pid, open_when_up, our_processes, run, run_id_of, sim, summary,
+                       swarm_cmd, unique_name, wait_for)
 
 pytestmark = pytest.mark.swarm  # every test here starts a swarm
 
@@ -225,19 +226,28 @@ def test_a_module_that_misses_the_deadline_stays_put(tmp_path):
 
 
 def test_ctrl_c_stops_every_process(tmp_path):
+    """Ctrl-C to swarm run: one line says so (the launcher's; its children are quiet), the
+    world's progress into a pipe is plain lines, exit 130, and no process is left."""
     name = unique_name("intr")
     out = tmp_path / "swarm"
     with Group() as g:
-        p = g.start(swarm_cmd("run", *SMALL, "--episodes", "100000", "--quiet", "--out",
-                              str(out), "--listen", f"tcp/127.0.0.1:{free_port()}", "--name",
-                              name), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        wait_for(lambda: (out / "curve.csv").exists() and
-                 len((out / "curve.csv").read_text().splitlines()) > 2, 90, "episodes")
-        os.kill(p.pid, signal.SIGINT)
-        _, err = p.communicate(timeout=60)
-        assert p.returncode == 130, err
-        assert "interrupted" in err
-        wait_for(lambda: not our_processes(name), 10, "no process left")
+        p = g.start(swarm_cmd("run", *SMALL, "--episodes", "100000", "--out", str(out),
+                              "--listen", f"tcp/127.0.0.1:{free_port()}", "--name", name),
+                    stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            wait_for(lambda: (out / "curve.csv").exists() and
+                     len((out / "curve.csv").read_text().splitlines()) > 2, 90, "episodes")
+            os.kill(p.pid, signal.SIGINT)
+            _, err = p.communicate(timeout=60)
+            assert p.returncode == 130, err
+            said = [line for line in err.splitlines() if "interrupted" in line]
+            assert len(said) == 1 and said[0].startswith("swarm run: interrupted;"), err
+            assert "\r" not in err and re.search(r"^agree-all \d+/100000 episodes  .* ep/s  "
+                                                 r"CoM\(last \d+\)=.*  left ", err, re.M), err
+            wait_for(lambda: not our_processes(name) and in_session(p.pid) == [], 10,
+                     "no process left")
+        finally:
+            kill_session(p.pid)
     s = summary(out)
     assert s["status"] == "interrupted"
     assert len(read_curve(out / "curve.csv")["episode"]) == s["episodes"] >= 2
