@@ -14,6 +14,8 @@ and again.
 """
 from __future__ import annotations
 
+import heapq
+import itertools
 import math
 from dataclasses import dataclass
 
@@ -24,7 +26,12 @@ class Resend:
         self.srtt: float | None = None
         self.rttvar = 0.0
         self.backoff = 1  # doubled by a timer that fires, reset by a clean answer
-        self.timers: dict = {}  # peer -> [sent at, due at, tries]
+        self.timers: dict = {}  # peer -> [sent at, due at, tries, its entry in _soonest]
+        # (due at, order, peer) for every timer armed, soonest first: a process that waits
+        # for N peers finds the soonest in O(1), not by a scan of N timers per arrival.
+        # An entry whose timer was stopped or re-armed since is stale, and skipped.
+        self._soonest: list = []
+        self._order = itertools.count()
 
     @property
     def rto(self) -> float:
@@ -40,11 +47,16 @@ class Resend:
             self.rttvar = 0.75 * self.rttvar + 0.25 * abs(self.srtt - rtt)
             self.srtt = 0.875 * self.srtt + 0.125 * rtt
 
+    def _arm(self, peer, t: list) -> None:
+        t[3] = next(self._order)
+        self.timers[peer] = t
+        heapq.heappush(self._soonest, (t[1], t[3], peer))
+
     def start(self, peers, now: float) -> None:
         """Requests went to ``peers`` at ``now``: arm their timers."""
         due = now + self.rto
         for p in peers:
-            self.timers[p] = [now, due, 0]
+            self._arm(p, [now, due, 0, None])
 
     def answered(self, peer, now: float) -> float | None:
         """``peer`` answered: stop its timer, and learn the round trip if the request went
@@ -59,9 +71,20 @@ class Resend:
             return 0.0
         return now - t[0]
 
+    def _drop_stale(self) -> None:
+        heap = self._soonest
+        while heap and self.timers.get(heap[0][2], (None,) * 4)[3] != heap[0][1]:
+            heapq.heappop(heap)
+
     def due(self, now: float) -> list:
         """The peers whose timers fired: the RTO doubles, and each is re-armed with it."""
-        fired = [p for p, t in self.timers.items() if now >= t[1]]
+        fired = []
+        heap = self._soonest
+        while True:
+            self._drop_stale()
+            if not heap or heap[0][0] > now:
+                break
+            fired.append(heapq.heappop(heap)[2])
         if fired:
             if self.rto < self.cap:
                 self.backoff *= 2
@@ -69,14 +92,17 @@ class Resend:
                 t = self.timers[p]
                 t[2] += 1
                 t[1] = now + self.rto
+                self._arm(p, t)
         return fired
 
     def next_at(self) -> float:
         """When the next timer fires (infinity when none is armed)."""
-        return min((t[1] for t in self.timers.values()), default=math.inf)
+        self._drop_stale()
+        return self._soonest[0][0] if self._soonest else math.inf
 
     def clear(self) -> None:
         self.timers.clear()
+        self._soonest.clear()
 
     def waited(self, peer, now: float) -> float:
         """How long ``peer``'s request has waited (0 when none is armed)."""

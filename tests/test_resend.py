@@ -48,3 +48,22 @@ def test_how_long_a_request_has_waited():
     assert r.waited(4, 10.25) == 0.25 and r.waited(5, 10.25) == 0.0
     r.clear()
     assert r.next_at() == math.inf
+
+
+def test_the_soonest_timer_is_found_among_many_whatever_was_stopped_or_re_armed():
+    """Timers kept soonest first (no scan of every peer per arrival): one stopped, one
+    re-armed, one armed twice, and the order in which they fire."""
+    r = Resend(initial=1.0, floor=0.005, cap=8.0)
+    r.start(range(100), now=0.0)
+    r.start([5], now=0.5)  # re-armed: due at 1.5, not 1.0
+    for p in range(100):
+        if p not in (5, 7, 9):
+            r.answered(p, now=0.1)  # learnt: the RTO is the floor now
+    r.answered(9, now=0.2)
+    assert r.next_at() == 1.0 and r.due(0.99) == []
+    assert r.due(1.0) == [7]  # once, though its entry and 5's old one were both due
+    again = r.timers[7][1]  # 7 re-armed, one (doubled) RTO later
+    assert 1.0 < again < 1.5 and r.next_at() == again
+    assert r.due(1.49) == [7] and r.due(1.5) == [5]
+    r.start([3, 3], now=2.0)  # armed twice at once: it fires once
+    assert sorted(r.due(100.0)) == [3, 5, 7]  # each once
