@@ -4,13 +4,14 @@ turns.
 
     python benchmarks/cluster_overhead.py [--profile tiny] [--workers 2] [--pairs 3]
 
-Prints each time, the ratio cluster / pool per turn, its median and range, and the
-overhead per run: (cluster - pool) / runs. A report, not a test: it asserts nothing.
+Each turn runs both, starting with the other each turn (``benchmarks/harness.py``).
+Prints each time, the ratio cluster / pool per turn, and the overhead per run:
+(cluster - pool) / runs; then the median [min, max] of each, with a 20-million-iteration
+Python loop's time before and after. A report, not a test: it asserts nothing.
 """
 from __future__ import annotations
 
 import argparse
-import statistics
 import subprocess
 import sys
 import tempfile
@@ -18,13 +19,17 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from floors import python_loop_s  # noqa: E402
+import harness  # noqa: E402
 
 
 def timed(argv: list[str]) -> float:
     t = time.perf_counter()
-    subprocess.run(argv, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                   start_new_session=True, timeout=7200)
+    p = harness.start(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        if p.wait(timeout=7200):
+            sys.exit(f"{' '.join(argv)} failed (exit {p.returncode})")
+    finally:
+        harness.stop(p)
     return time.perf_counter() - t
 
 
@@ -37,23 +42,21 @@ def main() -> None:
     from agreeswarm.experiments import PROFILES, arms_of, plan
     prof = PROFILES[a.profile]
     runs = len(plan(Path("/nonexistent"), prof, None, arms_of(prof)))
-    print(f"profile {a.profile} ({runs} runs), {a.workers} workers; 20M-iteration Python loop "
-          f"{python_loop_s():.2f} s", flush=True)
-    ratios, per_run = [], []
-    for turn in range(a.pairs):
+    report = harness.Report(f"profile {a.profile} ({runs} runs), {a.workers} workers, "
+                            f"{a.pairs} turns")
+    base = [sys.executable, "-m", "agreeswarm.cli", "reproduce", "--profile", a.profile,
+            "--quiet"]
+    arms = [("pool", ["--jobs", str(a.workers)]), ("Dask", ["--scheduler", f"local:{a.workers}"])]
+    for turn, order in harness.turns(arms, a.pairs):
         with tempfile.TemporaryDirectory() as d:
-            base = [sys.executable, "-m", "agreeswarm.cli", "reproduce", "--profile", a.profile,
-                    "--quiet"]
-            pool = timed([*base, "--out", f"{d}/pool", "--jobs", str(a.workers)])
-            dask = timed([*base, "--out", f"{d}/dask", "--scheduler", f"local:{a.workers}"])
-        ratios.append(dask / pool)
-        per_run.append((dask - pool) / runs)
+            wall = {name: timed([*base, "--out", f"{d}/{name}", *more]) for name, more in order}
+        pool = report.add(a.profile, "pool s", wall["pool"], ".1f")
+        dask = report.add(a.profile, "Dask s", wall["Dask"], ".1f")
+        report.add(a.profile, "Dask / pool", dask / pool, ".3f")
+        report.add(a.profile, "ms more a run", 1e3 * (dask - pool) / runs, "+.0f")
         print(f"turn {turn + 1}: pool {pool:.1f} s, Dask {dask:.1f} s, {dask / pool:.3f}x, "
               f"{1e3 * (dask - pool) / runs:+.0f} ms a run", flush=True)
-    print(f"\nDask / pool: median {statistics.median(ratios):.3f}x [{min(ratios):.3f}, "
-          f"{max(ratios):.3f}]; overhead a run {1e3 * statistics.median(per_run):+.0f} ms "
-          f"[{1e3 * min(per_run):+.0f}, {1e3 * max(per_run):+.0f}] (loop now "
-          f"{python_loop_s():.2f} s)")
+    report.end()
 
 
 if __name__ == "__main__":

@@ -1,8 +1,12 @@
 """Is the engine bit for bit what it was? A digest of every episode of many runs, for
 this build and (``--baseline``) an earlier one, compared.
 
-    git worktree add /tmp/base <earlier commit>
-    python benchmarks/engine_digest.py --baseline /tmp/base
+    python benchmarks/engine_digest.py --baseline BUILD
+
+BUILD is a commit (a worktree with a venv of its own, made for the run and removed
+after), a checkout (``git worktree add /tmp/base <commit>``, then ``--baseline
+/tmp/base``), or the interpreter of a venv where the earlier build is installed
+(``benchmarks/harness.py``'s builds).
 
 The runs: every condition with every scheme it accepts (300 episodes), every
 combination of MODEL.md's world choices with dgaps and agree-all (150), 20 modules,
@@ -20,17 +24,13 @@ import argparse
 import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from engine_speed import in_build  # noqa: E402
+import harness  # noqa: E402
 
+# a child, in the build's interpreter: a digest of each run
 CHILD = r"""
-import hashlib, itertools, json, sys
-src = sys.argv[1]
-sys.path.insert(0, src)
+import hashlib, itertools, json
 import numpy as np
-import agreeswarm
-assert agreeswarm.__file__.startswith(src), agreeswarm.__file__
 from agreeswarm import CONDITIONS, RunConfig
 from agreeswarm.config import ConfigError
 from agreeswarm.engine import Engine
@@ -70,17 +70,16 @@ print(json.dumps(out))
 """
 
 
-def digests(src: Path) -> dict[str, str]:
-    return in_build(src, CHILD)
-
-
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--baseline", type=Path, required=True, metavar="DIR",
-                   help="a checkout (git worktree) of the build to compare with")
+    p.add_argument("--baseline", type=harness.build_spec, required=True, metavar="BUILD",
+                   help="the build to compare with: " + harness.BUILD_HELP)
     args = p.parse_args()
-    print(f"digests of this build ({ROOT}) and of {args.baseline} ...", file=sys.stderr)
-    this, base = digests(ROOT), digests(args.baseline.resolve())
+    builds = [harness.Build("this", sys.executable, harness.ROOT),
+              harness.build("baseline", args.baseline)]
+    print("digests of " + " and of ".join(f"{b.name} ({b.check()})" for b in builds) + " ...",
+          file=sys.stderr)
+    this, base = (b.json(CHILD) for b in builds)
     differ = [k for k in this if base.get(k) != this[k]]
     missing = sorted(set(base) ^ set(this))
     for k in differ:

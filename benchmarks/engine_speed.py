@@ -1,19 +1,25 @@
 """Episodes per second of ``swarm sim`` on one core, for every condition, beside an
 earlier build of the engine measured in the same run.
 
-    git worktree add /tmp/base <earlier commit>
-    python benchmarks/engine_speed.py --baseline /tmp/base [--episodes 3000] [--pairs 3]
+    python benchmarks/engine_speed.py --baseline BUILD [--episodes 3000] [--pairs 3]
+
+BUILD is a commit (``--baseline 24e734b``: a worktree with a venv of its own, made for
+the run and removed after), a checkout (``git worktree add /tmp/base <commit>``, then
+``--baseline /tmp/base``: run by this interpreter with the folder first on its path),
+or the interpreter of a venv where the earlier build is installed.
 
 Each figure is ``simulate()`` itself, as ``swarm sim`` runs it: the compiled engine, the
 curve written to a run folder, the checkpoint and the policies at the end (no plot).
 15 modules, T = 50, the default rates. Every condition is run with
 ``neighbour-average``, and every condition that accepts it with ``flood``.
 
-The machine's speed drifts, so the two builds run in turns: a process of the earlier
-build runs every condition, then one of this build, ``--pairs`` times. Each row gives
-both medians and the median ratio with its range over the turns. The first call of
-each condition in a process compiles (or loads Numba's cache) and is not timed. The time
-of a 20-million-iteration Python loop is printed before and after.
+The machine's speed drifts, so the two builds run in turns (``benchmarks/harness.py``):
+a process of one build runs every condition, then one of the other, ``--pairs`` times,
+each turn starting with the other build. Each row gives both builds' episodes per second
+and their ratio, turn by turn, as median [min, max], and this build's final CoM
+displacement. The first call of each condition in a process compiles (or loads Numba's
+cache) and is not timed. The time of a 20-million-iteration Python loop is printed
+before and after.
 
 A report, not a test: it asserts nothing. The goal (issue 21) is 3,000 episodes/s for
 every row, and three times the earlier build.
@@ -22,24 +28,18 @@ from __future__ import annotations
 
 import argparse
 import json
-import statistics
-import subprocess
 import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from floors import python_loop_s  # noqa: E402
+import harness  # noqa: E402
 
-# a child: put the build's source first on sys.path, then time simulate() per spec
+# a child, in the build's interpreter: time simulate() per (condition, scheme)
 CHILD = r"""
 import json, sys, tempfile, time
-src, episodes, specs = sys.argv[1], int(sys.argv[2]), json.loads(sys.argv[3])
-sys.path.insert(0, src)
-import agreeswarm
-assert agreeswarm.__file__.startswith(src), agreeswarm.__file__
 from agreeswarm import RunConfig
 from agreeswarm.sim import simulate
+episodes, specs = int(sys.argv[1]), json.loads(sys.argv[2])
 out = []
 for cond, sch in specs:
     kw = dict(condition=cond, agreement=sch, seed=1)
@@ -60,51 +60,31 @@ def specs() -> list[tuple[str, str]]:
     return rows + [(c, "flood") for c in CONDITIONS if not condition(c).step_exchanges]
 
 
-def in_build(src: Path, child: str, *args: str):
-    """Run ``child`` (which puts ``src`` first on sys.path) in a process of its own; the
-    JSON it prints."""
-    r = subprocess.run([sys.executable, "-c", child, str(src), *args], capture_output=True,
-                       text=True, cwd="/")
-    if r.returncode:
-        sys.exit(f"the build in {src} failed:\n{r.stderr}")
-    return json.loads(r.stdout)
-
-
-def measure(src: Path, episodes: int, rows) -> list[list[float]]:
-    return in_build(src, CHILD, str(episodes), json.dumps(rows))
-
-
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--baseline", type=Path, metavar="DIR",
-                   help="a checkout (git worktree) of the build to compare with")
+    p.add_argument("--baseline", type=harness.build_spec, metavar="BUILD",
+                   help="the build to compare with: " + harness.BUILD_HELP)
     p.add_argument("--episodes", type=int, default=3000)
     p.add_argument("--pairs", type=int, default=3, help="turns of the two builds")
     args = p.parse_args()
     rows = specs()
-    builds = {"this": ROOT} | ({"baseline": args.baseline.resolve()} if args.baseline else {})
-    print(f"15 modules, T = 50, {args.episodes} episodes a run, swarm sim's path, one core; "
-          f"{args.pairs} turns; builds: " + ", ".join(f"{k} {v}" for k, v in builds.items()))
-    print(f"20M-iteration Python loop: {python_loop_s():.2f} s")
-    got: dict[str, list] = {k: [] for k in builds}
-    for turn in range(args.pairs):
-        for name in reversed(builds):  # the baseline first in each turn
-            got[name].append(measure(builds[name], args.episodes, rows))
-        print(f"turn {turn + 1}/{args.pairs} done", file=sys.stderr, flush=True)
-    print(f"20M-iteration Python loop: {python_loop_s():.2f} s")
-    head = f"{'condition':<18} {'scheme':<18} {'this ep/s':>9} {'CoM':>5}"
+    builds = [harness.Build("this", sys.executable, harness.ROOT)]
     if args.baseline:
-        head += f" {'baseline':>9} {'ratio':>6} {'range':>12}"
-    print(head)
-    for i, (cond, sch) in enumerate(rows):
-        this = [t[i][0] for t in got["this"]]
-        line = f"{cond:<18} {sch:<18} {statistics.median(this):9.0f} {got['this'][0][i][1]:5.2f}"
-        if args.baseline:
-            base = [t[i][0] for t in got["baseline"]]
-            ratio = [a / b for a, b in zip(this, base)]
-            line += (f" {statistics.median(base):9.0f} {statistics.median(ratio):5.2f}x"
-                     f" [{min(ratio):.2f}, {max(ratio):.2f}]")
-        print(line, flush=True)
+        builds.append(harness.build("baseline", args.baseline))
+    report = harness.Report(
+        f"15 modules, T = 50, {args.episodes} episodes a run, swarm sim's path, one core; "
+        f"{args.pairs} turns; builds: " + ", ".join(f"{b.name} {b.check()}" for b in builds))
+    for turn, order in harness.turns(builds, args.pairs):
+        got = {b.name: b.json(CHILD, str(args.episodes), json.dumps(rows)) for b in order}
+        for i, (cond, sch) in enumerate(rows):
+            (eps, com), row = got["this"][i], f"{cond} {sch}"
+            report.add(row, "this ep/s", eps, ".0f")
+            report.add(row, "CoM", com)
+            if "baseline" in got:
+                base = report.add(row, "baseline ep/s", got["baseline"][i][0], ".0f")
+                report.add(row, "ratio", eps / base)
+        print(f"turn {turn + 1}/{args.pairs} done", file=sys.stderr, flush=True)
+    report.end()
 
 
 if __name__ == "__main__":

@@ -15,9 +15,11 @@ Settings (``SETTINGS``), each a Zenoh config, a runtime and a link:
   between them (the swarm before one hop), ``swarm`` the swarm's own settings (one
   hop, lean, callback, TCP).
 
-Measured in turns: every setting once, then again, ``--pairs`` times; each median of
-``--rounds`` timesteps is printed beside the plain floor of the same turn.
-A report, not a test: it asserts nothing.
+Measured in turns (``benchmarks/harness.py``): every setting once, ``--pairs`` times,
+each turn starting with the next setting; each median of ``--rounds`` timesteps is
+printed beside the plain floor of the same turn, then each setting's median [min, max]
+over the turns, in ms and as a ratio to the plain floor, with a 20-million-iteration
+Python loop's time before and after. A report, not a test: it asserts nothing.
 """
 from __future__ import annotations
 
@@ -25,9 +27,6 @@ import argparse
 import json
 import os
 import select
-import signal
-import socket
-import statistics
 import subprocess
 import sys
 import tempfile
@@ -35,8 +34,9 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import harness  # noqa: E402
+from harness import free_port, start, stop  # noqa: E402
 
 # a child: "router" (a router only), "echo" (answers each message), "ping" (the sender)
 CHILD = r"""
@@ -129,27 +129,6 @@ SETTINGS = [
 BY_NAME = {s.name: s for s in SETTINGS}
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def start(argv, **kw) -> subprocess.Popen:
-    """A process in a session of its own, ended by ``stop`` (its group's id)."""
-    kw.setdefault("stdin", subprocess.DEVNULL)
-    return subprocess.Popen(argv, start_new_session=True, **kw)
-
-
-def stop(*procs) -> None:
-    for p in procs:
-        try:
-            os.killpg(p.pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
-        p.wait()
-
-
 def fan_floor(n: int, setting: Setting = SETTINGS[0], rounds: int = 500) -> float:
     """The median of ``rounds`` timesteps of ``setting``, in ms."""
     with tempfile.TemporaryDirectory() as tmp:
@@ -193,13 +172,6 @@ def fan_floor(n: int, setting: Setting = SETTINGS[0], rounds: int = 500) -> floa
             stop(*procs)
 
 
-def python_loop_s() -> float:
-    t = time.perf_counter()
-    for _ in range(20_000_000):
-        pass
-    return time.perf_counter() - t
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--modules", type=int, default=15)
@@ -208,27 +180,22 @@ def main() -> None:
     ap.add_argument("--settings", default=",".join(s.name for s in SETTINGS),
                     help="comma-separated, from: " + ", ".join(BY_NAME))
     a = ap.parse_args()
-    chosen = [BY_NAME[x] for x in a.settings.split(",")]
-    if chosen[0].name != "plain":
-        chosen.insert(0, BY_NAME["plain"])
-    print(f"{a.modules} modules, {a.rounds} timesteps a measure; 20M-iteration Python loop "
-          f"{python_loop_s():.2f} s", flush=True)
-    ratios: dict[str, list[float]] = {s.name: [] for s in chosen}
-    for turn in range(a.pairs):
-        plain = fan_floor(a.modules, chosen[0], a.rounds)
+    names = list(dict.fromkeys(["plain", *a.settings.split(",")]))  # plain, first or not
+    if unknown := [x for x in names if x not in BY_NAME]:
+        ap.error(f"--settings: no setting {', '.join(unknown)}")
+    chosen = [BY_NAME[x] for x in names]
+    report = harness.Report(f"{a.modules} modules, {a.rounds} timesteps a measure, "
+                            f"{a.pairs} turns")
+    for turn, order in harness.turns(chosen, a.pairs):
+        ms = {s.name: fan_floor(a.modules, s, a.rounds) for s in order}
+        plain = report.add("plain", "ms", ms["plain"], ".3f")
         print(f"turn {turn + 1}: plain {plain:.3f} ms", flush=True)
-        for s in chosen[1:]:
-            ms = fan_floor(a.modules, s, a.rounds)
-            ratios[s.name].append(ms / plain)
-            print(f"  {s.name:16s} " + (f"{ms:.3f} ms = {ms / plain:.2f}x plain" if ms == ms
-                                         else "hung: no result within its time"), flush=True)
-    print(f"\nmedian ratio to the plain floor [range], {a.pairs} turns "
-          f"(loop now {python_loop_s():.2f} s):")
-    for s in chosen[1:]:
-        r = [x for x in ratios[s.name] if x == x]  # nan: a turn that hung
-        hung = len(ratios[s.name]) - len(r)
-        print(f"  {s.name:16s} " + (f"{statistics.median(r):.2f}x [{min(r):.2f}, {max(r):.2f}]"
-                                   if r else "-") + (f"; hung in {hung} turns" if hung else ""))
+        for name in names[1:]:
+            report.add(name, "ms", ms[name], ".3f")
+            ratio = report.add(name, "x plain", ms[name] / plain)  # nan: it hung
+            print(f"  {name:16s} " + (f"{ms[name]:.3f} ms = {ratio:.2f}x plain" if ratio == ratio
+                                       else "hung: no result within its time"), flush=True)
+    report.end()
 
 
 if __name__ == "__main__":

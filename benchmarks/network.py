@@ -10,11 +10,12 @@ world is the router. It prints the mean episode time and the agreement rounds, a
 model: (T + rounds) x the expected slowest of N round trips, where the round trips are
 measured on the same links by a probe (one process beside the router, one on a module
 host, 200 round trips of 40 bytes) and the slowest of N is drawn from them. Each setting
-runs in turns with a clean one (no delay, no loss): the ratio of their episode times is
-what the machine's drift leaves alone.
+runs in turns with a clean one (no delay, no loss), each turn starting with the other
+(``benchmarks/harness.py``): the ratio of their episode times is what the machine's
+drift leaves alone. Each figure is the median [min, max] over the turns, with a
+20-million-iteration Python loop's time before and after.
 
-A report, not a test: it asserts nothing. Give a 20-million-iteration Python loop's
-time beside it: this machine's speed drifts.
+A report, not a test: it asserts nothing.
 """
 from __future__ import annotations
 
@@ -25,23 +26,31 @@ import statistics
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
-HERE = Path(__file__).parent
+HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent / "tests"))
+sys.path.insert(0, str(HERE))
+import harness  # noqa: E402
 from netbed import NetBed  # noqa: E402
 
 PY = sys.executable
 ROUTER, PROXY = 7447, 7500
 N, HOSTS, T = 15, 3, 20
+# the probe: "router" (the world's place), "echo" (on a module host), "ping" (beside the
+# router: n round trips through the echo, printed)
 PROBE = r"""
 import json, queue, sys, time, zenoh
 role, ep, n = sys.argv[1], sys.argv[2], int(sys.argv[3])
 c = zenoh.Config()
-for k, v in (("mode", "client"), ("scouting/multicast/enabled", False), ("connect/endpoints", [ep])):
+keys = {"mode": "router", "listen/endpoints": [ep]} if role == "router" else \
+    {"mode": "client", "connect/endpoints": [ep]}
+for k, v in {**keys, "scouting/multicast/enabled": False}.items():
     c.insert_json5(k, json.dumps(v))
 with zenoh.open(c) as s:
+    if role == "router":
+        print("ready", flush=True)
+        time.sleep(3600)
     q = queue.SimpleQueue()
     if role == "echo":
         pub = s.declare_publisher("probe/back")
@@ -63,20 +72,9 @@ with zenoh.open(c) as s:
 """
 
 
-def loop_time() -> float:
-    t = time.perf_counter()
-    for _ in range(20_000_000):
-        pass
-    return time.perf_counter() - t
-
-
 def round_trips(bed: NetBed, port: int, n: int = 200) -> list[float]:
     """Round trips world side <-> module host 0, through its link (and proxy)."""
-    router = bed.start(bed.router, [PY, "-c", "import json,time,zenoh\nc=zenoh.Config()\n"
-                                    "c.insert_json5('mode','\"router\"')\n"
-                                    "c.insert_json5('scouting/multicast/enabled','false')\n"
-                                    f"c.insert_json5('listen/endpoints','[\"tcp/0.0.0.0:{ROUTER}\"]')\n"
-                                    "s=zenoh.open(c)\nprint('ready',flush=True)\ntime.sleep(3600)"],
+    router = bed.start(bed.router, [PY, "-c", PROBE, "router", f"tcp/0.0.0.0:{ROUTER}", "0"],
                        stdout=subprocess.PIPE, text=True)
     router.stdout.readline()
     echo = bed.start(bed.hosts[0], [PY, "-c", PROBE, "echo", f"tcp/{bed.router_ip(0)}:{port}",
@@ -84,11 +82,10 @@ def round_trips(bed: NetBed, port: int, n: int = 200) -> list[float]:
     echo.stdout.readline()
     ping = bed.start(bed.router, [PY, "-c", PROBE, "ping", f"tcp/127.0.0.1:{ROUTER}", str(n)],
                      stdout=subprocess.PIPE, text=True)
-    out = json.loads(ping.communicate(timeout=600)[0])
-    for p in (router, echo):
-        p.kill()
-        p.wait()
-    return out
+    try:
+        return json.loads(ping.communicate(timeout=600)[0])
+    finally:
+        harness.stop(router, echo, ping)
 
 
 def slowest_of(sample: list[float], n: int, draws: int = 5000) -> float:
@@ -136,6 +133,22 @@ def measure(delay: float, loss: int, episodes: int) -> tuple[dict, list[float]]:
         return swarm(bed, port, episodes, Path(tmp)), rtt
 
 
+def figures(report: harness.Report, row: str, r: dict, rtt: list[float]) -> dict:
+    """One run's figures, in ``report``'s ``row``: its times, and the model's."""
+    slow = slowest_of(rtt, N)
+    model = (T + r["rounds"]) * slow * 1e3
+    resent = sum(r["recovered"]["world"]["resent"].values()) + \
+        sum(r["recovered"]["modules"]["resent"].values())
+    for column, value, fmt in (("episode ms", r["episode_ms"], ".1f"),
+                               ("rounds", r["rounds"], ".1f"), ("step ms", r["step_ms"], ".2f"),
+                               ("slowest of N ms", 1e3 * slow, ".2f"),
+                               ("model ms", model, ".1f"),
+                               ("/model", r["episode_ms"] / model, ".2f"),
+                               ("resent", resent, ".0f")):
+        report.add(row, column, value, fmt)
+    return {"model": model, "resent": resent}
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description="episode time against delay and loss, and its "
                                             "model; each setting in turns with a clean run")
@@ -145,31 +158,24 @@ def main() -> None:
     p.add_argument("--pairs", type=int, default=3,
                    help="clean run, run with the setting: this many pairs per setting")
     a = p.parse_args()
-    print(f"20M-iteration Python loop: {loop_time():.2f} s")
-    print(f"{N} modules on {HOSTS} hosts, agree-all flood, T = {T}; ratio: episode time "
-          f"over the clean run's just before it, median [range] of {a.pairs} pairs")
-    print(f"{'delay ms':>8} {'loss %':>6} {'episode ms':>10} {'rounds':>6} {'step ms':>8} "
-          f"{'slowest of N':>12} {'model ms':>9} {'/model':>6} {'/clean':>18} {'resent':>6}")
+    report = harness.Report(f"{N} modules on {HOSTS} hosts, agree-all flood, T = {T}; "
+                            f"{a.pairs} turns of each setting with a clean run")
     for delay in (float(x) for x in a.delays.split(",")):
         for loss in (int(x) for x in a.losses.split(",")):
             if not delay and not loss:
                 continue
-            ratios, runs = [], []
-            for _ in range(a.pairs):
-                clean, _ = measure(0.0, 0, a.episodes)
-                r, rtt = measure(delay, loss, a.episodes)
-                ratios.append(r["episode_ms"] / clean["episode_ms"])
-                runs.append((r, rtt))
-            r, rtt = runs[len(runs) // 2]
-            slow = slowest_of(rtt, N)
-            model = (T + r["rounds"]) * slow * 1e3
-            resent = sum(r["recovered"]["world"]["resent"].values()) + \
-                sum(r["recovered"]["modules"]["resent"].values())
-            ratio = f"{statistics.median(ratios):.2f} [{min(ratios):.2f}, {max(ratios):.2f}]"
-            print(f"{delay:8g} {loss:6d} {r['episode_ms']:10.1f} {r['rounds']:6.1f} "
-                  f"{r['step_ms']:8.2f} {1e3 * slow:12.2f} {model:9.1f} "
-                  f"{r['episode_ms'] / model:6.2f} {ratio:>18} {resent:6d}", flush=True)
-    print(f"20M-iteration Python loop: {loop_time():.2f} s")
+            row = f"delay {delay:g} ms, loss {loss}%"
+            for turn, order in harness.turns([(0.0, 0), (delay, loss)], a.pairs):
+                got = {arm: measure(*arm, a.episodes) for arm in order}
+                (clean, clean_rtt), (r, rtt) = got[(0.0, 0)], got[(delay, loss)]
+                figures(report, "clean (no delay, no loss)", clean, clean_rtt)
+                f = figures(report, row, r, rtt)
+                ratio = report.add(row, "/clean", r["episode_ms"] / clean["episode_ms"])
+                print(f"{row}, turn {turn + 1}: episode {r['episode_ms']:.1f} ms, "
+                      f"{r['rounds']:.1f} rounds, step {r['step_ms']:.2f} ms, model "
+                      f"{f['model']:.1f} ms, {ratio:.2f}x clean, resent {f['resent']}",
+                      flush=True)
+    report.end()
 
 
 if __name__ == "__main__":

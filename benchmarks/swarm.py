@@ -2,8 +2,10 @@
 
     python benchmarks/swarm.py [--sizes 15,20,40] [--episodes 30] [--pairs 3] [--quick]
 
-Each turn measures, for each N, the floors and then every run; the summary gives the
-median of each ratio over the turns and its range. Printed:
+Each turn measures, for each N, the floors and every run, each turn starting with the
+next of them (``benchmarks/harness.py``); the summary gives the median of each figure
+over the turns and its range, with a 20-million-iteration Python loop's time before and
+after. Printed:
 - the plain floor (``floors.py``): one process, a router on TCP loopback, sends a
   40-byte message to each of N peer sessions and waits for their N replies; Zenoh's
   default config and runtime, one hop;
@@ -25,16 +27,16 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import statistics
 import subprocess
 import sys
-import tempfile
 import threading
 import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from floors import BY_NAME, fan_floor, free_port, python_loop_s, start, stop  # noqa: E402
+import harness  # noqa: E402
+from floors import BY_NAME, fan_floor  # noqa: E402
+from harness import free_port, start, stop  # noqa: E402
 
 ECHO = r"""
 import sys
@@ -85,7 +87,8 @@ PINGER = r"""
 import json, statistics, sys, time
 from agreeswarm import bus
 from agreeswarm.bus.session import open_session
-ep, name, n, rounds, k = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4]), int(sys.argv[5])
+ep, name = sys.argv[1:3]
+n, rounds, k = map(int, sys.argv[3:6])
 with bus.session.router_runtime(n), \
         open_session(bus.session_config("router", listen=[ep]), "listen") as s:
     b = bus.Bus(s, bus.Keys(name))
@@ -108,6 +111,9 @@ with bus.session.router_runtime(n), \
     b.close()
 print(json.dumps([statistics.median(out), statistics.median(go)]))
 """
+
+
+THIS = harness.Build("this", sys.executable)
 
 
 def floors(n: int, shape: tuple[int, int], rounds: int = 400) -> tuple[float, float]:
@@ -164,33 +170,75 @@ def agreement_bytes(out: Path, name: str, ep: str, closed: bool, stop_ev, total:
 def swarm(n: int, condition: str, agreement: str, episodes: int, closed: bool) -> dict:
     """summary.json of a `swarm run`, the command's wall time, and the agreement bytes."""
     shape = {15: "5x3", 20: "5x4", 40: "8x5"}[n]
-    name, ep = f"bench{os.getpid()}{n}", f"tcp/127.0.0.1:{free_port()}"
-    with tempfile.TemporaryDirectory() as tmp:
-        out = Path(tmp) / "run"
-        argv = [sys.executable, "-m", "agreeswarm.cli", "run", "--modules", str(n), "--shape",
-                shape, "--steps", "50", "--episodes", str(episodes), "--condition", condition,
-                "--agreement", agreement, "--quiet", "--out", str(out), "--listen", ep,
-                "--name", name, "--checkpoint-every", "0"] + ([] if closed else ["--open",
-                                                                                 "--mode",
-                                                                                 "client"])
+    options = ["--modules", str(n), "--shape", shape, "--steps", "50", "--episodes",
+               str(episodes), "--condition", condition, "--agreement", agreement]
+    with harness.Swarm(THIS, options + ([] if closed else ["--open", "--mode", "client"])) as run:
         stop_ev, total = threading.Event(), [0]
-        t = threading.Thread(target=agreement_bytes,
-                             args=(out, name, ep, closed, stop_ev, total), daemon=True)
-        t0 = time.perf_counter()
-        p = start(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        t = threading.Thread(target=agreement_bytes, daemon=True,
+                             args=(run.out, run.name, run.endpoint, closed, stop_ev, total))
         t.start()
         try:
-            _, err = p.communicate(timeout=3600)
+            s = run.summary()
         finally:
-            stop(p)
             stop_ev.set()
             t.join(timeout=10)
-        if p.returncode != 0:
-            raise SystemExit(f"swarm run {condition} {agreement} failed:\n{err}")
-        s = json.loads((out / "summary.json").read_text())
-    s["command_s"] = time.perf_counter() - t0
     s["agreement_bytes_per_episode"] = total[0] / episodes
     return s
+
+
+def runs(n: int, schemes: list[str], episodes: int) -> list[tuple[str, str, str, int, bool]]:
+    """(label, condition, scheme, episodes, closed) of each run at N = ``n``: dgaps and
+    agree-all with each scheme, closed; at 15 also both open. A scheme of a round a
+    message (neighbour-average, pairwise) runs a fifth of the episodes."""
+    out = [("dgaps", "neighbour-average", True), *(("agree-all", sch, True) for sch in schemes)]
+    if n == 15:
+        out += [("dgaps", "neighbour-average", False), ("agree-all", "flood", False)]
+    rows = []
+    for cond, sch, closed in out:
+        slow = cond != "dgaps" and sch in ("neighbour-average", "pairwise")
+        label = cond + ("" if cond == "dgaps" else f" {sch}") + ("" if closed else " (open)")
+        rows.append((label, cond, sch, max(4, episodes // 5) if slow else episodes, closed))
+    return rows
+
+
+def one_size(report: harness.Report, turn: int, n: int, schemes: list[str],
+             episodes: int) -> None:
+    """Turn ``turn`` at N = ``n``: the floors and every run, from the turn's first arm."""
+    arms = ["plain", "floors", *runs(n, schemes, episodes)]
+    got = {}
+    for arm in harness.rotated(arms, turn):
+        if arm == "plain":
+            got[arm] = fan_floor(n, BY_NAME["plain"])
+        elif arm == "floors":
+            got[arm] = floors(n, {15: (5, 3), 20: (5, 4), 40: (8, 5)}[n])
+        else:
+            got[arm] = swarm(n, *arm[1:])
+    plain, (fan, rnd) = got["plain"], got["floors"]
+    for row, value in ((f"{n:3d} plain floor", plain), (f"{n:3d} swarm floor", fan),
+                       (f"{n:3d} round floor", rnd)):
+        report.add(row, "ms", value, ".3f")
+    report.add(f"{n:3d} swarm floor", "step/plain", fan / plain)
+    report.add(f"{n:3d} round floor", "round/plain", rnd / plain)
+    print(f"\nturn {turn + 1}, {n} modules: plain floor {plain:.3f} ms, swarm floor "
+          f"{fan:.3f} ms ({fan / plain:.2f}x plain), round floor {rnd:.3f} ms "
+          f"({rnd / plain:.2f}x plain)", flush=True)
+    for arm in arms[2:]:
+        label, s = arm[0], got[arm]
+        row = f"{n:3d} {label}"
+        step = s["mean_step_ms"]
+        report.add(row, "episodes/s", s["episodes_per_second"])
+        report.add(row, "step/plain", step / plain)
+        report.add(row, "step/swarm floor", step / fan)
+        line = (f"  {label:30s} {s['episodes_per_second']:6.2f} ep/s; step "
+                f"{step:.2f} ms ({step / plain:.2f}x plain, {step / fan:.2f}x swarm floor)")
+        if s.get("mean_round_ms"):
+            r = s["mean_round_ms"]
+            report.add(row, "round/plain", r / plain)
+            report.add(row, "round/round floor", r / rnd)
+            line += (f"; round {r:.2f} ms ({r / plain:.2f}x plain, {r / rnd:.2f}x "
+                     f"round floor), {s['agreement_rounds_mean']:.1f} rounds, "
+                     f"{s['agreement_bytes_per_episode'] / 1e3:.1f} kB an episode")
+        print(line + f"; command {s['command_s']:.1f} s", flush=True)
 
 
 def main() -> None:
@@ -203,59 +251,14 @@ def main() -> None:
     sizes = [15] if a.quick else [int(x) for x in a.sizes.split(",")]
     schemes = ["flood"] if a.quick else ["neighbour-average", "pairwise", "flood",
                                          "flood-mean"]
-    print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} at start; "
-          f"20M-iteration Python loop {python_loop_s():.2f} s; "
-          f"ZENOH_RUNTIME={os.environ.get('ZENOH_RUNTIME', '(the swarm default)')}", flush=True)
-    ratios: dict[tuple, list[float]] = {}
-    eps_s: dict[tuple, list[float]] = {}
-
-    def keep(key, value):
-        ratios.setdefault(key, []).append(value)
-
+    report = harness.Report(
+        f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} at start, "
+        f"{a.pairs} turns; ZENOH_RUNTIME="
+        f"{os.environ.get('ZENOH_RUNTIME', '(the swarm default)')}")
     for turn in range(a.pairs):
         for n in sizes:
-            shape = {15: (5, 3), 20: (5, 4), 40: (8, 5)}[n]
-            plain = fan_floor(n, BY_NAME["plain"])
-            fan, rnd = floors(n, shape)
-            keep((n, "swarm floor", "plain"), fan / plain)
-            keep((n, "round floor", "plain"), rnd / plain)
-            print(f"\nturn {turn + 1}, {n} modules: plain floor {plain:.3f} ms, swarm floor "
-                  f"{fan:.3f} ms ({fan / plain:.2f}x plain), round floor {rnd:.3f} ms "
-                  f"({rnd / plain:.2f}x plain)", flush=True)
-            runs = [("dgaps", "neighbour-average", True)]
-            runs += [("agree-all", sch, True) for sch in schemes]
-            if n == 15:
-                runs += [("dgaps", "neighbour-average", False), ("agree-all", "flood", False)]
-            for cond, sch, closed in runs:
-                eps = a.episodes if sch not in ("neighbour-average", "pairwise") or \
-                    cond == "dgaps" else max(4, a.episodes // 5)
-                s = swarm(n, cond, sch, eps, closed)
-                label = f"{cond}{'' if cond == 'dgaps' else ' ' + sch}" \
-                        f"{'' if closed else ' (open)'}"
-                step = s["mean_step_ms"]
-                keep((n, label, "step/plain"), step / plain)
-                keep((n, label, "step/swarm floor"), step / fan)
-                eps_s.setdefault((n, label), []).append(s["episodes_per_second"])
-                line = (f"  {label:30s} {s['episodes_per_second']:6.2f} ep/s; step "
-                        f"{step:.2f} ms ({step / plain:.2f}x plain, {step / fan:.2f}x swarm "
-                        f"floor)")
-                if s.get("mean_round_ms"):
-                    r = s["mean_round_ms"]
-                    keep((n, label, "round/plain"), r / plain)
-                    keep((n, label, "round/round floor"), r / rnd)
-                    line += (f"; round {r:.2f} ms ({r / plain:.2f}x plain, {r / rnd:.2f}x "
-                             f"round floor), {s['agreement_rounds_mean']:.1f} rounds, "
-                             f"{s['agreement_bytes_per_episode'] / 1e3:.1f} kB an episode")
-                line += f"; command {s['command_s']:.1f} s"
-                print(line, flush=True)
-    print(f"\nmedian [range] over {a.pairs} turns (loop now {python_loop_s():.2f} s, load "
-          f"average {os.getloadavg()[0]:.1f}):")
-    for (n, label, what), v in ratios.items():
-        print(f"  {n:3d} {label:30s} {what:18s} {statistics.median(v):5.2f}x "
-              f"[{min(v):.2f}, {max(v):.2f}]")
-    for (n, label), v in eps_s.items():
-        print(f"  {n:3d} {label:30s} episodes/s         {statistics.median(v):5.2f} "
-              f"[{min(v):.2f}, {max(v):.2f}]")
+            one_size(report, turn, n, schemes, a.episodes)
+    report.end(f", load average {os.getloadavg()[0]:.1f}")
 
 
 if __name__ == "__main__":

@@ -4,31 +4,30 @@
     python benchmarks/tensorboard_cost.py --parts [--pairs 5]
 
 Each turn runs ``simulate()`` (the path of ``swarm sim``, with an output folder) once
-without event files and once with them (images every 100 episodes), in alternating
-order, for dgaps (the fastest condition: the largest share for the writes) and
-agree-all with flood. Printed: episodes per second of each, and per condition the
-median and range over the turns of the speed with event files as a fraction of the
-speed without.
+without event files and once with them (images every 100 episodes), each turn starting
+with the other (``benchmarks/harness.py``), for dgaps (the fastest condition: the
+largest share for the writes) and agree-all with flood. Printed: episodes per second of
+each, and per condition the median [min, max] over the turns of both speeds and of the
+speed with event files as a fraction of the speed without.
 
 ``--parts`` times the writer's parts instead, in turns: a block of 64 scalar events by
 the compiled encoder (``tblog.encode_scalars``) against the same 64 events through
 tensorboardX's protocol buffers and its record framing, and one image (an end
-configuration, PNG through tensorboardX). A report, not a test: it asserts nothing.
+configuration, PNG through tensorboardX). Either way a 20-million-iteration Python
+loop's time is printed before and after. A report, not a test: it asserts nothing.
 """
 from __future__ import annotations
 
 import argparse
-import statistics
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from floors import python_loop_s  # noqa: E402
+from agreeswarm import RunConfig, simulate
 
-from agreeswarm import RunConfig, simulate  # noqa: E402
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import harness  # noqa: E402
 
 CONDITIONS = (("dgaps", "neighbour-average"), ("agree-all", "flood"))
 
@@ -74,24 +73,22 @@ def parts(pairs: int) -> None:
         w = EventWriter(Path(d), TAGS)
         pos = start_positions(5, 3)
         ours()  # compiled before the turns
-        got = {"ours": [], "protobuf": [], "image": []}
-        print(f"20M-iteration Python loop {python_loop_s():.2f} s", flush=True)
-        for turn in range(pairs):
-            for name, f in ((("ours", ours), ("protobuf", protobuf)) if turn % 2 == 0 else
-                            (("protobuf", protobuf), ("ours", ours))):
-                got[name].append(per_call(f) / 64 * 1e6)
-            got["image"].append(per_call(lambda: w.image(0, pos)) * 1e6)
-            print(f"turn {turn + 1}: a scalar event {got['ours'][-1]:.2f} us compiled, "
-                  f"{got['protobuf'][-1]:.2f} us through protobuf; an image "
-                  f"{got['image'][-1]:.0f} us", flush=True)
+        arms = {"compiled": lambda: per_call(ours) / 64,  # seconds an event, or an image
+                "protobuf": lambda: per_call(protobuf) / 64,
+                "image": lambda: per_call(lambda: w.image(0, pos))}
+        report = harness.Report(f"the event writer's parts, {pairs} turns")
+        for turn, order in harness.turns(list(arms), pairs):
+            us = {name: 1e6 * arms[name]() for name in order}
+            report.add("a scalar event, compiled", "us", us["compiled"])
+            report.add("a scalar event, through protobuf", "us", us["protobuf"])
+            report.add("a scalar event, through protobuf", "times as long",
+                       us["protobuf"] / us["compiled"], ".1f")
+            report.add("an image", "us", us["image"], ".0f")
+            print(f"turn {turn + 1}: a scalar event {us['compiled']:.2f} us compiled, "
+                  f"{us['protobuf']:.2f} us through protobuf; an image "
+                  f"{us['image']:.0f} us", flush=True)
         w.close()
-    ratio = [p / o for p, o in zip(got["protobuf"], got["ours"])]
-
-    def m(v, fmt=".2f"):
-        return f"{statistics.median(v):{fmt}} [{min(v):{fmt}}, {max(v):{fmt}}]"
-    print(f"\nmedian [range] over {pairs} turns (loop now {python_loop_s():.2f} s): a scalar "
-          f"event {m(got['ours'])} us compiled, {m(got['protobuf'])} us through protobuf "
-          f"({m(ratio, '.1f')} times as long); an image {m(got['image'], '.0f')} us")
+    report.end()
 
 
 def main() -> None:
@@ -103,24 +100,20 @@ def main() -> None:
     if a.parts:
         parts(a.pairs)
         return
-    print(f"15 modules, T = 50, {a.episodes} episodes a run; 20M-iteration Python loop "
-          f"{python_loop_s():.2f} s", flush=True)
     cfgs = [RunConfig(condition=c, agreement=s, episodes=a.episodes, seed=1)
             for c, s in CONDITIONS]
     for cfg in cfgs:  # compiled once before the turns
         speed(RunConfig(condition=cfg.condition, agreement=cfg.agreement, episodes=64), 100)
-    ratios: dict[str, list[float]] = {c.condition: [] for c in cfgs}
-    for turn in range(a.pairs):
+    report = harness.Report(f"15 modules, T = 50, {a.episodes} episodes a run, {a.pairs} turns")
+    for turn, order in harness.turns((None, 100), a.pairs):
         for cfg in cfgs:
-            order = (None, 100) if turn % 2 == 0 else (100, None)
             got = {tb: speed(cfg, tb) for tb in order}
-            ratios[cfg.condition].append(got[100] / got[None])
+            report.add(cfg.condition, "without ep/s", got[None], ".0f")
+            report.add(cfg.condition, "with ep/s", got[100], ".0f")
+            report.add(cfg.condition, "with / without", got[100] / got[None], ".3f")
             print(f"turn {turn + 1}: {cfg.condition:9s} without {got[None]:7.0f} ep/s, with "
                   f"{got[100]:7.0f} ep/s: {got[100] / got[None]:.3f}", flush=True)
-    print(f"\nwith event files / without, median [range] over {a.pairs} turns "
-          f"(loop now {python_loop_s():.2f} s):")
-    for name, r in ratios.items():
-        print(f"  {name:9s} {statistics.median(r):.3f} [{min(r):.3f}, {max(r):.3f}]")
+    report.end()
 
 
 if __name__ == "__main__":

@@ -1,28 +1,31 @@
 """The world server's own work a timestep, with no Zenoh and no modules: this build
 against an earlier one, in turns, and this build with a watcher.
 
-    python benchmarks/world_alone.py --baseline /tmp/base/.venv/bin/python [--pairs 3]
+    python benchmarks/world_alone.py --baseline BUILD [--pairs 3]
+
+BUILD is the interpreter of a virtual environment where the earlier build is installed
+(``/tmp/base/.venv/bin/python``), or a commit (a worktree with a venv of its own, made
+for the run and removed after); ``--python`` names this build the same way.
 
 Each run is the world of 15 modules over ``tests/scripted.py``'s bus, whose modules
 answer at once (``tests/test_world_server.py``'s), for ``--episodes`` episodes of
-dgaps. Each build runs in its own interpreter (a virtual environment where it is
-installed), from its own ``tests``. Printed, from each run's summary.json: the world's
-arbitration a step (the moves; with a watcher, the frame built and handed to the bus
-too) and its observing and sending a step. ``watched`` is this build with the bus
-saying someone subscribes to every watch/ key. A report, not a test: it asserts
-nothing.
+dgaps. Each build runs in its own interpreter, from its own ``tests``, in turns, each
+turn starting with the next run (``benchmarks/harness.py``). Printed, from each run's
+summary.json: the world's arbitration a step (the moves; with a watcher, the frame
+built and handed to the bus too) and its observing and sending a step; then their
+median [min, max] over the turns, and the differences turn by turn, with a
+20-million-iteration Python loop's time before and after. ``watched`` is this build
+with the bus saying someone subscribes to every watch/ key. A report, not a test: it
+asserts nothing.
 """
 from __future__ import annotations
 
 import argparse
-import json
-import statistics
-import subprocess
 import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from floors import python_loop_s  # noqa: E402
+import harness  # noqa: E402
 
 CHILD = r"""
 import json, sys, tempfile
@@ -47,47 +50,34 @@ print(json.dumps({k: 1e3 * v for k, v in s["step_phases_ms"].items()}))
 """
 
 
-def run(python: str, episodes: int, watched: bool) -> dict:
-    r = subprocess.run([python, "-c", CHILD, str(episodes), "1" if watched else "0"],
-                       capture_output=True, text=True, cwd="/")
-    if r.returncode:
-        sys.exit(f"{python} failed:\n{r.stderr[-2000:]}")
-    return json.loads(r.stdout.strip().splitlines()[-1])
-
-
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--baseline", required=True, metavar="PYTHON",
-                   help="the interpreter of a virtual environment with the earlier build")
-    p.add_argument("--python", default=sys.executable,
-                   help="this build's interpreter (default: the one running this)")
+    p.add_argument("--baseline", type=harness.build_spec, required=True, metavar="BUILD",
+                   help="the earlier build: " + harness.BUILD_HELP)
+    p.add_argument("--python", type=harness.build_spec, default=sys.executable,
+                   metavar="BUILD", help="this build (default: the interpreter running this)")
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--pairs", type=int, default=3)
     a = p.parse_args()
-    runs = [("before", a.baseline, False), ("unwatched", a.python, False),
-            ("watched", a.python, True)]
-    print(f"15 modules, T = 50, {a.episodes} episodes of dgaps a run, {a.pairs} turns; "
-          f"20M-iteration Python loop {python_loop_s():.2f} s", flush=True)
-    got: dict[str, list[dict]] = {name: [] for name, _, _ in runs}
-    for turn in range(a.pairs):
-        k = turn % len(runs)  # each turn starts with the next run
-        for name, python, watched in runs[k:] + runs[:k]:
-            got[name].append(run(python, a.episodes, watched))
-            r = got[name][-1]
+    before, this = harness.build("before", a.baseline), harness.build("this", a.python)
+    for b in (before, this):
+        b.check("agreeswarm.world_server")
+    runs = [("before", before, False), ("unwatched", this, False), ("watched", this, True)]
+    report = harness.Report(f"15 modules, T = 50, {a.episodes} episodes of dgaps a run, "
+                            f"{a.pairs} turns")
+    for turn, order in harness.turns(runs, a.pairs):
+        got = {name: b.json(CHILD, str(a.episodes), "1" if watched else "0")
+               for name, b, watched in order}
+        for name, _, _ in runs:
+            r = got[name]
+            report.add(name, "arbitrate us", r["arbitrate"], ".1f")
+            report.add(name, "observe and send us", r["observe_and_send"], ".1f")
             print(f"turn {turn + 1}: {name:9s} arbitrate {r['arbitrate']:6.1f} us, observe "
                   f"and send {r['observe_and_send']:6.1f} us a step", flush=True)
-    print(f"\nmedian [range] over {a.pairs} turns (loop now {python_loop_s():.2f} s):")
-    for name, rows in got.items():
-        def m(key):
-            v = [r[key] for r in rows]
-            return f"{statistics.median(v):.1f} [{min(v):.1f}, {max(v):.1f}]"
-        print(f"  {name:9s} arbitrate {m('arbitrate')} us, observe and send "
-              f"{m('observe_and_send')} us")
-    for name in ("unwatched", "watched"):
-        d = [r["arbitrate"] - b["arbitrate"] for r, b in zip(got[name], got[
-            "before" if name == "unwatched" else "unwatched"])]
-        print(f"  {name} - {'before' if name == 'unwatched' else 'unwatched'}, turn by turn: "
-              f"arbitrate {statistics.median(d):+.1f} us [{min(d):+.1f}, {max(d):+.1f}]")
+        for name, than in (("unwatched", "before"), ("watched", "unwatched")):
+            report.add(f"{name} - {than}, turn by turn", "arbitrate us",
+                       got[name]["arbitrate"] - got[than]["arbitrate"], "+.1f")
+    report.end()
 
 
 if __name__ == "__main__":
