@@ -443,8 +443,10 @@ class ModuleNode(Endpoint):
     def _on_round(self, kind: str, key, phase: int, src: int, m) -> None:
         filed = self.inbox.file_agreement(kind, key, src, m)
         if filed is Filed.NEW:
+            # its timer stops only when the message I wait for has come: an early one (its
+            # next round) says it has mine, not that I have its, which a POKE must still fetch
             x = self.inbox.exchange
-            if x is not None and x[0] == key:
+            if x is not None and x[0] == key and src not in x[1].missing():
                 self.nbrs.heard(src)
         elif filed is Filed.COPY:
             self.nbrs.copy(kind, key, m.round, phase, src)

@@ -212,6 +212,42 @@ def test_an_exchange_whose_messages_came_early_goes_on_without_waiting(tmp_path)
     assert n.tally.total == 0
 
 
+def test_a_round_lost_before_its_next_came_is_asked_for_again(tmp_path):
+    """Module 1's relay of round 1 is lost and its round 2 comes (it has mine): module 0
+    still waits for round 1, and sends its own again until module 1 answers with it.
+    Stopping the timer on the early round 2 left both waiting for ever (issue 30)."""
+    fast = Delivery(initial=0.02, floor=0.01, cap=0.05, copies=1)
+    n, bus, phases, cfg = node(tmp_path, modules=2, shape=(2, 1), steps=1, episodes=1,
+                               condition="agree-reward", agreement="flood", timeout=2.0,
+                               delivery=fast)
+    g = 0
+    relay = dict(e=0, g=g, rows=[b""], vals=[b""], sigs=[b""])
+    first = item(KEYS, "relay", dst=0, src=1, round=1, complete=False, have=b"\x02", ids=[1],
+                 Rs=[-1.0], ws=[2.0], **relay)
+    second = item(KEYS, "relay", dst=0, src=1, round=2, complete=True, have=b"\x03", ids=[],
+                  Rs=[], ws=[], **{**relay, "rows": [], "vals": [], "sigs": []})
+    mine = []
+
+    def respond(key, payload):
+        kind = KEYS.parse(key)[0]
+        if kind == "ready":
+            return [item(KEYS, "obs", dst=0, e=0, g=g, t=0, o=0, dx=0, missed=False, links=[])]
+        if kind == "act":
+            return [item(KEYS, "end", dst=0, e=0, g=g, R=1.0, mean=None, dx=0, missed=False,
+                         links=[1])]
+        if kind == "relay" and decode("relay", payload).round == 1:
+            mine.append(payload)  # the first: module 1 takes it; its round 1 is lost
+            return [second] if len(mine) == 1 else [first]  # a copy: the answer comes
+        if kind == "theta":
+            return [item(KEYS, "bye")]
+    bus.respond = respond
+    bus.inbox += [item(KEYS, "hello", e=0, g=g), item(KEYS, "ping", src=1, g=g)]
+    n.run()
+    assert len(mine) >= 2
+    (done,) = bus.messages("done", src=0)
+    assert done.R == (2 * 1.0 + 2 * -1.0) / 4 and done.rounds == 2
+
+
 def test_abort_sends_the_policy_and_stops(tmp_path):
     n, bus, phases, cfg = node(tmp_path)
     world = World(cfg)
