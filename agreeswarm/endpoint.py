@@ -111,6 +111,9 @@ class Endpoint:
         self.moves = 0  # transitions made: decide goes on while they change
         self.tag: bytes | None = None  # the attachment of the message being handled
         self._dispatch = self._bind_handlers()
+        # key -> (payload, its decoded view): a copy sent again (its answer was lost) is
+        # known by its bytes, without decoding and checking it again
+        self._last: dict[str, tuple[bytes, object]] = {}
 
     def _bind_handlers(self) -> dict:
         unknown = sorted(set(self.HANDLERS) - set(K.TABLE))
@@ -226,9 +229,19 @@ class Endpoint:
                 handler = self._dispatch.get(kind)
                 if handler is None:
                     raise BadMessage(f"{self.who} takes no {kind} messages")
-                handler(decode(kind, item.payload, self.run_id, self.n, src), src)
+                handler(self._decoded(kind, item, src), src)
             except (BadMessage, Refused) as e:
                 self.tally.bad(item.key, str(e))
+
+    def _decoded(self, kind: str, item, src: int | None):
+        """The message's view: decoded and checked, or, for the same bytes on the same key
+        as the last one (a copy), the view it had then."""
+        last = self._last.get(item.key)
+        if last is not None and last[0] == item.payload:
+            return last[1]
+        m = decode(kind, item.payload, self.run_id, self.n, src)
+        self._last[item.key] = (item.payload, m)
+        return m
 
     @property
     def address(self) -> str:

@@ -333,9 +333,11 @@ class Flood:
 
     ``sign(R, w, rows, vals)`` signs my record; ``check(j, sig, R, w, rows, vals)`` checks
     a record of origin j before I take it, even from j itself: a record I take I relay,
-    and a bad signature found downstream would name me. A record that fails is not
-    taken, and ``forged`` lists it as (who sent it, whose it claims to be): I go on
-    waiting for the true one, from another neighbour.
+    and a bad signature found downstream would name me. A record is checked once, as its
+    message arrives (not in a burst when the round's last message comes): the same
+    record relayed again, by another neighbour or in another round, is known by its
+    bytes. A record that fails is not taken, and ``forged`` lists it as (who sent it,
+    whose it claims to be): I go on waiting for the true one, from another neighbour.
     """
 
     def __init__(self, i: int, values: Values, links: list[int], *, n_modules: int,
@@ -347,12 +349,13 @@ class Flood:
         sig = sign(values.R, w, rows, vals) if sign else b""
         self.known: dict[int, Record] = {i: Record(values.R, w, rows, vals, sig)}
         self.check = check
+        self.checked: dict[int, tuple] = {}  # origin -> what its good signature covered
         self.forged: list[tuple[int, int]] = []
         self.counts = values.has_counts
         self.has: dict[int, set[int]] = {j: set() for j in self.links}  # what j has, I know
         self.open = set(self.links)
         self.round = 1
-        self.inbox: dict[tuple[int, int], dict] = {}
+        self.inbox: dict[tuple[int, int], tuple[dict, set]] = {}  # -> (message, bad ids)
         self.heard: set[tuple[int, int]] = set()
         self.phase = 0  # a flood round has one phase
         self.done = not self.links
@@ -387,7 +390,7 @@ class Flood:
     def accept(self, src: int, m: dict) -> bool:
         """As Rounds.accept."""
         r = m["round"]
-        if (r, src) in self.heard or self.inbox.get((r, src)) == m:
+        if (r, src) in self.heard or self.inbox.get((r, src), (None,))[0] == m:
             return False
         if self.done or not (r == self.round or r == self.round + 1):
             raise Refused(f"round {r} is neither the current round {self.round} nor the next")
@@ -401,7 +404,21 @@ class Flood:
             raise Refused("counts where only a reward is agreed on")
         if (r, src) in self.inbox:
             raise Refused("a second message for the same round")
-        self.inbox[(r, src)] = m
+        self.inbox[(r, src)] = (m, {k for k, rec in records(m) if not self._genuine(k, rec)})
+        return True
+
+    def _genuine(self, k: int, rec: Record) -> bool:
+        """Is ``rec`` signed by its origin k? Checked once: a record I hold, or checked
+        before, is known by what its signature covers."""
+        if self.check is None:
+            return True
+        signed = rec.signed
+        if self.checked.get(k) == signed or (k in self.known and
+                                             self.known[k].signed == signed):
+            return True
+        if not self.check(k, rec.sig, *signed):
+            return False
+        self.checked[k] = signed
         return True
 
     def ready(self) -> bool:
@@ -418,13 +435,11 @@ class Flood:
         complete = len(self.known) == self.n  # as my messages of this round said
         closing = []
         for j in self.partners():
-            m = self.inbox.pop((self.round, j))
+            m, bad = self.inbox.pop((self.round, j))
             self.heard.add((self.round, j))
             sent = set(m["ids"])  # what j holds now, as far as I can believe it
             for k, rec in records(m):
-                if k in self.known and self.known[k].signed == rec.signed:
-                    continue  # a record I hold, relayed again: nothing to check
-                if self.check and not self.check(k, rec.sig, *rec.signed):
+                if k in bad:
                     self.forged.append((j, k))
                     sent.discard(k)  # j may lack the true one: it gets it from me
                 elif k not in self.known:

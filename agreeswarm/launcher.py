@@ -97,20 +97,24 @@ class Swarm:
         """The fork server; each module it forks runs ``entry`` (``zygote.load_entry``)."""
         self.zygote = Zygote(sys.executable, label, entry, self.pgid, stderr=self.log)
 
-    def start_module(self, name: str, argv: list[str], extra: tuple[str, ...] = ()) -> None:
-        """``argv``: the arguments of ``swarm module``, kept for a restart; ``extra``:
-        more for this start only (``--parent`` is set here)."""
-        self.argv[name] = argv
+    def start_modules(self, modules: dict[str, list[str]], extra: tuple[str, ...] = ()) -> None:
+        """Each module ``name: argv`` (the arguments of ``swarm module``, kept for a
+        restart), all at once; ``extra``: more for this start only (``--parent`` is set
+        here)."""
+        self.argv.update(modules)
         if self.zygote is None or not self.zygote.alive:
-            self.start(name, [sys.executable, "-m", "agreeswarm.module_node", *argv, *extra,
-                              "--parent", str(os.getpid())])
+            for name, argv in modules.items():
+                self.start(name, [sys.executable, "-m", "agreeswarm.module_node", *argv,
+                                  *extra, "--parent", str(os.getpid())])
             return
-        pid = self.zygote.fork(name, [*argv, *extra, "--parent", str(self.zygote.proc.pid)])
-        self.procs[name] = Forked(pid, self.zygote)
+        mine = ["--parent", str(self.zygote.proc.pid)]
+        pids = self.zygote.fork_all({n: [*a, *extra, *mine] for n, a in modules.items()})
+        for name, pid in pids.items():
+            self.procs[name] = Forked(pid, self.zygote)
 
     def restart(self, name: str, extra: list[str]) -> None:
         """A module again, with its own arguments and ``extra`` (why it is restarted)."""
-        self.start_module(name, self.argv[name], tuple(extra))
+        self.start_modules({name: self.argv[name]}, tuple(extra))
 
     def dead(self) -> list[tuple[str, subprocess.Popen | Forked]]:
         return [(n, p) for n, p in self.procs.items() if p.poll() is not None]
@@ -213,12 +217,12 @@ def cmd_run(args, module_entry: str) -> int:
     try:
         swarm.start(WORLD, _world_argv(args, s, cfg, out, trace, common))
         swarm.start_zygote(s.name, module_entry)
-        for i in range(cfg.modules):
-            auth = [] if args.open else ["--credentials",
-                                         str(out / "credentials" / f"module-{i}.json")]
-            swarm.start_module(f"module {i}", [
-                "--id", str(i), "--connect", connect_to, "--mode", s.mode,
-                "--state", str(out / "modules" / str(i)), *auth, *common])
+        swarm.start_modules({f"module {i}": [
+            "--id", str(i), "--connect", connect_to, "--mode", s.mode,
+            "--state", str(out / "modules" / str(i)), *common,
+            *([] if args.open else ["--credentials", str(out / "credentials" /
+                                                           f"module-{i}.json")])]
+            for i in range(cfg.modules)})
         if hint or args.watch:  # these work once the world's router is up
             _until_listening(swarm.procs[WORLD], connect_to, s.timeout)
         if hint and not args.watch:

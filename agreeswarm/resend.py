@@ -8,9 +8,10 @@ timer that fires means the request, or its answer, was lost: the process sends t
 request again, and the peer, hearing it twice, answers again. The first timeout is
 ``initial``; after it, RTO = SRTT + 4 RTTVAR from the answers of requests sent once
 (Karn's rule), at least ``floor``; each try of the same request doubles it, up to
-``cap``. A timer that fires also doubles the RTO of the requests after it, until one is
-answered without being sent again: a peer that is slow, not lost, is not asked again
-and again.
+``cap``. A timer that fires also doubles the RTO of the requests after it, and each
+answer to a request sent once halves it back: a peer that is slow, not lost, is not
+asked again and again (a neighbour's round comes when that neighbour has heard all of
+its own neighbours: its lateness, not a round trip).
 """
 from __future__ import annotations
 
@@ -25,7 +26,7 @@ class Resend:
         self.initial, self.floor, self.cap = initial, floor, cap
         self.srtt: float | None = None
         self.rttvar = 0.0
-        self.backoff = 1  # doubled by a timer that fires, reset by a clean answer
+        self.backoff = 1  # doubled by a timer that fires, halved by a clean answer
         self.timers: dict = {}  # peer -> [sent at, due at, tries, its entry in _soonest]
         # (due at, order, peer) for every timer armed, soonest first: a process that waits
         # for N peers finds the soonest in O(1), not by a scan of N timers per arrival.
@@ -67,7 +68,7 @@ class Resend:
             return None
         if t[2] == 0:
             self.measured(now - t[0])
-            self.backoff = 1
+            self.backoff = max(1, self.backoff // 2)
             return 0.0
         return now - t[0]
 
@@ -114,8 +115,10 @@ class Resend:
 class Delivery:
     """How hard a process works to get its messages through, by its transport.
 
-    Over a reliable transport (TCP, TLS, QUIC) only a link that closes and opens again
-    loses messages: a timer waits long before it sends again. Over UDP any datagram may
+    Over a reliable transport (TCP, TLS, QUIC's stream) a message is lost only when a
+    queue that stays full drops it, or a link closes: a timer waits long before it sends
+    again (a second at least: on a loaded host of 100 modules a neighbour's round takes
+    hundreds of milliseconds to come, and shorter timers sent every tenth message twice). Over UDP any datagram may
     be lost: every small message goes twice (the receiver drops the copy), and a lost
     one is sent again after a few round trips."""
     initial: float
@@ -127,7 +130,7 @@ class Delivery:
         return Resend(self.initial, self.floor, self.cap)
 
 
-RELIABLE = Delivery(initial=0.5, floor=0.2, cap=2.0, copies=1)
+RELIABLE = Delivery(initial=1.0, floor=1.0, cap=4.0, copies=1)
 LOSSY = Delivery(initial=0.05, floor=0.01, cap=1.0, copies=2)
 
 

@@ -1,30 +1,37 @@
 """Records signed by their origin (Ed25519), so that no module can change what another
 module's record says, even as it relays it (no I/O).
 
-In a flood, a module relays the records ⟨R, w, C_o, C_oa⟩ of other modules. Each module
+In a flood, a module relays the records <R, w, C_o, C_oa> of other modules. Each module
 signs its own record; the signature covers the run id, the generation, the episode,
 the module id, R, w and the bytes of its counts. Every receiver checks a record before
 it takes it or relays it, even one that came from its origin. The keys are made per run
 (``security.py``): a module holds its own private key, and learns every public key
 from the world's config reply, which only the world may send.
+
+Signing and checking go through libsodium (PyNaCl): a check took 0.55x the time of
+OpenSSL's through ``cryptography`` here (``benchmarks/check_cost.py``), and each module
+of an N-module swarm checks N - 1 records an episode. The keys and signatures are the
+same 32 and 64 raw bytes either way (Ed25519 is deterministic).
+
+Why not a vector of MACs, one per receiver, from pairwise keys (an HMAC-SHA256 checks
+in about 0.07x a libsodium Ed25519 check)? A record would carry N - 1 tags instead of
+one signature (at 100 modules, 99 x 32 bytes against 64), and a MAC convinces only its
+receiver: an origin that gave its neighbours good tags and a far module a bad one
+would get the honest relayer in between blamed. A signature names the forger.
 """
 from __future__ import annotations
 
 import msgpack
-from cryptography.exceptions import InvalidSignature
-from cryptography.hazmat.primitives.asymmetric.ed25519 import (Ed25519PrivateKey,
-                                                               Ed25519PublicKey)
-from cryptography.hazmat.primitives.serialization import (Encoding, NoEncryption,
-                                                          PrivateFormat, PublicFormat)
+from nacl.exceptions import BadSignatureError
+from nacl.signing import SigningKey, VerifyKey
 
 DOMAIN = "agreeswarm record"  # what a signature is of: nothing else can pass for one
 
 
 def new_key() -> tuple[bytes, bytes]:
     """(private, public): 32 raw bytes each."""
-    k = Ed25519PrivateKey.generate()
-    return (k.private_bytes(Encoding.Raw, PrivateFormat.Raw, NoEncryption()),
-            k.public_key().public_bytes(Encoding.Raw, PublicFormat.Raw))
+    k = SigningKey.generate()
+    return bytes(k), bytes(k.verify_key)
 
 
 def _signed(run: str, g: int, e: int, j: int, R: float, w: float, rows: bytes,
@@ -36,27 +43,27 @@ class Signer:
     """Module j's: signs its own records of a run."""
 
     def __init__(self, private: bytes):
-        self._key = Ed25519PrivateKey.from_private_bytes(private)
+        self._key = SigningKey(private)
 
     def sign(self, run: str, g: int, e: int, j: int, R: float, w: float, rows: bytes,
              vals: bytes) -> bytes:
-        return self._key.sign(_signed(run, g, e, j, R, w, rows, vals))
+        return self._key.sign(_signed(run, g, e, j, R, w, rows, vals)).signature
 
 
 class Verifier:
     """Checks a record against its origin's public key (``publics[j]``)."""
 
     def __init__(self, publics: list[bytes]):
-        self._keys = [Ed25519PublicKey.from_public_bytes(p) for p in publics]
+        self._keys = [VerifyKey(p) for p in publics]
 
     def ok(self, sig: bytes, run: str, g: int, e: int, j: int, R: float, w: float,
            rows: bytes, vals: bytes) -> bool:
         if not 0 <= j < len(self._keys) or len(sig) != 64:
             return False
         try:
-            self._keys[j].verify(sig, _signed(run, g, e, j, R, w, rows, vals))
+            self._keys[j].verify(_signed(run, g, e, j, R, w, rows, vals), sig)
             return True
-        except InvalidSignature:
+        except BadSignatureError:
             return False
 
 

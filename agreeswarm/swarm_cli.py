@@ -63,6 +63,8 @@ def cmd_world(args) -> int:
             prepare_out(Path(args.out) if args.out else default_out(cfg), args.force)
     listen = s.listen or (None if s.connect else DEFAULT_ENDPOINT)
     log = logging.getLogger("agreeswarm")
+    from .world_server.episode import warm_up
+    warm_up()  # the compiled rules loaded before the session opens, not while modules ask
     try:
         with connect("world", s.name, listen=listen, connect=s.connect,
                      credentials=args.credentials, user_config=args.zenoh_config,
@@ -78,10 +80,20 @@ def cmd_world(args) -> int:
     except (ConnectError, WorldError) as e:
         print(f"swarm world: {e}; outputs so far in {out}; go on with --resume {out}",
               file=sys.stderr)
-        return exits.FAILED
+        return _exit(args, exits.FAILED)
     if not args.parent:
         print(result_line(cfg.condition, summary, out))
-    return exits.OK
+    return _exit(args, exits.OK)
+
+
+def _exit(args, code: int) -> int:
+    """The world's exit code; under swarm run (--parent) at once, its outputs written and
+    its session closed: the interpreter's teardown took seconds of the run's stop."""
+    if args.parent:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    return code
 
 
 def cmd_module(args) -> int:

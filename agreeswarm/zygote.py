@@ -92,7 +92,7 @@ def main() -> None:
         out.write(json.dumps(msg) + "\n")
 
     say(ready=True)
-    signal.signal(signal.SIGTERM, lambda *a: sys.exit(0))
+    signal.signal(signal.SIGTERM, lambda *a: os._exit(0))  # no teardown: it holds nothing
     buf = b""
     while True:
         r, _, _ = select.select([0], [], [], 0.05)
@@ -170,19 +170,28 @@ class Zygote:
 
     def fork(self, name: str, argv: list[str], timeout: float = 10.0) -> int:
         """Module ``name`` as ``swarm module ARGV``; its pid."""
-        self.started.pop(name, None)
+        return self.fork_all({name: argv}, timeout)[name]
+
+    def fork_all(self, modules: dict[str, list[str]], timeout: float = 10.0) -> dict[str, int]:
+        """Every module ``name: argv`` at once (the zygote forks them one after another,
+        without waiting for the launcher in between); their pids by name."""
+        for name in modules:
+            self.started.pop(name, None)
         try:
-            self.proc.stdin.write(json.dumps({"start": name, "argv": argv}).encode() + b"\n")
+            self.proc.stdin.write(b"".join(json.dumps({"start": n, "argv": a}).encode() + b"\n"
+                                           for n, a in modules.items()))
             self.proc.stdin.flush()
         except OSError as e:
             raise StartError(f"swarm run: the module zygote is gone: {e.strerror}") from None
-        limit = time.monotonic() + timeout
-        while name not in self.started:
+        limit = time.monotonic() + timeout + 0.1 * len(modules)
+        while not all(n in self.started for n in modules):
             if time.monotonic() > limit or not self.alive:
-                raise StartError(f"swarm run: the module zygote did not start {name}")
+                missing = sorted(set(modules) - set(self.started))
+                raise StartError(f"swarm run: the module zygote did not start "
+                                 f"{', '.join(missing)}")
             self.pump()
             time.sleep(0.002)
-        return self.started.pop(name)
+        return {n: self.started.pop(n) for n in modules}
 
     def close(self) -> None:
         os.close(self._r)

@@ -375,15 +375,19 @@ class ModuleNode(Endpoint):
         self.to(Phase.JOINING, t=0)
 
     def _ping(self, now: float) -> None:
-        """Ping everyone (joining.py), and tell the world whom I hear: it starts once
-        everyone hears everyone, and names those no one reaches. At the end of the run,
-        ready is all."""
-        w = self.where
-        heard = self.pings.get(w.g, set())
-        if self.ping.due(now, len(heard)):
+        """Ping everyone (joining.py), and tell the world whom I hear: with each ping, and
+        at once when I hear everyone. It starts once everyone hears everyone, and names
+        those no one reaches. At the end of the run, ready is all."""
+        w, ping = self.where, self.ping
+        heard = self.pings.get(w.g, set()) - {self.i}
+        complete = len(heard) == self.n - 1
+        pinged = ping.due(now, len(heard))
+        if pinged:
             self.send("ping", g=w.g)
-            self.send("ready", e=w.e, g=w.g, heard=sorted(heard - {self.i}), cause=self.cause)
-            if w.e == self.cfg.episodes and heard >= set(range(self.n)) - {self.i}:
+        if pinged or (complete and not ping.complete):
+            ping.complete = complete
+            self.send("ready", e=w.e, g=w.g, heard=sorted(heard), cause=self.cause)
+            if w.e == self.cfg.episodes and complete:
                 self._finish()
 
     def _restore(self, e: int) -> None:

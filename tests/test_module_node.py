@@ -54,7 +54,8 @@ class World:
         kind = KEYS.parse(key)[0]
         m = decode(kind, payload)
         T = self.cfg.steps
-        if kind == "ready" and m.e < self.cfg.episodes:
+        if kind == "ready" and len(m.heard) == self.cfg.modules - 1 and \
+                m.e < self.cfg.episodes:  # everyone hears everyone: the episode starts
             return [self.obs(m.e, 0)]
         if kind == "act":
             if m.t + 1 < T:
@@ -152,13 +153,14 @@ def test_a_newer_hello_mid_episode_sends_the_module_back_to_its_start(tmp_path):
     again = [m.a for m in acts if m.e == 1 and m.g == 1]
     assert len(first) == 3 and again[:3] == first and len(again) == cfg.steps
     assert (Phase.JOINING, 1, 0) in phases
-    assert [(m.e, m.g) for m in bus.messages("ready", src=0)] == [(0, 0), (1, 1)]
+    # a ready with the first ping, and another once it hears everyone
+    assert list(dict.fromkeys((m.e, m.g) for m in bus.messages("ready", src=0))) == \
+        [(0, 0), (1, 1)]
 
 
 def test_a_module_sent_back_to_the_end_of_the_run_sends_its_policy_again(tmp_path):
     """After the last episode (e = E, a new generation) there is no episode to wait for:
-    it says ready, sends its policy again, and answers the ping of a module that joins
-    after it stopped pinging."""
+    it says ready and sends its policy again."""
     n, bus, phases, cfg = node(tmp_path, episodes=3)
     E, g = cfg.episodes, 1
     theta = np.full((256, 9), 0.5)
@@ -178,7 +180,8 @@ def test_a_module_sent_back_to_the_end_of_the_run_sends_its_policy_again(tmp_pat
     assert {(m.e, m.g) for m in ready} == {(E, g)} and ready[-1].heard == [1, 2]
     assert len(policies) == 1 and policies[0].g == g
     assert np.array_equal(np.frombuffer(policies[0].theta, "<f8").reshape(256, 9), theta)
-    assert len(bus.messages("ping", src=0)) == 2  # one while joining, one for module 2 after
+    # one, as it joined: module 2, heard already, gets no other when it pings again
+    assert len(bus.messages("ping", src=0)) == 1
 
 
 def test_an_exchange_whose_messages_came_early_goes_on_without_waiting(tmp_path):
@@ -195,7 +198,7 @@ def test_an_exchange_whose_messages_came_early_goes_on_without_waiting(tmp_path)
 
     def respond(key, payload):
         kind = KEYS.parse(key)[0]
-        if kind == "ready":
+        if kind == "ready" and decode("ready", payload).heard == [1]:
             return [item(KEYS, "obs", dst=0, e=0, g=g, t=0, o=0, dx=0, missed=False, links=[])]
         if kind == "act":
             return [*early, item(KEYS, "end", dst=0, e=0, g=g, R=1.0, mean=None, dx=0,
@@ -230,7 +233,7 @@ def test_a_round_lost_before_its_next_came_is_asked_for_again(tmp_path):
 
     def respond(key, payload):
         kind = KEYS.parse(key)[0]
-        if kind == "ready":
+        if kind == "ready" and decode("ready", payload).heard == [1]:
             return [item(KEYS, "obs", dst=0, e=0, g=g, t=0, o=0, dx=0, missed=False, links=[])]
         if kind == "act":
             return [item(KEYS, "end", dst=0, e=0, g=g, R=1.0, mean=None, dx=0, missed=False,

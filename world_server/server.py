@@ -13,7 +13,8 @@ as ``swarm sim``.
 The world is a phase machine (``Phase``; docs/protocol.md draws it). Its handlers
 (the ``_on_*`` methods, at the end) record what arrives; ``transition`` makes every move:
 
-- ASSEMBLING: hello(e, g) until every module is ready; then STEP 0 (POLICIES at e = E).
+- ASSEMBLING: once every module's token is there, hello(e, g) until every module is
+  ready; then STEP 0 (POLICIES at e = E).
 - STEP t: obs(t) out, then the actions until all are in or the deadline passes;
   arbitrate; STEP t + 1, or after the last step ENDING.
 - ENDING: end out, then every module's done; the episode is recorded and e + 1 begins
@@ -47,7 +48,7 @@ from agreeswarm.tblog import SWARM_TAGS
 from .books import Books
 from .episode import Episode, warm_up
 
-HELLO_EVERY = 0.1  # seconds, while the swarm assembles
+HELLO_EVERY, HELLO_MAX = 0.1, 2.0  # seconds between hellos, backing off by 1.5
 MAX_REPLAYS = 3  # of one episode; a stall that comes back each time is not transient
 ABORT_WAIT = 3.0  # seconds for the policies of the modules still there, after abort
 
@@ -105,7 +106,7 @@ class WorldServer(Endpoint):
         self.thetas: dict[int, dict] = {}
         # while assembling: how long the missing get, and what they are said to have done
         self.assembly = (timeout, "did not appear")
-        self.hello_at = 0.0
+        self.hello_at, self.hello_every = 0.0, HELLO_EVERY
         self.there: set[int] = set()  # ABORTING: the modules whose policies are awaited
         self.linger_for = self.linger_until = 0.0
         self.ep: Episode | None = None
@@ -147,6 +148,7 @@ class WorldServer(Endpoint):
         status = "complete"
         try:
             self.loop()
+            self.send("bye")  # every policy is in: the modules may go while the world writes
         except KeyboardInterrupt:  # the modules are being stopped too: no policies to wait for
             status = "interrupted"
             self._abort("the world server was interrupted", collect=False)
@@ -157,7 +159,6 @@ class WorldServer(Endpoint):
             raise
         finally:
             summary = self._write(status)
-        self.send("bye")
         self._linger(5.0)  # the modules hear the last word before the session closes
         self.loop()
         return summary
@@ -173,9 +174,9 @@ class WorldServer(Endpoint):
                 self._begin(w.e)
             else:
                 self._check_assembly(now)
-                if now >= self.hello_at:
-                    self.send("hello", e=w.e, g=w.g)
-                    self.hello_at = now + HELLO_EVERY
+                if now >= self.hello_at and (self.alive >= self.everyone or
+                                             now >= w.since + self.assembly[0] / 2):
+                    self._hello(now)
         elif phase is Phase.STEP:
             if len(self.acts) == self.n or now >= self.clock[1] + self.deadline:
                 self._arbitrate()
@@ -207,8 +208,10 @@ class WorldServer(Endpoint):
         w = self.where
         if w.phase is Phase.DONE:
             return None
-        if w.phase is Phase.ASSEMBLING:
-            return self.hello_at
+        if w.phase is Phase.ASSEMBLING:  # the next hello (with tokens missing, from half
+            # the assembly's timeout on: the modules there say ready, the silent ones not)
+            return max(self.hello_at, w.since + self.assembly[0] / 2) \
+                if self.alive < self.everyone else self.hello_at
         if w.phase is Phase.STEP:
             return min(self.clock[1] + self.deadline, self.resend.next_at())
         if w.phase is Phase.LINGERING:
@@ -223,6 +226,18 @@ class WorldServer(Endpoint):
             self.again(self.asked[i], kind)
 
 
+
+    def _hello(self, now: float) -> None:
+        """Be ready for episode e in generation g: said once every module's token is
+        there, so that every module, its inbox declared before its token, hears everyone's
+        first ping (one ping each, not a storm while the others come: N squared pings of
+        N receivers starved a 2-core host). Again, less and less often, for one lost. With
+        tokens still missing at half the assembly's timeout, said anyway: who answers is
+        reached, and the failure can name the silent ones."""
+        w = self.where
+        self.send("hello", e=w.e, g=w.g)
+        self.hello_at = now + self.hello_every
+        self.hello_every = min(self.hello_every * 1.5, HELLO_MAX)
 
     def _linger(self, seconds: float) -> None:
         """LINGERING: until every module's token has gone, for ``seconds`` at most."""
@@ -283,7 +298,7 @@ class WorldServer(Endpoint):
         self.ready, self.reached = set(), set()
         self.assembly = (self.rejoin_timeout, "did not come back")
         self.to(Phase.ASSEMBLING, g=self.where.g + 1)
-        self.hello_at = 0.0
+        self.hello_at, self.hello_every = 0.0, HELLO_EVERY
 
     # --- an episode ---------------------------------------------------------------------
 

@@ -1,8 +1,10 @@
 """Sessions: one place that configures Zenoh for the swarm, ``connect`` for every process
 (the router, the world, a module), and ``Bus``, a process's inbox and outbox.
 
-Every session has multicast scouting off and explicit endpoints only. Zenoh's
-callbacks only put what arrives on one queue; the process reads it in its own thread.
+Every session has multicast scouting off and explicit endpoints only. What arrives
+waits in each declaration's channel; a thread of the process's own moves it to one
+queue, which the process reads in its main thread. No Zenoh thread ever waits for
+Python.
 """
 from __future__ import annotations
 
@@ -12,6 +14,7 @@ import os
 import queue
 import re
 import socket
+import threading
 import time
 from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass
@@ -245,6 +248,10 @@ class Item:
     tag: bytes | None = None  # the sample's attachment: POKE, ANSWER, or none
 
 
+# samples one declaration holds until the process's own thread takes them. A full channel
+# would stop the Zenoh thread that pushes into it: far more than any burst the swarm sends
+CHANNEL = 1 << 16
+
 # a message sent again carries one of these as its Zenoh attachment: POKE, sent again
 # because its answer did not come; ANSWER, a copy sent again to answer a POKE. A receiver
 # answers a copy of what it has already taken unless that copy is itself an ANSWER, so
@@ -253,10 +260,16 @@ POKE, ANSWER = b"p", b"a"
 
 
 class Bus:
-    """A process's connection: Zenoh callbacks put what arrives on one queue, unread.
+    """A process's connection: what arrives goes on one queue, unread.
 
-    Everything else (decoding, checks, replies) happens in the caller's thread, in
-    ``next``. Publications are reliable. Their congestion control is the kind's
+    Each declaration (subscriber, liveliness subscriber, queryable) has a Zenoh channel
+    and a thread of this process that moves what comes out of it onto the queue. Zenoh's
+    own threads only push into the channel: they never wait for the GIL. (A Zenoh thread
+    that called into Python waited for the GIL at every sample; with the swarm's lean
+    runtime it is the thread that also sends the keep-alives, so a process busy for 10 s
+    in Python, or a burst of samples on a starved host, lost its session when the router
+    expired its lease: docs/faults.md.) Everything else (decoding, checks, replies)
+    happens in the caller's thread, in ``next``. Publications are reliable. Their congestion control is the kind's
     (``Kind.once``): a kind that is sent again until answered is dropped by a queue that
     stays full, rather than block. A blocked put stalls the sender, and, in the router,
     every later message of that sender, behind one dead or starved receiver
@@ -275,15 +288,21 @@ class Bus:
         self._matching: dict[str, list[bool]] = {}
 
     def _handler(self):
-        # called on Zenoh's own thread (not a Python thread of zenoh-python's between):
-        # it only hands the sample over
-        return self._zenoh.handlers.Callback(self.q.put, indirect=False)
+        return self._zenoh.handlers.FifoChannel(CHANNEL)
+
+    def _drained(self, decl):
+        """``decl`` (declared with ``_handler``), kept; a thread moves what it receives to
+        the queue, until it is undeclared."""
+        def drain():
+            for x in decl:
+                self.q.put(x)
+        threading.Thread(target=drain, daemon=True, name=f"bus {decl.key_expr}").start()
+        self._decls.append(decl)
+        return decl
 
     def subscribe(self, key: str):
         """Samples on ``key`` into the queue; the subscriber, for ``unsubscribe``."""
-        sub = self.session.declare_subscriber(key, self._handler())
-        self._decls.append(sub)
-        return sub
+        return self._drained(self.session.declare_subscriber(key, self._handler()))
 
     def unsubscribe(self, sub) -> None:
         self._decls.remove(sub)
@@ -291,11 +310,11 @@ class Bus:
 
     def watch(self, key: str) -> None:
         """Liveliness of the tokens on ``key``, including those that exist already."""
-        self._decls.append(self.session.liveliness().declare_subscriber(
-            key, self._handler(), history=True))
+        self._drained(self.session.liveliness().declare_subscriber(key, self._handler(),
+                                                                  history=True))
 
     def serve(self, key: str) -> None:
-        self._decls.append(self.session.declare_queryable(key, self._handler()))
+        self._drained(self.session.declare_queryable(key, self._handler()))
 
     def token(self, key: str) -> None:
         self._decls.append(self.session.liveliness().declare_token(key))
