@@ -284,6 +284,7 @@ class Bus:
         self.delivery = delivery
         self.q: queue.SimpleQueue = queue.SimpleQueue()
         self._decls: list = []
+        self._drains: list[threading.Thread] = []  # one a declaration, ended by close
         self._pubs: dict[str, object] = {}
         self._matching: dict[str, list[bool]] = {}
 
@@ -296,7 +297,9 @@ class Bus:
         def drain():
             for x in decl:
                 self.q.put(x)
-        threading.Thread(target=drain, daemon=True, name=f"bus {decl.key_expr}").start()
+        t = threading.Thread(target=drain, daemon=True, name=f"bus {decl.key_expr}")
+        t.start()
+        self._drains.append(t)
         self._decls.append(decl)
         return decl
 
@@ -395,3 +398,8 @@ class Bus:
         self._decls.clear()
         self._pubs.clear()
         self._matching.clear()
+        # each drain ends with its declaration: none may be left inside Zenoh's channel
+        # when the interpreter stops (a thread ended there aborts the process)
+        for t in self._drains:
+            t.join(timeout=2.0)
+        self._drains.clear()

@@ -132,7 +132,7 @@ def header(seen: Seen, name: str) -> Text:
     left = seen.left()
     text.append(f" · left {'-' if left is None else fmt_time(left)}")
     if seen.last:
-        text.append(f" · step {seen.last['step_ms']:.1f} ms")
+        text.append(f" · step {seen.last.step_ms:.1f} ms")
     if not seen.world_alive:
         text.append(" · the world has gone", style="bold red")
     return text
