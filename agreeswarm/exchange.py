@@ -45,8 +45,10 @@ class Values:
     """What a module agrees on, ⟨R, C_o, C_oa⟩, as one vector ``x``.
 
     ``x[0]`` is R; with counts, ``x[1:]`` holds row o = ``[N_o(o), C(o, 0..8)]`` for
-    every observation o (zeros where nobody has seen it). On the wire only the rows
-    with N_o > 0 travel (``wire`` / ``from_wire``).
+    every observation o (zeros where nobody has seen it). On the wire, values mixed in
+    rounds of averaging travel as the rows with N_o > 0, in float64 (``wire`` /
+    ``from_wire``); a module's own counts, whole numbers, travel as tallies: each (o, a)
+    counted and its count (``tallies`` / ``from_tallies``), about a sixth of the bytes.
     """
     __slots__ = ("x",)
 
@@ -89,6 +91,32 @@ class Values:
             return b"", b""
         rows = np.flatnonzero(t[:, 0])
         return rows.astype(np.uint8).tobytes(), t[rows].astype("<f8").tobytes()
+
+    def tallies(self) -> tuple[bytes, bytes]:
+        """A module's own counts on the wire: (cells, tallies), the cell o * 9 + a of each
+        (o, a) counted (uint16, ascending) and C(o, a) (uint32). N_o does not travel: it
+        is its row's sum, exactly (whole numbers below 2**53 sum exactly in any order).
+        Values that are not such counts (averages) cannot travel so: ValueError."""
+        t = self.table()
+        if t is None:
+            return b"", b""
+        C = t[:, 1:].ravel()
+        cells = np.flatnonzero(C)
+        n = C[cells]
+        if not (np.all((n == np.rint(n)) & (n > 0) & (n < 2**32))
+                and np.array_equal(t[:, 0], t[:, 1:].sum(axis=1))):
+            raise ValueError("only a module's own counts (whole numbers, N_o the sum of "
+                             "its row) travel as tallies")
+        return cells.astype("<u2").tobytes(), n.astype("<u4").tobytes()
+
+    @classmethod
+    def from_tallies(cls, R: float, cells: bytes, tallies: bytes, counts: bool) -> "Values":
+        if not counts:
+            return cls.reward(R)
+        C = np.zeros(N_OBS * N_ACT)
+        C[np.frombuffer(cells, "<u2")] = np.frombuffer(tallies, "<u4")
+        C = C.reshape(N_OBS, N_ACT)
+        return cls.of_counts(R, C, C.sum(axis=1))
 
     @classmethod
     def from_wire(cls, R: float, rows: bytes, vals: bytes, counts: bool) -> "Values":
@@ -307,8 +335,8 @@ class Record(NamedTuple):
     """Module j's record in a flood, as it travels: relayed as received, unpacked once."""
     R: float
     w: float  # n_j + 1, or 1 for the plain mean
-    rows: bytes  # its counts on the wire (Values.wire)
-    vals: bytes
+    cells: bytes  # its own counts on the wire (Values.tallies)
+    tallies: bytes
     sig: bytes  # by its origin, over the rest (signing.py); empty when unsigned
 
     @property
@@ -319,7 +347,7 @@ class Record(NamedTuple):
 
 def records(m: dict):
     """(j, Record) of every record a relay carries."""
-    return zip(m["ids"], map(Record, m["Rs"], m["ws"], m["rows"], m["vals"], m["sigs"]))
+    return zip(m["ids"], map(Record, m["Rs"], m["ws"], m["cells"], m["tallies"], m["sigs"]))
 
 
 class Flood:
@@ -331,7 +359,8 @@ class Flood:
     lacks as far as I know. A link closes after a round in which both ends said
     complete; I am done when all my links are closed.
 
-    ``sign(R, w, rows, vals)`` signs my record; ``check(j, sig, R, w, rows, vals)`` checks
+    ``sign(R, w, cells, tallies)`` signs my record; ``check(j, sig, R, w, cells, tallies)``
+    checks
     a record of origin j before I take it, even from j itself: a record I take I relay,
     and a bad signature found downstream would name me. A record is checked once, as its
     message arrives (not in a burst when the round's last message comes): the same
@@ -345,9 +374,9 @@ class Flood:
         self.i, self.n = i, n_modules
         self.links = list(links)
         w = 1.0 if unit else len(self.links) + 1.0
-        rows, vals = values.wire()
-        sig = sign(values.R, w, rows, vals) if sign else b""
-        self.known: dict[int, Record] = {i: Record(values.R, w, rows, vals, sig)}
+        cells, tallies = values.tallies()
+        sig = sign(values.R, w, cells, tallies) if sign else b""
+        self.known: dict[int, Record] = {i: Record(values.R, w, cells, tallies, sig)}
         self.check = check
         self.checked: dict[int, tuple] = {}  # origin -> what its good signature covered
         self.forged: list[tuple[int, int]] = []
@@ -383,8 +412,9 @@ class Flood:
             recs = [self.known[k] for k in send]
             out.append((j, {"round": self.round, "complete": complete, "have": have,
                             "ids": send, "Rs": [r.R for r in recs],
-                            "ws": [r.w for r in recs], "rows": [r.rows for r in recs],
-                            "vals": [r.vals for r in recs], "sigs": [r.sig for r in recs]}))
+                            "ws": [r.w for r in recs], "cells": [r.cells for r in recs],
+                            "tallies": [r.tallies for r in recs],
+                            "sigs": [r.sig for r in recs]}))
         return out
 
     def accept(self, src: int, m: dict) -> bool:
@@ -400,7 +430,7 @@ class Flood:
             raise Refused(f"have holds {len(m['have'])} bytes, expected {(self.n + 7) // 8}")
         if any(k >= self.n for k in m["ids"]):
             raise Refused("a record of a module that is not in this run")
-        if not self.counts and any(m["rows"]):  # (no rows with counts: nothing counted)
+        if not self.counts and any(m["cells"]):  # (no cells with counts: nothing counted)
             raise Refused("counts where only a reward is agreed on")
         if (r, src) in self.inbox:
             raise Refused("a second message for the same round")
@@ -465,9 +495,9 @@ class Flood:
         N_o = np.zeros((len(ids), N_OBS))
         for k, j in enumerate(ids):
             rec = self.known[j]
-            r = np.frombuffer(rec.rows, np.uint8)
-            v = np.frombuffer(rec.vals, "<f8").reshape(len(r), ROW_WIDTH)
-            N_o[k, r], C[k, r] = v[:, 0], v[:, 1:]
+            C[k].reshape(-1)[np.frombuffer(rec.cells, "<u2")] = np.frombuffer(rec.tallies,
+                                                                                "<u4")
+            N_o[k] = C[k].sum(axis=1)
         rows = np.flatnonzero(N_o.sum(axis=0)).astype(np.int64)
         out_C, out_N = np.zeros((N_OBS, N_ACT)), np.zeros(N_OBS)
         weighted_counts(C, N_o, w, rows, flood_scale(w), out_C, out_N)

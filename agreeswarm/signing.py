@@ -3,7 +3,7 @@ module's record says, even as it relays it (no I/O).
 
 In a flood, a module relays the records <R, w, C_o, C_oa> of other modules. Each module
 signs its own record; the signature covers the run id, the generation, the episode,
-the module id, R, w and the bytes of its counts. Every receiver checks a record before
+the module id, R, w and the bytes of its counts (its cells and tallies). Every receiver checks a record before
 it takes it or relays it, even one that came from its origin. The keys are made per run
 (``security.py``): a module holds its own private key, and learns every public key
 from the world's config reply, which only the world may send.
@@ -34,9 +34,9 @@ def new_key() -> tuple[bytes, bytes]:
     return bytes(k), bytes(k.verify_key)
 
 
-def _signed(run: str, g: int, e: int, j: int, R: float, w: float, rows: bytes,
-            vals: bytes) -> bytes:
-    return msgpack.packb([DOMAIN, run, g, e, j, R, w, rows, vals], use_bin_type=True)
+def _signed(run: str, g: int, e: int, j: int, R: float, w: float, cells: bytes,
+            tallies: bytes) -> bytes:
+    return msgpack.packb([DOMAIN, run, g, e, j, R, w, cells, tallies], use_bin_type=True)
 
 
 class Signer:
@@ -45,9 +45,9 @@ class Signer:
     def __init__(self, private: bytes):
         self._key = SigningKey(private)
 
-    def sign(self, run: str, g: int, e: int, j: int, R: float, w: float, rows: bytes,
-             vals: bytes) -> bytes:
-        return self._key.sign(_signed(run, g, e, j, R, w, rows, vals)).signature
+    def sign(self, run: str, g: int, e: int, j: int, R: float, w: float, cells: bytes,
+             tallies: bytes) -> bytes:
+        return self._key.sign(_signed(run, g, e, j, R, w, cells, tallies)).signature
 
 
 class Verifier:
@@ -57,11 +57,11 @@ class Verifier:
         self._keys = [VerifyKey(p) for p in publics]
 
     def ok(self, sig: bytes, run: str, g: int, e: int, j: int, R: float, w: float,
-           rows: bytes, vals: bytes) -> bool:
+           cells: bytes, tallies: bytes) -> bool:
         if not 0 <= j < len(self._keys) or len(sig) != 64:
             return False
         try:
-            self._keys[j].verify(_signed(run, g, e, j, R, w, rows, vals), sig)
+            self._keys[j].verify(_signed(run, g, e, j, R, w, cells, tallies), sig)
             return True
         except BadSignatureError:
             return False
@@ -73,8 +73,9 @@ def for_episode(signer: Signer | None, verifier: Verifier | None, run: str, g: i
     keyword arguments of ``exchange.Flood``); none when the swarm signs nothing."""
     out = {}
     if signer is not None:
-        out["sign"] = lambda R, w, rows, vals: signer.sign(run, g, e, i, R, w, rows, vals)
+        out["sign"] = lambda R, w, cells, tallies: signer.sign(run, g, e, i, R, w, cells,
+                                                               tallies)
     if verifier is not None:
-        out["check"] = lambda j, sig, R, w, rows, vals: verifier.ok(sig, run, g, e, j, R, w,
-                                                                     rows, vals)
+        out["check"] = lambda j, sig, R, w, cells, tallies: verifier.ok(
+            sig, run, g, e, j, R, w, cells, tallies)
     return out

@@ -174,7 +174,8 @@ class Zygote:
 
     def fork_all(self, modules: dict[str, list[str]], timeout: float = 10.0) -> dict[str, int]:
         """Every module ``name: argv`` at once (the zygote forks them one after another,
-        without waiting for the launcher in between); their pids by name."""
+        without waiting for the launcher in between); their pids by name. It fails when
+        none has started for ``timeout`` seconds."""
         for name in modules:
             self.started.pop(name, None)
         try:
@@ -183,13 +184,15 @@ class Zygote:
             self.proc.stdin.flush()
         except OSError as e:
             raise StartError(f"swarm run: the module zygote is gone: {e.strerror}") from None
-        limit = time.monotonic() + timeout + 0.1 * len(modules)
+        limit, started = time.monotonic() + timeout, 0
         while not all(n in self.started for n in modules):
-            if time.monotonic() > limit or not self.alive:
+            if time.monotonic() > limit or not self.alive:  # none started for ``timeout`` s
                 missing = sorted(set(modules) - set(self.started))
                 raise StartError(f"swarm run: the module zygote did not start "
                                  f"{', '.join(missing)}")
             self.pump()
+            if len(self.started) > started:
+                limit, started = time.monotonic() + timeout, len(self.started)
             time.sleep(0.002)
         return {n: self.started.pop(n) for n in modules}
 

@@ -173,7 +173,7 @@ class Inbox:
             return Filed.COPY  # a module that still waits for mine of an episode over
         if not gathers or m.e != e:
             raise BadMessage(f"counts of episode {m.e} are not expected now")
-        got = Values.from_wire(0.0, m.rows, m.vals, True)
+        got = Values.from_tallies(0.0, m.cells, m.tallies, True)
         if src in self.counts:
             if np.array_equal(self.counts[src].x, got.x):
                 return Filed.COPY

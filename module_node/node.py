@@ -301,7 +301,7 @@ class ModuleNode(Endpoint):
         """Everyone's own counts, for the central learner: mine to every other module;
         returns all of them, in id order."""
         others = [j for j in range(self.n) if j != self.i]
-        self.nbrs.send_counts(e, self.where.g, *own.wire(), others,
+        self.nbrs.send_counts(e, self.where.g, *own.tallies(), others,
                               [j for j in others if j not in self.inbox.counts])
         self.to(Phase.GATHERING)
         yield Wait(lambda: set(others) <= set(self.inbox.counts),

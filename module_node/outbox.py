@@ -52,12 +52,12 @@ class Neighbours:
         self.resend.clear()
         self.said = {k: v for k, v in self.said.items() if k[0] == key}
 
-    def send_counts(self, e: int, g: int, rows: bytes, vals: bytes, others: list[int],
+    def send_counts(self, e: int, g: int, cells: bytes, tallies: bytes, others: list[int],
                     missing: list[int]) -> None:
-        """My own counts of episode e to every other module; a timer for those whose
-        counts have not come."""
-        payload = encode("counts", self.out.run_id, src=self.me, e=e, g=g, rows=rows,
-                         vals=vals)
+        """My own counts of episode e (``Values.tallies``) to every other module; a timer
+        for those whose counts have not come."""
+        payload = encode("counts", self.out.run_id, src=self.me, e=e, g=g, cells=cells,
+                         tallies=tallies)
         for j in others:
             sent = (self.out.keys.of("counts", dst=j, src=self.me), payload)
             self.out.bus.put(*sent)

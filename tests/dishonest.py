@@ -84,8 +84,8 @@ def lie(self):
     for dst, fields in out:
         if dst == victim or (self.flood, dst) in lied and not always:
             continue
-        recs = dict(zip(fields["ids"], zip(fields["Rs"], fields["ws"], fields["rows"],
-                                           fields["vals"], fields["sigs"])))
+        recs = dict(zip(fields["ids"], zip(fields["Rs"], fields["ws"], fields["cells"],
+                                           fields["tallies"], fields["sigs"])))
         if how in ("weight", "replay") and victim not in recs:
             continue  # only where the honest relay sends it
         recs[victim] = fake
@@ -94,7 +94,7 @@ def lie(self):
             self.has[dst].discard(victim)  # the true record goes next round
         ids = sorted(recs)
         fields.update(ids=ids, Rs=[recs[k][0] for k in ids], ws=[recs[k][1] for k in ids],
-                      rows=[recs[k][2] for k in ids], vals=[recs[k][3] for k in ids],
+                      cells=[recs[k][2] for k in ids], tallies=[recs[k][3] for k in ids],
                       sigs=[recs[k][4] for k in ids])
     return out
 

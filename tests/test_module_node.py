@@ -190,11 +190,11 @@ def test_an_exchange_whose_messages_came_early_goes_on_without_waiting(tmp_path)
     n, bus, phases, cfg = node(tmp_path, modules=2, shape=(2, 1), steps=1, episodes=1,
                                condition="agree-reward", agreement="flood", timeout=20.0)
     g = 0
-    relay = dict(e=0, g=g, rows=[b""], vals=[b""], sigs=[b""])
+    relay = dict(e=0, g=g, cells=[b""], tallies=[b""], sigs=[b""])
     early = [item(KEYS, "relay", dst=0, src=1, round=1, complete=False, have=b"\x02", ids=[1],
                   Rs=[-1.0], ws=[2.0], **relay),
              item(KEYS, "relay", dst=0, src=1, round=2, complete=True, have=b"\x03", ids=[],
-                  Rs=[], ws=[], **{**relay, "rows": [], "vals": [], "sigs": []})]
+                  Rs=[], ws=[], **{**relay, "cells": [], "tallies": [], "sigs": []})]
 
     def respond(key, payload):
         kind = KEYS.parse(key)[0]
@@ -224,11 +224,11 @@ def test_a_round_lost_before_its_next_came_is_asked_for_again(tmp_path):
                                condition="agree-reward", agreement="flood", timeout=2.0,
                                delivery=fast)
     g = 0
-    relay = dict(e=0, g=g, rows=[b""], vals=[b""], sigs=[b""])
+    relay = dict(e=0, g=g, cells=[b""], tallies=[b""], sigs=[b""])
     first = item(KEYS, "relay", dst=0, src=1, round=1, complete=False, have=b"\x02", ids=[1],
                  Rs=[-1.0], ws=[2.0], **relay)
     second = item(KEYS, "relay", dst=0, src=1, round=2, complete=True, have=b"\x03", ids=[],
-                  Rs=[], ws=[], **{**relay, "rows": [], "vals": [], "sigs": []})
+                  Rs=[], ws=[], **{**relay, "cells": [], "tallies": [], "sigs": []})
     mine = []
 
     def respond(key, payload):

@@ -57,10 +57,10 @@ def junk_payloads(run_id: str, rng: random.Random):
                                    quiet=b"")  # a round of no episode under way
     yield "module/1/relay/0", pack("relay", run_id, src=0, e=10 ** 6, g=0, round=2,
                                    complete=False, have=b"\0", ids=[0], Rs=[1.0], ws=[2.0],
-                                   rows=[b""], vals=[b""], sigs=[b""])  # likewise
+                                   cells=[b""], tallies=[b""], sigs=[b""])  # likewise
     yield "module/2/relay/1", pack("relay", run_id, src=1, e=0, g=0, round=1, complete=False,
-                                   have=b"\0", ids=[0, 1], Rs=[1.0], ws=[2.0], rows=[b""],
-                                   vals=[b""], sigs=[b""])  # lengths
+                                   have=b"\0", ids=[0, 1], Rs=[1.0], ws=[2.0], cells=[b""],
+                                   tallies=[b""], sigs=[b""])  # lengths
     yield "module/5/end", pack("end", run_id, e=0)
     yield "world/bogus/1", b"hello"  # not one of our keys
     yield "module/x/obs", b"hello"

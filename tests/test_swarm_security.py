@@ -53,7 +53,7 @@ def rogue(ep, name, conf_path, stop, sent, refused):
                             "R": 9.0, "rows": b"", "vals": b"", "quiet": b""}),
                         ("relay", "module/4/relay/3", {
                             "e": e, "round": 1, "complete": True, "have": b"\0", "ids": [3],
-                            "Rs": [9.0], "ws": [1.0], "rows": [b""], "vals": [b""],
+                            "Rs": [9.0], "ws": [1.0], "cells": [b""], "tallies": [b""],
                             "sigs": [b""]})):
                     session.put(f"swarm/{name}/{key}", bus.encode(kind, run_id or "", **base,
                                                                    **m))

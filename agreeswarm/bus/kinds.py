@@ -18,10 +18,11 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Callable, NamedTuple
 
-PROTOCOL = 5  # the wire's version: every payload's first element
+PROTOCOL = 6  # the wire's version: every payload's first element
 
 
 ROW_WIDTH = 10  # a row of counts on the wire: N_o(o), then C(o, a) for the 9 actions
+CELLS = 256 * 9  # the (o, a) pairs of a module's counts: cell o * 9 + a
 
 
 class BadMessage(ValueError):
@@ -126,7 +127,12 @@ WEIGHTS = Type("weights", list, ok=_floats, rule=_positive, about="each finite a
 BITS = Type("bits", bytes, about="a bit field, least significant bit first")
 ROWS = Type("rows", bytes, about="ascending observations, uint8")
 VALS = Type("vals", bytes, about=f"{ROW_WIDTH} little-endian float64 per row of `rows`")
-ROWS_LIST = Type("list of rows", list, ok=_bins)
+CELLS_T = Type("cells", bytes, about=f"the (o, a) counted, as o * 9 + a: ascending uint16, "
+                                    f"each below {CELLS}")
+TALLIES = Type("tallies", bytes, about="C(o, a) of each cell: uint32, each > 0 (N_o is the sum "
+                                       "of a row)")
+CELLS_LIST = Type("list of cells", list, ok=_bins)
+TALLIES_LIST = Type("list of tallies", list, ok=_bins)
 SIGS = Type("signatures", list, ok=_bins,
             rule=lambda f, v, n: None if all(len(x) in (0, 64) for x in v) else
             "a signature that is not 64 bytes", about="Ed25519, 64 bytes each; empty when unsigned")
@@ -134,7 +140,6 @@ PUBLIC_KEYS = Type("public keys", list, ok=_bins,
                    rule=lambda f, v, n: None if all(len(x) == 32 for x in v) else
                    "a public key that is not 32 bytes",
                    about="Ed25519, 32 bytes each: module j's is the j-th; none when unsigned")
-VALS_LIST = Type("list of vals", list, ok=_bins)
 BOOKS = Type("books", dict, ok=lambda v: all(type(k) is str for k in v),
              about="`bad`, `resent`, `duplicates`: reason or kind -> count; `late`: count; "
                    "`slowest_ms`: the longest a message took to be recovered")
@@ -164,16 +169,36 @@ def counts_layout(rows: bytes, vals: bytes) -> str | None:
     return None
 
 
-def _counts(m) -> str | None:
+def tallies_layout(cells: bytes, tallies: bytes) -> str | None:
+    """cells: ascending uint16 below CELLS; tallies: a uint32 > 0 for each."""
+    if len(cells) % 2 or len(tallies) != 2 * len(cells):
+        return (f"cells and tallies hold {len(cells)} and {len(tallies)} bytes: 2 and 4 a "
+                f"cell")
+    if not cells:
+        return None
+    import numpy as np
+    c = np.frombuffer(cells, "<u2")
+    if c[-1] >= CELLS or (len(c) > 1 and not (c[1:] > c[:-1]).all()):
+        return f"cells must be ascending, each below {CELLS}"
+    if not np.frombuffer(tallies, "<u4").all():
+        return "a tally of 0"
+    return None
+
+
+def _rows(m) -> str | None:
     return counts_layout(m.rows, m.vals)
+
+
+def _tallies(m) -> str | None:
+    return tallies_layout(m.cells, m.tallies)
 
 
 def _records(m) -> str | None:
     k = len(m.ids)
-    if not len(m.Rs) == len(m.ws) == len(m.rows) == len(m.vals) == len(m.sigs) == k:
-        return "ids, Rs, ws, rows, vals and sigs must be lists of one length"
-    for rows, vals in zip(m.rows, m.vals):
-        why = counts_layout(rows, vals)
+    if not len(m.Rs) == len(m.ws) == len(m.cells) == len(m.tallies) == len(m.sigs) == k:
+        return "ids, Rs, ws, cells, tallies and sigs must be lists of one length"
+    for cells, tallies in zip(m.cells, m.tallies):
+        why = tallies_layout(cells, tallies)
         if why:
             return why
     return None
@@ -303,17 +328,18 @@ for _k in (
           Field("rows", ROWS, "the observations it has counts of"),
           Field("vals", VALS, "their counts: N_o(o), then C(o, 0..8)"),
           Field("quiet", BITS, "what it knows of the last W rounds' quiet")),
-         "one phase of a round of averaging (neighbour-average, pairwise)", (_counts,)),
+         "one phase of a round of averaging (neighbour-average, pairwise)", (_rows,)),
     Kind("relay", "module/<dst>/relay/<src>",
          (SRC, E, G, Field("round", ROUND), Field("complete", BOOL, "it holds all N records"),
           Field("have", BITS, "the ids of the records it holds"),
           Field("ids", IDS, "the records sent: those the receiver lacks"),
-          Field("Rs", FLOATS), Field("ws", WEIGHTS), Field("rows", ROWS_LIST),
-          Field("vals", VALS_LIST), Field("sigs", SIGS, "each record's, by its origin")),
+          Field("Rs", FLOATS), Field("ws", WEIGHTS), Field("cells", CELLS_LIST),
+          Field("tallies", TALLIES_LIST), Field("sigs", SIGS, "each record's, by its origin")),
          "one round of a flood (flood, flood-mean): records of other modules", (_records,)),
     Kind("counts", "module/<dst>/counts/<src>",
-         (SRC, E, G, Field("rows", ROWS), Field("vals", VALS)),
-         "the sender's own counts, for the central learner", (_counts,)),
+         (SRC, E, G, Field("cells", CELLS_T, "the (o, a) it counted"),
+          Field("tallies", TALLIES, "how often")),
+         "the sender's own counts, for the central learner", (_tallies,)),
     Kind("ping", "module/*/ping/<src>", (SRC, G), "I hear the swarm, in generation g"),
     # module -> world
     Kind("ready", "world/ready/<src>",

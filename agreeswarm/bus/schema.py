@@ -110,11 +110,16 @@ def new_run_id() -> str:
 
 def _show(f: K.Field, v):
     t = f.type
-    if t in (K.ROWS, K.ROWS_LIST):
-        return [list(x) for x in v] if isinstance(v, list) else list(v)
-    if t in (K.VALS, K.VALS_LIST):
-        rows = lambda x: floats(x).reshape(-1, ROW_WIDTH).tolist()  # noqa: E731
-        return [rows(x) for x in v] if isinstance(v, list) else rows(v)
+    if t is K.ROWS:
+        return list(v)
+    if t is K.VALS:
+        return floats(v).reshape(-1, ROW_WIDTH).tolist()
+    if t in (K.CELLS_T, K.CELLS_LIST):  # as [o, a] pairs
+        pairs = lambda x: [divmod(int(c), 9) for c in np.frombuffer(x, "<u2")]  # noqa: E731
+        return [pairs(x) for x in v] if isinstance(v, list) else pairs(v)
+    if t in (K.TALLIES, K.TALLIES_LIST):
+        ints = lambda x: np.frombuffer(x, "<u4").tolist()  # noqa: E731
+        return [ints(x) for x in v] if isinstance(v, list) else ints(v)
     if t is K.BITS:
         return np.unpackbits(np.frombuffer(v, np.uint8), bitorder="little").tolist()
     if t is K.THETA:
