@@ -25,7 +25,7 @@ from typing import Callable
 
 from . import checkpoint as ck
 from . import exits, security
-from .bus.session import listening
+from .bus.transport import listening
 from .cli import config_from_args, default_out, resume_config, run_flags, tensorboard_from
 from .exits import StartError, UsageError
 from .outputs import prepare_out, result_line
@@ -173,7 +173,7 @@ def _security(args, s, cfg, out: Path, connect_to: str) -> str | None:
         print(f"swarm run: --open: the bus is open; anyone who reaches {s.listen} can "
               f"publish as any module or as the world, and flood records are not signed",
               file=sys.stderr)
-        s.mode = s.mode or "peer"
+        s.mode = s.mode or ("client" if s.transport == "quic" else "peer")
         return None
     if s.mode == "peer":
         raise UsageError("a closed swarm's modules join as clients of the router, which "
@@ -210,7 +210,7 @@ def cmd_run(args, module_entry: str) -> int:
                          f"{s.listen} already; give another --listen")
     hint = _security(args, s, cfg, out, connect_to)
     common = ["--name", s.name, "--timeout", repr(float(s.timeout)), "--log-level",
-              args.log_level]
+              args.log_level, "--transport", s.transport, "--copies", str(s.copies)]
     common += ["--zenoh-config", args.zenoh_config] if args.zenoh_config else []
     log = open(out / LOG, "a") if args.watch else None  # the view shows its last lines
     swarm = Swarm(log)
@@ -245,11 +245,10 @@ def cmd_run(args, module_entry: str) -> int:
 
 
 def _until_listening(world, endpoint: str, timeout: float) -> None:
-    """Wait for the world's router to listen at ``endpoint`` (a tcp or tls one), for
+    """Wait for the world's router to listen at ``endpoint``, for
     ``timeout`` at most, or until the world exits (``_supervise`` tells why)."""
     limit = time.monotonic() + timeout
-    while world.poll() is None and time.monotonic() < limit and \
-            endpoint.startswith(("tcp/", "tls/")) and not listening(endpoint):
+    while world.poll() is None and time.monotonic() < limit and not listening(endpoint):
         time.sleep(0.1)
 
 

@@ -118,9 +118,10 @@ class Delivery:
     Over a reliable transport (TCP, TLS, QUIC's stream) a message is lost only when a
     queue that stays full drops it, or a link closes: a timer waits long before it sends
     again (a second at least: on a loaded host of 100 modules a neighbour's round takes
-    hundreds of milliseconds to come, and shorter timers sent every tenth message twice). Over UDP any datagram may
-    be lost: every small message goes twice (the receiver drops the copy), and a lost
-    one is sent again after a few round trips."""
+    hundreds of milliseconds to come, and shorter timers sent every tenth message twice).
+    A datagram may be lost at any time: it is sent again after a few round trips, and
+    ``copies`` at once (the receiver drops the copy) cut the chance that a lossy link
+    loses it (3% to 0.09% with two)."""
     initial: float
     floor: float
     cap: float
@@ -131,8 +132,7 @@ class Delivery:
 
 
 RELIABLE = Delivery(initial=1.0, floor=1.0, cap=4.0, copies=1)
-LOSSY = Delivery(initial=0.05, floor=0.01, cap=1.0, copies=2)
-
-
-def delivery_for(endpoint: str | None) -> Delivery:
-    return LOSSY if (endpoint or "").startswith("udp/") else RELIABLE
+# a datagram (QUIC's best-effort link, bus/transport.py) may be lost at any time: sent
+# again after a few round trips (a QUIC round trip on loopback is about 0.5 ms, a step's
+# obs to act about 2 ms on a calm host); ``copies`` > 1 sends each that many times
+DATAGRAM = Delivery(initial=0.05, floor=0.01, cap=1.0, copies=1)

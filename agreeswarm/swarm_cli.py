@@ -15,6 +15,7 @@ from pathlib import Path
 
 from . import exits, security
 from .bus import DEFAULT_ENDPOINT, DEFAULT_NAME, ConnectError, connect
+from .bus.transport import endpoint_for
 from .cli import add_run_options, config_from_args, default_out, resume_config, tensorboard_from
 from .endpoint import setup_logging
 from .exits import StartError, UsageError
@@ -61,7 +62,7 @@ def cmd_world(args) -> int:
         cfg, trace = config_from_args(args), args.trace
         out = Path(args.out) if args.prepared else \
             prepare_out(Path(args.out) if args.out else default_out(cfg), args.force)
-    listen = s.listen or (None if s.connect else DEFAULT_ENDPOINT)
+    listen = s.listen or (None if s.connect else endpoint_for(DEFAULT_ENDPOINT, s.transport))
     log = logging.getLogger("agreeswarm")
     from .world_server.episode import warm_up
     warm_up()  # the compiled rules loaded before the session opens, not while modules ask
@@ -69,7 +70,7 @@ def cmd_world(args) -> int:
         with connect("world", s.name, listen=listen, connect=s.connect,
                      credentials=args.credentials, user_config=args.zenoh_config,
                      warn=lambda m: log.warning(f"swarm world: {m}"),
-                     modules=cfg.modules) as bus:
+                     modules=cfg.modules, copies=s.copies) as bus:
             keys = security.signing(args.credentials, "world").get("verify_keys", []) \
                 if args.credentials else []
             summary = WorldServer(
@@ -119,7 +120,7 @@ def cmd_module(args) -> int:
     try:  # the router or world may come up after the module: it tries for --timeout
         with connect(f"module-{i}", s.name, connect=s.connect, mode=s.mode,
                      credentials=args.credentials, user_config=args.zenoh_config,
-                     retry_for=s.timeout,
+                     retry_for=s.timeout, copies=s.copies,
                      warn=lambda m: log.warning(f"swarm module: module {i}: {m}")) as bus:
             key = security.signing(args.credentials, f"module-{i}").get("signing_key") \
                 if args.credentials else None

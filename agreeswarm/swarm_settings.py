@@ -16,6 +16,7 @@ import typing
 from dataclasses import dataclass
 
 from .bus import DEFAULT_ENDPOINT, DEFAULT_NAME, MODES, check_endpoint, check_name
+from .bus.transport import TRANSPORTS, endpoint_for
 
 DEADLINE = 5.0  # seconds for a module's action, each step
 TIMEOUT = 60.0  # seconds to assemble the swarm, or to wait for any other message
@@ -52,6 +53,16 @@ def _name(flag, v):
         check_name(v)
     except ValueError as e:
         raise SettingError(str(e)) from None
+
+
+def _transport(flag, v):
+    if v not in TRANSPORTS:
+        raise SettingError(f"{flag} must be one of {', '.join(TRANSPORTS)}, got {v!r}")
+
+
+def _copies(flag, v):
+    if not (isinstance(v, int) and not isinstance(v, bool) and 1 <= v <= 4):
+        raise SettingError(f"{flag} must be a whole number from 1 to 4, got {v!r}")
 
 
 def _mode(flag, v):
@@ -104,6 +115,16 @@ class SwarmSettings:
                     "--open)"})
     restarts: int = setting({RUN: RESTARTS}, "times each module is started again after dying",
                             _whole, "N")
+    transport: str = setting(
+        {RUN: "tcp", WORLD: "tcp", MODULE: "tcp"},
+        "tcp, or quic: QUIC, with each step's small messages best effort, in datagrams, "
+        "sent again by the swarm's own short timers, and the rest on QUIC's stream (a lost "
+        "packet costs about a round trip, not TCP's 200 ms); a tcp/ (tls/) endpoint becomes "
+        "QUIC's without (with) TLS (docs/swarm.md)", _transport, "NAME", choices=TRANSPORTS)
+    copies: int = setting(
+        {RUN: 1, WORLD: 1, MODULE: 1},
+        "with --transport quic, send each datagram this many times (the receiver drops the "
+        "copies): 2 cut a 3%% link's loss of one to 0.09%%", _copies, "N")
 
 
 FIELDS = {f.name: f for f in dataclasses.fields(SwarmSettings)}
@@ -161,7 +182,18 @@ def settings(args: argparse.Namespace, command: str) -> SwarmSettings:
         v = v if v is not None else data.get(name, defaults[command])
         f.metadata["check"](_flag(name), v)
         values[name] = v
-    return SwarmSettings(**values)
+    s = SwarmSettings(**values)
+    for name in ("listen", "connect"):  # as the transport takes them
+        if getattr(s, name):
+            try:
+                setattr(s, name, endpoint_for(getattr(s, name), s.transport))
+            except ValueError as e:
+                raise SettingError(f"{_flag(name)}: {e}") from None
+    if s.transport == "quic" and s.mode == "peer":
+        raise SettingError("--mode peer with --transport quic: peers over QUIC did not "
+                           "assemble in our tests; the modules join as clients of the "
+                           "router (--mode client)")
+    return s
 
 
 def user_config_readable(path: str | None) -> None:

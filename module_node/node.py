@@ -34,6 +34,7 @@ from typing import Callable, Generator
 
 from agreeswarm import inputs
 from agreeswarm.bus import Bus
+from agreeswarm.bus.kinds import sent_by_modules
 from agreeswarm.conditions import condition
 from agreeswarm.config import RunConfig
 from agreeswarm.endpoint import Endpoint, EndpointError, Where
@@ -116,6 +117,9 @@ class ModuleNode(Endpoint):
         warm_up()
         self._fetch_config()
         k = self.keys
+        # the datagram kinds' publishers before the first is needed (bus/transport.py)
+        self.bus.declare(k.of(kind.name, src=self.i) for kind in sent_by_modules()
+                         if kind.datagram)
         self.bus.watch(k.alive_world)
         self.bus.subscribe(k.module_inbox(self.i))
         self.bus.token(k.alive_module(self.i))

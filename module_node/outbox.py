@@ -24,7 +24,7 @@ class Neighbours:
 
     def __init__(self, out: Endpoint, me: int, wire: str):
         self.out, self.me, self.wire = out, me, wire
-        self.resend = out.bus.delivery.timer()
+        self.resend = out.bus.timer(wire)
         self.said: dict = {}  # (exchange key or "counts", round or e, phase, dst) -> sent
 
     def clear(self) -> None:
@@ -88,7 +88,7 @@ class Answers:
     def __init__(self, out: Endpoint):
         self.out = out
         self.held: dict = {}  # kind -> (what it answers, sent)
-        self.until_heard = out.bus.delivery.timer()
+        self.until_heard = out.bus.timer("done")
 
     def clear(self) -> None:
         self.held = {}

@@ -30,6 +30,12 @@ class ScriptedBus:
     def watched(self, key):
         return self.watchers
 
+    def timer(self, kind):
+        return self.delivery.timer()
+
+    def declare(self, keys):
+        pass
+
     def query(self, key, timeout):
         return [self.config] if self.config is not None else []
 

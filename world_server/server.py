@@ -37,6 +37,7 @@ import numpy as np
 from agreeswarm import checkpoint as ck
 from agreeswarm import streams
 from agreeswarm.bus import PROTOCOL, BadMessage, Bus, encode, floats, frame_fields, new_run_id
+from agreeswarm.bus.kinds import sent_by_world
 from agreeswarm.conditions import condition
 from agreeswarm.config import RunConfig
 from agreeswarm.endpoint import Endpoint, EndpointError, Where
@@ -113,7 +114,7 @@ class WorldServer(Endpoint):
         # what the world asked each module last (obs, end), sent again when its answer
         # (act, ended) does not come in time; a module sends its done and its policy again
         # until the world goes on
-        self.resend = bus.delivery.timer()
+        self.resend = bus.timer("obs")
         self.asked: dict[int, tuple[str, bytes]] = {}
         self.taken: dict[tuple, set[int]] = {}  # (e, t) -> modules whose action was taken
         self.clock = [0.0, 0.0]  # of the episode under way: its steps began, obs(t) went out
@@ -134,6 +135,9 @@ class WorldServer(Endpoint):
                                tensorboard=None if self.tensorboard is None else SWARM_TAGS)
         write_config(self.out, cfg.to_dict(), engine="swarm", swarm=k.name,
                      endpoint=self.endpoint, protocol=PROTOCOL)
+        # the datagram kinds' publishers before the first is needed (bus/transport.py)
+        self.bus.declare(k.of(kind.name, dst=i) for kind in sent_by_world() if kind.datagram
+                         for i in range(self.n))
         self.bus.serve(k.config)
         self.bus.subscribe(k.world_inbox)
         self.bus.watch(k.alive_modules)

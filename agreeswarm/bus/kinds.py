@@ -225,6 +225,9 @@ class Kind:
     # control). Every other kind is sent again until it is answered (resend.py), so a
     # full queue drops it: no sender stalls behind a receiver that is gone or starved.
     once: bool = False
+    # small and sent again until answered, in every step or at every end: over QUIC it
+    # goes best effort, in a datagram (bus/transport.py)
+    datagram: bool = False
     segments: tuple[str, ...] = field(init=False, repr=False, compare=False)
     # the typed view of a decoded payload (``schema.decode``): a NamedTuple of the protocol
     # version ``v``, the run id ``run``, then the fields in order, each with its Python type
@@ -309,12 +312,13 @@ for _k in (
     Kind("obs", "module/<dst>/obs", (E, G, Field("t", COUNT, "the step, 0 .. T-1"),
                                      Field("o", OBSERVATION, "the observation at its start"),
                                      *OUTCOME),
-         "the observation of step t, and what the module's move of step t - 1 did"),
+         "the observation of step t, and what the module's move of step t - 1 did",
+         datagram=True),
     Kind("end", "module/<dst>/end", (E, G, Field("R", FLOAT, "the local reward x_T - x_0"),
                                      Field("mean", OPT_FLOAT, "the true mean R, for the "
                                            "conditions given it (common-reward, centralized)"),
                                      *OUTCOME),
-         "the episode is over: the local reward, the last step's outcome"),
+         "the episode is over: the local reward, the last step's outcome", datagram=True),
     Kind("hello", "module/*/hello", (E, G), "be ready to run episode e in generation g"),
     Kind("abort", "module/*/abort", (Field("reason", STR),), "the world stops the run",
          once=True),
@@ -347,18 +351,18 @@ for _k in (
           Field("cause", STR, "how the process before it died, or empty")),
          "back at the start of e; ready to run it once ``heard`` is every other module"),
     Kind("act", "world/act/<src>", (SRC, E, G, Field("t", COUNT), Field("a", ACTION)),
-         "the action of step t"),
+         "the action of step t", datagram=True),
     Kind("report", "world/report/<src>",
          (SRC, E, G, Field("forger", ID, "the module that sent it"),
           Field("origin", ID, "the module the record claims to be from")),
          "a record whose signature is not its origin's: dropped, and told the world",
          once=True),
     Kind("ended", "world/ended/<src>", (SRC, E, G),
-         "end(e) came: the world may stop sending it again"),
+         "end(e) came: the world may stop sending it again", datagram=True),
     Kind("done", "world/done/<src>",
          (SRC, E, G, Field("R", FLOAT, "the R its update used"),
           Field("rounds", COUNT, "the agreement rounds of the episode")),
-         "updated: episode e is over for the sender"),
+         "updated: episode e is over for the sender", datagram=True),
     Kind("theta", "world/theta/<src>",
          (SRC, G, Field("theta", THETA, "its final policy"),
           Field("books", BOOKS, "what it dropped and sent again")),

@@ -171,9 +171,12 @@ def zenoh_cli_decoder(key, payload: bytes) -> str:
 
 def markdown() -> str:
     """The keys and the payloads of every kind, as docs/protocol.md shows them."""
-    lines = ["| kind | key (under `swarm/<name>/`) | from | to | what |", "|---|---|---|---|---|"]
+    lines = ["| kind | key (under `swarm/<name>/`) | from | to | over QUIC | what |",
+             "|---|---|---|---|---|---|"]
     for k in K.TABLE.values():
-        lines.append(f"| `{k.name}` | `{k.key}` | {k.sender} | {k.receiver} | {k.about} |")
+        link = "datagram" if k.datagram else "stream"
+        lines.append(f"| `{k.name}` | `{k.key}` | {k.sender} | {k.receiver} | {link} | "
+                     f"{k.about} |")
     lines += ["", "| kind | # | field | type | meaning |", "|---|---|---|---|---|"]
     for k in K.TABLE.values():
         for i, f in enumerate(k.fields, start=2):

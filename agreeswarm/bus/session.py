@@ -20,9 +20,10 @@ from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass
 from typing import Callable, Iterator
 
-from ..resend import RELIABLE, Delivery, delivery_for
+from ..resend import Resend
 from .keys import Keys
 from .kinds import TABLE
+from .transport import best_effort, delivery, listening, transport_of
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 MODES = ("peer", "client")
@@ -145,18 +146,6 @@ def _is_loopback(host: str) -> bool:
         return False
 
 
-def listening(endpoint: str) -> bool:
-    """Does something accept TCP connections at this tcp/ or tls/ endpoint?"""
-    m = re.match(r"^(?:tcp|tls)/\[?([^\]]+?)\]?:(\d+)$", endpoint or "")
-    if not m:
-        return False
-    try:
-        with socket.create_connection((m.group(1), int(m.group(2))), timeout=1.0):
-            return True
-    except OSError:
-        return False
-
-
 def open_session(conf, what: str, retry_for: float = 0.0, connect: str | None = None,
                  who: str = ""):
     """``zenoh.open(conf)``, tried again for ``retry_for`` seconds (a router may come up
@@ -193,7 +182,7 @@ def connect(role: str, name: str, *, listen: str | None = None, connect: str | N
             mode: str | None = None, credentials: str | None = None,
             security: dict | None = None, user_config: str | None = None,
             retry_for: float = 0.0, warn: Callable[[str], None] | None = None,
-            modules: int = 0) -> Iterator["Bus"]:
+            modules: int = 0, copies: int = 1) -> Iterator["Bus"]:
     """A session of the swarm ``name`` for ``role`` (``router``, ``world`` or
     ``module-<i>``), as a Bus, closed on leaving.
 
@@ -202,7 +191,8 @@ def connect(role: str, name: str, *, listen: str | None = None, connect: str | N
     ``credentials`` is the role's file (``security.load`` refuses another role's);
     ``security`` the same keys given directly (swarm run's router). Every collision
     with ``user_config`` is reported through ``warn``. A router sizes its receiving
-    threads to ``modules``. Failures are ConnectError."""
+    threads to ``modules``. The transport is the endpoint's (``transport.py``); over
+    QUIC each datagram goes ``copies`` times. Failures are ConnectError."""
     from .. import security as sec
     who = {"router": "the router", "world": "the world"}.get(role, role.replace("-", " "))
     try:
@@ -229,7 +219,7 @@ def connect(role: str, name: str, *, listen: str | None = None, connect: str | N
     for key in clash:
         (warn or logging.getLogger("agreeswarm").warning)(collided(key))
     with session:
-        bus = Bus(session, Keys(name), delivery_for(listen or connect))
+        bus = Bus(session, Keys(name), transport_of(listen or connect), copies)
         try:
             yield bus
         finally:
@@ -269,23 +259,27 @@ class Bus:
     runtime it is the thread that also sends the keep-alives, so a process busy for 10 s
     in Python, or a burst of samples on a starved host, lost its session when the router
     expired its lease: docs/faults.md.) Everything else (decoding, checks, replies)
-    happens in the caller's thread, in ``next``. Publications are reliable. Their congestion control is the kind's
+    happens in the caller's thread, in ``next``.
+
+    Publications are reliable, but for a ``datagram`` kind over QUIC, which goes best
+    effort (``transport.py``; ``copies`` times). Their congestion control is the kind's
     (``Kind.once``): a kind that is sent again until answered is dropped by a queue that
     stays full, rather than block. A blocked put stalls the sender, and, in the router,
     every later message of that sender, behind one dead or starved receiver
     (docs/faults.md, "Networks").
     """
 
-    def __init__(self, session, keys: Keys, delivery: Delivery = RELIABLE):
+    def __init__(self, session, keys: Keys, transport: str = "tcp", copies: int = 1):
         import zenoh
         self._zenoh = zenoh
         self.session = session
         self.keys = keys
-        self.delivery = delivery
+        self.transport, self.copies = transport, copies
         self.q: queue.SimpleQueue = queue.SimpleQueue()
         self._decls: list = []
         self._drains: list[threading.Thread] = []  # one a declaration, ended by close
         self._pubs: dict[str, object] = {}
+        self._twins: dict[str, int] = {}  # key -> copies of each put, beyond the first
         self._matching: dict[str, list[bool]] = {}
 
     def _handler(self):
@@ -322,17 +316,34 @@ class Bus:
     def token(self, key: str) -> None:
         self._decls.append(self.session.liveliness().declare_token(key))
 
+    def timer(self, kind: str) -> Resend:
+        """A retransmission timer for requests of ``kind``, as its link needs (resend.py)."""
+        return delivery(kind, self.transport).timer()
+
     def _publisher(self, key: str):
         pub = self._pubs.get(key)
         if pub is None:
-            cc = self._zenoh.CongestionControl
-            once = TABLE[self.keys.parse(key)[0]].once
+            z = self._zenoh
+            kind = self.keys.parse(key)[0]
+            datagram = best_effort(kind, self.transport)
             pub = self._pubs[key] = self.session.declare_publisher(
-                key, congestion_control=cc.BLOCK if once else cc.DROP)
+                key, congestion_control=z.CongestionControl.BLOCK if TABLE[kind].once
+                else z.CongestionControl.DROP, reliability=z.Reliability.BEST_EFFORT
+                if datagram else z.Reliability.RELIABLE)
+            self._twins[key] = self.copies - 1 if datagram else 0
         return pub
 
+    def declare(self, keys) -> None:
+        """Publishers for ``keys``, now: a datagram sent on a key declared just before it
+        can overtake the declaration, and the router drops it (transport.py)."""
+        for key in keys:
+            self._publisher(key)
+
     def put(self, key: str, payload: bytes, tag: bytes | None = None) -> None:
-        self._publisher(key).put(payload, attachment=tag)
+        pub = self._publisher(key)
+        pub.put(payload, attachment=tag)
+        for _ in range(self._twins[key]):  # more copies of a datagram, never answered
+            pub.put(payload, attachment=tag or ANSWER)
 
     def watched(self, key: str) -> bool:
         """Does anyone subscribe to ``key`` now? Zenoh's matching status of its publisher,

@@ -19,7 +19,7 @@ from typing import Callable, Iterator
 
 from .. import exits
 from ..bus import DEFAULT_NAME, BadMessage, ConnectError, Keys, check_endpoint, connect, decode
-from ..bus.session import listening
+from ..bus.transport import listening
 from ..args import finite_float, int_at_least
 from ..exits import UsageError
 from .seen import Seen
