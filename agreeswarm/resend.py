@@ -10,8 +10,13 @@ request again, and the peer, hearing it twice, answers again. The first timeout 
 (Karn's rule), at least ``floor``; each try of the same request doubles it, up to
 ``cap``. A timer that fires also doubles the RTO of the requests after it, and each
 answer to a request sent once halves it back: a peer that is slow, not lost, is not
-asked again and again (a neighbour's round comes when that neighbour has heard all of
-its own neighbours: its lateness, not a round trip).
+asked again and again.
+
+The RTO is also at least twice the longest answer lately (``peak``, which fades by
+``PEAK_FADE`` an answer, about half in 140): a neighbour's round comes when that
+neighbour has heard all of its own, and a round's lateness has a long tail (100
+modules on 2 cores: a mean of 0.2 s, and 1 to 3 s in the rounds that carry most
+records, which SRTT + 4 RTTVAR does not cover).
 """
 from __future__ import annotations
 
@@ -20,12 +25,15 @@ import itertools
 import math
 from dataclasses import dataclass
 
+PEAK_FADE = 0.995  # of the longest answer lately, at each answer
+
 
 class Resend:
     def __init__(self, initial: float = 0.05, floor: float = 0.005, cap: float = 1.0):
         self.initial, self.floor, self.cap = initial, floor, cap
         self.srtt: float | None = None
         self.rttvar = 0.0
+        self.peak = 0.0  # the longest answer lately, fading
         self.backoff = 1  # doubled by a timer that fires, halved by a clean answer
         self.timers: dict = {}  # peer -> [sent at, due at, tries, its entry in _soonest]
         # (due at, order, peer) for every timer armed, soonest first: a process that waits
@@ -37,11 +45,12 @@ class Resend:
     @property
     def rto(self) -> float:
         base = self.initial if self.srtt is None else max(self.srtt + 4 * self.rttvar,
-                                                          self.floor)
+                                                          2 * self.peak, self.floor)
         return min(base * self.backoff, self.cap)
 
     def measured(self, rtt: float) -> None:
         """A round trip of a request sent once."""
+        self.peak = max(rtt, self.peak * PEAK_FADE)
         if self.srtt is None:
             self.srtt, self.rttvar = rtt, rtt / 2
         else:
@@ -131,7 +140,7 @@ class Delivery:
         return Resend(self.initial, self.floor, self.cap)
 
 
-RELIABLE = Delivery(initial=1.0, floor=1.0, cap=4.0, copies=1)
+RELIABLE = Delivery(initial=2.0, floor=1.0, cap=8.0, copies=1)
 # a datagram (QUIC's best-effort link, bus/transport.py) may be lost at any time: sent
 # again after a few round trips (a QUIC round trip on loopback is about 0.5 ms, a step's
 # obs to act about 2 ms on a calm host); ``copies`` > 1 sends each that many times

@@ -10,10 +10,15 @@ Settings (``SETTINGS``), each a Zenoh config, a runtime and a link:
   and runtime; each reads a default (FIFO) subscriber on its main thread.
 - the others change one thing at a time: ``lean`` the swarm's one-thread runtime,
   ``lowlatency`` Zenoh's low-latency transport (qos off on every session),
-  ``unixsock`` a Unix socket for TCP, ``callback`` the swarm's receive path (a
-  callback that puts on a queue), ``two-hops`` a router in a process of its own
-  between them (the swarm before one hop), ``swarm`` the swarm's own settings (one
-  hop, lean, callback, TCP).
+  ``unixsock`` a Unix socket for TCP, ``callback`` a callback that puts on a queue,
+  ``two-hops`` a router in a process of its own between them (the swarm before one
+  hop), ``clients`` the N as clients (a swarm's modules are: the floor to compare a
+  swarm with, at 100 modules above all, where peers also link to each other).
+- ``swarm``: the swarm's own settings (one hop; clients with the lean runtime; Bus's
+  receive path, a Zenoh channel that a thread moves onto a queue; TCP), and the
+  receive path before it: ``swarm-callback`` (a callback that puts on the queue, on
+  the lean runtime's one thread) and ``swarm-callback-tx`` (the same, with a
+  transmitting thread of its own).
 
 Measured in turns (``benchmarks/harness.py``): every setting once, ``--pairs`` times,
 each turn starting with the next setting; each median of ``--rounds`` timesteps is
@@ -40,7 +45,7 @@ from harness import free_port, start, stop  # noqa: E402
 
 # a child: "router" (a router only), "echo" (answers each message), "ping" (the sender)
 CHILD = r"""
-import json, os, queue, statistics, sys, time
+import json, os, queue, statistics, sys, threading, time
 import zenoh
 role, ep, conf_json, n, rounds, recv, listen = sys.argv[1:8]
 n, rounds = int(n), int(rounds)
@@ -58,6 +63,14 @@ def receiver(s, key):
     if recv == "callback":
         q = queue.SimpleQueue()
         sub = s.declare_subscriber(key, zenoh.handlers.Callback(q.put, indirect=False))
+        return sub, q.get
+    if recv == "channel":  # Bus's: a Zenoh channel, drained by a thread onto a queue
+        q = queue.SimpleQueue()
+        sub = s.declare_subscriber(key, zenoh.handlers.FifoChannel(1 << 16))
+        def drain():
+            for x in sub:
+                q.put(x)
+        threading.Thread(target=drain, daemon=True).start()
         return sub, q.get
     sub = s.declare_subscriber(key)
     return sub, sub.recv
@@ -101,6 +114,10 @@ with zenoh.open(conf) as s:
 """
 LEAN = ("(app: (worker_threads: 1), acc: (handover: app), tx: (handover: app), "
         "rx: (handover: app), net: (handover: app))")
+# the lean runtime, but for a transmitting thread of its own (keep-alives go out while
+# the one thread that receives waits for Python)
+LEAN_TX = ("(app: (worker_threads: 1), acc: (handover: app), tx: (worker_threads: 1), "
+           "rx: (handover: app), net: (handover: app))")
 LOWLATENCY = {"transport/unicast/lowlatency": True, "transport/unicast/qos/enabled": False}
 
 
@@ -110,8 +127,10 @@ class Setting:
     config: dict = field(default_factory=dict)  # Zenoh keys on every session
     runtime: str | None = None  # ZENOH_RUNTIME of the N and the sender (None: Zenoh's)
     link: str = "tcp"  # tcp or unixsock
-    recv: str = "fifo"  # fifo (a default subscriber, read on the main thread) or callback
+    recv: str = "fifo"  # fifo (a default subscriber, read on the main thread), callback
+    # (a callback that puts on a queue) or channel (a channel a thread moves to a queue)
     hops: int = 1  # 1: the sender is the router; 2: a router of its own between
+    mode: str = "peer"  # how the N join the one-hop sender's router: peer or client
 
 
 SETTINGS = [
@@ -122,9 +141,16 @@ SETTINGS = [
     Setting("unixsock", link="unixsock"),
     Setting("callback", recv="callback"),
     Setting("two-hops", hops=2),
-    # what swarm run does: one hop (the world is the router), the modules' lean runtime,
-    # the callback and queue of Bus, TCP, Zenoh's default transport
-    Setting("swarm", runtime=LEAN, recv="callback"),
+    # the N as clients, as a swarm's modules are (peers also link to each other: at 100
+    # modules a peer floor took 103 ms, a client floor 16.6 ms): the floor of a swarm
+    Setting("clients", mode="client"),
+    # what swarm run does: one hop (the world is the router), the modules' clients with
+    # the lean runtime and Bus's channel and queue, TCP, Zenoh's default transport
+    Setting("swarm", runtime=LEAN, recv="channel", mode="client"),
+    # the receive path of Bus before: a callback that puts on the queue (a Zenoh thread
+    # that waits for the GIL), and the same with a transmitting thread of its own
+    Setting("swarm-callback", runtime=LEAN, recv="callback", mode="client"),
+    Setting("swarm-callback-tx", runtime=LEAN_TX, recv="callback", mode="client"),
 ]
 BY_NAME = {s.name: s for s in SETTINGS}
 
@@ -152,7 +178,7 @@ def fan_floor(n: int, setting: Setting = SETTINGS[0], rounds: int = 500) -> floa
                           stdout=subprocess.PIPE, stdin=subprocess.PIPE, text=True)
             procs.append(ping)
             time.sleep(0.5 if setting.hops == 1 else 0)
-            mode = {**setting.config, "mode": "peer" if setting.hops == 1 else "client"}
+            mode = {**setting.config, "mode": setting.mode if setting.hops == 1 else "client"}
             for i in range(n):
                 procs.append(start([sys.executable, "-c", CHILD, "echo", ep, json.dumps(mode),
                                     str(n), "0", setting.recv, "0"],

@@ -63,7 +63,25 @@ def test_the_soonest_timer_is_found_among_many_whatever_was_stopped_or_re_armed(
     assert r.next_at() == 1.0 and r.due(0.99) == []
     assert r.due(1.0) == [7]  # once, though its entry and 5's old one were both due
     again = r.timers[7][1]  # 7 re-armed, one (doubled) RTO later
-    assert 1.0 < again < 1.5 and r.next_at() == again
-    assert r.due(1.49) == [7] and r.due(1.5) == [5]
+    assert again > 1.0 and r.next_at() == min(again, 1.5)
+    fired = [(t, p) for t in (1.499, 1.5) for p in r.due(t)]  # 5 at 1.5; 7 once, if by then
+    assert [p for _, p in fired if p == 5] == [5] and [p for _, p in fired].count(7) <= 1
     r.start([3, 3], now=2.0)  # armed twice at once: it fires once
-    assert sorted(r.due(100.0)) == [3, 5, 7]  # each once
+    assert sorted(r.due(100.0)) == sorted({3, 5, 7})  # each once
+
+
+def test_a_long_answer_keeps_the_timeout_above_it_for_a_while():
+    """A round that came late once (its neighbours' lateness, not a lost message): the
+    RTO stays at least twice it, though later answers are quick, and fades slowly."""
+    r = Resend(initial=1.0, floor=0.1, cap=8.0)
+    for k in range(20):
+        r.start([1], now=10.0 * k)
+        r.answered(1, now=10.0 * k + 0.05)
+    assert abs(r.rto - 0.1) < 1e-9  # twice the quick answers: the floor
+    r.start([1], now=500.0)
+    r.answered(1, now=501.5)  # 1.5 s: late, but it came
+    assert r.rto >= 3.0
+    for k in range(20):
+        r.start([1], now=600.0 + k)
+        r.answered(1, now=600.0 + k + 0.05)
+    assert 2.5 < r.rto < 3.0  # 20 quick answers later: it fades, slowly
