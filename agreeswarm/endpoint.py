@@ -110,6 +110,7 @@ class Endpoint:
         self.where: Where | None = None
         self.moves = 0  # transitions made: decide goes on while they change
         self.tag: bytes | None = None  # the attachment of the message being handled
+        self.size = 0  # and its payload's bytes
         self._dispatch = self._bind_handlers()
         # key -> (payload, its decoded view): a copy sent again (its answer was lost) is
         # known by its bytes, without decoding and checking it again
@@ -221,7 +222,7 @@ class Endpoint:
         elif item.alive is not None:
             self.on_alive(item.key, item.alive)
         else:
-            self.tag = item.tag
+            self.tag, self.size = item.tag, len(item.payload)
             try:
                 kind, dst, src = self.keys.parse(item.key)
                 if dst not in self.ACCEPTS and dst != self.address:

@@ -25,6 +25,7 @@ from .config import ConfigError, RunConfig
 from .engine import Engine
 from .outputs import OutputError, RunRecorder, prepare_out, read_curve, write_config
 from .tblog import TAGS
+from .traffic import Traffic
 
 CHECKPOINT_EVERY = 2000  # episodes: a few milliseconds each, a second or so of learning
 
@@ -75,16 +76,8 @@ def simulate(cfg: RunConfig, out: str | Path | None = None, *, trace: bool = Fal
     TensorBoard event files too, an image every that many episodes (0: none)."""
     cfg = cfg.resolved()
     engine = Engine(cfg)
-    saved = None
-    if resume:
-        out_dir = Path(out)
-        saved = resumable(cfg, out_dir)
-        engine.restore(saved.meta["engine"], saved.arrays)
-        trace = saved.meta.get("trace", trace)
-    elif out is not None:
-        out_dir = prepare_out(out, force)
-    else:
-        out_dir = None
+    saved, out_dir = _open(cfg, engine, out, resume, force)
+    trace = saved.meta.get("trace", trace) if saved else trace
     rec = RunRecorder(out_dir, cfg.episodes, trace=trace, label=f"{cfg.condition} ",
                       title=f"{cfg.condition}, {cfg.modules} modules, T={cfg.steps}",
                       resume=(saved.episode, saved.meta["outputs"]) if saved else None,
@@ -93,6 +86,7 @@ def simulate(cfg: RunConfig, out: str | Path | None = None, *, trace: bool = Fal
     if out_dir is not None:
         write_config(out_dir, cfg.to_dict(), engine="sim")
     wall0 = saved.meta["wall_time"] if saved else 0.0
+    traffic = Traffic(cfg, counted=saved.meta.get("traffic") if saved else None)
     t0 = time.perf_counter()
 
     def save_checkpoint():
@@ -100,7 +94,8 @@ def simulate(cfg: RunConfig, out: str | Path | None = None, *, trace: bool = Fal
             state, arrays = engine.snapshot()
             ck.Checkpoint(engine.next, cfg.to_dict(), {
                 "engine": state, "outputs": rec.offsets(), "trace": trace,
-                "wall_time": wall0 + time.perf_counter() - t0}, arrays).save(out_dir / ck.NAME)
+                "traffic": traffic.summary(), "wall_time": wall0 + time.perf_counter() - t0},
+                arrays).save(out_dir / ck.NAME)
 
     rec.start(progress)
     status = "complete"
@@ -109,6 +104,7 @@ def simulate(cfg: RunConfig, out: str | Path | None = None, *, trace: bool = Fal
         for blk in engine.blocks(checkpoint_every):
             r = blk.results
             rec.episodes_from(blk.first, r.local, r.used, blk.alpha, blk.beta, r.rounds, r.final)
+            traffic.add(blk)
             if rec.trace:
                 write_trace(rec.trace, blk)
             if checkpoint_every and engine.next % checkpoint_every == 0:
@@ -121,8 +117,19 @@ def simulate(cfg: RunConfig, out: str | Path | None = None, *, trace: bool = Fal
         rec.close()
     theta = engine.policies()
     summary = rec.finish(wall0 + time.perf_counter() - t0, theta, plot=plot,
-                         condition=cfg.condition, engine="sim", status=status)
+                         condition=cfg.condition, engine="sim", status=status,
+                         traffic=traffic.summary())
     return RunResult(cfg, rec.cols, theta, summary, out_dir)
+
+
+def _open(cfg: RunConfig, engine: Engine, out, resume: bool, force: bool):
+    """(the checkpoint resumed, or None; the output folder, or None), the engine restored
+    from the checkpoint when resuming."""
+    if resume:
+        saved = resumable(cfg, Path(out))
+        engine.restore(saved.meta["engine"], saved.arrays)
+        return saved, Path(out)
+    return None, (prepare_out(out, force) if out is not None else None)
 
 
 def write_trace(trace, blk) -> None:

@@ -335,7 +335,7 @@ class ModuleNode(Endpoint):
     def _send_policy(self) -> None:
         g = self.where.g
         self.answers.send("theta", g, g=g, theta=self.learner.theta.astype("<f8").tobytes(),
-                          books=self.tally.books())
+                          books={**self.tally.books(), "traffic": self.bus.traffic})
 
     # --- joining ---------------------------------------------------------------------------
 
@@ -438,9 +438,12 @@ class ModuleNode(Endpoint):
         if filed is Filed.LATE:
             self.tally.late += 1
             return
-        self.send("ended", e=m.e, g=m.g)  # the world may stop sending it
-        if filed is Filed.COPY:
+        ended = self.message("ended", e=m.e, g=m.g)  # the world may stop sending it
+        if filed is Filed.COPY:  # it has not heard my ended, or my done
+            self.again(ended, "ended", answer=True)
             self.answers.copy("end", "done", m.e)
+        else:
+            self.bus.put(*ended)
 
     def _on_agree(self, m, src):
         self._on_round("agree", (m.e, m.stage, m.t), m.phase, src, m)

@@ -26,6 +26,7 @@ class ScriptedBus:
         self.sent: list[tuple[str, bytes]] = []
         self.replies: list[bytes] = []
         self.watchers = False  # does anyone subscribe to the watch/... kinds?
+        self.traffic: dict[str, list[int]] = {}  # as Bus.traffic (the tests count nothing)
 
     def watched(self, key):
         return self.watchers

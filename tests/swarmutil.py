@@ -95,6 +95,16 @@ def assert_same_run(swarm_out: Path, sim_out: Path, rounds: bool = True) -> None
     assert not diff, "; ".join(diff)
 
 
+def assert_same_traffic(swarm_out: Path, sim_out: Path) -> None:
+    """The engine's prediction of every kind it counts (agreeswarm/traffic.py) is what the
+    swarm's processes counted of their first sends, message for message and byte for
+    byte."""
+    got, want = summary(swarm_out)["traffic"], summary(sim_out)["traffic"]
+    for kind in want["messages"]:
+        assert (got["messages"].get(kind), got["bytes"].get(kind)) == \
+            (want["messages"][kind], want["bytes"][kind]), (kind, got, want)
+
+
 def summary(out: Path) -> dict:
     return json.loads((out / "summary.json").read_text())
 

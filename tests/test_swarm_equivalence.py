@@ -2,12 +2,13 @@
 Zenoh) and `swarm sim` (one process) give the same run for every condition.
 
 The integer fields of the traces are identical, rewards and theta agree within
-1e-9 and the agreement rounds are the same, on every run.
+1e-9 and the agreement rounds are the same, on every run; and what the engine predicts
+the swarm sends (agreeswarm/traffic.py) is what its processes counted.
 """
 import pytest
 
-from swarmutil import SMALL, Group, assert_same_run, free_port, run, sim, summary, swarm_cmd, \
-    unique_name
+from swarmutil import SMALL, Group, assert_same_run, assert_same_traffic, free_port, run, sim, \
+    summary, swarm_cmd, unique_name
 
 pytestmark = pytest.mark.swarm  # every test here starts a swarm
 
@@ -48,6 +49,7 @@ def test_swarm_run_equals_sim(tmp_path, condition, agreement, seed, extra):
     assert code == 0, err
     assert "4 episodes" in out
     assert_same_run(tmp_path / "swarm", tmp_path / "sim")
+    assert_same_traffic(tmp_path / "swarm", tmp_path / "sim")
     s = summary(tmp_path / "swarm")
     assert s["engine"] == "swarm" and s["status"] == "complete"
     assert s["bad_messages"]["total"] == 0 and s["missed_actions"] == 0

@@ -106,3 +106,17 @@ def _recovered(tally, modules: dict) -> dict:
                         "duplicates": total(b["duplicates"] for b in books)},
             "slowest_ms": max([round(1e3 * tally.slowest, 3)] +
                               [b["slowest_ms"] for b in books])}
+
+
+def traffic(sent: list[dict]) -> dict:
+    """summary.json's ``traffic``: messages and bytes by kind, summed over what each
+    process counted of its first sends (``Bus.traffic``: kind -> [messages, bytes]); the
+    messages sent again are in ``recovered``."""
+    msgs: dict[str, int] = {}
+    size: dict[str, int] = {}
+    for d in sent:
+        for kind, (n, b) in d.items():
+            if n:
+                msgs[kind] = msgs.get(kind, 0) + n
+                size[kind] = size.get(kind, 0) + b
+    return {"messages": dict(sorted(msgs.items())), "bytes": dict(sorted(size.items()))}

@@ -46,7 +46,7 @@ from agreeswarm.outputs import RunRecorder, write_config
 from agreeswarm.schemes import scheme
 from agreeswarm.tblog import SWARM_TAGS
 
-from .books import Books
+from .books import Books, traffic
 from .episode import Episode, warm_up
 
 HELLO_EVERY, HELLO_MAX = 0.1, 2.0  # seconds between hellos, backing off by 1.5
@@ -105,6 +105,7 @@ class WorldServer(Endpoint):
         self.acts: dict[int, int] = {}
         self.dones: dict[int, dict] = {}
         self.thetas: dict[int, dict] = {}
+        self.theta_bytes: dict[int, int] = {}
         # while assembling: how long the missing get, and what they are said to have done
         self.assembly = (timeout, "did not appear")
         self.hello_at, self.hello_every = 0.0, HELLO_EVERY
@@ -299,6 +300,7 @@ class WorldServer(Endpoint):
         self.lost.clear()
         self.resend.clear()
         self.thetas.clear()  # any sent belong to the attempt dropped
+        self.theta_bytes.clear()
         self.ready, self.reached = set(), set()
         self.assembly = (self.rejoin_timeout, "did not come back")
         self.to(Phase.ASSEMBLING, g=self.where.g + 1)
@@ -429,8 +431,10 @@ class WorldServer(Endpoint):
         self.rec.close()
         theta = self._thetas() if self.thetas else None
         modules = {j: t.books for j, t in self.thetas.items()}
+        sent = [self.bus.traffic, *(b.get("traffic", {}) for b in modules.values()),
+                {"theta": [len(self.theta_bytes), sum(self.theta_bytes.values())]}]
         return self.rec.finish(wall, theta, condition=self.cfg.condition, engine="swarm",
-                               status=status, **self.books.summary(
+                               status=status, traffic=traffic(sent), **self.books.summary(
                                    self.rec.done, self.cfg.steps, self.tally, modules))
 
     def _checkpoint(self, wall: float | None = None) -> None:
@@ -556,6 +560,7 @@ class WorldServer(Endpoint):
         if not (aborting or last) or src in self.thetas:
             raise BadMessage("a policy before the end of the run, or a second one")
         self.thetas[src] = m
+        self.theta_bytes[src] = self.size  # its own books cannot count it
         self._answered(src)
 
     def _on_report(self, m, src):

@@ -280,6 +280,10 @@ class Bus:
         self._drains: list[threading.Thread] = []  # one a declaration, ended by close
         self._pubs: dict[str, object] = {}
         self._twins: dict[str, int] = {}  # key -> copies of each put, beyond the first
+        self._kinds: dict[str, str] = {}  # key -> its kind
+        # what this process sent for the first time, by kind: [messages, bytes] (a message
+        # sent again, and a datagram's copies, are counted apart: Tally.resent)
+        self.traffic: dict[str, list[int]] = {}
         self._matching: dict[str, list[bool]] = {}
 
     def _handler(self):
@@ -324,7 +328,7 @@ class Bus:
         pub = self._pubs.get(key)
         if pub is None:
             z = self._zenoh
-            kind = self.keys.parse(key)[0]
+            kind = self._kinds[key] = self.keys.parse(key)[0]
             datagram = best_effort(kind, self.transport)
             pub = self._pubs[key] = self.session.declare_publisher(
                 key, congestion_control=z.CongestionControl.BLOCK if TABLE[kind].once
@@ -342,6 +346,10 @@ class Bus:
     def put(self, key: str, payload: bytes, tag: bytes | None = None) -> None:
         pub = self._publisher(key)
         pub.put(payload, attachment=tag)
+        if tag is None:
+            n = self.traffic.setdefault(self._kinds[key], [0, 0])
+            n[0] += 1
+            n[1] += len(payload)
         for _ in range(self._twins[key]):  # more copies of a datagram, never answered
             pub.put(payload, attachment=tag or ANSWER)
 
