@@ -30,7 +30,7 @@ import numpy as np
 
 from .agreement import (LINK_PAIRS, flood_scale, neighbour_average, pair_average,
                         weighted_counts, weighted_mean)
-from .bus.kinds import ROW_WIDTH
+from .bus.kinds import ROW_WIDTH, TALLY_TYPES, tally_width
 from .lattice import N_ACT, N_OBS
 
 assert ROW_WIDTH == 1 + N_ACT  # a row of counts: N_o(o), then C(o, 0..8)
@@ -94,9 +94,10 @@ class Values:
 
     def tallies(self) -> tuple[bytes, bytes]:
         """A module's own counts on the wire: (cells, tallies), the cell o * 9 + a of each
-        (o, a) counted (uint16, ascending) and C(o, a) (uint32). N_o does not travel: it
-        is its row's sum, exactly (whole numbers below 2**53 sum exactly in any order).
-        Values that are not such counts (averages) cannot travel so: ValueError."""
+        (o, a) counted (uint16, ascending) and C(o, a) (uint8, 16 or 32: as wide as the
+        largest needs). N_o does not travel: it is its row's sum, exactly (whole numbers
+        below 2**53 sum exactly in any order). Values that are not such counts (averages)
+        cannot travel so: ValueError."""
         t = self.table()
         if t is None:
             return b"", b""
@@ -107,14 +108,15 @@ class Values:
                 and np.array_equal(t[:, 0], t[:, 1:].sum(axis=1))):
             raise ValueError("only a module's own counts (whole numbers, N_o the sum of "
                              "its row) travel as tallies")
-        return cells.astype("<u2").tobytes(), n.astype("<u4").tobytes()
+        width = tally_width(int(n.max())) if len(n) else 1
+        return cells.astype("<u2").tobytes(), n.astype(TALLY_TYPES[width]).tobytes()
 
     @classmethod
     def from_tallies(cls, R: float, cells: bytes, tallies: bytes, counts: bool) -> "Values":
         if not counts:
             return cls.reward(R)
         C = np.zeros(N_OBS * N_ACT)
-        C[np.frombuffer(cells, "<u2")] = np.frombuffer(tallies, "<u4")
+        C[np.frombuffer(cells, "<u2")] = tally_values(cells, tallies)
         C = C.reshape(N_OBS, N_ACT)
         return cls.of_counts(R, C, C.sum(axis=1))
 
@@ -128,6 +130,12 @@ class Values:
         x[1:].reshape(N_OBS, ROW_WIDTH)[r] = np.frombuffer(vals, "<f8").reshape(len(r),
                                                                                ROW_WIDTH)
         return cls(x)
+
+
+def tally_values(cells: bytes, tallies: bytes) -> np.ndarray:
+    """The counts of ``tallies`` (a checked layout: kinds.tallies_layout)."""
+    n = len(cells) // 2
+    return np.frombuffer(tallies, TALLY_TYPES[len(tallies) // n]) if n else np.zeros(0)
 
 
 class Exchange(Protocol):
@@ -495,8 +503,8 @@ class Flood:
         N_o = np.zeros((len(ids), N_OBS))
         for k, j in enumerate(ids):
             rec = self.known[j]
-            C[k].reshape(-1)[np.frombuffer(rec.cells, "<u2")] = np.frombuffer(rec.tallies,
-                                                                                "<u4")
+            C[k].reshape(-1)[np.frombuffer(rec.cells, "<u2")] = tally_values(rec.cells,
+                                                                              rec.tallies)
             N_o[k] = C[k].sum(axis=1)
         rows = np.flatnonzero(N_o.sum(axis=0)).astype(np.int64)
         out_C, out_N = np.zeros((N_OBS, N_ACT)), np.zeros(N_OBS)

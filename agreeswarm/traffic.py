@@ -112,14 +112,20 @@ def agree_size(i, e, step, t, r, phase, rows, quiet):
 
 
 @njit(cache=True)
-def counts_size(i, e, cells):  # src e g cells tallies
-    return head(5) + int_size(i) + int_size(e) + 1 + bin_size(2 * cells) + bin_size(4 * cells)
+def tally_width(largest):  # bus.kinds.tally_width
+    return 1 if largest <= 0xFF else 2 if largest <= 0xFFFF else 4
 
 
 @njit(cache=True)
-def record_size(j, cells, signed):
+def counts_size(i, e, cells, width):  # src e g cells tallies
+    return head(5) + int_size(i) + int_size(e) + 1 + bin_size(2 * cells) + \
+        bin_size(width * cells)
+
+
+@njit(cache=True)
+def record_size(j, cells, width, signed):
     """A record's share of a relay: its id, R, w, cells, tallies and signature."""
-    return int_size(j) + 2 * FLOAT + bin_size(2 * cells) + bin_size(4 * cells) + \
+    return int_size(j) + 2 * FLOAT + bin_size(2 * cells) + bin_size(width * cells) + \
         bin_size(SIG if signed else 0)
 
 
@@ -179,7 +185,7 @@ def _take(i, a, table, start, known, has, sent):
 
 
 @njit(cache=True)
-def flood(e, table, counts, cells, signed, out, rounds_of):
+def flood(e, table, counts, cells, widths, signed, out, rounds_of):
     """A flood on the exchange graph ``table``/``counts`` (neighbours in ascending id), as
     exchange.Flood runs it: its relays' count and bytes into ``out[RELAY]``, each module's
     rounds into ``rounds_of``. A link closes after a round in which both ends said they
@@ -191,7 +197,7 @@ def flood(e, table, counts, cells, signed, out, rounds_of):
     has = np.zeros((n, MAX_LINKS, words), np.uint64)  # what i knows its a-th link has
     opened = np.zeros((n, MAX_LINKS), np.bool_)
     for i in range(n):
-        rec[i] = record_size(i, cells[i], signed)
+        rec[i] = record_size(i, cells[i], widths[i], signed)
         known[i, i >> 6] |= np.uint64(1) << np.uint64(i & 63)
         opened[i, :counts[i]] = True
         rounds_of[i] = 0
@@ -333,18 +339,24 @@ def _steps(e, pos, obs, final, step_x, pairs, phases, diag, grid, ox, spare, tab
 
 
 @njit(cache=True)
-def _own_counts(obs, act, cells, seen):
-    """Each module's own counts: how many (o, a) it counted (``cells``), and the o it saw
-    (``seen``, a set of observations)."""
+def _own_counts(obs, act, cells, widths, seen):
+    """Each module's own counts: how many (o, a) it counted (``cells``), the width of its
+    tallies (``widths``), and the o it saw (``seen``, a set of observations)."""
     T, n = obs.shape
     mark = np.zeros(256 * 9, np.int64)  # module i + 1 where i counted it
+    tally = np.zeros(256 * 9, np.int64)
     for i in range(n):
+        largest = 0
         for t in range(T):
             o, a = obs[t, i], act[t, i]
-            if mark[o * 9 + a] != i + 1:
-                mark[o * 9 + a] = i + 1
+            c = o * 9 + a
+            if mark[c] != i + 1:
+                mark[c], tally[c] = i + 1, 0
                 cells[i] += 1
+            tally[c] += 1
+            largest = max(largest, tally[c])
             seen[i, o >> 6] |= np.uint64(1) << np.uint64(o & 63)
+        widths[i] = tally_width(largest)
 
 
 @njit(cache=True)
@@ -359,10 +371,10 @@ def episode_traffic(e, pos, obs, act, final, local, rounds, rules, grid, ox, out
     table = np.empty((n, MAX_LINKS), np.int64)
     counts = np.empty(n, np.int64)
     buf = np.empty(MAX_LINKS, np.int64)
-    cells = np.zeros(n, np.int64)
+    cells, widths = np.zeros(n, np.int64), np.ones(n, np.int64)
     seen = np.zeros((n, WORDS), np.uint64)
     if agreed or gathers:
-        _own_counts(obs, act, cells, seen)
+        _own_counts(obs, act, cells, widths, seen)
     _steps(e, pos, obs, final, step_x, pairs, phases, diag, grid, ox, spare, table, counts,
            out)
     reset(grid, ox, spare, final)
@@ -376,8 +388,8 @@ def episode_traffic(e, pos, obs, act, final, local, rounds, rules, grid, ox, out
     own_rounds = np.zeros(n, np.int64)
     last = rounds - step_x * T  # the end exchange's last round
     if at_end and is_flood:  # each record carries its origin's counts, if agreed on
-        flood(e, table, counts, cells if agreed else np.zeros(n, np.int64), signed, out,
-              own_rounds)
+        flood(e, table, counts, cells if agreed else np.zeros(n, np.int64), widths, signed,
+              out, own_rounds)
     elif at_end:  # rounds of averaging: on for W = N - 1 rounds past the last
         rounds_of_averaging(e, False, T, table, counts, pairs, phases, last + n - 1,
                             (n - 1 + 7) // 8, seen if agreed else np.zeros((n, WORDS),
@@ -386,7 +398,7 @@ def episode_traffic(e, pos, obs, act, final, local, rounds, rules, grid, ox, out
     if gathers:
         for i in range(n):
             out[COUNTS, 0] += n - 1
-            out[COUNTS, 1] += (n - 1) * counts_size(i, e, cells[i])
+            out[COUNTS, 1] += (n - 1) * counts_size(i, e, cells[i], widths[i])
     for i in range(n):
         out[DONE, 0] += 1
         out[DONE, 1] += done_size(i, e, own_rounds[i] + step_x * T)

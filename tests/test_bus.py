@@ -108,17 +108,17 @@ def pack(kind, run, **fields):
                      Rs=[1.0], ws=[0.0], cells=[b""], tallies=[b""], sigs=[b""]), "not positive"),
     ("relay", pack("relay", RUN, src=1, e=0, g=0, round=1, complete=True, have=b"", ids=[0],
                      Rs=[1.0], ws=[1.0], cells=[b""], tallies=[b""], sigs=[b"x"]), "64 bytes"),
-    ("counts", pack("counts", RUN, src=1, e=0, g=0, cells=b"\x05\x00", tallies=b"\x01"),
-     "2 and 4 a cell"),
+    ("counts", pack("counts", RUN, src=1, e=0, g=0, cells=b"\x05\x00", tallies=b"\x01\x00\x00"),
+     "2 a cell, and 1, 2 or 4 a tally"),
     ("counts", pack("counts", RUN, src=1, e=0, g=0, cells=b"\x05\x00\x02\x00",
                     tallies=bytes(8)), "ascending"),
     ("counts", pack("counts", RUN, src=1, e=0, g=0, cells=(2304).to_bytes(2, "little"),
                     tallies=(1).to_bytes(4, "little")), "below 2304"),
-    ("counts", pack("counts", RUN, src=1, e=0, g=0, cells=b"\x05\x00", tallies=bytes(4)),
+    ("counts", pack("counts", RUN, src=1, e=0, g=0, cells=b"\x05\x00", tallies=bytes(1)),
      "a tally of 0"),
     ("relay", pack("relay", RUN, src=1, e=0, g=0, round=1, complete=True, have=b"", ids=[0],
                      Rs=[1.0], ws=[1.0], cells=[b"\x07\x00"], tallies=[b""], sigs=[b""]),
-     "2 and 4 a cell"),
+     "2 a cell, and 1, 2 or 4 a tally"),
 ])
 def test_malformed_payloads_are_refused_with_the_reason(kind, payload, why):
     with pytest.raises(BadMessage, match=why):

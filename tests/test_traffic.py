@@ -43,18 +43,20 @@ def test_each_kind_is_the_size_encode_makes(e):
                 "agree", RUN, src=i, e=e, g=0, stage="step" if step else "end", t=t, round=r,
                 phase=a % 8, R=0.5, rows=bytes(rows), vals=bytes(80 * rows),
                 quiet=bytes(quiet)))
-        cells = rng.randint(0, 90)
-        assert T.counts_size(i, e, cells) == len(encode(
-            "counts", RUN, src=i, e=e, g=0, cells=bytes(2 * cells), tallies=bytes(4 * cells)))
+        cells, width = rng.randint(0, 90), rng.choice([1, 2, 4])
+        assert T.counts_size(i, e, cells, width) == len(encode(
+            "counts", RUN, src=i, e=e, g=0, cells=bytes(2 * cells),
+            tallies=bytes(width * cells)))
         ids = sorted(rng.sample(range(150), rng.randint(0, 40)))
-        cs = {j: rng.randint(0, 90) for j in ids}
+        cs = {j: (rng.randint(0, 90), rng.choice([1, 2, 4])) for j in ids}
         for signed in (True, False):
             got = T.relay_size(i, e, r, 150, len(ids)) + sum(
-                T.record_size(j, cs[j], signed) for j in ids)
+                T.record_size(j, *cs[j], signed) for j in ids)
             assert got == len(encode(
                 "relay", RUN, src=i, e=e, g=0, round=r, complete=False, have=bytes(19),
                 ids=ids, Rs=[1.0] * len(ids), ws=[2.0] * len(ids),
-                cells=[bytes(2 * cs[j]) for j in ids], tallies=[bytes(4 * cs[j]) for j in ids],
+                cells=[bytes(2 * cs[j][0]) for j in ids],
+                tallies=[bytes(cs[j][0] * cs[j][1]) for j in ids],
                 sigs=[bytes(64 if signed else 0)] * len(ids)))
 
 
@@ -86,6 +88,6 @@ def test_a_floods_relays_are_those_the_modules_send():
     out = np.zeros((len(T.KINDS), 2), np.int64)
     rounds = np.zeros(n, np.int64)
     T.flood(3, table, counts, np.count_nonzero(C.reshape(n, -1), axis=1).astype(np.int64),
-            False, out, rounds)
+            np.ones(n, np.int64), False, out, rounds)
     assert tuple(out[T.RELAY]) == (sent, size)
     assert rounds.tolist() == [ms[i].result()[1] for i in range(n)]

@@ -23,6 +23,13 @@ PROTOCOL = 6  # the wire's version: every payload's first element
 
 ROW_WIDTH = 10  # a row of counts on the wire: N_o(o), then C(o, a) for the 9 actions
 CELLS = 256 * 9  # the (o, a) pairs of a module's counts: cell o * 9 + a
+# a tally is as wide as its record's largest count needs: 1, 2 or 4 bytes (little-endian)
+TALLY_TYPES = {1: "u1", 2: "<u2", 4: "<u4"}
+
+
+def tally_width(largest: int) -> int:
+    """The bytes of each tally of a record whose largest count is ``largest``."""
+    return 1 if largest <= 0xFF else 2 if largest <= 0xFFFF else 4
 
 
 class BadMessage(ValueError):
@@ -129,7 +136,8 @@ ROWS = Type("rows", bytes, about="ascending observations, uint8")
 VALS = Type("vals", bytes, about=f"{ROW_WIDTH} little-endian float64 per row of `rows`")
 CELLS_T = Type("cells", bytes, about=f"the (o, a) counted, as o * 9 + a: ascending uint16, "
                                     f"each below {CELLS}")
-TALLIES = Type("tallies", bytes, about="C(o, a) of each cell: uint32, each > 0 (N_o is the sum "
+TALLIES = Type("tallies", bytes, about="C(o, a) of each cell, each > 0: uint8, uint16 or "
+                                       "uint32, as wide as the largest needs (N_o is the sum "
                                        "of a row)")
 CELLS_LIST = Type("list of cells", list, ok=_bins)
 TALLIES_LIST = Type("list of tallies", list, ok=_bins)
@@ -170,17 +178,19 @@ def counts_layout(rows: bytes, vals: bytes) -> str | None:
 
 
 def tallies_layout(cells: bytes, tallies: bytes) -> str | None:
-    """cells: ascending uint16 below CELLS; tallies: a uint32 > 0 for each."""
-    if len(cells) % 2 or len(tallies) != 2 * len(cells):
-        return (f"cells and tallies hold {len(cells)} and {len(tallies)} bytes: 2 and 4 a "
-                f"cell")
+    """cells: ascending uint16 below CELLS; tallies: one > 0 for each, of 1, 2 or 4 bytes."""
+    n = len(cells) // 2
+    if len(cells) % 2 or (n and len(tallies) // n not in TALLY_TYPES) or \
+            len(tallies) % max(n, 1) or (not n and tallies):
+        return (f"cells and tallies hold {len(cells)} and {len(tallies)} bytes: 2 a cell, "
+                f"and 1, 2 or 4 a tally")
     if not cells:
         return None
     import numpy as np
     c = np.frombuffer(cells, "<u2")
     if c[-1] >= CELLS or (len(c) > 1 and not (c[1:] > c[:-1]).all()):
         return f"cells must be ascending, each below {CELLS}"
-    if not np.frombuffer(tallies, "<u4").all():
+    if not np.frombuffer(tallies, TALLY_TYPES[len(tallies) // n]).all():
         return "a tally of 0"
     return None
 
