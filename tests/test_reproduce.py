@@ -81,6 +81,39 @@ def test_tiny_sensitivity_profile_judges_each_setting(tmp_path):
         sensitivity.SETTINGS)
 
 
+@pytest.mark.swarm  # swarm runs check the traffic: the slow tier
+def test_tiny_scaling_profile_learns_at_each_size_and_checks_the_traffic(tmp_path):
+    import csv
+    from agreeswarm.experiments import scaling
+    out = tmp_path / "scaling"
+    assert main(["reproduce", "--profile", "tiny-scaling", "--out", str(out), "--jobs",
+                 "2", "--quiet"]) == 0
+    learning = list(csv.DictReader(open(out / "learning.csv")))
+    assert len(learning) == len(scaling.SIZES) * len(scaling.SCHEMES) * 2
+    assert {int(r["modules"]) for r in learning} == {15, 20, 40, 100}
+    big = json.loads((out / "runs" / "n100" / "agree-all-na" / "seed1" / "config.json")
+                     .read_text())
+    assert (big["shape"], big["steps"], big["agreement"]) == ([10, 10], 100,
+                                                              "neighbour-average")
+    traffic = {(int(r["modules"]), r["scheme"]): r
+               for r in csv.DictReader(open(out / "traffic.csv"))}
+    assert len(traffic) == len(scaling.SIZES) * len(scaling.SCHEMES)
+    for scheme in scaling.SCHEMES:  # the profile checks 15 modules against swarm run
+        assert traffic[15, scheme]["swarm_equals_engine"] == "True", scheme
+        assert traffic[40, scheme]["swarm_equals_engine"] == ""  # not checked
+    assert float(traffic[15, "dgaps"]["agreement_bytes_engine"]) == 0
+    flood = traffic[100, "agree-all-flood"]
+    assert float(flood["agreement_seconds_115_2"]) > float(flood["agreement_seconds_1"]) > 0
+    h = json.loads((out / "headline.json").read_text())
+    assert set(h["verdicts"]) == {str(n) for n in scaling.SIZES}
+    report = (out / "report.md").read_text()
+    for part in ("## Does agree-all keep up with central GAPS?", "## Learning at each size",
+                 "## What agreement costs on the wire"):
+        assert part in report
+    for png in ("finals.png", "traffic.png", "curves-n100.png"):
+        assert (out / png).read_bytes()[:4] == b"\x89PNG"
+
+
 def test_rerun_resumes_without_redoing_finished_runs(tiny, capsys):
     before = _done(tiny)
     assert main(["reproduce", "--profile", "tiny", "--out", str(tiny), "--jobs", "2"]) == 0

@@ -18,7 +18,7 @@ from pathlib import Path
 from ..progress import fmt_time
 from .analysis import (TESTS_PER_POLICY, analyse_run, gather, random_policy_baseline,
                        shared_level, tables, time_to)
-from . import sensitivity
+from . import scaling, sensitivity
 from .arms import ARMS, PROFILES, Profile
 from .claims import Evidence, judge
 from .cluster import ClusterError, check_address, runner
@@ -30,7 +30,7 @@ __all__ = ["ARMS", "PROFILES", "plan", "reproduce", "shared_level", "time_to"]
 
 
 def arms_of(profile: Profile):
-    return sensitivity.ARMS if profile.study == "sensitivity" else ARMS
+    return {"sensitivity": sensitivity.ARMS, "scaling": scaling.ARMS}.get(profile.study, ARMS)
 
 
 def analyse(out: Path, profile: Profile, seeds: int, jobs: int, progress: bool = True):
@@ -49,6 +49,9 @@ def write_report(out: Path, profile: Profile, seeds: int, D, timing: dict) -> No
     """The study's report, from the gathered runs."""
     if profile.study == "sensitivity":
         sensitivity.write(out, profile, seeds, D, timing)
+        return
+    if profile.study == "scaling":
+        scaling.write(out, profile, seeds, D, timing)
         return
     rnd = {m: random_policy_baseline(m) for m in (15, 20)}
     write(out, Report(profile, seeds, D, judge(Evidence(D, rnd)), tables(D, profile), rnd,
@@ -132,8 +135,11 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 def register(sub) -> None:
     from ..args import int_at_least
     from ..evaluate import CRITERION
-    lines = [f"  {p.name:6s} {p.fig2_episodes:>7,} episodes for Fig. 2/3b, {p.fig4_episodes:>6,} "
-             f"for Fig. 4/Table 1, {p.seeds} seeds" for p in PROFILES.values()]
+    lines = [f"  {p.name:16s} " + (
+        f"{p.fig4_episodes:>6,} episodes at N = 15, 20, 40, 100, {p.seeds} seeds"
+        if p.study == "scaling" else f"{p.fig2_episodes:>7,} episodes for Fig. 2/3b, "
+        f"{p.fig4_episodes:>6,} for Fig. 4/Table 1, {p.seeds} seeds")
+        for p in PROFILES.values()]
 
     def para(text):
         return textwrap.fill(text, 79)
@@ -151,6 +157,10 @@ def register(sub) -> None:
                  "learn dgaps, common-reward and agree-reward at the Sect. 4.2 rates under "
                  "each (and the Fig. 4a conditions under each arbitration rule), and report "
                  "which claims depend on which choice."),
+            para("The scaling profiles learn centralized, dgaps and agree-all (flood and "
+                 "neighbour-average) at 15, 20, 40 and 100 modules at Fig. 4's rates, check "
+                 "the engine's traffic count against swarm runs, and report whether "
+                 "agreement keeps up with central GAPS and what it costs on the wire."),
             "Profiles:\n" + "\n".join(lines),
             para("Each run is kept in DIR/runs/<group>/<arm>/seed<k>/ once complete; a rerun "
                  "skips finished runs, so an interrupted reproduction resumes."),

@@ -18,7 +18,9 @@ class Profile:
     fig2_episodes: int  # Fig. 2a, 2b and 3b (the Sect. 4.2 rates)
     fig4_episodes: int  # Fig. 4a, 4b, Table 1 and the beyond-the-paper rows
     seeds: int
-    study: str = "paper"  # the paper's experiments, or the sensitivity study
+    study: str = "paper"  # the paper's experiments, the sensitivity or the scaling study
+    # scaling: (modules, episodes) of the swarm runs that check the engine's traffic count
+    swarm_check: tuple[tuple[int, int], ...] = ()
 
 
 PROFILES = {
@@ -27,6 +29,8 @@ PROFILES = {
     "paper": Profile("paper", 100_000, 10_000, 10),
     "sensitivity": Profile("sensitivity", 10_000, 3_000, 10, "sensitivity"),
     "tiny-sensitivity": Profile("tiny-sensitivity", 30, 20, 2, "sensitivity"),
+    "scaling": Profile("scaling", 0, 4_000, 5, "scaling", ((15, 10), (40, 4), (100, 2))),
+    "tiny-scaling": Profile("tiny-scaling", 0, 20, 2, "scaling", ((15, 2),)),
 }
 
 # The paper's Sect. 4.2 schedule (Fig. 2, 3b): alpha 0.01 -> 0.001, beta 1 -> 3, 7,000 episodes.
