@@ -23,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .lattice import OFFSETS, neighbours, occupant, pair_partner
+from .lattice import OFFSETS, leaf, neighbours, occupant, pair_partner
 
 # who a module exchanges with: its lattice neighbours (faces; faces and corners with
 # --connectivity 8), or one partner per pairwise phase
@@ -94,7 +94,7 @@ def exchange_table_into(grid, ox, pos, links, diag, table, counts):
             counts[i] = phases
 
 
-@njit(cache=True, inline='always')
+@leaf
 def round_into(values, table, counts, links, out, spare):
     """One synchronous round for every module (rows); the result goes to ``out``.
 
@@ -117,7 +117,9 @@ def round_into(values, table, counts, links, out, spare):
                 for d in range(src.shape[1]):
                     dst[i, d] = src[i, d]
         src = dst
-    out[:] = spare
+    for i in range(n):
+        for d in range(out.shape[1]):
+            out[i, d] = spare[i, d]
 
 
 @njit(cache=True)
@@ -128,7 +130,7 @@ def agreement_round(values, table, counts, links):
     return out
 
 
-@njit(cache=True)
+@leaf
 def converged(prev, new, tol):
     """MODEL.md's stopping rule on the rewards: max_i |R_i(r) - R_i(r-1)| <= tol. The
     rewards are a column (N, 1), as the rounds carry them."""
@@ -140,7 +142,7 @@ def converged(prev, new, tol):
     return d <= tol
 
 
-@njit(cache=True)
+@leaf
 def is_last_round(prev, new, r, tol, max_rounds):
     """Round r is the last: the rewards changed by at most tol, or r reached the cap."""
     return converged(prev, new, tol) or r >= max_rounds
@@ -149,18 +151,19 @@ def is_last_round(prev, new, r, tol, max_rounds):
 @njit(cache=True)
 def agree_rewards(R, table, counts, links, tol, max_rounds):
     """Run rounds on the rewards until they converge or hit the cap; return (R, rounds)."""
-    cur = R.reshape(-1, 1).copy()
-    nxt = np.empty_like(cur)
-    spare = np.empty_like(cur)
+    a = R.reshape(-1, 1).copy()
+    b = np.empty_like(a)
+    spare = np.empty_like(a)
     rounds = 0
-    while True:
-        round_into(cur, table, counts, links, nxt, spare)
+    while True:  # two rounds a turn, a to b and back: no arrays change places
+        round_into(a, table, counts, links, b, spare)
         rounds += 1
-        done = is_last_round(cur, nxt, rounds, tol, max_rounds)
-        cur, nxt = nxt, cur
-        if done:
-            break
-    return cur[:, 0].copy(), rounds
+        if is_last_round(a, b, rounds, tol, max_rounds):
+            return b[:, 0].copy(), rounds
+        round_into(b, table, counts, links, a, spare)
+        rounds += 1
+        if is_last_round(b, a, rounds, tol, max_rounds):
+            return a[:, 0].copy(), rounds
 
 
 @njit(cache=True)

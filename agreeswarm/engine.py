@@ -22,7 +22,7 @@ from .agreement import (MAX_LINKS, agree_end, central_counts, exchange_table_int
                         round_into)
 from .conditions import condition
 from .config import RunConfig
-from .gaps import cached_policy, gaps_update, initial_thetas, rates, sample
+from .gaps import cached_action, gaps_update, initial_thetas, rates
 from .lattice import (N_ACT, N_OBS, arbitrate, grid_for, local_rewards, observe_all, reset,
                       start_positions)
 from .schemes import scheme
@@ -39,8 +39,9 @@ def policy_step(robot, learners, beta, u_t, order_t, trace, t):
     (the positions at the start of the step)."""
     obs, act = trace.obs[t], trace.act[t]
     observe_all(robot.grid, robot.ox, robot.pos, robot.phys, obs)
+    theta, table, pi, known = learners
     for i in range(robot.pos.shape[0]):
-        act[i] = sample(cached_policy(learners, beta, learners.table[i], obs[i]), u_t[i])
+        act[i] = cached_action(theta, pi, known, beta, table[i], obs[i], u_t[i])
     trace.pos[t][:] = robot.pos
     arbitrate(robot.grid, robot.ox, robot.pos, act, order_t, trace.moved[t], robot.phys)
 

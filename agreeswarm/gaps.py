@@ -10,10 +10,10 @@ from numba import njit
 
 from . import streams
 from .conditions import condition
-from .lattice import N_ACT, N_OBS
+from .lattice import N_ACT, N_OBS, leaf
 
 
-@njit(cache=True)
+@leaf
 def policy_row(theta_row, beta, out):
     """pi(. | o) = exp(beta (theta - max theta)) normalised, summed over a = 0..8 in order."""
     m = theta_row[0]
@@ -47,15 +47,17 @@ def choose_action(theta_row, beta, u):
     return sample(p, u)
 
 
-@njit(cache=True, inline='always')
-def cached_policy(learners, beta, k, o):
-    """pi(. | o) of table k, which stays fixed for an episode: worked out on the first
-    visit to o, kept in ``learners.pi[k, o]`` (``known[k, o]`` set) and read from there
-    after. The caller clears ``known`` whenever theta or beta changes."""
-    if not learners.known[k, o]:
-        policy_row(learners.theta[k, o], beta, learners.pi[k, o])
-        learners.known[k, o] = True
-    return learners.pi[k, o]
+@leaf
+def cached_action(theta, pi, known, beta, k, o, u):
+    """An action of table k in o, drawn with ``u`` from pi(. | o), which stays fixed for
+    an episode: worked out on the first visit to o, kept in ``pi[k, o]`` (``known[k, o]``
+    set) and read from there after. The arrays are a Learners' (one by one: a copy of
+    the tuple would cost a reference count per array). The caller clears ``known``
+    whenever theta or beta changes."""
+    if not known[k, o]:
+        policy_row(theta[k, o], beta, pi[k, o])
+        known[k, o] = True
+    return sample(pi[k, o], u)
 
 
 @njit(cache=True)
@@ -64,7 +66,7 @@ def gaps_update(theta, C, N_o, R, alpha, beta, pi=None, known=None):
 
     Rows with N(o) = 0 change by exactly zero, so they are skipped. ``pi`` is that
     of the theta and beta which generated the episode (each row is read before it
-    is written): taken from the episode's cache (``cached_policy``) where ``known``,
+    is written): taken from the episode's cache (``cached_action``) where ``known``,
     worked out again otherwise.
     """
     p = np.empty(theta.shape[1])

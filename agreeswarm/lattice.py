@@ -16,6 +16,12 @@ from numba import njit
 
 from .state import DEFAULT_PHYSICS, Physics
 
+# The compiled functions that allocate nothing and return no array are compiled without
+# Numba's reference counts (its private ``_nrt`` option): every array they are handed is
+# held by their caller, and the counts they would take and give back at each call (an
+# atomic add and subtract per array argument) cost about a tenth of an episode.
+leaf = njit(cache=True, _nrt=False)
+
 # Neighbourhood cells numbered clockwise from north (MODEL.md table); index 0 is "stay".
 OFFSETS = np.array(
     [[0, 0], [0, 1], [1, 1], [1, 0], [1, -1], [0, -1], [-1, -1], [-1, 0], [-1, 1]],
@@ -46,7 +52,7 @@ def held(grid, ox, x, y, wall_support):
     return occupied(grid, ox, x, y) or (wall_support and y < 0)
 
 
-@njit(cache=True)
+@leaf
 def observation(grid, ox, x, y, true_corners):
     """o = sum b_k 2**(k-1). A corner counts only when a face next to it is occupied,
     unless ``true_corners`` (the corners seen as they are)."""
@@ -91,7 +97,7 @@ def _ring_tables() -> np.ndarray:
 RING_JOINED = _ring_tables()
 
 
-@njit(cache=True)
+@leaf
 def ring_mask(grid, ox, x, y):
     """The occupancy of the 8 cells around (x, y): bit k - 1 for cell k."""
     m = 0
@@ -101,7 +107,7 @@ def ring_mask(grid, ox, x, y):
     return m
 
 
-@njit(cache=True)
+@leaf
 def connected_without(grid, ox, pos, mover, diag, work):
     """Are all modules but ``mover`` (-1: none left out) connected to each other, through
     faces, or faces and corners when ``diag``? ``work``: int64 scratch of 2 N (a step
@@ -139,7 +145,7 @@ def connected_without(grid, ox, pos, mover, diag, work):
     return count == n - (mover >= 0)
 
 
-@njit(cache=True)
+@leaf
 def tethered(pos, mover, qy):
     """Does some module touch the wall, ``mover`` counted at height ``qy``?"""
     if qy == 0:
@@ -150,7 +156,7 @@ def tethered(pos, mover, qy):
     return False
 
 
-@njit(cache=True)
+@leaf
 def _touches_another(grid, ox, i, x, y, diag):
     for k in range(1, 9, 1 if diag else 2):
         m = occupant(grid, ox, x + OFFSETS[k, 0], y + OFFSETS[k, 1])
@@ -159,7 +165,7 @@ def _touches_another(grid, ox, i, x, y, diag):
     return False
 
 
-@njit(cache=True)
+@leaf
 def move_is_legal(grid, ox, pos, i, k, phys, work):
     """MODEL.md's three conditions for module ``i`` moving into its cell ``k`` (1..8),
     under the world's choices ``phys`` (wall support, connectivity); ``work`` is
@@ -204,14 +210,14 @@ def move_is_legal(grid, ox, pos, i, k, phys, work):
     return connected_without(grid, ox, pos, i, diag, work)
 
 
-@njit(cache=True)
+@leaf
 def _place(grid, ox, pos, i, x, y):
     grid[pos[i, 0] + ox, pos[i, 1]] = 0
     pos[i, 0], pos[i, 1] = x, y
     grid[x + ox, y] = i + 1
 
 
-@njit(cache=True)
+@leaf
 def move(grid, ox, pos, i, k, phys, work):
     """Try module ``i``'s action ``k``; return True when its cell changed."""
     if k <= 0 or not move_is_legal(grid, ox, pos, i, k, phys, work):
@@ -220,7 +226,7 @@ def move(grid, ox, pos, i, k, phys, work):
     return True
 
 
-@njit(cache=True)
+@leaf
 def valid(grid, ox, pos, phys, work):
     """The invariants of the whole configuration: tethered, and connected unless only the
     tether is kept (``work``: connected_without's scratch)."""
@@ -305,7 +311,7 @@ def local_rewards(pos, start):
     return out
 
 
-@njit(cache=True)
+@leaf
 def neighbours(grid, ox, pos, i, out, diag):
     """Write the ids of ``i``'s neighbours (face, or face and corner when ``diag``) into
     ``out`` in ascending order; return how many."""
@@ -333,7 +339,7 @@ PAIR_CLASSES = np.array([[1, 0, 0, 0], [1, 0, 0, 1], [0, 1, 1, 0], [0, 1, 1, 1],
                         dtype=np.int64)
 
 
-@njit(cache=True)
+@leaf
 def pair_partner(grid, ox, pos, i, phase):
     """Partner of ``i`` in a phase of a pairwise round, or -1 (MODEL.md, pairwise).
 

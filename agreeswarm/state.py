@@ -36,7 +36,7 @@ class Robot(NamedTuple):
 class Learners(NamedTuple):
     """The policies: module i acts with ``theta[table[i]]``. theta and beta stay fixed
     within an episode, so pi(. | o) is worked out once per table and observation and
-    kept in ``pi`` while ``known`` (gaps.cached_policy)."""
+    kept in ``pi`` while ``known`` (gaps.cached_action)."""
     theta: np.ndarray  # (tables, 256, 9): one table per module, or one shared
     table: np.ndarray  # (N,) int64
     pi: np.ndarray  # (tables, 256, 9)
