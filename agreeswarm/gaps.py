@@ -5,12 +5,52 @@ One implementation, used by the engine's compiled loop and by each module node.
 """
 from __future__ import annotations
 
+import ctypes
+
+import llvmlite.binding as llvm
 import numpy as np
-from numba import njit
+from llvmlite import ir
+from numba import njit, types
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 from . import streams
 from .conditions import condition
 from .lattice import N_ACT, N_OBS, leaf
+
+# np.exp in Numba calls the C library's exp, on glibc a wrapper (errno on overflow and
+# underflow) around the exp itself, __exp_finite: the wrapper costs 6-8% of an agree-all
+# run. policy_row calls exp itself, by a name of its own: the same function, bit for bit
+# (its arguments are <= 0 and finite, where the wrapper only returns its result). Without
+# glibc's name, the C library's exp.
+
+
+def _exp_address() -> int:
+    libc = ctypes.CDLL(None)
+    try:
+        find = libc.dlvsym
+    except AttributeError:  # not glibc
+        find = None
+    if find is not None:
+        find.restype, find.argtypes = ctypes.c_void_p, [ctypes.c_void_p] + [ctypes.c_char_p] * 2
+        addr = find(None, b"__exp_finite", b"GLIBC_2.15")
+        if addr:
+            return addr
+    return ctypes.cast(libc.exp, ctypes.c_void_p).value
+
+
+llvm.add_symbol("agreeswarm_exp", _exp_address())
+
+
+@intrinsic
+def c_exp(typingctx, x):
+    """exp(x) of the C library (the process's current ``exp``)."""
+    def codegen(context, builder, sig, args):
+        fnty = ir.FunctionType(ir.DoubleType(), [ir.DoubleType()])
+        fn = cgutils.get_or_insert_function(builder.module, fnty, "agreeswarm_exp")
+        fn.attributes.add("nounwind")
+        return builder.call(fn, args)
+    return types.float64(types.float64), codegen
 
 
 @leaf
@@ -22,7 +62,7 @@ def policy_row(theta_row, beta, out):
             m = theta_row[a]
     s = 0.0
     for a in range(theta_row.shape[0]):
-        out[a] = np.exp(beta * (theta_row[a] - m))
+        out[a] = c_exp(beta * (theta_row[a] - m))
         s += out[a]
     for a in range(theta_row.shape[0]):
         out[a] /= s
