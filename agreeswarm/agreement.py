@@ -187,33 +187,43 @@ def _matmul(A, B):
 
 @njit(cache=True)
 def matrix_power(W, r):
-    """W**r by repeated squaring."""
+    """W**r by repeated squaring. The first factor is taken as it is (the identity times
+    it is it, to the bit), and the square after the last is not made."""
     result = np.eye(W.shape[0])
     base = W.copy()
+    first = True
     while r > 0:
         if r & 1:
-            result = _matmul(result, base)
-        base = _matmul(base, base)
+            result = base.copy() if first else _matmul(result, base)
+            first = False
         r >>= 1
+        if r > 0:
+            base = _matmul(base, base)
     return result
 
 
 @njit(cache=True)
-def mix_counts(P, C, N_o, seen_by, out_C, out_N):
-    """out[i] = sum_j P[i, j] counts[j]: the result of the agreement rounds P stands for.
-
-    ``seen_by[j]`` lists the rows module j observed; other rows of C[j] are zero.
-    ``out`` must be zero on entry.
-    """
-    n = C.shape[0]
-    for j in range(n):
-        for o in seen_by[j]:
-            for i in range(n):
-                p = P[i, j]
-                if p != 0.0:
-                    for a in range(C.shape[2]):
-                        out_C[i, o, a] += p * C[j, o, a]
-                    out_N[i, o] += p * N_o[j, o]
+def mix_counts(P, C, N_o, rows, out_C, out_N):
+    """out[i] = sum_j P[i, j] counts[j] on ``rows``: the result of the agreement rounds P
+    stands for. Each sum runs over ascending j from zero; the terms of a zero count are
+    left out and those of a zero P[i, j] kept: adding a zero changes nothing, as P and
+    the counts are >= 0. Other rows of ``out`` are left as they are."""
+    n, n_act = C.shape[0], C.shape[2]
+    PT = np.ascontiguousarray(P.T)  # PT[j]: column j of P, what module j's counts get
+    acc = np.empty((n_act + 1, n))  # acc[a, i]: out_C[i, o, a]; acc[n_act, i]: out_N[i, o]
+    for o in rows:
+        acc[:] = 0.0
+        for j in range(n):
+            if N_o[j, o] != 0.0:  # else module j's row is zero
+                for a in range(n_act + 1):
+                    c = C[j, o, a] if a < n_act else N_o[j, o]
+                    if c != 0.0:
+                        for i in range(n):
+                            acc[a, i] += PT[j, i] * c
+        for i in range(n):
+            for a in range(n_act):
+                out_C[i, o, a] = acc[a, i]
+            out_N[i, o] = acc[n_act, i]
 
 
 def limit_weights(neighbour_counts) -> np.ndarray:
@@ -327,9 +337,10 @@ def agree_end(robot, rules, counts, local, rows, with_counts, out_R):
     """Every module's end-of-episode agreement on its final configuration.
 
     Writes the agreed rewards into ``out_R`` and, ``with_counts``, the agreed counts
-    into ``counts.C_agreed`` / ``N_agreed`` (zero on entry; ``rows``: those anyone
-    saw). Returns the rounds: where MODEL.md's rule stopped (rounds family), or when
-    the last module ended its relay (flood family).
+    into ``counts.C_agreed`` / ``N_agreed`` on ``rows`` (those anyone saw; other rows
+    are left as they are). A flood gives every module the same counts: they are written
+    once, into row 0. Returns the rounds: where MODEL.md's rule stopped (rounds family),
+    or when the last module ended its relay (flood family).
     """
     diag = robot.phys.connectivity == 8
     if rules.family == ROUNDS:
@@ -339,8 +350,7 @@ def agree_end(robot, rules, counts, local, rows, with_counts, out_R):
         out_R[:] = R
         if with_counts:
             P = matrix_power(round_matrix(table, n_links, rules.links), rounds)
-            seen_by = [np.nonzero(counts.N_o[j])[0] for j in range(local.shape[0])]
-            mix_counts(P, counts.C, counts.N_o, seen_by, counts.C_agreed, counts.N_agreed)
+            mix_counts(P, counts.C, counts.N_o, rows, counts.C_agreed, counts.N_agreed)
         return rounds
     table, n_links = exchange_table(robot.grid, robot.ox, robot.pos, LINK_NEIGHBOURS, diag)
     w = flood_weights(n_links, rules.unit_weights)
@@ -348,10 +358,4 @@ def agree_end(robot, rules, counts, local, rows, with_counts, out_R):
     if with_counts:
         weighted_counts(counts.C, counts.N_o, w, rows, flood_scale(w), counts.C_agreed[0],
                         counts.N_agreed[0])
-        C, N = counts.C_agreed, counts.N_agreed
-        for i in range(1, local.shape[0]):  # every module computes the same values
-            for o in rows:
-                for a in range(C.shape[2]):
-                    C[i, o, a] = C[0, o, a]
-                N[i, o] = N[0, o]
     return flood_rounds(robot.grid, robot.ox, robot.pos, diag)

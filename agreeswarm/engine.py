@@ -18,8 +18,8 @@ import numpy as np
 from numba import njit
 
 from . import streams
-from .agreement import (MAX_LINKS, agree_end, central_counts, exchange_table_into, mean_of,
-                        round_into)
+from .agreement import (FLOOD, MAX_LINKS, agree_end, central_counts, exchange_table_into,
+                        mean_of, round_into)
 from .conditions import condition
 from .config import RunConfig
 from .gaps import cached_action, gaps_update, initial_thetas, rates
@@ -85,17 +85,18 @@ def run_episode(robot, learners, counts, rules, draws, alpha, beta, trace):
 
 @njit(cache=True)
 def clear_rows(counts, learners, rows):
-    """Leave the count tables zero, and the policy cache empty, for the next episode
-    (element by element: a slice per row would cost reference counts)."""
+    """Leave the own count tables zero, and the policy cache empty, for the next episode
+    (element by element: a slice per row would cost reference counts). The agreed
+    counts are written afresh on the rows of the next episode, and only those are read."""
+    C, N_o, known = counts.C, counts.N_o, learners.known
     for o in rows:
-        for i in range(counts.C.shape[0]):
-            for a in range(counts.C.shape[2]):
-                counts.C[i, o, a] = 0.0
-                counts.C_agreed[i, o, a] = 0.0
-            counts.N_o[i, o] = 0.0
-            counts.N_agreed[i, o] = 0.0
-        for k in range(learners.known.shape[0]):
-            learners.known[k, o] = False
+        for i in range(C.shape[0]):
+            if N_o[i, o] != 0.0:  # else module i's row is zero already
+                for a in range(C.shape[2]):
+                    C[i, o, a] = 0.0
+                N_o[i, o] = 0.0
+        for k in range(known.shape[0]):
+            known[k, o] = False
 
 
 @njit(cache=True)
@@ -116,17 +117,17 @@ def end_of_episode(robot, learners, counts, rules, local, running, rows, alpha, 
     if rules.counts == C_CENTRAL:
         central_counts(counts.C, counts.N_o, rows, rules.central_sum, counts.C_agreed[0],
                        counts.N_agreed[0])
+    # the central counts, and a flood's, are every module's: agree_end wrote them once
+    one = rules.counts == C_CENTRAL or rules.family == FLOOD
+    theta, table, pi, known = learners
     # one shared table makes one update: every module's would be the same
-    for i in range(1 if learners.theta.shape[0] == 1 else n):
+    for i in range(1 if theta.shape[0] == 1 else n):
         if rules.counts == C_OWN:
             C, N_o = counts.C[i], counts.N_o[i]
-        elif rules.counts == C_AGREED:
-            C, N_o = counts.C_agreed[i], counts.N_agreed[i]
         else:
-            C, N_o = counts.C_agreed[0], counts.N_agreed[0]
-        k = learners.table[i]
-        gaps_update(learners.theta[k], C, N_o, used[i], alpha, beta, learners.pi[k],
-                    learners.known[k])
+            C, N_o = counts.C_agreed[0 if one else i], counts.N_agreed[0 if one else i]
+        k = table[i]
+        gaps_update(theta[k], C, N_o, used[i], alpha, beta, pi[k], known[k], rows)
     return used, rounds
 
 

@@ -101,16 +101,18 @@ def cached_action(theta, pi, known, beta, k, o, u):
 
 
 @njit(cache=True)
-def gaps_update(theta, C, N_o, R, alpha, beta, pi=None, known=None):
+def gaps_update(theta, C, N_o, R, alpha, beta, pi=None, known=None, rows=None):
     """theta(o, a) += alpha R (C(o, a) - pi(o, a) N(o)), in place.
 
-    Rows with N(o) = 0 change by exactly zero, so they are skipped. ``pi`` is that
-    of the theta and beta which generated the episode (each row is read before it
+    Rows with N(o) = 0 change by exactly zero, so they are skipped; ``rows`` (ascending)
+    names the only rows that may have N(o) > 0, and the others are not read. ``pi`` is
+    that of the theta and beta which generated the episode (each row is read before it
     is written): taken from the episode's cache (``cached_action``) where ``known``,
     worked out again otherwise.
     """
     p = np.empty(theta.shape[1])
-    for o in range(theta.shape[0]):
+    for r in range(theta.shape[0] if rows is None else rows.shape[0]):
+        o = r if rows is None else rows[r]
         n = N_o[o]
         if n == 0.0:
             continue

@@ -48,7 +48,9 @@ class Learners(NamedTuple):
 
 
 class Counts(NamedTuple):
-    """An episode's experience, and the agreed (or central) counts made from it."""
+    """An episode's experience, and the agreed (or central) counts made from it: those
+    are written on the episode's rows only, and once, into row 0, when every module's
+    are the same (a flood, the central counts)."""
     C: np.ndarray  # (N, 256, 9)
     N_o: np.ndarray  # (N, 256)
     C_agreed: np.ndarray  # (N, 256, 9)

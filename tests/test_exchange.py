@@ -39,6 +39,8 @@ def engine(lat, R, C, N_o, family, links, unit, counts, tol, cap):
     rows = np.flatnonzero(N_o.sum(axis=0)).astype(np.int64)
     out = np.empty(n)
     rounds = agree_end(robot, rules, cnt, R, rows, counts, out)
+    if family == "flood":  # every module's counts, written once into row 0
+        return out, cnt.C_agreed[[0] * n], cnt.N_agreed[[0] * n], rounds
     return out, cnt.C_agreed, cnt.N_agreed, rounds
 
 
