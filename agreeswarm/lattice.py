@@ -107,6 +107,13 @@ def ring_mask(grid, ox, x, y):
     return m
 
 
+@njit(cache=True, inline='always')
+def _touching(pos, m, x, y, diag):
+    """Is module m a neighbour of the cell (x, y) (through a face, or a corner too)?"""
+    dx, dy = abs(pos[m, 0] - x), abs(pos[m, 1] - y)
+    return max(dx, dy) == 1 and (diag or dx + dy == 1)
+
+
 @leaf
 def connected_without(grid, ox, pos, mover, diag, work):
     """Are all modules but ``mover`` (-1: none left out) connected to each other, through
@@ -114,25 +121,34 @@ def connected_without(grid, ox, pos, mover, diag, work):
     of the world asks this for many moves: one allocation per step, not per search).
 
     With a mover, the robot must be connected on entry, as MODEL.md's invariant keeps
-    it. Then the answer is yes when the mover's neighbours are joined through its ring
-    of 8 cells (any path through the mover goes round it instead), which decides most
-    moves without a search of the whole robot.
+    it. Then every other module reaches one of the mover's neighbours without passing
+    the mover, so the rest is connected when those neighbours are joined to each other:
+    through the mover's ring of 8 cells (any path through the mover goes round it
+    instead), which decides most moves without a search; otherwise a search from one of
+    them, which stops when it has met them all.
     """
     n = pos.shape[0]
     if n - (mover >= 0) <= 1:
         return True
-    if mover >= 0 and RING_JOINED[1 if diag else 0,
-                                  ring_mask(grid, ox, pos[mover, 0], pos[mover, 1])]:
-        return True
+    step = 1 if diag else 2  # faces only (1, 3, 5, 7), or corners too
+    start, wanted = 0 if mover != 0 else 1, n - (mover >= 0)  # the modules to meet
+    px, py = pos[max(mover, 0), 0], pos[max(mover, 0), 1]
+    if mover >= 0:
+        if RING_JOINED[1 if diag else 0, ring_mask(grid, ox, px, py)]:
+            return True
+        wanted = 0
+        for k in range(1, 9, step):
+            m = occupant(grid, ox, px + OFFSETS[k, 0], py + OFFSETS[k, 1])
+            if m >= 0:
+                start = m
+                wanted += 1
     for j in range(n):  # work[j]: j was seen; work[n + t]: the stack
         work[j] = 0
-    start = 0 if mover != 0 else 1
     work[start] = 1
     work[n] = start
     top = 1
-    count = 1
-    step = 1 if diag else 2  # faces only (1, 3, 5, 7), or corners too
-    while top > 0:
+    met = 1
+    while top > 0 and met < wanted:
         top -= 1
         j = work[n + top]
         for k in range(1, 9, step):
@@ -141,8 +157,9 @@ def connected_without(grid, ox, pos, mover, diag, work):
                 work[m] = 1
                 work[n + top] = m
                 top += 1
-                count += 1
-    return count == n - (mover >= 0)
+                if mover < 0 or _touching(pos, m, px, py, diag):
+                    met += 1
+    return met == wanted
 
 
 @leaf
