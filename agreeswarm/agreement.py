@@ -130,15 +130,20 @@ def agreement_round(values, table, counts, links):
     return out
 
 
+@njit(cache=True, inline='always')
+def _change(d, prev, new, i):
+    """max(d, |R_i(r) - R_i(r-1)|): the stopping rule's measure, one module at a time."""
+    v = abs(new[i, 0] - prev[i, 0])
+    return v if v > d else d
+
+
 @leaf
 def converged(prev, new, tol):
     """MODEL.md's stopping rule on the rewards: max_i |R_i(r) - R_i(r-1)| <= tol. The
     rewards are a column (N, 1), as the rounds carry them."""
     d = 0.0
     for i in range(prev.shape[0]):
-        v = abs(new[i, 0] - prev[i, 0])
-        if v > d:
-            d = v
+        d = _change(d, prev, new, i)
     return d <= tol
 
 
@@ -148,22 +153,50 @@ def is_last_round(prev, new, r, tol, max_rounds):
     return converged(prev, new, tol) or r >= max_rounds
 
 
+@njit(cache=True, inline='always')
+def _neighbour_round(values, table, counts, out, r, tol, max_rounds):
+    """A round of neighbour-average on the rewards, each module's change measured as its
+    value is made (a pass of its own over the robot made the round 1.6 times as long);
+    is round r the last (as is_last_round)?"""
+    d = 0.0
+    for i in range(values.shape[0]):
+        out[i, 0] = neighbour_mean(values, i, 0, table, counts[i])
+        d = _change(d, values, out, i)
+    return d <= tol or r >= max_rounds
+
+
+@njit(cache=True, inline='always')
+def _last_round(values, table, counts, links, out, spare, r, tol, max_rounds):
+    """Round r from ``values`` into ``out``; is it the last? (Inlined, as is
+    _neighbour_round: called, handing over their arrays one field at a time, they made
+    a round 1.7 times as long.)"""
+    if links == LINK_NEIGHBOURS and values.shape[1] == 1:
+        return _neighbour_round(values, table, counts, out, r, tol, max_rounds)
+    round_into(values, table, counts, links, out, spare)
+    return is_last_round(values, out, r, tol, max_rounds)
+
+
+@leaf
+def _rounds(a, b, spare, table, counts, links, tol, max_rounds):
+    """Rounds from ``a`` until the last, two a turn (a to b and back: no arrays change
+    places); returns their number. The result is in b when it is odd, else in a."""
+    r = 0
+    while True:
+        r += 1
+        if _last_round(a, table, counts, links, b, spare, r, tol, max_rounds):
+            return r
+        r += 1
+        if _last_round(b, table, counts, links, a, spare, r, tol, max_rounds):
+            return r
+
+
 @njit(cache=True)
 def agree_rewards(R, table, counts, links, tol, max_rounds):
     """Run rounds on the rewards until they converge or hit the cap; return (R, rounds)."""
     a = R.reshape(-1, 1).copy()
     b = np.empty_like(a)
-    spare = np.empty_like(a)
-    rounds = 0
-    while True:  # two rounds a turn, a to b and back: no arrays change places
-        round_into(a, table, counts, links, b, spare)
-        rounds += 1
-        if is_last_round(a, b, rounds, tol, max_rounds):
-            return b[:, 0].copy(), rounds
-        round_into(b, table, counts, links, a, spare)
-        rounds += 1
-        if is_last_round(b, a, rounds, tol, max_rounds):
-            return a[:, 0].copy(), rounds
+    rounds = _rounds(a, b, np.empty_like(a), table, counts, links, tol, max_rounds)
+    return (b if rounds % 2 else a)[:, 0].copy(), rounds
 
 
 @njit(cache=True)
