@@ -23,7 +23,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .lattice import OFFSETS, leaf, neighbours, occupant, pair_partner
+from .lattice import OFFSETS, neighbours, occupant, pair_partner
+from .state import leaf
 
 # who a module exchanges with: its lattice neighbours (faces; faces and corners with
 # --connectivity 8), or one partner per pairwise phase

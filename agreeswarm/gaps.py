@@ -16,7 +16,8 @@ from numba.extending import intrinsic
 
 from . import streams
 from .conditions import condition
-from .lattice import N_ACT, N_OBS, leaf
+from .lattice import N_ACT, N_OBS
+from .state import leaf
 
 # np.exp in Numba calls the C library's exp, on glibc a wrapper (errno on overflow and
 # underflow) around the exp itself, __exp_finite: the wrapper costs 6-8% of an agree-all
@@ -110,7 +111,12 @@ def gaps_update(theta, C, N_o, R, alpha, beta, pi=None, known=None, rows=None):
     is written): taken from the episode's cache (``cached_action``) where ``known``,
     worked out again otherwise.
     """
-    p = np.empty(theta.shape[1])
+    _update_rows(theta, C, N_o, R, alpha, beta, pi, known, rows, np.empty(theta.shape[1]))
+
+
+@leaf
+def _update_rows(theta, C, N_o, R, alpha, beta, pi, known, rows, p):
+    """gaps_update's loop over the rows (``p``: room for a row of pi)."""
     for r in range(theta.shape[0] if rows is None else rows.shape[0]):
         o = r if rows is None else rows[r]
         n = N_o[o]

@@ -14,13 +14,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .state import DEFAULT_PHYSICS, Physics
-
-# The compiled functions that allocate nothing and return no array are compiled without
-# Numba's reference counts (its private ``_nrt`` option): every array they are handed is
-# held by their caller, and the counts they would take and give back at each call (an
-# atomic add and subtract per array argument) cost about a tenth of an episode.
-leaf = njit(cache=True, _nrt=False)
+from .state import DEFAULT_PHYSICS, Physics, inlined_leaf, leaf
 
 # Neighbourhood cells numbered clockwise from north (MODEL.md table); index 0 is "stay".
 OFFSETS = np.array(
@@ -52,7 +46,7 @@ def held(grid, ox, x, y, wall_support):
     return occupied(grid, ox, x, y) or (wall_support and y < 0)
 
 
-@leaf
+@inlined_leaf
 def observation(grid, ox, x, y, true_corners):
     """o = sum b_k 2**(k-1). A corner counts only when a face next to it is occupied,
     unless ``true_corners`` (the corners seen as they are)."""
@@ -67,7 +61,7 @@ def observation(grid, ox, x, y, true_corners):
     return (n * 1 + ne * 2 + e * 4 + se * 8 + s * 16 + sw * 32 + w * 64 + nw * 128)
 
 
-@njit(cache=True)
+@leaf
 def observe_all(grid, ox, pos, phys, out):
     for i in range(pos.shape[0]):
         out[i] = observation(grid, ox, pos[i, 0], pos[i, 1], phys.true_corners)
@@ -97,7 +91,7 @@ def _ring_tables() -> np.ndarray:
 RING_JOINED = _ring_tables()
 
 
-@leaf
+@inlined_leaf
 def ring_mask(grid, ox, x, y):
     """The occupancy of the 8 cells around (x, y): bit k - 1 for cell k."""
     m = 0
@@ -107,25 +101,16 @@ def ring_mask(grid, ox, x, y):
     return m
 
 
-@njit(cache=True, inline='always')
-def _touching(pos, m, x, y, diag):
-    """Is module m a neighbour of the cell (x, y) (through a face, or a corner too)?"""
-    dx, dy = abs(pos[m, 0] - x), abs(pos[m, 1] - y)
-    return max(dx, dy) == 1 and (diag or dx + dy == 1)
-
-
-@leaf
+@inlined_leaf
 def connected_without(grid, ox, pos, mover, diag, work):
     """Are all modules but ``mover`` (-1: none left out) connected to each other, through
     faces, or faces and corners when ``diag``? ``work``: int64 scratch of 2 N (a step
     of the world asks this for many moves: one allocation per step, not per search).
 
-    With a mover, the robot must be connected on entry, as MODEL.md's invariant keeps
-    it. Then every other module reaches one of the mover's neighbours without passing
-    the mover, so the rest is connected when those neighbours are joined to each other:
-    through the mover's ring of 8 cells (any path through the mover goes round it
-    instead), which decides most moves without a search; otherwise a search from one of
-    them, which stops when it has met them all.
+    With a mover, the robot must be connected on entry (MODEL.md's invariant): every other
+    module then reaches one of the mover's neighbours, so the rest is connected when they
+    are joined without the mover. Its ring of 8 cells decides that for most moves; for
+    the others, a search from one neighbour that stops when it has met them all.
     """
     n = pos.shape[0]
     if n - (mover >= 0) <= 1:
@@ -133,9 +118,9 @@ def connected_without(grid, ox, pos, mover, diag, work):
     step = 1 if diag else 2  # faces only (1, 3, 5, 7), or corners too
     start, wanted = 0 if mover != 0 else 1, n - (mover >= 0)  # the modules to meet
     px, py = pos[max(mover, 0), 0], pos[max(mover, 0), 1]
+    if mover >= 0 and RING_JOINED[1 if diag else 0, ring_mask(grid, ox, px, py)]:
+        return True
     if mover >= 0:
-        if RING_JOINED[1 if diag else 0, ring_mask(grid, ox, px, py)]:
-            return True
         wanted = 0
         for k in range(1, 9, step):
             m = occupant(grid, ox, px + OFFSETS[k, 0], py + OFFSETS[k, 1])
@@ -146,8 +131,7 @@ def connected_without(grid, ox, pos, mover, diag, work):
         work[j] = 0
     work[start] = 1
     work[n] = start
-    top = 1
-    met = 1
+    top = met = 1  # the stack's size, the modules met
     while top > 0 and met < wanted:
         top -= 1
         j = work[n + top]
@@ -157,12 +141,13 @@ def connected_without(grid, ox, pos, mover, diag, work):
                 work[m] = 1
                 work[n + top] = m
                 top += 1
-                if mover < 0 or _touching(pos, m, px, py, diag):
+                dx, dy = abs(pos[m, 0] - px), abs(pos[m, 1] - py)  # a neighbour of the mover?
+                if mover < 0 or (max(dx, dy) == 1 and (diag or dx + dy == 1)):
                     met += 1
     return met == wanted
 
 
-@leaf
+@inlined_leaf
 def tethered(pos, mover, qy):
     """Does some module touch the wall, ``mover`` counted at height ``qy``?"""
     if qy == 0:
@@ -173,7 +158,7 @@ def tethered(pos, mover, qy):
     return False
 
 
-@leaf
+@inlined_leaf
 def _touches_another(grid, ox, i, x, y, diag):
     for k in range(1, 9, 1 if diag else 2):
         m = occupant(grid, ox, x + OFFSETS[k, 0], y + OFFSETS[k, 1])
@@ -182,7 +167,7 @@ def _touches_another(grid, ox, i, x, y, diag):
     return False
 
 
-@leaf
+@inlined_leaf
 def move_is_legal(grid, ox, pos, i, k, phys, work):
     """MODEL.md's three conditions for module ``i`` moving into its cell ``k`` (1..8),
     under the world's choices ``phys`` (wall support, connectivity); ``work`` is
@@ -227,14 +212,14 @@ def move_is_legal(grid, ox, pos, i, k, phys, work):
     return connected_without(grid, ox, pos, i, diag, work)
 
 
-@leaf
+@inlined_leaf
 def _place(grid, ox, pos, i, x, y):
     grid[pos[i, 0] + ox, pos[i, 1]] = 0
     pos[i, 0], pos[i, 1] = x, y
     grid[x + ox, y] = i + 1
 
 
-@leaf
+@inlined_leaf
 def move(grid, ox, pos, i, k, phys, work):
     """Try module ``i``'s action ``k``; return True when its cell changed."""
     if k <= 0 or not move_is_legal(grid, ox, pos, i, k, phys, work):
@@ -270,9 +255,7 @@ def arbitrate(grid, ox, pos, actions, order, moved, phys):
     n = pos.shape[0]
     work = np.empty(2 * n, dtype=np.int64)
     if phys.arbitration == SEQUENTIAL:
-        for t in range(order.shape[0]):
-            i = order[t]
-            moved[i] = move(grid, ox, pos, i, actions[i], phys, work)
+        _in_order(grid, ox, pos, actions, order, moved, phys, work)
         return
     go = np.zeros(n, dtype=np.bool_)
     to = np.empty((n, 2), dtype=np.int64)
@@ -307,6 +290,13 @@ def arbitrate(grid, ox, pos, actions, order, moved, phys):
                 moved[i] = True
             else:
                 _place(grid, ox, pos, i, start[i, 0], start[i, 1])
+
+
+@leaf
+def _in_order(grid, ox, pos, actions, order, moved, phys, work):  # sequential arbitration
+    for t in range(order.shape[0]):
+        i = order[t]
+        moved[i] = move(grid, ox, pos, i, actions[i], phys, work)
 
 
 @njit(cache=True)

@@ -2,13 +2,23 @@
 
 Plain ``NamedTuple`` classes, so a kernel reads ``robot.pos`` or ``rules.tol``
 instead of taking twenty positional arguments, and Python code builds them with
-keywords. None of them holds logic.
+keywords. None of them holds logic. Also how the compiled functions that allocate
+nothing are compiled (``leaf``, ``inlined_leaf``).
 """
 from __future__ import annotations
 
 from typing import NamedTuple
 
 import numpy as np
+from numba import njit
+
+# The compiled functions that allocate nothing and return no array are compiled without
+# Numba's reference counts (its private ``_nrt`` option): their caller holds every array
+# they are handed, and the counts taken and given back at each call (an atomic add and
+# subtract per array) cost about a tenth of an episode. Those that a loop over modules
+# calls are inlined too, into leaves only: a call hands over each array field by field.
+leaf = njit(cache=True, _nrt=False)
+inlined_leaf = njit(cache=True, _nrt=False, inline='always')
 
 
 class Physics(NamedTuple):
