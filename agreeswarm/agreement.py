@@ -208,13 +208,27 @@ def round_matrix(table, counts, links):
 
 @njit(cache=True)
 def _matmul(A, B):
-    # small matrices; a loop keeps SciPy's BLAS out of the dependencies
-    out = np.zeros((A.shape[0], B.shape[1]))
-    for i in range(A.shape[0]):
+    """A @ B for matrices >= 0, each entry summed over k in order from zero (a loop keeps
+    SciPy's BLAS out of the dependencies). Four rows at a time read a row of B once for
+    the four; a k at which all four A[i, k] are zero is left out, and a zero one among
+    them adds zero, which changes nothing."""
+    n, m = A.shape[0], B.shape[1]
+    out = np.zeros((n, m))
+    for i in range(0, n - n % 4, 4):
+        for k in range(A.shape[1]):
+            a0, a1, a2, a3 = A[i, k], A[i + 1, k], A[i + 2, k], A[i + 3, k]
+            if a0 != 0.0 or a1 != 0.0 or a2 != 0.0 or a3 != 0.0:
+                for j in range(m):
+                    b = B[k, j]
+                    out[i, j] += a0 * b
+                    out[i + 1, j] += a1 * b
+                    out[i + 2, j] += a2 * b
+                    out[i + 3, j] += a3 * b
+    for i in range(n - n % 4, n):
         for k in range(A.shape[1]):
             a = A[i, k]
             if a != 0.0:
-                for j in range(B.shape[1]):
+                for j in range(m):
                     out[i, j] += a * B[k, j]
     return out
 
