@@ -81,10 +81,12 @@ def exchange_table(grid, ox, pos, links, diag):
     return table, counts
 
 
-@njit(cache=True)
+@leaf
 def exchange_table_into(grid, ox, pos, links, diag, table, counts):
     """``exchange_table`` into the caller's arrays (the engine's step exchanges)."""
-    table[:] = -1
+    for i in range(table.shape[0]):
+        for a in range(table.shape[1]):
+            table[i, a] = -1
     phases = 8 if diag else 4
     for i in range(pos.shape[0]):
         if links == LINK_NEIGHBOURS:

@@ -23,13 +23,21 @@ from .agreement import (FLOOD, MAX_LINKS, agree_end, central_counts, exchange_ta
 from .conditions import condition
 from .config import RunConfig
 from .gaps import cached_action, gaps_update, initial_thetas, rates
-from .lattice import (N_ACT, N_OBS, arbitrate, grid_for, local_rewards, observe_all, reset,
-                      start_positions)
+from .lattice import (N_ACT, N_OBS, arbitrate_into, grid_for, local_rewards, observe_all,
+                      reset, start_positions)
 from .schemes import scheme
 from .state import (C_AGREED, C_CENTRAL, C_OWN, HANDLES, R_AGREED, R_MEAN, R_RUNNING,
-                    Counts, Draws, Learners, Results, Robot, Rules, Trace)
+                    Counts, Draws, Learners, Results, Robot, Rules, Scratch, Trace,
+                    inlined_leaf, leaf)
 
 BLOCK = 64  # episodes of random numbers drawn per numpy call
+
+
+@njit(cache=True)
+def scratch_for(n):
+    """lattice.arbitrate_into's scratch for n modules."""
+    return Scratch(np.empty(2 * n, np.int64), np.empty(n, np.bool_), np.empty((n, 2), np.int64),
+                   np.empty(n, np.bool_), np.empty((n, 2), np.int64))
 
 
 @njit(cache=True)
@@ -37,13 +45,23 @@ def policy_step(robot, learners, beta, u_t, order_t, trace, t):
     """One timestep of acting: observe, choose each action from the module's table
     with its draw ``u_t[i]``, arbitrate in ``order_t``. Writes row t of ``trace``
     (the positions at the start of the step)."""
+    policy_step_into(robot, learners, beta, u_t, order_t, trace, t,
+                     scratch_for(robot.pos.shape[0]))
+
+
+@inlined_leaf
+def policy_step_into(robot, learners, beta, u_t, order_t, trace, t, scratch):
+    """policy_step with arbitrate's scratch (lattice.arbitrate_into), allocated once an
+    episode: the engine's steps run without reference counts."""
     obs, act = trace.obs[t], trace.act[t]
     observe_all(robot.grid, robot.ox, robot.pos, robot.phys, obs)
     theta, table, pi, known = learners
     for i in range(robot.pos.shape[0]):
         act[i] = cached_action(theta, pi, known, beta, table[i], obs[i], u_t[i])
-    trace.pos[t][:] = robot.pos
-    arbitrate(robot.grid, robot.ox, robot.pos, act, order_t, trace.moved[t], robot.phys)
+        trace.pos[t, i, 0], trace.pos[t, i, 1] = robot.pos[i, 0], robot.pos[i, 1]
+    w = scratch
+    arbitrate_into(robot.grid, robot.ox, robot.pos, act, order_t, trace.moved[t], robot.phys,
+                   w.work, w.go, w.to, w.clash, w.start)
 
 
 @njit(cache=True)
@@ -56,10 +74,27 @@ def run_episode(robot, learners, counts, rules, draws, alpha, beta, trace):
     reset(robot.grid, robot.ox, robot.pos, robot.start)
     seen = np.zeros(N_OBS, dtype=np.bool_)
     running = np.zeros((n, 1))  # agree-reward-step's estimates, and room for its rounds
-    after, spare = np.empty((n, 1)), np.empty((n, 1))
-    table, n_links = np.empty((n, MAX_LINKS), np.int64), np.empty(n, np.int64)
-    for t in range(steps):
-        policy_step(robot, learners, beta, draws.u[t], draws.order[t], trace, t)
+    links = (np.empty((n, MAX_LINKS), np.int64), np.empty(n, np.int64), np.empty((n, 1)),
+             np.empty((n, 1)))  # the step exchanges' table, counts and rounds' buffers
+    steps_into(robot, learners, counts, rules, draws, beta, trace, seen, running, links,
+               scratch_for(n))
+    local = local_rewards(robot.pos, robot.start)
+    rows = np.nonzero(seen)[0]
+    used, rounds = end_of_episode(robot, learners, counts, rules, local, running[:, 0], rows,
+                                  alpha, beta)
+    rounds += rules.step_exchanges * steps
+    clear_rows(counts, learners, rows)
+    return local, used, rounds
+
+
+@leaf
+def steps_into(robot, learners, counts, rules, draws, beta, trace, seen, running, links,
+               scratch):
+    """run_episode's T steps: act, count, and run the step exchanges if any."""
+    n = robot.pos.shape[0]
+    table, n_links, after, spare = links
+    for t in range(draws.u.shape[0]):
+        policy_step_into(robot, learners, beta, draws.u[t], draws.order[t], trace, t, scratch)
         for i in range(n):
             o, a = trace.obs[t, i], trace.act[t, i]
             counts.C[i, o, a] += 1.0
@@ -73,14 +108,8 @@ def run_episode(robot, learners, counts, rules, draws, alpha, beta, trace):
                                 robot.phys.connectivity == 8, table, n_links)
             for _ in range(rules.step_exchanges):
                 round_into(running, table, n_links, rules.links, after, spare)
-                running[:] = after
-    local = local_rewards(robot.pos, robot.start)
-    rows = np.nonzero(seen)[0]
-    used, rounds = end_of_episode(robot, learners, counts, rules, local, running[:, 0], rows,
-                                  alpha, beta)
-    rounds += rules.step_exchanges * steps
-    clear_rows(counts, learners, rows)
-    return local, used, rounds
+                for i in range(n):
+                    running[i, 0] = after[i, 0]
 
 
 @njit(cache=True)

@@ -253,24 +253,31 @@ def arbitrate(grid, ox, pos, actions, order, moved, phys):
     are made one by one in ``order`` while the configuration stays valid.
     """
     n = pos.shape[0]
-    work = np.empty(2 * n, dtype=np.int64)
+    arbitrate_into(grid, ox, pos, actions, order, moved, phys, np.empty(2 * n, np.int64),
+                   np.empty(n, np.bool_), np.empty((n, 2), np.int64), np.empty(n, np.bool_),
+                   np.empty((n, 2), np.int64))
+
+
+@leaf
+def arbitrate_into(grid, ox, pos, actions, order, moved, phys, work, go, to, clash, start):
+    """arbitrate, given its scratch: ``work`` and what arbitrate allocates beside it."""
+    n = pos.shape[0]
     if phys.arbitration == SEQUENTIAL:
-        _in_order(grid, ox, pos, actions, order, moved, phys, work)
+        for t in range(order.shape[0]):
+            i = order[t]
+            moved[i] = move(grid, ox, pos, i, actions[i], phys, work)
         return
-    go = np.zeros(n, dtype=np.bool_)
-    to = np.empty((n, 2), dtype=np.int64)
     for i in range(n):
-        moved[i] = False
+        moved[i] = go[i] = clash[i] = False
+        start[i, 0], start[i, 1] = pos[i, 0], pos[i, 1]
         k = actions[i]
         if k > 0 and move_is_legal(grid, ox, pos, i, k, phys, work):
             go[i] = True
             to[i, 0], to[i, 1] = pos[i, 0] + OFFSETS[k, 0], pos[i, 1] + OFFSETS[k, 1]
-    clash = np.zeros(n, dtype=np.bool_)
     for i in range(n):
         for j in range(i + 1, n):
             if go[i] and go[j] and to[i, 0] == to[j, 0] and to[i, 1] == to[j, 1]:
                 clash[i] = clash[j] = True
-    start = pos.copy()
     if phys.arbitration == SIMULTANEOUS:
         for i in range(n):  # targets were empty at the start: no mover meets another
             if go[i] and not clash[i]:
@@ -290,13 +297,6 @@ def arbitrate(grid, ox, pos, actions, order, moved, phys):
                 moved[i] = True
             else:
                 _place(grid, ox, pos, i, start[i, 0], start[i, 1])
-
-
-@leaf
-def _in_order(grid, ox, pos, actions, order, moved, phys, work):  # sequential arbitration
-    for t in range(order.shape[0]):
-        i = order[t]
-        moved[i] = move(grid, ox, pos, i, actions[i], phys, work)
 
 
 @njit(cache=True)

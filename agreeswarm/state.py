@@ -90,6 +90,15 @@ class Rules(NamedTuple):
     central_sum: bool  # the central counts summed, not averaged
 
 
+class Scratch(NamedTuple):
+    """lattice.arbitrate_into's scratch, for N modules."""
+    work: np.ndarray  # (2 N,) int64, connected_without's
+    go: np.ndarray  # (N,) bool: the simultaneous kinds' legal moves,
+    to: np.ndarray  # (N, 2) int64: their targets,
+    clash: np.ndarray  # (N,) bool: those into the same cell,
+    start: np.ndarray  # (N, 2) int64: the positions at the start of the step
+
+
 class Draws(NamedTuple):
     """An episode's random numbers: one action draw per module and step, and the orders."""
     u: np.ndarray  # (T, N) float
