@@ -19,14 +19,18 @@ bit and the modules end at the round the engine reports.
 - ``Flood``: every module relays the records ``(j, R_j, w_j, C_j)`` it knows to the
   neighbours that lack them, until all hold all N; then each takes the weighted
   mean (``agreement.weighted_mean``), summing in ascending id.
+
+Both are an ``Exchange``, the protocol a module node drives.
 """
 from __future__ import annotations
+
+from typing import ClassVar, NamedTuple, Protocol
 
 import numpy as np
 
 from .agreement import (LINK_PAIRS, flood_scale, neighbour_average, pair_average,
                         weighted_counts, weighted_mean)
-from .bus.kinds import ROW_WIDTH
+from .bus.kinds import ROW_WIDTH, TALLY_TYPES, tally_width
 from .lattice import N_ACT, N_OBS
 
 assert ROW_WIDTH == 1 + N_ACT  # a row of counts: N_o(o), then C(o, 0..8)
@@ -41,8 +45,10 @@ class Values:
     """What a module agrees on, ⟨R, C_o, C_oa⟩, as one vector ``x``.
 
     ``x[0]`` is R; with counts, ``x[1:]`` holds row o = ``[N_o(o), C(o, 0..8)]`` for
-    every observation o (zeros where nobody has seen it). On the wire only the rows
-    with N_o > 0 travel (``wire`` / ``from_wire``).
+    every observation o (zeros where nobody has seen it). On the wire, values mixed in
+    rounds of averaging travel as the rows with N_o > 0, in float64 (``wire`` /
+    ``from_wire``); a module's own counts, whole numbers, travel as tallies: each (o, a)
+    counted and its count (``tallies`` / ``from_tallies``), about a sixth of the bytes.
     """
     __slots__ = ("x",)
 
@@ -86,6 +92,34 @@ class Values:
         rows = np.flatnonzero(t[:, 0])
         return rows.astype(np.uint8).tobytes(), t[rows].astype("<f8").tobytes()
 
+    def tallies(self) -> tuple[bytes, bytes]:
+        """A module's own counts on the wire: (cells, tallies), the cell o * 9 + a of each
+        (o, a) counted (uint16, ascending) and C(o, a) (uint8, 16 or 32: as wide as the
+        largest needs). N_o does not travel: it is its row's sum, exactly (whole numbers
+        below 2**53 sum exactly in any order). Values that are not such counts (averages)
+        cannot travel so: ValueError."""
+        t = self.table()
+        if t is None:
+            return b"", b""
+        C = t[:, 1:].ravel()
+        cells = np.flatnonzero(C)
+        n = C[cells]
+        if not (np.all((n == np.rint(n)) & (n > 0) & (n < 2**32))
+                and np.array_equal(t[:, 0], t[:, 1:].sum(axis=1))):
+            raise ValueError("only a module's own counts (whole numbers, N_o the sum of "
+                             "its row) travel as tallies")
+        width = tally_width(int(n.max())) if len(n) else 1
+        return cells.astype("<u2").tobytes(), n.astype(TALLY_TYPES[width]).tobytes()
+
+    @classmethod
+    def from_tallies(cls, R: float, cells: bytes, tallies: bytes, counts: bool) -> "Values":
+        if not counts:
+            return cls.reward(R)
+        C = np.zeros(N_OBS * N_ACT)
+        C[np.frombuffer(cells, "<u2")] = tally_values(cells, tallies)
+        C = C.reshape(N_OBS, N_ACT)
+        return cls.of_counts(R, C, C.sum(axis=1))
+
     @classmethod
     def from_wire(cls, R: float, rows: bytes, vals: bytes, counts: bool) -> "Values":
         if not counts:
@@ -96,6 +130,50 @@ class Values:
         x[1:].reshape(N_OBS, ROW_WIDTH)[r] = np.frombuffer(vals, "<f8").reshape(len(r),
                                                                                ROW_WIDTH)
         return cls(x)
+
+
+def tally_values(cells: bytes, tallies: bytes) -> np.ndarray:
+    """The counts of ``tallies`` (a checked layout: kinds.tallies_layout)."""
+    n = len(cells) // 2
+    return np.frombuffer(tallies, TALLY_TYPES[len(tallies) // n]) if n else np.zeros(0)
+
+
+class Exchange(Protocol):
+    """One module's share of one agreement, as a module node drives it: it sends what
+    ``outgoing()`` lists to ``partners()``, hands each neighbour's message (its fields, as
+    that neighbour's ``outgoing()`` made them) to ``accept()``, and calls ``advance()``
+    once ``ready()``, until ``done``; then ``result()``."""
+    round: int  # the round under way, from 1
+    phase: int  # the phase of the round under way (pairwise has several)
+    done: bool
+    forged: list[tuple[int, int]]  # (sender, origin) of records whose signature failed
+
+    @classmethod
+    def begin(cls, i: int, values: Values, links: list[int], scheme, cfg, fixed: int = 0,
+              sign=None, check=None) -> "Exchange":
+        """Module i's exchange of ``scheme`` with ``links`` in a run of ``cfg``."""
+
+    def partners(self) -> list[int]:
+        """Who I exchange with in the phase under way."""
+
+    def outgoing(self) -> list[tuple[int, dict]]:
+        """The messages of the phase under way: (destination, fields)."""
+
+    def accept(self, src: int, m: dict) -> bool:
+        """File a partner's message: True; False for a copy of one filed or combined
+        already; Refused for anything else."""
+
+    def ready(self) -> bool:
+        """Has every message of the phase under way come?"""
+
+    def missing(self) -> list[int]:
+        """The partners whose message of the phase under way has not come."""
+
+    def advance(self) -> None:
+        """Combine the phase's messages; on to the next phase, the next round, or done."""
+
+    def result(self) -> tuple[Values, int]:
+        """(my values at the end, the rounds it took)."""
 
 
 def _bits(flags: list[bool]) -> bytes:
@@ -114,6 +192,9 @@ class Rounds:
     to MODEL.md's convergence rule, decided among the modules as the module docstring
     says; ``n_modules`` sets the window W = N - 1.
     """
+    # each message carries only its sender's own values, which the access list binds to
+    # it: nothing is signed, so nothing is forged
+    forged: ClassVar[tuple] = ()
 
     def __init__(self, i: int, values: Values, links: list[int], pairwise: bool, *,
                  n_modules: int, tol: float = 0.0, max_rounds: int = 1, fixed: int = 0):
@@ -258,6 +339,25 @@ def _mix(rule, own: Values, others: list[Values]) -> Values:
     return Values(out[0])
 
 
+class Record(NamedTuple):
+    """Module j's record in a flood, as it travels: relayed as received, unpacked once."""
+    R: float
+    w: float  # n_j + 1, or 1 for the plain mean
+    cells: bytes  # its own counts on the wire (Values.tallies)
+    tallies: bytes
+    sig: bytes  # by its origin, over the rest (signing.py); empty when unsigned
+
+    @property
+    def signed(self) -> tuple:
+        """What the signature covers (with the run, the generation, the episode and j)."""
+        return self[:4]
+
+
+def records(m: dict):
+    """(j, Record) of every record a relay carries."""
+    return zip(m["ids"], map(Record, m["Rs"], m["ws"], m["cells"], m["tallies"], m["sigs"]))
+
+
 class Flood:
     """Module ``i``'s relay of records to its lattice neighbours ``links`` (ascending ids).
 
@@ -267,11 +367,14 @@ class Flood:
     lacks as far as I know. A link closes after a round in which both ends said
     complete; I am done when all my links are closed.
 
-    ``sign(R, w, rows, vals)`` signs my record; ``check(j, sig, R, w, rows, vals)`` checks
+    ``sign(R, w, cells, tallies)`` signs my record; ``check(j, sig, R, w, cells, tallies)``
+    checks
     a record of origin j before I take it, even from j itself: a record I take I relay,
-    and a bad signature found downstream would name me. A record that fails is not
-    taken, and ``forged`` lists it as (who sent it, whose it claims to be): I go on
-    waiting for the true one, from another neighbour.
+    and a bad signature found downstream would name me. A record is checked once, as its
+    message arrives (not in a burst when the round's last message comes): the same
+    record relayed again, by another neighbour or in another round, is known by its
+    bytes. A record that fails is not taken, and ``forged`` lists it as (who sent it,
+    whose it claims to be): I go on waiting for the true one, from another neighbour.
     """
 
     def __init__(self, i: int, values: Values, links: list[int], *, n_modules: int,
@@ -279,17 +382,17 @@ class Flood:
         self.i, self.n = i, n_modules
         self.links = list(links)
         w = 1.0 if unit else len(self.links) + 1.0
-        rows, vals = values.wire()
-        sig = sign(values.R, w, rows, vals) if sign else b""
-        # records as they travel (R, w, rows, vals, sig): relayed as received, unpacked once
-        self.known: dict[int, tuple] = {i: (values.R, w, rows, vals, sig)}
+        cells, tallies = values.tallies()
+        sig = sign(values.R, w, cells, tallies) if sign else b""
+        self.known: dict[int, Record] = {i: Record(values.R, w, cells, tallies, sig)}
         self.check = check
+        self.checked: dict[int, tuple] = {}  # origin -> what its good signature covered
         self.forged: list[tuple[int, int]] = []
         self.counts = values.has_counts
         self.has: dict[int, set[int]] = {j: set() for j in self.links}  # what j has, I know
         self.open = set(self.links)
         self.round = 1
-        self.inbox: dict[tuple[int, int], dict] = {}
+        self.inbox: dict[tuple[int, int], tuple[dict, set]] = {}  # -> (message, bad ids)
         self.heard: set[tuple[int, int]] = set()
         self.phase = 0  # a flood round has one phase
         self.done = not self.links
@@ -316,15 +419,16 @@ class Flood:
             self.has[j].update(send)
             recs = [self.known[k] for k in send]
             out.append((j, {"round": self.round, "complete": complete, "have": have,
-                            "ids": send, "Rs": [r[0] for r in recs],
-                            "ws": [r[1] for r in recs], "rows": [r[2] for r in recs],
-                            "vals": [r[3] for r in recs], "sigs": [r[4] for r in recs]}))
+                            "ids": send, "Rs": [r.R for r in recs],
+                            "ws": [r.w for r in recs], "cells": [r.cells for r in recs],
+                            "tallies": [r.tallies for r in recs],
+                            "sigs": [r.sig for r in recs]}))
         return out
 
     def accept(self, src: int, m: dict) -> bool:
         """As Rounds.accept."""
         r = m["round"]
-        if (r, src) in self.heard or self.inbox.get((r, src)) == m:
+        if (r, src) in self.heard or self.inbox.get((r, src), (None,))[0] == m:
             return False
         if self.done or not (r == self.round or r == self.round + 1):
             raise Refused(f"round {r} is neither the current round {self.round} nor the next")
@@ -334,11 +438,25 @@ class Flood:
             raise Refused(f"have holds {len(m['have'])} bytes, expected {(self.n + 7) // 8}")
         if any(k >= self.n for k in m["ids"]):
             raise Refused("a record of a module that is not in this run")
-        if not self.counts and any(m["rows"]):  # (no rows with counts: nothing counted)
+        if not self.counts and any(m["cells"]):  # (no cells with counts: nothing counted)
             raise Refused("counts where only a reward is agreed on")
         if (r, src) in self.inbox:
             raise Refused("a second message for the same round")
-        self.inbox[(r, src)] = m
+        self.inbox[(r, src)] = (m, {k for k, rec in records(m) if not self._genuine(k, rec)})
+        return True
+
+    def _genuine(self, k: int, rec: Record) -> bool:
+        """Is ``rec`` signed by its origin k? Checked once: a record I hold, or checked
+        before, is known by what its signature covers."""
+        if self.check is None:
+            return True
+        signed = rec.signed
+        if self.checked.get(k) == signed or (k in self.known and
+                                             self.known[k].signed == signed):
+            return True
+        if not self.check(k, rec.sig, *signed):
+            return False
+        self.checked[k] = signed
         return True
 
     def ready(self) -> bool:
@@ -355,18 +473,15 @@ class Flood:
         complete = len(self.known) == self.n  # as my messages of this round said
         closing = []
         for j in self.partners():
-            m = self.inbox.pop((self.round, j))
+            m, bad = self.inbox.pop((self.round, j))
             self.heard.add((self.round, j))
             sent = set(m["ids"])  # what j holds now, as far as I can believe it
-            for rec in zip(m["ids"], m["Rs"], m["ws"], m["rows"], m["vals"], m["sigs"]):
-                k = rec[0]
-                if k in self.known and self.known[k][:4] == rec[1:5]:
-                    continue  # a record I hold, relayed again: nothing to check
-                if self.check and not self.check(k, rec[5], *rec[1:5]):
+            for k, rec in records(m):
+                if k in bad:
                     self.forged.append((j, k))
                     sent.discard(k)  # j may lack the true one: it gets it from me
                 elif k not in self.known:
-                    self.known[k] = rec[1:]
+                    self.known[k] = rec
             self.has[j].update(np.flatnonzero(_unbits(m["have"], self.n)).tolist())
             self.has[j].update(sent)
             if complete and m["complete"]:
@@ -380,17 +495,17 @@ class Flood:
     def result(self) -> tuple[Values, int]:
         """(the weighted mean of every record, the rounds I took)."""
         ids = sorted(self.known)
-        R = np.array([self.known[j][0] for j in ids])
-        w = np.array([self.known[j][1] for j in ids])
+        R = np.array([self.known[j].R for j in ids])
+        w = np.array([self.known[j].w for j in ids])
         if not self.counts:
             return Values.reward(float(weighted_mean(R, w))), self.rounds
         C = np.zeros((len(ids), N_OBS, N_ACT))
         N_o = np.zeros((len(ids), N_OBS))
         for k, j in enumerate(ids):
-            _, _, rows, vals, _ = self.known[j]
-            r = np.frombuffer(rows, np.uint8)
-            v = np.frombuffer(vals, "<f8").reshape(len(r), ROW_WIDTH)
-            N_o[k, r], C[k, r] = v[:, 0], v[:, 1:]
+            rec = self.known[j]
+            C[k].reshape(-1)[np.frombuffer(rec.cells, "<u2")] = tally_values(rec.cells,
+                                                                              rec.tallies)
+            N_o[k] = C[k].sum(axis=1)
         rows = np.flatnonzero(N_o.sum(axis=0)).astype(np.int64)
         out_C, out_N = np.zeros((N_OBS, N_ACT)), np.zeros(N_OBS)
         weighted_counts(C, N_o, w, rows, flood_scale(w), out_C, out_N)

@@ -25,7 +25,7 @@ from typing import Callable
 
 from . import checkpoint as ck
 from . import exits, security
-from .bus.session import listening
+from .bus.transport import listening
 from .cli import config_from_args, default_out, resume_config, run_flags, tensorboard_from
 from .exits import StartError, UsageError
 from .outputs import prepare_out, result_line
@@ -97,20 +97,24 @@ class Swarm:
         """The fork server; each module it forks runs ``entry`` (``zygote.load_entry``)."""
         self.zygote = Zygote(sys.executable, label, entry, self.pgid, stderr=self.log)
 
-    def start_module(self, name: str, argv: list[str], extra: tuple[str, ...] = ()) -> None:
-        """``argv``: the arguments of ``swarm module``, kept for a restart; ``extra``:
-        more for this start only (``--parent`` is set here)."""
-        self.argv[name] = argv
+    def start_modules(self, modules: dict[str, list[str]], extra: tuple[str, ...] = ()) -> None:
+        """Each module ``name: argv`` (the arguments of ``swarm module``, kept for a
+        restart), all at once; ``extra``: more for this start only (``--parent`` is set
+        here)."""
+        self.argv.update(modules)
         if self.zygote is None or not self.zygote.alive:
-            self.start(name, [sys.executable, "-m", "agreeswarm.module_node", *argv, *extra,
-                              "--parent", str(os.getpid())])
+            for name, argv in modules.items():
+                self.start(name, [sys.executable, "-m", "agreeswarm.module_node", *argv,
+                                  *extra, "--parent", str(os.getpid())])
             return
-        pid = self.zygote.fork(name, [*argv, *extra, "--parent", str(self.zygote.proc.pid)])
-        self.procs[name] = Forked(pid, self.zygote)
+        mine = ["--parent", str(self.zygote.proc.pid)]
+        pids = self.zygote.fork_all({n: [*a, *extra, *mine] for n, a in modules.items()})
+        for name, pid in pids.items():
+            self.procs[name] = Forked(pid, self.zygote)
 
     def restart(self, name: str, extra: list[str]) -> None:
         """A module again, with its own arguments and ``extra`` (why it is restarted)."""
-        self.start_module(name, self.argv[name], tuple(extra))
+        self.start_modules({name: self.argv[name]}, tuple(extra))
 
     def dead(self) -> list[tuple[str, subprocess.Popen | Forked]]:
         return [(n, p) for n, p in self.procs.items() if p.poll() is not None]
@@ -169,7 +173,7 @@ def _security(args, s, cfg, out: Path, connect_to: str) -> str | None:
         print(f"swarm run: --open: the bus is open; anyone who reaches {s.listen} can "
               f"publish as any module or as the world, and flood records are not signed",
               file=sys.stderr)
-        s.mode = s.mode or "peer"
+        s.mode = s.mode or ("client" if s.transport == "quic" else "peer")
         return None
     if s.mode == "peer":
         raise UsageError("a closed swarm's modules join as clients of the router, which "
@@ -206,19 +210,19 @@ def cmd_run(args, module_entry: str) -> int:
                          f"{s.listen} already; give another --listen")
     hint = _security(args, s, cfg, out, connect_to)
     common = ["--name", s.name, "--timeout", repr(float(s.timeout)), "--log-level",
-              args.log_level]
+              args.log_level, "--transport", s.transport, "--copies", str(s.copies)]
     common += ["--zenoh-config", args.zenoh_config] if args.zenoh_config else []
     log = open(out / LOG, "a") if args.watch else None  # the view shows its last lines
     swarm = Swarm(log)
     try:
         swarm.start(WORLD, _world_argv(args, s, cfg, out, trace, common))
         swarm.start_zygote(s.name, module_entry)
-        for i in range(cfg.modules):
-            auth = [] if args.open else ["--credentials",
-                                         str(out / "credentials" / f"module-{i}.json")]
-            swarm.start_module(f"module {i}", [
-                "--id", str(i), "--connect", connect_to, "--mode", s.mode,
-                "--state", str(out / "modules" / str(i)), *auth, *common])
+        swarm.start_modules({f"module {i}": [
+            "--id", str(i), "--connect", connect_to, "--mode", s.mode,
+            "--state", str(out / "modules" / str(i)), *common,
+            *([] if args.open else ["--credentials", str(out / "credentials" /
+                                                           f"module-{i}.json")])]
+            for i in range(cfg.modules)})
         if hint or args.watch:  # these work once the world's router is up
             _until_listening(swarm.procs[WORLD], connect_to, s.timeout)
         if hint and not args.watch:
@@ -226,8 +230,9 @@ def cmd_run(args, module_entry: str) -> int:
         with _view(args, s, connect_to, out, cfg.episodes) as tick:
             code = _supervise(swarm, out, s.restarts, s.timeout, tick, _say(log))
     except KeyboardInterrupt:
-        print(f"\nswarm run: interrupted; stopping the swarm; outputs so far in {out}; "
-              f"go on with: swarm run --resume {out}", file=sys.stderr)
+        off_bar = "\n" if sys.stderr.isatty() else ""  # off the line of the world's bar
+        print(f"{off_bar}swarm run: interrupted; stopping the swarm; outputs so far in {out}; "
+              f"go on with: swarm run --resume {out}", file=sys.stderr)  # the children: quiet
         code = exits.INTERRUPTED
     finally:
         swarm.stop()
@@ -240,11 +245,10 @@ def cmd_run(args, module_entry: str) -> int:
 
 
 def _until_listening(world, endpoint: str, timeout: float) -> None:
-    """Wait for the world's router to listen at ``endpoint`` (a tcp or tls one), for
+    """Wait for the world's router to listen at ``endpoint``, for
     ``timeout`` at most, or until the world exits (``_supervise`` tells why)."""
     limit = time.monotonic() + timeout
-    while world.poll() is None and time.monotonic() < limit and \
-            endpoint.startswith(("tcp/", "tls/")) and not listening(endpoint):
+    while world.poll() is None and time.monotonic() < limit and not listening(endpoint):
         time.sleep(0.1)
 
 

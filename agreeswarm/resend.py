@@ -8,14 +8,24 @@ timer that fires means the request, or its answer, was lost: the process sends t
 request again, and the peer, hearing it twice, answers again. The first timeout is
 ``initial``; after it, RTO = SRTT + 4 RTTVAR from the answers of requests sent once
 (Karn's rule), at least ``floor``; each try of the same request doubles it, up to
-``cap``. A timer that fires also doubles the RTO of the requests after it, until one is
-answered without being sent again: a peer that is slow, not lost, is not asked again
-and again.
+``cap``. A timer that fires also doubles the RTO of the requests after it, and each
+answer to a request sent once halves it back: a peer that is slow, not lost, is not
+asked again and again.
+
+The RTO is also at least twice the longest answer lately (``peak``, which fades by
+``PEAK_FADE`` an answer, about half in 140): a neighbour's round comes when that
+neighbour has heard all of its own, and a round's lateness has a long tail (100
+modules on 2 cores: a mean of 0.2 s, and 1 to 3 s in the rounds that carry most
+records, which SRTT + 4 RTTVAR does not cover).
 """
 from __future__ import annotations
 
+import heapq
+import itertools
 import math
 from dataclasses import dataclass
+
+PEAK_FADE = 0.995  # of the longest answer lately, at each answer
 
 
 class Resend:
@@ -23,28 +33,40 @@ class Resend:
         self.initial, self.floor, self.cap = initial, floor, cap
         self.srtt: float | None = None
         self.rttvar = 0.0
-        self.backoff = 1  # doubled by a timer that fires, reset by a clean answer
-        self.timers: dict = {}  # peer -> [sent at, due at, tries]
+        self.peak = 0.0  # the longest answer lately, fading
+        self.backoff = 1  # doubled by a timer that fires, halved by a clean answer
+        self.timers: dict = {}  # peer -> [sent at, due at, tries, its entry in _soonest]
+        # (due at, order, peer) for every timer armed, soonest first: a process that waits
+        # for N peers finds the soonest in O(1), not by a scan of N timers per arrival.
+        # An entry whose timer was stopped or re-armed since is stale, and skipped.
+        self._soonest: list = []
+        self._order = itertools.count()
 
     @property
     def rto(self) -> float:
         base = self.initial if self.srtt is None else max(self.srtt + 4 * self.rttvar,
-                                                          self.floor)
+                                                          2 * self.peak, self.floor)
         return min(base * self.backoff, self.cap)
 
     def measured(self, rtt: float) -> None:
         """A round trip of a request sent once."""
+        self.peak = max(rtt, self.peak * PEAK_FADE)
         if self.srtt is None:
             self.srtt, self.rttvar = rtt, rtt / 2
         else:
             self.rttvar = 0.75 * self.rttvar + 0.25 * abs(self.srtt - rtt)
             self.srtt = 0.875 * self.srtt + 0.125 * rtt
 
+    def _arm(self, peer, t: list) -> None:
+        t[3] = next(self._order)
+        self.timers[peer] = t
+        heapq.heappush(self._soonest, (t[1], t[3], peer))
+
     def start(self, peers, now: float) -> None:
         """Requests went to ``peers`` at ``now``: arm their timers."""
         due = now + self.rto
         for p in peers:
-            self.timers[p] = [now, due, 0]
+            self._arm(p, [now, due, 0, None])
 
     def answered(self, peer, now: float) -> float | None:
         """``peer`` answered: stop its timer, and learn the round trip if the request went
@@ -55,13 +77,24 @@ class Resend:
             return None
         if t[2] == 0:
             self.measured(now - t[0])
-            self.backoff = 1
+            self.backoff = max(1, self.backoff // 2)
             return 0.0
         return now - t[0]
 
+    def _drop_stale(self) -> None:
+        heap = self._soonest
+        while heap and self.timers.get(heap[0][2], (None,) * 4)[3] != heap[0][1]:
+            heapq.heappop(heap)
+
     def due(self, now: float) -> list:
         """The peers whose timers fired: the RTO doubles, and each is re-armed with it."""
-        fired = [p for p, t in self.timers.items() if now >= t[1]]
+        fired = []
+        heap = self._soonest
+        while True:
+            self._drop_stale()
+            if not heap or heap[0][0] > now:
+                break
+            fired.append(heapq.heappop(heap)[2])
         if fired:
             if self.rto < self.cap:
                 self.backoff *= 2
@@ -69,14 +102,17 @@ class Resend:
                 t = self.timers[p]
                 t[2] += 1
                 t[1] = now + self.rto
+                self._arm(p, t)
         return fired
 
     def next_at(self) -> float:
         """When the next timer fires (infinity when none is armed)."""
-        return min((t[1] for t in self.timers.values()), default=math.inf)
+        self._drop_stale()
+        return self._soonest[0][0] if self._soonest else math.inf
 
     def clear(self) -> None:
         self.timers.clear()
+        self._soonest.clear()
 
     def waited(self, peer, now: float) -> float:
         """How long ``peer``'s request has waited (0 when none is armed)."""
@@ -88,10 +124,13 @@ class Resend:
 class Delivery:
     """How hard a process works to get its messages through, by its transport.
 
-    Over a reliable transport (TCP, TLS, QUIC) only a link that closes and opens again
-    loses messages: a timer waits long before it sends again. Over UDP any datagram may
-    be lost: every small message goes twice (the receiver drops the copy), and a lost
-    one is sent again after a few round trips."""
+    Over a reliable transport (TCP, TLS, QUIC's stream) a message is lost only when a
+    queue that stays full drops it, or a link closes: a timer waits long before it sends
+    again (a second at least: on a loaded host of 100 modules a neighbour's round takes
+    hundreds of milliseconds to come, and shorter timers sent every tenth message twice).
+    A datagram may be lost at any time: it is sent again after a few round trips, and
+    ``copies`` at once (the receiver drops the copy) cut the chance that a lossy link
+    loses it (3% to 0.09% with two)."""
     initial: float
     floor: float
     cap: float
@@ -101,9 +140,8 @@ class Delivery:
         return Resend(self.initial, self.floor, self.cap)
 
 
-RELIABLE = Delivery(initial=0.5, floor=0.2, cap=2.0, copies=1)
-LOSSY = Delivery(initial=0.05, floor=0.01, cap=1.0, copies=2)
-
-
-def delivery_for(endpoint: str | None) -> Delivery:
-    return LOSSY if (endpoint or "").startswith("udp/") else RELIABLE
+RELIABLE = Delivery(initial=2.0, floor=1.0, cap=8.0, copies=1)
+# a datagram (QUIC's best-effort link, bus/transport.py) may be lost at any time: sent
+# again after a few round trips (a QUIC round trip on loopback is about 0.5 ms, a step's
+# obs to act about 2 ms on a calm host); ``copies`` > 1 sends each that many times
+DATAGRAM = Delivery(initial=0.05, floor=0.01, cap=1.0, copies=1)

@@ -1,12 +1,19 @@
 """Is the engine bit for bit what it was? A digest of every episode of many runs, for
 this build and (``--baseline``) an earlier one, compared.
 
-    git worktree add /tmp/base <earlier commit>
-    python benchmarks/engine_digest.py --baseline /tmp/base
+    python benchmarks/engine_digest.py --baseline BUILD
+    python benchmarks/engine_digest.py --baseline BUILD --modules 100 --shape 10x10 \
+        --steps 100 --episodes 12
+
+BUILD is a commit (a worktree with a venv of its own, made for the run and removed
+after), a checkout (``git worktree add /tmp/base <commit>``, then ``--baseline
+/tmp/base``), or the interpreter of a venv where the earlier build is installed
+(``benchmarks/harness.py``'s builds).
 
 The runs: every condition with every scheme it accepts (300 episodes), every
 combination of MODEL.md's world choices with dgaps and agree-all (150), 20 modules,
-the central learner's sum form, a shared start, and two runs of 2,000 episodes. The
+the central learner's sum form, a shared start, and two runs of 2,000 episodes (or, with
+``--modules``, every condition with every scheme at that size, seed 4). The
 digest of a run hashes each episode's local rewards, rewards used, rounds, alpha, beta,
 positions, observations, actions, orders and moves, then the final policies.
 
@@ -17,27 +24,30 @@ tests compare the engine with the swarm, this compares it with itself.
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from engine_speed import in_build  # noqa: E402
+import harness  # noqa: E402
 
+# a child, in the build's interpreter: a digest of each run
 CHILD = r"""
 import hashlib, itertools, json, sys
-src = sys.argv[1]
-sys.path.insert(0, src)
 import numpy as np
-import agreeswarm
-assert agreeswarm.__file__.startswith(src), agreeswarm.__file__
 from agreeswarm import CONDITIONS, RunConfig
 from agreeswarm.config import ConfigError
 from agreeswarm.engine import Engine
 
+SCHEMES = ["neighbour-average", "pairwise", "flood", "flood-mean"]
+setup = json.loads(sys.argv[1]) if len(sys.argv) > 1 else {}
+
 def runs():
-    for cond, sch in itertools.product(CONDITIONS, ["neighbour-average", "pairwise", "flood",
-                                                    "flood-mean"]):
+    if setup:  # --modules: every condition with every scheme, at that size only
+        for cond, sch in itertools.product(CONDITIONS, SCHEMES):
+            yield dict(condition=cond, agreement=sch, seed=4, **setup)
+        return
+    for cond, sch in itertools.product(CONDITIONS, SCHEMES):
         yield dict(condition=cond, agreement=sch, episodes=300, seed=3)
     for arb, wall, corners, conn in itertools.product(
             ["sequential", "simultaneous", "simultaneous-greedy"], [False, True],
@@ -70,17 +80,32 @@ print(json.dumps(out))
 """
 
 
-def digests(src: Path) -> dict[str, str]:
-    return in_build(src, CHILD)
-
-
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--baseline", type=Path, required=True, metavar="DIR",
-                   help="a checkout (git worktree) of the build to compare with")
+    p.add_argument("--baseline", type=harness.build_spec, required=True, metavar="BUILD",
+                   help="the build to compare with: " + harness.BUILD_HELP)
+    p.add_argument("--modules", type=int,
+                   help="instead of the runs above: every condition with every scheme at "
+                        "N modules (with --shape, --steps, --episodes)")
+    p.add_argument("--shape", help="start rectangle WxH, beside --modules")
+    p.add_argument("--steps", type=int, help="episode length T, beside --modules")
+    p.add_argument("--episodes", type=int, default=12, help="episodes a run, beside --modules")
     args = p.parse_args()
-    print(f"digests of this build ({ROOT}) and of {args.baseline} ...", file=sys.stderr)
-    this, base = digests(ROOT), digests(args.baseline.resolve())
+    setup = {}
+    if args.modules:
+        from agreeswarm.config import ConfigError, parse_shape
+        try:
+            shape = parse_shape(args.shape) if args.shape else None
+        except ConfigError as e:
+            p.error(str(e))
+        setup = {k: v for k, v in (("modules", args.modules), ("shape", shape),
+                                   ("steps", args.steps), ("episodes", args.episodes))
+                 if v is not None}
+    builds = [harness.Build("this", sys.executable, harness.ROOT),
+              harness.build("baseline", args.baseline)]
+    print("digests of " + " and of ".join(f"{b.name} ({b.check()})" for b in builds) + " ...",
+          file=sys.stderr)
+    this, base = (b.json(CHILD, json.dumps(setup)) for b in builds)
     differ = [k for k in this if base.get(k) != this[k]]
     missing = sorted(set(base) ^ set(this))
     for k in differ:

@@ -10,14 +10,21 @@ Settings (``SETTINGS``), each a Zenoh config, a runtime and a link:
   and runtime; each reads a default (FIFO) subscriber on its main thread.
 - the others change one thing at a time: ``lean`` the swarm's one-thread runtime,
   ``lowlatency`` Zenoh's low-latency transport (qos off on every session),
-  ``unixsock`` a Unix socket for TCP, ``callback`` the swarm's receive path (a
-  callback that puts on a queue), ``two-hops`` a router in a process of its own
-  between them (the swarm before one hop), ``swarm`` the swarm's own settings (one
-  hop, lean, callback, TCP).
+  ``unixsock`` a Unix socket for TCP, ``callback`` a callback that puts on a queue,
+  ``two-hops`` a router in a process of its own between them (the swarm before one
+  hop), ``clients`` the N as clients (a swarm's modules are: the floor to compare a
+  swarm with, at 100 modules above all, where peers also link to each other).
+- ``swarm``: the swarm's own settings (one hop; clients with the lean runtime; Bus's
+  receive path, a Zenoh channel that a thread moves onto a queue; TCP), and the
+  receive path before it: ``swarm-callback`` (a callback that puts on the queue, on
+  the lean runtime's one thread) and ``swarm-callback-tx`` (the same, with a
+  transmitting thread of its own).
 
-Measured in turns: every setting once, then again, ``--pairs`` times; each median of
-``--rounds`` timesteps is printed beside the plain floor of the same turn.
-A report, not a test: it asserts nothing.
+Measured in turns (``benchmarks/harness.py``): every setting once, ``--pairs`` times,
+each turn starting with the next setting; each median of ``--rounds`` timesteps is
+printed beside the plain floor of the same turn, then each setting's median [min, max]
+over the turns, in ms and as a ratio to the plain floor, with a 20-million-iteration
+Python loop's time before and after. A report, not a test: it asserts nothing.
 """
 from __future__ import annotations
 
@@ -25,9 +32,6 @@ import argparse
 import json
 import os
 import select
-import signal
-import socket
-import statistics
 import subprocess
 import sys
 import tempfile
@@ -35,12 +39,13 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import harness  # noqa: E402
+from harness import free_port, start, stop  # noqa: E402
 
 # a child: "router" (a router only), "echo" (answers each message), "ping" (the sender)
 CHILD = r"""
-import json, os, queue, statistics, sys, time
+import json, os, queue, statistics, sys, threading, time
 import zenoh
 role, ep, conf_json, n, rounds, recv, listen = sys.argv[1:8]
 n, rounds = int(n), int(rounds)
@@ -58,6 +63,14 @@ def receiver(s, key):
     if recv == "callback":
         q = queue.SimpleQueue()
         sub = s.declare_subscriber(key, zenoh.handlers.Callback(q.put, indirect=False))
+        return sub, q.get
+    if recv == "channel":  # Bus's: a Zenoh channel, drained by a thread onto a queue
+        q = queue.SimpleQueue()
+        sub = s.declare_subscriber(key, zenoh.handlers.FifoChannel(1 << 16))
+        def drain():
+            for x in sub:
+                q.put(x)
+        threading.Thread(target=drain, daemon=True).start()
         return sub, q.get
     sub = s.declare_subscriber(key)
     return sub, sub.recv
@@ -101,6 +114,10 @@ with zenoh.open(conf) as s:
 """
 LEAN = ("(app: (worker_threads: 1), acc: (handover: app), tx: (handover: app), "
         "rx: (handover: app), net: (handover: app))")
+# the lean runtime, but for a transmitting thread of its own (keep-alives go out while
+# the one thread that receives waits for Python)
+LEAN_TX = ("(app: (worker_threads: 1), acc: (handover: app), tx: (worker_threads: 1), "
+           "rx: (handover: app), net: (handover: app))")
 LOWLATENCY = {"transport/unicast/lowlatency": True, "transport/unicast/qos/enabled": False}
 
 
@@ -110,8 +127,10 @@ class Setting:
     config: dict = field(default_factory=dict)  # Zenoh keys on every session
     runtime: str | None = None  # ZENOH_RUNTIME of the N and the sender (None: Zenoh's)
     link: str = "tcp"  # tcp or unixsock
-    recv: str = "fifo"  # fifo (a default subscriber, read on the main thread) or callback
+    recv: str = "fifo"  # fifo (a default subscriber, read on the main thread), callback
+    # (a callback that puts on a queue) or channel (a channel a thread moves to a queue)
     hops: int = 1  # 1: the sender is the router; 2: a router of its own between
+    mode: str = "peer"  # how the N join the one-hop sender's router: peer or client
 
 
 SETTINGS = [
@@ -122,32 +141,18 @@ SETTINGS = [
     Setting("unixsock", link="unixsock"),
     Setting("callback", recv="callback"),
     Setting("two-hops", hops=2),
-    # what swarm run does: one hop (the world is the router), the modules' lean runtime,
-    # the callback and queue of Bus, TCP, Zenoh's default transport
-    Setting("swarm", runtime=LEAN, recv="callback"),
+    # the N as clients, as a swarm's modules are (peers also link to each other: at 100
+    # modules a peer floor took 103 ms, a client floor 16.6 ms): the floor of a swarm
+    Setting("clients", mode="client"),
+    # what swarm run does: one hop (the world is the router), the modules' clients with
+    # the lean runtime and Bus's channel and queue, TCP, Zenoh's default transport
+    Setting("swarm", runtime=LEAN, recv="channel", mode="client"),
+    # the receive path of Bus before: a callback that puts on the queue (a Zenoh thread
+    # that waits for the GIL), and the same with a transmitting thread of its own
+    Setting("swarm-callback", runtime=LEAN, recv="callback", mode="client"),
+    Setting("swarm-callback-tx", runtime=LEAN_TX, recv="callback", mode="client"),
 ]
 BY_NAME = {s.name: s for s in SETTINGS}
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def start(argv, **kw) -> subprocess.Popen:
-    """A process in a session of its own, ended by ``stop`` (its group's id)."""
-    kw.setdefault("stdin", subprocess.DEVNULL)
-    return subprocess.Popen(argv, start_new_session=True, **kw)
-
-
-def stop(*procs) -> None:
-    for p in procs:
-        try:
-            os.killpg(p.pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
-        p.wait()
 
 
 def fan_floor(n: int, setting: Setting = SETTINGS[0], rounds: int = 500) -> float:
@@ -173,7 +178,7 @@ def fan_floor(n: int, setting: Setting = SETTINGS[0], rounds: int = 500) -> floa
                           stdout=subprocess.PIPE, stdin=subprocess.PIPE, text=True)
             procs.append(ping)
             time.sleep(0.5 if setting.hops == 1 else 0)
-            mode = {**setting.config, "mode": "peer" if setting.hops == 1 else "client"}
+            mode = {**setting.config, "mode": setting.mode if setting.hops == 1 else "client"}
             for i in range(n):
                 procs.append(start([sys.executable, "-c", CHILD, "echo", ep, json.dumps(mode),
                                     str(n), "0", setting.recv, "0"],
@@ -193,13 +198,6 @@ def fan_floor(n: int, setting: Setting = SETTINGS[0], rounds: int = 500) -> floa
             stop(*procs)
 
 
-def python_loop_s() -> float:
-    t = time.perf_counter()
-    for _ in range(20_000_000):
-        pass
-    return time.perf_counter() - t
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--modules", type=int, default=15)
@@ -208,27 +206,22 @@ def main() -> None:
     ap.add_argument("--settings", default=",".join(s.name for s in SETTINGS),
                     help="comma-separated, from: " + ", ".join(BY_NAME))
     a = ap.parse_args()
-    chosen = [BY_NAME[x] for x in a.settings.split(",")]
-    if chosen[0].name != "plain":
-        chosen.insert(0, BY_NAME["plain"])
-    print(f"{a.modules} modules, {a.rounds} timesteps a measure; 20M-iteration Python loop "
-          f"{python_loop_s():.2f} s", flush=True)
-    ratios: dict[str, list[float]] = {s.name: [] for s in chosen}
-    for turn in range(a.pairs):
-        plain = fan_floor(a.modules, chosen[0], a.rounds)
+    names = list(dict.fromkeys(["plain", *a.settings.split(",")]))  # plain, first or not
+    if unknown := [x for x in names if x not in BY_NAME]:
+        ap.error(f"--settings: no setting {', '.join(unknown)}")
+    chosen = [BY_NAME[x] for x in names]
+    report = harness.Report(f"{a.modules} modules, {a.rounds} timesteps a measure, "
+                            f"{a.pairs} turns")
+    for turn, order in harness.turns(chosen, a.pairs):
+        ms = {s.name: fan_floor(a.modules, s, a.rounds) for s in order}
+        plain = report.add("plain", "ms", ms["plain"], ".3f")
         print(f"turn {turn + 1}: plain {plain:.3f} ms", flush=True)
-        for s in chosen[1:]:
-            ms = fan_floor(a.modules, s, a.rounds)
-            ratios[s.name].append(ms / plain)
-            print(f"  {s.name:16s} " + (f"{ms:.3f} ms = {ms / plain:.2f}x plain" if ms == ms
-                                         else "hung: no result within its time"), flush=True)
-    print(f"\nmedian ratio to the plain floor [range], {a.pairs} turns "
-          f"(loop now {python_loop_s():.2f} s):")
-    for s in chosen[1:]:
-        r = [x for x in ratios[s.name] if x == x]  # nan: a turn that hung
-        hung = len(ratios[s.name]) - len(r)
-        print(f"  {s.name:16s} " + (f"{statistics.median(r):.2f}x [{min(r):.2f}, {max(r):.2f}]"
-                                   if r else "-") + (f"; hung in {hung} turns" if hung else ""))
+        for name in names[1:]:
+            report.add(name, "ms", ms[name], ".3f")
+            ratio = report.add(name, "x plain", ms[name] / plain)  # nan: it hung
+            print(f"  {name:16s} " + (f"{ms[name]:.3f} ms = {ratio:.2f}x plain" if ratio == ratio
+                                       else "hung: no result within its time"), flush=True)
+    report.end()
 
 
 if __name__ == "__main__":

@@ -51,8 +51,8 @@ def init(self, *a, sign=None, **kw):
     floods[0] += 1
     if how == "own" and self.i == me:
         R, w, rows, vals, _ = self.known[me]
-        self.known[me] = (R, w, rows, vals, FOREIGN.sign("another run", 0, 0, me, R, w,
-                                                         rows, vals))
+        self.known[me] = exchange.Record(R, w, rows, vals, FOREIGN.sign("another run", 0, 0,
+                                                                        me, R, w, rows, vals))
 
 
 def fake_of(self):
@@ -63,7 +63,7 @@ def fake_of(self):
     first = self.round == 1 or always
     if how == "forge" and first:  # signed by me, or unsigned in an open swarm
         if self.sign_mine is None:
-            self.known[victim] = (99.0, 1.0, b"", b"", b"")
+            self.known[victim] = exchange.Record(99.0, 1.0, b"", b"", b"")
             return self.known[victim]
         return 99.0, 1.0, b"", b"", self.sign_mine(99.0, 1.0, b"", b"")
     if how == "foreign" and first:
@@ -84,8 +84,8 @@ def lie(self):
     for dst, fields in out:
         if dst == victim or (self.flood, dst) in lied and not always:
             continue
-        recs = dict(zip(fields["ids"], zip(fields["Rs"], fields["ws"], fields["rows"],
-                                           fields["vals"], fields["sigs"])))
+        recs = dict(zip(fields["ids"], zip(fields["Rs"], fields["ws"], fields["cells"],
+                                           fields["tallies"], fields["sigs"])))
         if how in ("weight", "replay") and victim not in recs:
             continue  # only where the honest relay sends it
         recs[victim] = fake
@@ -94,7 +94,7 @@ def lie(self):
             self.has[dst].discard(victim)  # the true record goes next round
         ids = sorted(recs)
         fields.update(ids=ids, Rs=[recs[k][0] for k in ids], ws=[recs[k][1] for k in ids],
-                      rows=[recs[k][2] for k in ids], vals=[recs[k][3] for k in ids],
+                      cells=[recs[k][2] for k in ids], tallies=[recs[k][3] for k in ids],
                       sigs=[recs[k][4] for k in ids])
     return out
 
@@ -102,5 +102,4 @@ def lie(self):
 exchange.Flood.__init__, exchange.Flood.outgoing = init, lie
 from agreeswarm.swarm_cli import entry  # noqa: E402
 
-sys.argv = ["swarm", *args]
-entry("module")
+entry("module", args)

@@ -26,9 +26,16 @@ class ScriptedBus:
         self.sent: list[tuple[str, bytes]] = []
         self.replies: list[bytes] = []
         self.watchers = False  # does anyone subscribe to the watch/... kinds?
+        self.traffic: dict[str, list[int]] = {}  # as Bus.traffic (the tests count nothing)
 
     def watched(self, key):
         return self.watchers
+
+    def timer(self, kind):
+        return self.delivery.timer()
+
+    def declare(self, keys):
+        pass
 
     def query(self, key, timeout):
         return [self.config] if self.config is not None else []

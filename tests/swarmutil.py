@@ -95,6 +95,16 @@ def assert_same_run(swarm_out: Path, sim_out: Path, rounds: bool = True) -> None
     assert not diff, "; ".join(diff)
 
 
+def assert_same_traffic(swarm_out: Path, sim_out: Path) -> None:
+    """The engine's prediction of every kind it counts (agreeswarm/traffic.py) is what the
+    swarm's processes counted of their first sends, message for message and byte for
+    byte."""
+    got, want = summary(swarm_out)["traffic"], summary(sim_out)["traffic"]
+    for kind in want["messages"]:
+        assert (got["messages"].get(kind), got["bytes"].get(kind)) == \
+            (want["messages"][kind], want["bytes"][kind]), (kind, got, want)
+
+
 def summary(out: Path) -> dict:
     return json.loads((out / "summary.json").read_text())
 
@@ -141,21 +151,32 @@ def run_id_of(session, name: str, stop) -> str | None:
     while not stop.is_set():
         for reply in session.get(f"swarm/{name}/config", timeout=0.5):
             if reply.ok is not None:
-                return bus.decode("config", reply.ok.payload.to_bytes())["run"]
+                return bus.decode("config", reply.ok.payload.to_bytes()).run
     return None
+
+
+def in_session(sid: int) -> list[int]:
+    """Pids of the processes of session ``sid``, whatever their group."""
+    pids = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                if os.getsid(int(d.name)) == sid:
+                    pids.append(int(d.name))
+            except OSError:
+                continue
+    return pids
 
 
 def kill_session(sid: int) -> None:
     """SIGKILL every process group of session ``sid`` (a launcher started in a session of
     its own keeps its children in a group of theirs, in the same session)."""
     groups = set()
-    for d in Path("/proc").iterdir():
-        if d.name.isdigit():
-            try:
-                if os.getsid(int(d.name)) == sid:
-                    groups.add(os.getpgid(int(d.name)))
-            except OSError:
-                continue
+    for pid in in_session(sid):
+        try:
+            groups.add(os.getpgid(pid))
+        except OSError:
+            continue
     for g in groups:
         try:
             os.killpg(g, signal.SIGKILL)

@@ -44,7 +44,7 @@ def test_every_kind_round_trips():
         "agree": dict(src=2, e=0, g=0, stage="end", t=8, round=3, phase=0, R=0.5,
                       rows=bytes([3, 9]), vals=b"\0" * 160, quiet=b"\x05"),
         "relay": dict(src=2, e=0, g=1, round=1, complete=False, have=b"\x04", ids=[1, 2],
-                      Rs=[1.0, 0.0], ws=[3.0, 2.0], rows=[b"", b""], vals=[b"", b""],
+                      Rs=[1.0, 0.0], ws=[3.0, 2.0], cells=[b"", b""], tallies=[b"", b""],
                       sigs=[b"", bytes(64)]),
         "act": dict(src=1, e=0, g=0, t=0, a=8),
         "done": dict(src=1, e=0, g=0, R=0.5, rounds=12),
@@ -54,7 +54,7 @@ def test_every_kind_round_trips():
     keys = Keys("x")
     for kind, fields in samples.items():
         msg = decode(kind, encode(kind, RUN, **fields), RUN, 6, fields.get("src"))
-        assert {k: msg[k] for k in fields} == fields
+        assert {k: getattr(msg, k) for k in fields} == fields
         key = keys.of(kind, **{k: v for k, v in (("dst", 0), ("src", fields.get("src")))
                                if f"<{k}>" in kinds.kind(kind).key})
         shown = json.loads(bus.zenoh_cli_decoder(key, encode(kind, RUN, **fields)))
@@ -99,15 +99,26 @@ def pack(kind, run, **fields):
     ("agree", pack("agree", RUN, src=1, e=0, g=0, stage="later", t=8, round=1, phase=0, R=0.0,
                      rows=b"", vals=b"", quiet=b""), "stage"),
     ("relay", pack("relay", RUN, src=1, e=0, g=0, round=1, complete=True, have=b"", ids=[0, 2],
-                     Rs=[1.0], ws=[1.0], rows=[b""], vals=[b""], sigs=[b""]), "lists of one length"),
+                     Rs=[1.0], ws=[1.0], cells=[b""], tallies=[b""], sigs=[b""]), "lists of one length"),
     ("relay", pack("relay", RUN, src=1, e=0, g=0, round=1, complete=True, have=b"", ids=[2, 0],
-                     Rs=[1.0, 1.0], ws=[1.0, 1.0], rows=[b"", b""], vals=[b"", b""],
+                     Rs=[1.0, 1.0], ws=[1.0, 1.0], cells=[b"", b""], tallies=[b"", b""],
                      sigs=[b"", b""]),
      "ascending"),
     ("relay", pack("relay", RUN, src=1, e=0, g=0, round=1, complete=True, have=b"", ids=[0],
-                     Rs=[1.0], ws=[0.0], rows=[b""], vals=[b""], sigs=[b""]), "not positive"),
+                     Rs=[1.0], ws=[0.0], cells=[b""], tallies=[b""], sigs=[b""]), "not positive"),
     ("relay", pack("relay", RUN, src=1, e=0, g=0, round=1, complete=True, have=b"", ids=[0],
-                     Rs=[1.0], ws=[1.0], rows=[b""], vals=[b""], sigs=[b"x"]), "64 bytes"),
+                     Rs=[1.0], ws=[1.0], cells=[b""], tallies=[b""], sigs=[b"x"]), "64 bytes"),
+    ("counts", pack("counts", RUN, src=1, e=0, g=0, cells=b"\x05\x00", tallies=b"\x01\x00\x00"),
+     "2 a cell, and 1, 2 or 4 a tally"),
+    ("counts", pack("counts", RUN, src=1, e=0, g=0, cells=b"\x05\x00\x02\x00",
+                    tallies=bytes(8)), "ascending"),
+    ("counts", pack("counts", RUN, src=1, e=0, g=0, cells=(2304).to_bytes(2, "little"),
+                    tallies=(1).to_bytes(4, "little")), "below 2304"),
+    ("counts", pack("counts", RUN, src=1, e=0, g=0, cells=b"\x05\x00", tallies=bytes(1)),
+     "a tally of 0"),
+    ("relay", pack("relay", RUN, src=1, e=0, g=0, round=1, complete=True, have=b"", ids=[0],
+                     Rs=[1.0], ws=[1.0], cells=[b"\x07\x00"], tallies=[b""], sigs=[b""]),
+     "2 a cell, and 1, 2 or 4 a tally"),
 ])
 def test_malformed_payloads_are_refused_with_the_reason(kind, payload, why):
     with pytest.raises(BadMessage, match=why):
@@ -152,7 +163,7 @@ def test_a_new_kind_in_the_table_is_parsed_checked_decoded_guarded_and_documente
     assert key == "swarm/lab/module/2/wave/5"
     assert k.parse(key) == ("wave", "2", 5)  # the parser
     good = encode("wave", RUN, src=5, e=1, g=0, n=3)
-    assert decode("wave", good, RUN, 6, 5)["n"] == 3
+    assert decode("wave", good, RUN, 6, 5).n == 3
     with pytest.raises(BadMessage, match="field 'n' is negative"):  # the checks
         decode("wave", encode("wave", RUN, src=5, e=1, g=0, n=-1), RUN, 6, 5)
     with pytest.raises(BadMessage, match="does not match the key"):

@@ -16,12 +16,20 @@ zenoh-cli): it is sent only while someone subscribes to it (``Bus.watched``).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import Callable, NamedTuple
 
-PROTOCOL = 5  # the wire's version: every payload's first element
+PROTOCOL = 6  # the wire's version: every payload's first element
 
 
 ROW_WIDTH = 10  # a row of counts on the wire: N_o(o), then C(o, a) for the 9 actions
+CELLS = 256 * 9  # the (o, a) pairs of a module's counts: cell o * 9 + a
+# a tally is as wide as its record's largest count needs: 1, 2 or 4 bytes (little-endian)
+TALLY_TYPES = {1: "u1", 2: "<u2", 4: "<u4"}
+
+
+def tally_width(largest: int) -> int:
+    """The bytes of each tally of a record whose largest count is ``largest``."""
+    return 1 if largest <= 0xFF else 2 if largest <= 0xFFFF else 4
 
 
 class BadMessage(ValueError):
@@ -126,7 +134,13 @@ WEIGHTS = Type("weights", list, ok=_floats, rule=_positive, about="each finite a
 BITS = Type("bits", bytes, about="a bit field, least significant bit first")
 ROWS = Type("rows", bytes, about="ascending observations, uint8")
 VALS = Type("vals", bytes, about=f"{ROW_WIDTH} little-endian float64 per row of `rows`")
-ROWS_LIST = Type("list of rows", list, ok=_bins)
+CELLS_T = Type("cells", bytes, about=f"the (o, a) counted, as o * 9 + a: ascending uint16, "
+                                    f"each below {CELLS}")
+TALLIES = Type("tallies", bytes, about="C(o, a) of each cell, each > 0: uint8, uint16 or "
+                                       "uint32, as wide as the largest needs (N_o is the sum "
+                                       "of a row)")
+CELLS_LIST = Type("list of cells", list, ok=_bins)
+TALLIES_LIST = Type("list of tallies", list, ok=_bins)
 SIGS = Type("signatures", list, ok=_bins,
             rule=lambda f, v, n: None if all(len(x) in (0, 64) for x in v) else
             "a signature that is not 64 bytes", about="Ed25519, 64 bytes each; empty when unsigned")
@@ -134,7 +148,6 @@ PUBLIC_KEYS = Type("public keys", list, ok=_bins,
                    rule=lambda f, v, n: None if all(len(x) == 32 for x in v) else
                    "a public key that is not 32 bytes",
                    about="Ed25519, 32 bytes each: module j's is the j-th; none when unsigned")
-VALS_LIST = Type("list of vals", list, ok=_bins)
 BOOKS = Type("books", dict, ok=lambda v: all(type(k) is str for k in v),
              about="`bad`, `resent`, `duplicates`: reason or kind -> count; `late`: count; "
                    "`slowest_ms`: the longest a message took to be recovered")
@@ -164,17 +177,38 @@ def counts_layout(rows: bytes, vals: bytes) -> str | None:
     return None
 
 
-def _counts(m: dict) -> str | None:
-    return counts_layout(m["rows"], m["vals"])
+def tallies_layout(cells: bytes, tallies: bytes) -> str | None:
+    """cells: ascending uint16 below CELLS; tallies: one > 0 for each, of 1, 2 or 4 bytes."""
+    n = len(cells) // 2
+    if len(cells) % 2 or (n and len(tallies) // n not in TALLY_TYPES) or \
+            len(tallies) % max(n, 1) or (not n and tallies):
+        return (f"cells and tallies hold {len(cells)} and {len(tallies)} bytes: 2 a cell, "
+                f"and 1, 2 or 4 a tally")
+    if not cells:
+        return None
+    import numpy as np
+    c = np.frombuffer(cells, "<u2")
+    if c[-1] >= CELLS or (len(c) > 1 and not (c[1:] > c[:-1]).all()):
+        return f"cells must be ascending, each below {CELLS}"
+    if not np.frombuffer(tallies, TALLY_TYPES[len(tallies) // n]).all():
+        return "a tally of 0"
+    return None
 
 
-def _records(m: dict) -> str | None:
-    k = len(m["ids"])
-    if not len(m["Rs"]) == len(m["ws"]) == len(m["rows"]) == len(m["vals"]) == \
-            len(m["sigs"]) == k:
-        return "ids, Rs, ws, rows, vals and sigs must be lists of one length"
-    for rows, vals in zip(m["rows"], m["vals"]):
-        why = counts_layout(rows, vals)
+def _rows(m) -> str | None:
+    return counts_layout(m.rows, m.vals)
+
+
+def _tallies(m) -> str | None:
+    return tallies_layout(m.cells, m.tallies)
+
+
+def _records(m) -> str | None:
+    k = len(m.ids)
+    if not len(m.Rs) == len(m.ws) == len(m.cells) == len(m.tallies) == len(m.sigs) == k:
+        return "ids, Rs, ws, cells, tallies and sigs must be lists of one length"
+    for cells, tallies in zip(m.cells, m.tallies):
+        why = tallies_layout(cells, tallies)
         if why:
             return why
     return None
@@ -195,13 +229,19 @@ class Kind:
     key: str  # the pattern under swarm/<name>/
     fields: tuple[Field, ...]
     about: str
-    checks: tuple[Callable, ...] = ()  # across fields: (message) -> reason or None
+    checks: tuple[Callable, ...] = ()  # across fields: (message view) -> reason or None
     query: bool = False  # the reply of a queryable, not a publication
     # sent once, never again: it waits for room in a full queue (blocking congestion
     # control). Every other kind is sent again until it is answered (resend.py), so a
     # full queue drops it: no sender stalls behind a receiver that is gone or starved.
     once: bool = False
+    # small and sent again until answered, in every step or at every end: over QUIC it
+    # goes best effort, in a datagram (bus/transport.py)
+    datagram: bool = False
     segments: tuple[str, ...] = field(init=False, repr=False, compare=False)
+    # the typed view of a decoded payload (``schema.decode``): a NamedTuple of the protocol
+    # version ``v``, the run id ``run``, then the fields in order, each with its Python type
+    view: type = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
         object.__setattr__(self, "segments", tuple(self.key.split("/")))
@@ -211,6 +251,7 @@ class Kind:
         if self.sent_by_module != ("src" in names):
             raise ValueError(f"kind {self.name!r}: a kind with <src> in its key carries src, "
                              f"and only it")
+        object.__setattr__(self, "view", view_of(self.name, self.fields))
 
     @property
     def sent_by_module(self) -> bool:
@@ -240,6 +281,13 @@ class Kind:
     def to_watchers(self) -> bool:
         """Sent only while someone subscribes: a swarm nobody watches sends none."""
         return self.segments[0] == "watch"
+
+
+def view_of(name: str, fields: tuple[Field, ...]) -> type:
+    """The typed view of a kind's payload: ``Obs(v, run, e, g, t, o, ...)``."""
+    title = "".join(part.title() for part in name.split("-"))
+    return NamedTuple(title, [("v", int), ("run", str),
+                              *((f.name, f.type.py) for f in fields)])
 
 
 # every message about an episode carries its generation g: the world starts a new one
@@ -274,12 +322,13 @@ for _k in (
     Kind("obs", "module/<dst>/obs", (E, G, Field("t", COUNT, "the step, 0 .. T-1"),
                                      Field("o", OBSERVATION, "the observation at its start"),
                                      *OUTCOME),
-         "the observation of step t, and what the module's move of step t - 1 did"),
+         "the observation of step t, and what the module's move of step t - 1 did",
+         datagram=True),
     Kind("end", "module/<dst>/end", (E, G, Field("R", FLOAT, "the local reward x_T - x_0"),
                                      Field("mean", OPT_FLOAT, "the true mean R, for the "
                                            "conditions given it (common-reward, centralized)"),
                                      *OUTCOME),
-         "the episode is over: the local reward, the last step's outcome"),
+         "the episode is over: the local reward, the last step's outcome", datagram=True),
     Kind("hello", "module/*/hello", (E, G), "be ready to run episode e in generation g"),
     Kind("abort", "module/*/abort", (Field("reason", STR),), "the world stops the run",
          once=True),
@@ -293,17 +342,18 @@ for _k in (
           Field("rows", ROWS, "the observations it has counts of"),
           Field("vals", VALS, "their counts: N_o(o), then C(o, 0..8)"),
           Field("quiet", BITS, "what it knows of the last W rounds' quiet")),
-         "one phase of a round of averaging (neighbour-average, pairwise)", (_counts,)),
+         "one phase of a round of averaging (neighbour-average, pairwise)", (_rows,)),
     Kind("relay", "module/<dst>/relay/<src>",
          (SRC, E, G, Field("round", ROUND), Field("complete", BOOL, "it holds all N records"),
           Field("have", BITS, "the ids of the records it holds"),
           Field("ids", IDS, "the records sent: those the receiver lacks"),
-          Field("Rs", FLOATS), Field("ws", WEIGHTS), Field("rows", ROWS_LIST),
-          Field("vals", VALS_LIST), Field("sigs", SIGS, "each record's, by its origin")),
+          Field("Rs", FLOATS), Field("ws", WEIGHTS), Field("cells", CELLS_LIST),
+          Field("tallies", TALLIES_LIST), Field("sigs", SIGS, "each record's, by its origin")),
          "one round of a flood (flood, flood-mean): records of other modules", (_records,)),
     Kind("counts", "module/<dst>/counts/<src>",
-         (SRC, E, G, Field("rows", ROWS), Field("vals", VALS)),
-         "the sender's own counts, for the central learner", (_counts,)),
+         (SRC, E, G, Field("cells", CELLS_T, "the (o, a) it counted"),
+          Field("tallies", TALLIES, "how often")),
+         "the sender's own counts, for the central learner", (_tallies,)),
     Kind("ping", "module/*/ping/<src>", (SRC, G), "I hear the swarm, in generation g"),
     # module -> world
     Kind("ready", "world/ready/<src>",
@@ -311,18 +361,18 @@ for _k in (
           Field("cause", STR, "how the process before it died, or empty")),
          "back at the start of e; ready to run it once ``heard`` is every other module"),
     Kind("act", "world/act/<src>", (SRC, E, G, Field("t", COUNT), Field("a", ACTION)),
-         "the action of step t"),
+         "the action of step t", datagram=True),
     Kind("report", "world/report/<src>",
          (SRC, E, G, Field("forger", ID, "the module that sent it"),
           Field("origin", ID, "the module the record claims to be from")),
          "a record whose signature is not its origin's: dropped, and told the world",
          once=True),
     Kind("ended", "world/ended/<src>", (SRC, E, G),
-         "end(e) came: the world may stop sending it again"),
+         "end(e) came: the world may stop sending it again", datagram=True),
     Kind("done", "world/done/<src>",
          (SRC, E, G, Field("R", FLOAT, "the R its update used"),
           Field("rounds", COUNT, "the agreement rounds of the episode")),
-         "updated: episode e is over for the sender"),
+         "updated: episode e is over for the sender", datagram=True),
     Kind("theta", "world/theta/<src>",
          (SRC, G, Field("theta", THETA, "its final policy"),
           Field("books", BOOKS, "what it dropped and sent again")),

@@ -36,10 +36,10 @@ def _plan(k: K.Kind):
 
 
 def decode(kind: str, payload: bytes, run: str | None = None, n_modules: int | None = None,
-           src: int | None = None) -> dict:
-    """Check a payload of ``kind`` and return its fields by name; BadMessage names what is
-    wrong. ``run`` and ``n_modules`` are checked when given; ``src``, the sender id of
-    the key, must equal the payload's."""
+           src: int | None = None):
+    """Check a payload of ``kind`` and return its typed view (``Kind.view``: ``m.e``,
+    ``m.rows``, ...); BadMessage names what is wrong. ``run`` and ``n_modules`` are checked
+    when given; ``src``, the sender id of the key, must equal the payload's."""
     k = K.kind(kind)
     try:
         values = msgpack.unpackb(payload)
@@ -62,13 +62,14 @@ def decode(kind: str, payload: bytes, run: str | None = None, n_modules: int | N
                 raise BadMessage(f"field {name!r} must be {t.__name__}, got {type(v).__name__}")
             if f is not None and f.type.ok is not None and not f.type.ok(v):
                 raise BadMessage(f"field {name!r} must be {f.type.name}, got {type(v).__name__}")
-    msg = dict(zip(names, values))
-    if run is not None and msg["run"] != run:
+    msg = k.view._make(values)
+    if run is not None and msg.run != run:
         raise BadMessage("from another run (run id differs)")
-    if src is not None and msg.get("src") != src:
-        raise BadMessage(f"sender id {msg['src']!r} does not match the key's {src}")
+    if src is not None and getattr(msg, "src", None) != src:
+        raise BadMessage(f"sender id {getattr(msg, 'src', None)!r} does not match the key's "
+                         f"{src}")
     for f in rules:
-        why = f.type.rule(f.name, msg[f.name], n_modules)
+        why = f.type.rule(f.name, getattr(msg, f.name), n_modules)
         if why:
             raise BadMessage(why)
     for check in k.checks:
@@ -92,12 +93,12 @@ def frame_fields(positions, moved, actions) -> dict:
             "actions": np.where(acts < 0, 255, acts).astype(np.uint8).tobytes()}
 
 
-def frame_arrays(msg: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def frame_arrays(msg) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(positions (N, 2), moved (N,), actions (N,), -1 where none was taken) of a frame."""
-    pos = np.frombuffer(msg["positions"], "<i2").reshape(-1, 2).astype(np.int64)
+    pos = np.frombuffer(msg.positions, "<i2").reshape(-1, 2).astype(np.int64)
     n = len(pos)
-    moved = np.unpackbits(np.frombuffer(msg["moved"], np.uint8), bitorder="little")[:n]
-    acts = np.frombuffer(msg["actions"], np.uint8).astype(np.int64)
+    moved = np.unpackbits(np.frombuffer(msg.moved, np.uint8), bitorder="little")[:n]
+    acts = np.frombuffer(msg.actions, np.uint8).astype(np.int64)
     return pos, moved.astype(bool), np.where(acts == 255, -1, acts)
 
 
@@ -109,11 +110,16 @@ def new_run_id() -> str:
 
 def _show(f: K.Field, v):
     t = f.type
-    if t in (K.ROWS, K.ROWS_LIST):
-        return [list(x) for x in v] if isinstance(v, list) else list(v)
-    if t in (K.VALS, K.VALS_LIST):
-        rows = lambda x: floats(x).reshape(-1, ROW_WIDTH).tolist()  # noqa: E731
-        return [rows(x) for x in v] if isinstance(v, list) else rows(v)
+    if t is K.ROWS:
+        return list(v)
+    if t is K.VALS:
+        return floats(v).reshape(-1, ROW_WIDTH).tolist()
+    if t in (K.CELLS_T, K.CELLS_LIST):  # as [o, a] pairs
+        pairs = lambda x: [divmod(int(c), 9) for c in np.frombuffer(x, "<u2")]  # noqa: E731
+        return [pairs(x) for x in v] if isinstance(v, list) else pairs(v)
+    if t in (K.TALLIES, K.TALLIES_LIST):
+        ints = lambda x: np.frombuffer(x, "<u4").tolist()  # noqa: E731
+        return [ints(x) for x in v] if isinstance(v, list) else ints(v)
     if t is K.BITS:
         return np.unpackbits(np.frombuffer(v, np.uint8), bitorder="little").tolist()
     if t is K.THETA:
@@ -156,7 +162,7 @@ def zenoh_cli_decoder(key, payload: bytes) -> str:
         out.update(error=str(e), bytes=len(payload))
         return json.dumps(out)
     fields = {f.name: f for f in K.kind(name).fields}
-    for k, v in msg.items():
+    for k, v in msg._asdict().items():
         out[k] = _show(fields[k], v) if k in fields else _plain(v)
     return json.dumps(out, separators=(",", ":"))
 
@@ -165,9 +171,12 @@ def zenoh_cli_decoder(key, payload: bytes) -> str:
 
 def markdown() -> str:
     """The keys and the payloads of every kind, as docs/protocol.md shows them."""
-    lines = ["| kind | key (under `swarm/<name>/`) | from | to | what |", "|---|---|---|---|---|"]
+    lines = ["| kind | key (under `swarm/<name>/`) | from | to | over QUIC | what |",
+             "|---|---|---|---|---|---|"]
     for k in K.TABLE.values():
-        lines.append(f"| `{k.name}` | `{k.key}` | {k.sender} | {k.receiver} | {k.about} |")
+        link = "datagram" if k.datagram else "stream"
+        lines.append(f"| `{k.name}` | `{k.key}` | {k.sender} | {k.receiver} | {link} | "
+                     f"{k.about} |")
     lines += ["", "| kind | # | field | type | meaning |", "|---|---|---|---|---|"]
     for k in K.TABLE.values():
         for i, f in enumerate(k.fields, start=2):

@@ -19,7 +19,7 @@ from typing import Callable, Iterator
 
 from .. import exits
 from ..bus import DEFAULT_NAME, BadMessage, ConnectError, Keys, check_endpoint, connect, decode
-from ..bus.session import listening
+from ..bus.transport import listening
 from ..args import finite_float, int_at_least
 from ..exits import UsageError
 from .seen import Seen
@@ -66,8 +66,8 @@ class Watcher:
             reply = decode("config", replies[0])
         except BadMessage as e:
             raise ConnectError(f"the world's config reply is not one of ours: {e}") from None
-        self.run = reply["run"]
-        self.seen = Seen(reply["config"], every)
+        self.run = reply.run
+        self.seen = Seen(reply.config, every)
         self.subs: dict[str, object] = {}
         for kind in WATCHED:
             self.follow(kind)
@@ -234,10 +234,12 @@ class RunView:
                   file=sys.stderr)
         self.shown = Shown()
 
-    @staticmethod
-    def _print(lines: list[str]) -> None:
-        for line in lines:  # above the bar, if there is one: it draws itself again
-            sys.stderr.write(f"\r\x1b[K{line}\n")
+    def _print(self, lines: list[str]) -> None:
+        for line in lines:  # above the bar, if there is one: rich draws it again below
+            if self.bar is not None:
+                self.bar.print(line)
+            else:
+                print(line, file=sys.stderr)
 
     def __exit__(self, *exc) -> None:
         if self.live is not None:
