@@ -5,15 +5,56 @@ One implementation, used by the engine's compiled loop and by each module node.
 """
 from __future__ import annotations
 
+import ctypes
+
+import llvmlite.binding as llvm
 import numpy as np
-from numba import njit
+from llvmlite import ir
+from numba import njit, types
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 from . import streams
 from .conditions import condition
 from .lattice import N_ACT, N_OBS
+from .state import leaf
+
+# np.exp in Numba calls the C library's exp, on glibc a wrapper (errno on overflow and
+# underflow) around the exp itself, __exp_finite: the wrapper costs 6-8% of an agree-all
+# run. policy_row calls exp itself, by a name of its own: the same function, bit for bit
+# (its arguments are <= 0 and finite, where the wrapper only returns its result). Without
+# glibc's name, the C library's exp.
 
 
-@njit(cache=True)
+def _exp_address() -> int:
+    libc = ctypes.CDLL(None)
+    try:
+        find = libc.dlvsym
+    except AttributeError:  # not glibc
+        find = None
+    if find is not None:
+        find.restype, find.argtypes = ctypes.c_void_p, [ctypes.c_void_p] + [ctypes.c_char_p] * 2
+        addr = find(None, b"__exp_finite", b"GLIBC_2.15")
+        if addr:
+            return addr
+    return ctypes.cast(libc.exp, ctypes.c_void_p).value
+
+
+llvm.add_symbol("agreeswarm_exp", _exp_address())
+
+
+@intrinsic
+def c_exp(typingctx, x):
+    """exp(x) of the C library (the process's current ``exp``)."""
+    def codegen(context, builder, sig, args):
+        fnty = ir.FunctionType(ir.DoubleType(), [ir.DoubleType()])
+        fn = cgutils.get_or_insert_function(builder.module, fnty, "agreeswarm_exp")
+        fn.attributes.add("nounwind")
+        return builder.call(fn, args)
+    return types.float64(types.float64), codegen
+
+
+@leaf
 def policy_row(theta_row, beta, out):
     """pi(. | o) = exp(beta (theta - max theta)) normalised, summed over a = 0..8 in order."""
     m = theta_row[0]
@@ -22,7 +63,7 @@ def policy_row(theta_row, beta, out):
             m = theta_row[a]
     s = 0.0
     for a in range(theta_row.shape[0]):
-        out[a] = np.exp(beta * (theta_row[a] - m))
+        out[a] = c_exp(beta * (theta_row[a] - m))
         s += out[a]
     for a in range(theta_row.shape[0]):
         out[a] /= s
@@ -47,28 +88,37 @@ def choose_action(theta_row, beta, u):
     return sample(p, u)
 
 
-@njit(cache=True, inline='always')
-def cached_policy(learners, beta, k, o):
-    """pi(. | o) of table k, which stays fixed for an episode: worked out on the first
-    visit to o, kept in ``learners.pi[k, o]`` (``known[k, o]`` set) and read from there
-    after. The caller clears ``known`` whenever theta or beta changes."""
-    if not learners.known[k, o]:
-        policy_row(learners.theta[k, o], beta, learners.pi[k, o])
-        learners.known[k, o] = True
-    return learners.pi[k, o]
+@leaf
+def cached_action(theta, pi, known, beta, k, o, u):
+    """An action of table k in o, drawn with ``u`` from pi(. | o), which stays fixed for
+    an episode: worked out on the first visit to o, kept in ``pi[k, o]`` (``known[k, o]``
+    set) and read from there after. The arrays are a Learners' (one by one: a copy of
+    the tuple would cost a reference count per array). The caller clears ``known``
+    whenever theta or beta changes."""
+    if not known[k, o]:
+        policy_row(theta[k, o], beta, pi[k, o])
+        known[k, o] = True
+    return sample(pi[k, o], u)
 
 
 @njit(cache=True)
-def gaps_update(theta, C, N_o, R, alpha, beta, pi=None, known=None):
+def gaps_update(theta, C, N_o, R, alpha, beta, pi=None, known=None, rows=None):
     """theta(o, a) += alpha R (C(o, a) - pi(o, a) N(o)), in place.
 
-    Rows with N(o) = 0 change by exactly zero, so they are skipped. ``pi`` is that
-    of the theta and beta which generated the episode (each row is read before it
-    is written): taken from the episode's cache (``cached_policy``) where ``known``,
+    Rows with N(o) = 0 change by exactly zero, so they are skipped; ``rows`` (ascending)
+    names the only rows that may have N(o) > 0, and the others are not read. ``pi`` is
+    that of the theta and beta which generated the episode (each row is read before it
+    is written): taken from the episode's cache (``cached_action``) where ``known``,
     worked out again otherwise.
     """
-    p = np.empty(theta.shape[1])
-    for o in range(theta.shape[0]):
+    _update_rows(theta, C, N_o, R, alpha, beta, pi, known, rows, np.empty(theta.shape[1]))
+
+
+@leaf
+def _update_rows(theta, C, N_o, R, alpha, beta, pi, known, rows, p):
+    """gaps_update's loop over the rows (``p``: room for a row of pi)."""
+    for r in range(theta.shape[0] if rows is None else rows.shape[0]):
+        o = r if rows is None else rows[r]
         n = N_o[o]
         if n == 0.0:
             continue

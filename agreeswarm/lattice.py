@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .state import DEFAULT_PHYSICS, Physics
+from .state import DEFAULT_PHYSICS, Physics, inlined_leaf, leaf
 
 # Neighbourhood cells numbered clockwise from north (MODEL.md table); index 0 is "stay".
 OFFSETS = np.array(
@@ -46,7 +46,7 @@ def held(grid, ox, x, y, wall_support):
     return occupied(grid, ox, x, y) or (wall_support and y < 0)
 
 
-@njit(cache=True)
+@inlined_leaf
 def observation(grid, ox, x, y, true_corners):
     """o = sum b_k 2**(k-1). A corner counts only when a face next to it is occupied,
     unless ``true_corners`` (the corners seen as they are)."""
@@ -61,7 +61,7 @@ def observation(grid, ox, x, y, true_corners):
     return (n * 1 + ne * 2 + e * 4 + se * 8 + s * 16 + sw * 32 + w * 64 + nw * 128)
 
 
-@njit(cache=True)
+@leaf
 def observe_all(grid, ox, pos, phys, out):
     for i in range(pos.shape[0]):
         out[i] = observation(grid, ox, pos[i, 0], pos[i, 1], phys.true_corners)
@@ -91,7 +91,7 @@ def _ring_tables() -> np.ndarray:
 RING_JOINED = _ring_tables()
 
 
-@njit(cache=True)
+@inlined_leaf
 def ring_mask(grid, ox, x, y):
     """The occupancy of the 8 cells around (x, y): bit k - 1 for cell k."""
     m = 0
@@ -101,32 +101,38 @@ def ring_mask(grid, ox, x, y):
     return m
 
 
-@njit(cache=True)
+@inlined_leaf
 def connected_without(grid, ox, pos, mover, diag, work):
     """Are all modules but ``mover`` (-1: none left out) connected to each other, through
     faces, or faces and corners when ``diag``? ``work``: int64 scratch of 2 N (a step
     of the world asks this for many moves: one allocation per step, not per search).
 
-    With a mover, the robot must be connected on entry, as MODEL.md's invariant keeps
-    it. Then the answer is yes when the mover's neighbours are joined through its ring
-    of 8 cells (any path through the mover goes round it instead), which decides most
-    moves without a search of the whole robot.
+    With a mover, the robot must be connected on entry (MODEL.md's invariant): every other
+    module then reaches one of the mover's neighbours, so the rest is connected when they
+    are joined without the mover. Its ring of 8 cells decides that for most moves; for
+    the others, a search from one neighbour that stops when it has met them all.
     """
     n = pos.shape[0]
     if n - (mover >= 0) <= 1:
         return True
-    if mover >= 0 and RING_JOINED[1 if diag else 0,
-                                  ring_mask(grid, ox, pos[mover, 0], pos[mover, 1])]:
+    step = 1 if diag else 2  # faces only (1, 3, 5, 7), or corners too
+    start, wanted = 0 if mover != 0 else 1, n - (mover >= 0)  # the modules to meet
+    px, py = pos[max(mover, 0), 0], pos[max(mover, 0), 1]
+    if mover >= 0 and RING_JOINED[1 if diag else 0, ring_mask(grid, ox, px, py)]:
         return True
+    if mover >= 0:
+        wanted = 0
+        for k in range(1, 9, step):
+            m = occupant(grid, ox, px + OFFSETS[k, 0], py + OFFSETS[k, 1])
+            if m >= 0:
+                start = m
+                wanted += 1
     for j in range(n):  # work[j]: j was seen; work[n + t]: the stack
         work[j] = 0
-    start = 0 if mover != 0 else 1
     work[start] = 1
     work[n] = start
-    top = 1
-    count = 1
-    step = 1 if diag else 2  # faces only (1, 3, 5, 7), or corners too
-    while top > 0:
+    top = met = 1  # the stack's size, the modules met
+    while top > 0 and met < wanted:
         top -= 1
         j = work[n + top]
         for k in range(1, 9, step):
@@ -135,11 +141,13 @@ def connected_without(grid, ox, pos, mover, diag, work):
                 work[m] = 1
                 work[n + top] = m
                 top += 1
-                count += 1
-    return count == n - (mover >= 0)
+                dx, dy = abs(pos[m, 0] - px), abs(pos[m, 1] - py)  # a neighbour of the mover?
+                if mover < 0 or (max(dx, dy) == 1 and (diag or dx + dy == 1)):
+                    met += 1
+    return met == wanted
 
 
-@njit(cache=True)
+@inlined_leaf
 def tethered(pos, mover, qy):
     """Does some module touch the wall, ``mover`` counted at height ``qy``?"""
     if qy == 0:
@@ -150,7 +158,7 @@ def tethered(pos, mover, qy):
     return False
 
 
-@njit(cache=True)
+@inlined_leaf
 def _touches_another(grid, ox, i, x, y, diag):
     for k in range(1, 9, 1 if diag else 2):
         m = occupant(grid, ox, x + OFFSETS[k, 0], y + OFFSETS[k, 1])
@@ -159,7 +167,7 @@ def _touches_another(grid, ox, i, x, y, diag):
     return False
 
 
-@njit(cache=True)
+@inlined_leaf
 def move_is_legal(grid, ox, pos, i, k, phys, work):
     """MODEL.md's three conditions for module ``i`` moving into its cell ``k`` (1..8),
     under the world's choices ``phys`` (wall support, connectivity); ``work`` is
@@ -204,14 +212,14 @@ def move_is_legal(grid, ox, pos, i, k, phys, work):
     return connected_without(grid, ox, pos, i, diag, work)
 
 
-@njit(cache=True)
+@inlined_leaf
 def _place(grid, ox, pos, i, x, y):
     grid[pos[i, 0] + ox, pos[i, 1]] = 0
     pos[i, 0], pos[i, 1] = x, y
     grid[x + ox, y] = i + 1
 
 
-@njit(cache=True)
+@inlined_leaf
 def move(grid, ox, pos, i, k, phys, work):
     """Try module ``i``'s action ``k``; return True when its cell changed."""
     if k <= 0 or not move_is_legal(grid, ox, pos, i, k, phys, work):
@@ -220,7 +228,7 @@ def move(grid, ox, pos, i, k, phys, work):
     return True
 
 
-@njit(cache=True)
+@leaf
 def valid(grid, ox, pos, phys, work):
     """The invariants of the whole configuration: tethered, and connected unless only the
     tether is kept (``work``: connected_without's scratch)."""
@@ -245,26 +253,31 @@ def arbitrate(grid, ox, pos, actions, order, moved, phys):
     are made one by one in ``order`` while the configuration stays valid.
     """
     n = pos.shape[0]
-    work = np.empty(2 * n, dtype=np.int64)
+    arbitrate_into(grid, ox, pos, actions, order, moved, phys, np.empty(2 * n, np.int64),
+                   np.empty(n, np.bool_), np.empty((n, 2), np.int64), np.empty(n, np.bool_),
+                   np.empty((n, 2), np.int64))
+
+
+@leaf
+def arbitrate_into(grid, ox, pos, actions, order, moved, phys, work, go, to, clash, start):
+    """arbitrate, given its scratch: ``work`` and what arbitrate allocates beside it."""
+    n = pos.shape[0]
     if phys.arbitration == SEQUENTIAL:
         for t in range(order.shape[0]):
             i = order[t]
             moved[i] = move(grid, ox, pos, i, actions[i], phys, work)
         return
-    go = np.zeros(n, dtype=np.bool_)
-    to = np.empty((n, 2), dtype=np.int64)
     for i in range(n):
-        moved[i] = False
+        moved[i] = go[i] = clash[i] = False
+        start[i, 0], start[i, 1] = pos[i, 0], pos[i, 1]
         k = actions[i]
         if k > 0 and move_is_legal(grid, ox, pos, i, k, phys, work):
             go[i] = True
             to[i, 0], to[i, 1] = pos[i, 0] + OFFSETS[k, 0], pos[i, 1] + OFFSETS[k, 1]
-    clash = np.zeros(n, dtype=np.bool_)
     for i in range(n):
         for j in range(i + 1, n):
             if go[i] and go[j] and to[i, 0] == to[j, 0] and to[i, 1] == to[j, 1]:
                 clash[i] = clash[j] = True
-    start = pos.copy()
     if phys.arbitration == SIMULTANEOUS:
         for i in range(n):  # targets were empty at the start: no mover meets another
             if go[i] and not clash[i]:
@@ -305,7 +318,7 @@ def local_rewards(pos, start):
     return out
 
 
-@njit(cache=True)
+@leaf
 def neighbours(grid, ox, pos, i, out, diag):
     """Write the ids of ``i``'s neighbours (face, or face and corner when ``diag``) into
     ``out`` in ascending order; return how many."""
@@ -333,7 +346,7 @@ PAIR_CLASSES = np.array([[1, 0, 0, 0], [1, 0, 0, 1], [0, 1, 1, 0], [0, 1, 1, 1],
                         dtype=np.int64)
 
 
-@njit(cache=True)
+@leaf
 def pair_partner(grid, ox, pos, i, phase):
     """Partner of ``i`` in a phase of a pairwise round, or -1 (MODEL.md, pairwise).
 
