@@ -65,6 +65,7 @@ def add_run_options(p: argparse.ArgumentParser, episodes_default: int | None = N
     g.add_argument("--force", action="store_true", help="write into a non-empty --out")
     g.add_argument("--trace", action="store_true", help="also write trace.jsonl")
     add_tensorboard_option(g)
+    add_rerun_option(g)
     g.add_argument("--quiet", action="store_true", help="no progress bar")
     g.add_argument("--resume", metavar="DIR",
                    help="go on with the run in DIR from its last checkpoint (its settings; "
@@ -91,6 +92,33 @@ def tensorboard_from(args) -> int | None:
         except TensorBoardError as e:
             raise UsageError(str(e)) from None
     return k
+
+
+def add_rerun_option(g) -> None:
+    from .rerunlog import LATTICE_EVERY, NAME
+    g.add_argument("--rerun", type=int_at_least("--rerun", 0), nargs="?", const=LATTICE_EVERY,
+                   metavar="K",
+                   help=f"also write a Rerun recording, {NAME} in the run folder: every column "
+                        f"of curve.csv per episode, and the lattice step by step in episode 0 "
+                        f"and every K-th (default {LATTICE_EVERY}; 0: none); open it with "
+                        f"rerun OUT/{NAME}. Needs pip install 'agreeswarm[viewer]'")
+
+
+def rerun_from(args, option: str = "--rerun") -> int | None:
+    """--rerun's K, or None without it; a UsageError when rerun-sdk is missing."""
+    k = getattr(args, "rerun", None)
+    if k is not None:
+        rerun_ready(option)
+    return k
+
+
+def rerun_ready(option: str) -> None:
+    """rerun-sdk is there (the viewer extra), or a UsageError naming ``option``."""
+    from .rerunlog import RerunError, require
+    try:
+        require(option)
+    except RerunError as e:
+        raise UsageError(str(e)) from None
 
 
 def run_fields() -> tuple[str, ...]:
@@ -182,11 +210,11 @@ def cmd_sim(args: argparse.Namespace) -> int:
     else:
         cfg = config_from_args(args)
         out = Path(args.out) if args.out else default_out(cfg)
-    tensorboard = tensorboard_from(args)
+    tensorboard, rerun = tensorboard_from(args), rerun_from(args)
     with StopOnSignals() as stop:
         res = simulate(cfg, out, trace=args.trace, force=args.force, progress=not args.quiet,
                        resume=bool(args.resume), checkpoint_every=args.checkpoint_every,
-                       should_stop=stop, tensorboard=tensorboard)
+                       should_stop=stop, tensorboard=tensorboard, rerun=rerun)
     print(result_line(cfg.condition, res.summary, out))
     if res.summary["status"] == "interrupted":
         print(f"swarm sim: interrupted; go on with: swarm sim --resume {out}", file=sys.stderr)

@@ -27,6 +27,7 @@ from . import checkpoint as ck
 from . import exits, security
 from .bus.session import listening
 from .cli import config_from_args, default_out, resume_config, run_flags, tensorboard_from
+from .cli import rerun_from
 from .exits import StartError, UsageError
 from .outputs import prepare_out, result_line
 from .sim import resumable
@@ -152,6 +153,7 @@ def _prepare(args):
     s = settings(args, "run")
     user_config_readable(args.zenoh_config)
     tensorboard_from(args)  # tensorboardX is there, before anything starts
+    rerun_from(args)  # and rerun-sdk
     if args.resume:
         cfg, out = resume_config(args)
         saved = resumable(cfg, out)
@@ -193,6 +195,7 @@ def _world_argv(args, s, cfg, out: Path, trace: bool, common: list) -> list:
                                                                         else [])
     world += ["--quiet"] if args.quiet or args.watch else []  # --watch: the view shows it
     world += ["--tensorboard", str(args.tensorboard)] if args.tensorboard is not None else []
+    world += ["--rerun", str(args.rerun)] if args.rerun is not None else []
     world += [] if args.open else ["--credentials", str(out / "credentials" / "world.json")]
     return world
 

@@ -27,7 +27,7 @@ class OutputError(RuntimeError):
 
 # what a run writes, and what other commands derive from it: stale after a new run
 RUN_FILES = ("config.json", "summary.json", "curve.csv", "curve.png", "policies.npz",
-             "trace.jsonl", "eval.json", "checkpoint.npz", "swarm.log")
+             "trace.jsonl", "eval.json", "checkpoint.npz", "swarm.log", "run.rrd")
 DERIVED_DIRS = ("render", "modules", "credentials")  # derived, or the swarm's own state
 
 
@@ -249,12 +249,13 @@ class RunRecorder:
     def __init__(self, out: Path | None, episodes: int, *, trace: bool, title: str,
                  label: str = "", resume: tuple[int, dict] | None = None,
                  tensorboard: tuple[str, ...] | None = None, images: int = 0,
-                 shape: tuple[int, int] = (5, 3)):
+                 shape: tuple[int, int] = (5, 3), rerun: int | None = None, steps: int = 50,
+                 swarm: bool = False):
         self.out, self.title, self.label = out, title, label
         self.cols = {c: np.empty(episodes) for c in CURVE_COLUMNS}
         self.episodes = episodes
         self.done = 0
-        self.curve = self.trace = self.bar = self.tb = None
+        self.curve = self.trace = self.bar = self.tb = self.rerun = None
         if out is None:
             return
         if resume is not None:
@@ -275,6 +276,10 @@ class RunRecorder:
         if tensorboard:
             from .tblog import EventWriter
             self.tb = EventWriter(out, tensorboard, shape, images, first=self.done)
+        if rerun is not None:
+            from .rerunlog import RunRecording
+            self.rerun = RunRecording(out, shape, steps, every=rerun, swarm=swarm,
+                                      first=self.done)
 
     def start(self, progress: bool) -> None:
         from .progress import Progress
@@ -305,9 +310,20 @@ class RunRecorder:
         if self.tb:
             self.tb.episodes(first, [*cols, *([step_ms] if step_ms is not None else [])],
                              final)
+        if self.rerun:
+            self._rerun_episodes(first, end, cols, step_ms)
         self.done = end
         if self.bar:
             self.bar.update(len(com), com)
+
+    def _rerun_episodes(self, first, end, cols, step_ms) -> None:
+        """curve.csv's rows first..end - 1 into the Rerun recording, with the 100-episode
+        mean (a window's worth of the episodes before gives it) and the step time."""
+        lo = max(0, first - 99)
+        more = {"com_mean100": smooth(self.cols["com_displacement"][lo:end])[first - lo:]}
+        if step_ms is not None:
+            more["step_ms"] = step_ms
+        self.rerun.episodes(first, {**dict(zip(CURVE_COLUMNS[1:], cols)), **more})
 
     def offsets(self) -> dict:
         """The output files' sizes now (every finished episode is in them)."""
@@ -318,6 +334,8 @@ class RunRecorder:
                 out[name] = w.f.tell()
         if self.tb:
             self.tb.flush()
+        if self.rerun:
+            self.rerun.flush(wait=True)
         return out
 
     def curve_so_far(self) -> dict[str, np.ndarray]:
@@ -327,7 +345,7 @@ class RunRecorder:
         if self.bar:
             self.bar.close()
             self.bar = None
-        for w in (self.curve, self.trace, self.tb):
+        for w in (self.curve, self.trace, self.tb, self.rerun):
             if w:
                 w.close()
 

@@ -65,14 +65,15 @@ def resumable(cfg: RunConfig, out: Path) -> ck.Checkpoint:
 
 def simulate(cfg: RunConfig, out: str | Path | None = None, *, trace: bool = False,
              force: bool = False, progress: bool = False, resume: bool = False,
-             checkpoint_every: int = CHECKPOINT_EVERY, should_stop=None,
+             checkpoint_every: int = CHECKPOINT_EVERY, should_stop=None, rerun: int | None = None,
              plot: bool = True, tensorboard: int | None = None) -> RunResult:
     """Run ``cfg`` in process. With ``out``, write config/summary/curve/policies (and trace)
     and checkpoints; ``resume`` goes on from ``out``'s checkpoint. ``should_stop()`` is
     asked after every block of episodes (a call of the compiled code: at most
     engine.BLOCK episodes, some milliseconds), for a clean stop on a signal. ``plot``:
     draw curve.png (a sweep's runs leave their curves to its report). ``tensorboard``:
-    TensorBoard event files too, an image every that many episodes (0: none)."""
+    TensorBoard event files too, an image every that many episodes (0: none). ``rerun``:
+    a Rerun recording too (run.rrd), the lattice step by step every that many episodes."""
     cfg = cfg.resolved()
     engine = Engine(cfg)
     saved = None
@@ -89,7 +90,7 @@ def simulate(cfg: RunConfig, out: str | Path | None = None, *, trace: bool = Fal
                       title=f"{cfg.condition}, {cfg.modules} modules, T={cfg.steps}",
                       resume=(saved.episode, saved.meta["outputs"]) if saved else None,
                       tensorboard=None if tensorboard is None else TAGS,
-                      images=tensorboard or 0, shape=cfg.shape)
+                      images=tensorboard or 0, shape=cfg.shape, rerun=rerun, steps=cfg.steps)
     if out_dir is not None:
         write_config(out_dir, cfg.to_dict(), engine="sim")
     wall0 = saved.meta["wall_time"] if saved else 0.0
@@ -109,8 +110,7 @@ def simulate(cfg: RunConfig, out: str | Path | None = None, *, trace: bool = Fal
         for blk in engine.blocks(checkpoint_every):
             r = blk.results
             rec.episodes_from(blk.first, r.local, r.used, blk.alpha, blk.beta, r.rounds, r.final)
-            if rec.trace:
-                write_trace(rec.trace, blk)
+            write_steps(rec, blk)
             if checkpoint_every and engine.next % checkpoint_every == 0:
                 save_checkpoint()
             if should_stop is not None and should_stop() and engine.next < cfg.episodes:
@@ -123,6 +123,14 @@ def simulate(cfg: RunConfig, out: str | Path | None = None, *, trace: bool = Fal
     summary = rec.finish(wall0 + time.perf_counter() - t0, theta, plot=plot,
                          condition=cfg.condition, engine="sim", status=status)
     return RunResult(cfg, rec.cols, theta, summary, out_dir)
+
+
+def write_steps(rec: RunRecorder, blk) -> None:
+    """A block's steps, into trace.jsonl and the Rerun recording (those that are on)."""
+    if rec.trace:
+        write_trace(rec.trace, blk)
+    if rec.rerun:
+        rec.rerun.block(blk)
 
 
 def write_trace(trace, blk) -> None:

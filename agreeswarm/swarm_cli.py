@@ -16,6 +16,7 @@ from pathlib import Path
 from . import exits, security
 from .bus import DEFAULT_ENDPOINT, DEFAULT_NAME, ConnectError, connect
 from .cli import add_run_options, config_from_args, default_out, resume_config, tensorboard_from
+from .cli import rerun_from
 from .endpoint import setup_logging
 from .exits import StartError, UsageError
 from .outputs import prepare_out, result_line
@@ -50,7 +51,7 @@ def cmd_world(args) -> int:
     if s.listen and s.connect:
         raise UsageError("give --listen (be the router) or --connect (use one), not both")
     user_config_readable(args.zenoh_config)
-    tensorboard = tensorboard_from(args)
+    tensorboard, rerun = tensorboard_from(args), rerun_from(args)
     set_title(f"swarm world [{s.name}]")
     saved = None
     if args.resume:
@@ -74,7 +75,7 @@ def cmd_world(args) -> int:
                 bus, cfg, out, trace=trace, progress=not args.quiet, deadline=s.deadline,
                 timeout=s.timeout, endpoint=listen or s.connect,
                 rejoin_timeout=s.rejoin_timeout, checkpoint_every=s.checkpoint_every,
-                resume=saved, verify_keys=keys, tensorboard=tensorboard).run()
+                resume=saved, verify_keys=keys, tensorboard=tensorboard, rerun=rerun).run()
     except (ConnectError, WorldError) as e:
         print(f"swarm world: {e}; outputs so far in {out}; go on with --resume {out}",
               file=sys.stderr)

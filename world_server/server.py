@@ -72,15 +72,15 @@ class WorldError(EndpointError):
 
 class WorldServer(Endpoint):
     HANDLERS = {"ready": "_on_ready", "act": "_on_act", "ended": "_on_ended", "done": "_on_done",
-                "theta": "_on_theta", "report": "_on_report"}
-    ACCEPTS = ("world",)
+                "theta": "_on_theta", "report": "_on_report", "status": "_on_status"}
+    ACCEPTS = ("world", None)  # None: the watchers' keys, of which it hears status (--rerun)
     Error = WorldError
 
     def __init__(self, bus: Bus, cfg: RunConfig, out: Path, *, trace: bool = False,
                  progress: bool = True, deadline: float = 5.0, timeout: float = 60.0,
                  endpoint: str = "", rejoin_timeout: float = 60.0, checkpoint_every: int = 10,
                  resume: ck.Checkpoint | None = None, verify_keys: list[bytes] = (),
-                 tensorboard: int | None = None):
+                 tensorboard: int | None = None, rerun: int | None = None):
         super().__init__(bus, "world", timeout)
         self.cfg = cfg.resolved()
         self.cond, self.scheme = condition(self.cfg.condition), scheme(self.cfg.agreement)
@@ -88,6 +88,7 @@ class WorldServer(Endpoint):
         self.deadline, self.endpoint = deadline, endpoint
         self.rejoin_timeout, self.every, self.resumed = rejoin_timeout, checkpoint_every, resume
         self.tensorboard = tensorboard  # event files too, an image every that many episodes
+        self.rerun = rerun  # a Rerun recording too, the lattice drawn every that many episodes
         self.n = self.cfg.modules
         self.everyone = set(range(self.n))
         self.verify_keys = list(verify_keys)  # handed to the modules: signed records
@@ -130,12 +131,15 @@ class WorldServer(Endpoint):
                                      f"(swarm)",
                                resume=(resume.episode, resume.meta["outputs"]) if resume
                                else None, shape=cfg.shape, images=self.tensorboard or 0,
-                               tensorboard=None if self.tensorboard is None else SWARM_TAGS)
+                               tensorboard=None if self.tensorboard is None else SWARM_TAGS,
+                               rerun=self.rerun, steps=cfg.steps, swarm=True)
         write_config(self.out, cfg.to_dict(), engine="swarm", swarm=k.name,
                      endpoint=self.endpoint, protocol=PROTOCOL)
         self.bus.serve(k.config)
         self.bus.subscribe(k.world_inbox)
         self.bus.watch(k.alive_modules)
+        if self.rec.rerun:  # each module's books, for the recording: they send them then
+            self.bus.subscribe(k.of("status"))
         self.bus.token(k.alive_world)
         self.world_rng = streams.world(cfg.seed)
         if resume:
@@ -341,6 +345,8 @@ class WorldServer(Endpoint):
         moved = ep.step(w.t, acts)
         if self.rec.trace is not None:
             self.rec.trace.step(w.e, w.t, before, obs, acts, ep.orders[w.t], moved)
+        if self.rec.rerun:
+            self.rec.rerun.step(w.e, w.t, before, ep.lat.pos, acts, moved)
         self.show("frame", lambda: dict(e=w.e, g=w.g, t=w.t + 1,
                                         **frame_fields(ep.lat.pos, moved, acts)))
         self.books.phases[2] += time.perf_counter() - t1
@@ -374,6 +380,10 @@ class WorldServer(Endpoint):
         if self.rec.trace is not None:
             self.rec.trace.end(self.where.e, ep.lat.pos, ep.local, used)
         step_ms = 1e3 * ep.step_s / self.cfg.steps
+        if self.rec.rerun:  # before the episode's row: it may send what it holds
+            self.rec.rerun.modules(self.where.e, rounds=[self.dones[i].rounds
+                                                         for i in range(self.n)],
+                                   restarts=self._restarts())
         self.rec.episode(self.where.e, ep.local, used, ep.alpha, ep.beta, rounds,
                          final=ep.lat.pos, step_ms=step_ms)
         self.show("episode", lambda: self._episode_shown(rounds, step_ms))
@@ -381,14 +391,19 @@ class WorldServer(Endpoint):
     def _episode_shown(self, rounds: int, step_ms: float) -> dict:
         """The episode just recorded, for watchers: its row of curve.csv, and more."""
         w, c = self.where, self.rec.cols
-        restarts = [0] * self.n
-        for r in self.books.restarts:
-            restarts[r["module"]] += 1
+        restarts = self._restarts()
         return dict(e=w.e, g=w.g, com=float(c["com_displacement"][w.e]),
                     used=float(c["reward_used"][w.e]), alpha=float(c["alpha"][w.e]),
                     beta=float(c["beta"][w.e]), rounds=int(rounds), step_ms=float(step_ms),
                     episodes=self.cfg.episodes, restarts=restarts,
                     wall=float(self.wall0 + time.perf_counter() - self.t0))
+
+    def _restarts(self) -> list[int]:
+        """Each module's restarts so far, by id."""
+        restarts = [0] * self.n
+        for r in self.books.restarts:
+            restarts[r["module"]] += 1
+        return restarts
 
     # --- the end of the run ---------------------------------------------------------------
 
@@ -538,6 +553,11 @@ class WorldServer(Endpoint):
             raise BadMessage("a policy before the end of the run, or a second one")
         self.thetas[src] = m
         self._answered(src)
+
+    def _on_status(self, m, src):
+        """Module src's books after its update of episode m.e: for the recording only."""
+        if self.rec.rerun:
+            self.rec.rerun.status(src, m.e, bad=m.bad, late=m.late, resent=m.resent)
 
     def _on_report(self, m, src):
         """Module src dropped a record that module m.forger sent as module
