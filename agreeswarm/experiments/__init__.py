@@ -57,11 +57,13 @@ def write_report(out: Path, profile: Profile, seeds: int, D, timing: dict) -> No
 
 def reproduce(profile: str | Profile, out: str | Path, jobs: int | None = None,
               seeds: int | None = None, progress: bool = True, report: bool = True,
-              scheduler: str | None = None, tensorboard: int | None = None) -> dict:
+              scheduler: str | None = None, tensorboard: int | None = None,
+              rerun: int | None = None) -> dict:
     """Run (or resume) a reproduction and write its report; the Python API of the command.
     ``scheduler``: a Dask cluster's address for the runs (``cluster.py``); the local pool
     of ``jobs`` processes without. ``tensorboard``: every run writes TensorBoard event
-    files too, with an image every that many episodes (0: none)."""
+    files too, with an image every that many episodes (0: none); ``rerun``: a Rerun
+    recording too (run.rrd), the lattice drawn every that many episodes."""
     prof = PROFILES[profile] if isinstance(profile, str) else profile
     n_seeds = prof.seeds if seeds is None else seeds
     jobs = jobs or os.cpu_count() or 1
@@ -82,7 +84,7 @@ def reproduce(profile: str | Profile, out: str | Path, jobs: int | None = None,
                       f"already, {len(todo)} to run on {where.label}"
                       + (f" ({cleaned} unfinished removed)" if cleaned else ""),
                       file=sys.stderr)
-            failures = run_tasks(todo, where, progress, len(done), tensorboard)
+            failures = run_tasks(todo, where, progress, len(done), tensorboard, rerun)
         t_runs = time.perf_counter() - t0
         result = {"runs": len(tasks), "skipped": len(done), "ran": len(todo) - len(failures),
                   "failed": [(str(t.final), msg) for t, msg in failures],
@@ -104,14 +106,15 @@ def reproduce(profile: str | Profile, out: str | Path, jobs: int | None = None,
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
-    from ..cli import tensorboard_from
+    from ..cli import rerun_from, tensorboard_from
     from ..exits import UsageError
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {out} exists and is not a folder")
     try:
         res = reproduce(args.profile, out, args.jobs, args.seeds, progress=not args.quiet,
-                        scheduler=args.scheduler, tensorboard=tensorboard_from(args))
+                        scheduler=args.scheduler, tensorboard=tensorboard_from(args),
+                        rerun=rerun_from(args))
     except SweepError as e:
         raise UsageError(str(e)) from None
     except ClusterError as e:
@@ -168,8 +171,9 @@ def register(sub) -> None:
                         "local:N (N worker processes here); needs the extra .[cluster]. "
                         "Default: a local pool of --jobs processes")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
-    from ..cli import add_tensorboard_option
+    from ..cli import add_rerun_option, add_tensorboard_option
     add_tensorboard_option(p)
+    add_rerun_option(p)
     p.set_defaults(func=cmd_reproduce)
 
 

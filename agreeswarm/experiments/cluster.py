@@ -64,14 +64,15 @@ def build_digest() -> str:
     return f"{agreeswarm.__version__}+{h.hexdigest()[:16]}"
 
 
-def run_remote(cfg_dict: dict, tensorboard: int | None = None) -> dict[str, bytes]:
+def run_remote(cfg_dict: dict, tensorboard: int | None = None,
+               rerun: int | None = None) -> dict[str, bytes]:
     """On a worker: one learning run in a temporary folder; its files, by relative path."""
     from ..config import RunConfig
     from ..sim import simulate
     with tempfile.TemporaryDirectory(prefix="agreeswarm-run-") as d:
         out = Path(d) / "run"
         simulate(RunConfig.from_dict(cfg_dict), out=out, force=True, plot=False,
-                 tensorboard=tensorboard)
+                 tensorboard=tensorboard, rerun=rerun)
         return {f.relative_to(out).as_posix(): f.read_bytes()
                 for f in sorted(out.rglob("*")) if f.is_file()}
 

@@ -61,7 +61,8 @@ def plan(out: Path, profile: Profile, seeds: int | None = None,
             for arm in (ARMS if arms is None else arms).values() for s in range(n)]
 
 
-def _run_task(cfg_dict: dict, final: str, tmp: str, tensorboard: int | None = None) -> dict:
+def _run_task(cfg_dict: dict, final: str, tmp: str, tensorboard: int | None = None,
+              rerun: int | None = None) -> dict:
     """Worker: one learning run into ``tmp``, renamed to ``final`` when complete."""
     from ..sim import simulate
     final_p, tmp_p = Path(final), Path(tmp)
@@ -70,7 +71,7 @@ def _run_task(cfg_dict: dict, final: str, tmp: str, tensorboard: int | None = No
     # no curve.png: 150 runs would spend most of a tiny profile drawing them, and the
     # report draws every curve
     res = simulate(RunConfig.from_dict(cfg_dict), out=tmp_p, force=True, plot=False,
-                   tensorboard=tensorboard)
+                   tensorboard=tensorboard, rerun=rerun)
     if final_p.exists():  # never a finished run: those are skipped
         shutil.rmtree(final_p)
     os.rename(tmp_p, final_p)
@@ -146,10 +147,12 @@ class SweepProgress:
 
 
 def run_tasks(tasks: list[Task], runner, progress: bool = True,
-              n_done_before: int = 0, tensorboard: int | None = None) -> list[tuple[Task, str]]:
+              n_done_before: int = 0, tensorboard: int | None = None,
+              rerun: int | None = None) -> list[tuple[Task, str]]:
     """Run the tasks on ``runner`` (``cluster.runner``: the local pool or a Dask cluster),
     longest first; return the failures. A remote run's files come back to be written
-    here. ``tensorboard``: each run writes event files too (``simulate``'s)."""
+    here. ``tensorboard``, ``rerun``: each run writes event files, or a Rerun recording,
+    too (``simulate``'s)."""
     from .cluster import run_remote, write_files
     todo = sorted(tasks, key=lambda t: -t.cost)
     bar = SweepProgress(todo, n_done_before, enabled=progress, status=runner.status)
@@ -158,11 +161,11 @@ def run_tasks(tasks: list[Task], runner, progress: bool = True,
         return failures
     ex = runner.executor
     if runner.remote:
-        futures = {ex.submit(run_remote, t.cfg.to_dict(), tensorboard): i
+        futures = {ex.submit(run_remote, t.cfg.to_dict(), tensorboard, rerun): i
                    for i, t in enumerate(todo)}
     else:
         futures = {ex.submit(_run_task, t.cfg.to_dict(), str(t.final), str(t.tmp),
-                             tensorboard): i for i, t in enumerate(todo)}
+                             tensorboard, rerun): i for i, t in enumerate(todo)}
     pending = set(futures)
     try:
         while pending:
