@@ -154,6 +154,7 @@ def _prepare(args):
     user_config_readable(args.zenoh_config)
     tensorboard_from(args)  # tensorboardX is there, before anything starts
     rerun_from(args)  # and rerun-sdk
+    web_ready(args)
     if args.resume:
         cfg, out = resume_config(args)
         saved = resumable(cfg, out)
@@ -252,8 +253,25 @@ def _until_listening(world, endpoint: str, timeout: float) -> None:
         time.sleep(0.1)
 
 
+def web_ready(args) -> None:
+    """--web: not with --watch, and rerun-sdk is there."""
+    if getattr(args, "web", None) is not None:
+        if args.watch:
+            raise UsageError("give --watch (the terminal's view) or --web (a browser's), "
+                             "not both")
+        from .cli import rerun_ready
+        rerun_ready("--web")
+
+
 def _view(args, s, endpoint: str, out: Path, episodes: int):
-    """--watch: the live view, whose ``tick`` the loop calls; else a tick that does nothing."""
+    """--watch: the live view, whose ``tick`` the loop calls; --web: the web viewer's
+    feed; else a tick that does nothing."""
+    if getattr(args, "web", None) is not None:
+        from .watch.command import Watcher
+        from .watch.web import RunWeb
+        creds = out / "credentials" / "observer.json5"
+        return RunWeb(s.name, endpoint, None if args.open else str(creds), args.web,
+                      s.timeout, Watcher)
     if not args.watch:
         return nullcontext(lambda: None)
     from .watch.command import RunView

@@ -125,20 +125,21 @@ class Recording:
 
     def __init__(self, shape: tuple[int, int], steps: int, *, every: int = LATTICE_EVERY,
                  recording_id: str | None = None, swarm: bool = False,
-                 flush_every: float = FLUSH_EVERY, timeline: str = "episode",
-                 name: str | None = None):
+                 flush_every: float = FLUSH_EVERY, books_every: float | None = None,
+                 timeline: str = "episode", name: str | None = None):
         self.rr = require()
         self.shape, self.steps, self.every, self.swarm = tuple(shape), int(steps), every, swarm
         self.n = self.shape[0] * self.shape[1]
         self.stride, self.timeline = self.steps + 1, timeline
-        self.flush_every = flush_every
+        # the modules' books (N entities each) may go less often than the rest
+        self.flush_every, self.books_every = flush_every, books_every or flush_every
         self.stream = self.rr.RecordingStream(APP, recording_id=recording_id,
                                               send_properties=False)
         if name:
             self.stream.send_recording_name(name)
         self.tables: dict[tuple[str, ...], list] = {}  # its entities -> [(episodes, values)]
         self.frames: list[tuple] = []
-        self.flushed = time.monotonic()
+        self.flushed = self.books_flushed = time.monotonic()
         self.statics_sent = False
 
     # --- where it goes ------------------------------------------------------------------
@@ -261,16 +262,20 @@ class Recording:
     # --- sending ------------------------------------------------------------------------
 
     def flush_if_due(self) -> None:
-        if time.monotonic() - self.flushed >= self.flush_every:
-            self.flush()
+        now = time.monotonic()
+        if now - self.flushed >= self.flush_every:
+            self.flush(books=now - self.books_flushed >= self.books_every)
 
-    def flush(self, wait: bool = False) -> None:
-        """Send what is kept; ``wait``: until it is written (a checkpoint's)."""
+    def flush(self, wait: bool = False, books: bool = True) -> None:
+        """Send what is kept (the modules' books too, unless not ``books``); ``wait``:
+        until it is written (a checkpoint's)."""
         rr = self.rr
-        for batch in [*self._scalar_batches(), *self._frame_batches()]:
+        for batch in [*self._scalar_batches(books), *self._frame_batches()]:
             rr.send_record_batch(batch, recording=self.stream,
                                  index=[self.timeline, "step"])
         self.flushed = time.monotonic()
+        if books:
+            self.books_flushed = self.flushed
         if wait:
             self.stream.flush()
 
@@ -290,10 +295,15 @@ class Recording:
             arrays.append(a)
         return pa.RecordBatch.from_arrays(arrays, schema=pa.schema(fields))
 
-    def _scalar_batches(self):
+    def _scalar_batches(self, books: bool = True):
         import pyarrow as pa
         desc = self.rr.Scalars.descriptor_scalars()
-        tables, self.tables = self.tables, {}
+        tables = self.tables
+        if books:
+            self.tables = {}
+        else:  # the modules' books wait for the next flush that takes them
+            self.tables = {k: v for k, v in tables.items() if k[0].startswith("modules/")}
+            tables = {k: v for k, v in tables.items() if k not in self.tables}
         for entities, parts in tables.items():
             episodes = np.concatenate([p[0] for p in parts])
             ones = np.ones(len(episodes), dtype=np.int32)

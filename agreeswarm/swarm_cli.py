@@ -165,6 +165,8 @@ def _run_parser(sub) -> None:
     p.add_argument("--watch", action="store_true",
                    help="show the live view of swarm watch in place of the progress bar: q "
                         "goes back to the bar, Ctrl-C stops the run")
+    from .watch.web import add_web_option
+    add_web_option(p, "with the progress bar, the live view in a browser: ")
     p.add_argument("--open", action="store_true",
                    help="an open bus, as before credentials: anyone who reaches the router may "
                         "speak as any process (for tests that inject messages)")

@@ -59,6 +59,7 @@ class Watcher:
 
     def __init__(self, bus, name: str, every: int = 1, timeout: float = ASK_FOR):
         self.bus, self.name, self.keys = bus, name, Keys(name)
+        self.also = None  # (kind, message, src) -> None: told each message taken (--web)
         replies = bus.ask(self.keys.config, timeout)  # the world may be starting
         if not replies:
             raise ConnectError(f"no world of swarm {name!r} answered within {timeout:g} s")
@@ -104,7 +105,10 @@ class Watcher:
             return
         try:
             kind, _, src = self.keys.parse(item.key)
-            seen.on(kind, decode(kind, item.payload, self.run, seen.n, src), src)
+            msg = decode(kind, item.payload, self.run, seen.n, src)
+            seen.on(kind, msg, src)
+            if self.also is not None:
+                self.also(kind, msg, src)
         except BadMessage:
             seen.bad += 1
 
@@ -312,6 +316,9 @@ def _run_config(d: Path, timeout: float) -> dict:
 
 def cmd_watch(args) -> int:
     name, endpoint, config = where_to(args)
+    if args.web is not None:  # Rerun's web viewer in place of the terminal's view
+        from .web import cmd_web
+        return cmd_web(args, (name, endpoint, config), Watcher)
     keys = "q or Ctrl-C: end the view (the swarm goes on)"
     try:
         with connect("observer", name, connect=endpoint, mode="client", user_config=config,
@@ -400,4 +407,6 @@ def register(sub) -> None:
                    help="seconds to reach the swarm and hear its world (default 10)")
     p.add_argument("--svg", metavar="FILE",
                    help="when the view ends, write its last screen to FILE as an SVG")
+    from .web import add_web_option
+    add_web_option(p, "the view in a browser in place of the terminal's: ")
     p.set_defaults(func=cmd_watch)
