@@ -254,6 +254,8 @@ def cmd_render(args: argparse.Namespace) -> int:
         if test is not None:
             raise UsageError("--test needs a run folder with policies.npz, not a trace file")
         source, base = path, path.parent
+    if args.rrd:  # a Rerun recording of the episodes, in place of the pictures
+        return write_rrd(args, path, source, test)
     try:
         if source is not None:
             if args.length is not None or args.beta is not None:
@@ -279,6 +281,43 @@ def cmd_render(args: argparse.Namespace) -> int:
         res = render_images(ep, out, args.every, args.fps, args.snapshots)
         print(f"wrote {len(res['frames'])} PNG frames to {out / 'frames'}, {res['gif']}"
               + (f", {res['snapshots']}" if res["snapshots"] else ""))
+    return 0
+
+
+def write_rrd(args, path: Path, trace: Path | None, test: int | None) -> int:
+    """--rrd FILE: every episode of ``trace`` (or --episode E) beside the run's curve.csv,
+    or test episode ``test`` of the run in ``path``, as a Rerun recording."""
+    from .cli import rerun_ready
+    from .exits import UsageError
+    from .outputs import read_curve, read_trace, smooth
+    from .rerunlog import write_episodes
+    rerun_ready("--rrd")
+    try:
+        if trace is None:
+            ep = episode_from_test(path, test, args.length, args.beta)
+            write_episodes(args.rrd, [(test, ep)], timeline="test", name=ep.title)
+            what = ep.title
+        else:
+            records = read_trace(trace)
+            chosen = [args.episode] if args.episode is not None else trace_episodes(records)
+            if args.episode is not None and args.episode not in trace_episodes(records):
+                raise ValueError(f"the trace has no episode {args.episode}")
+            by = {e: [] for e in chosen}
+            for r in records:
+                by.get(int(r["episode"]), []).append(r)
+            eps = [(e, episode_from_trace(by[e], e)) for e in chosen]
+            c = read_curve(trace.parent / "curve.csv") if \
+                (trace.parent / "curve.csv").exists() else None
+            if c is not None:
+                c["com_mean100"] = smooth(c["com_displacement"])
+            write_episodes(args.rrd, eps, c, name=f"{trace.parent.name}: trace")
+            what = (f"episode {chosen[0]}" if len(eps) == 1 else f"{len(eps)} episodes") + \
+                f" of {trace}"
+    except (ValueError, KeyError, json.JSONDecodeError) as e:
+        raise UsageError(f"cannot read {trace or path}: {e}") from None
+    except FileNotFoundError as e:
+        raise UsageError(str(e)) from None
+    print(f"wrote {what} to {args.rrd}; open it with: rerun {args.rrd}")
     return 0
 
 
@@ -313,4 +352,9 @@ def register(sub) -> None:
                    help="times for snapshots.png (default T/10, T/2, 9T/10: 5,25,45 for T=50)")
     p.add_argument("--text", action="store_true", help="print the frames as text")
     p.add_argument("--no-images", action="store_true", help="write no PNG/GIF")
+    p.add_argument("--rrd", metavar="FILE",
+                   help="write a Rerun recording to FILE in place of the pictures: every "
+                        "episode of the trace (or --episode E) step by step, beside the run's "
+                        "curve.csv; or test episode K (--test K). Open it with rerun FILE. "
+                        "Needs pip install 'agreeswarm[viewer]'")
     p.set_defaults(func=cmd_render)

@@ -71,8 +71,10 @@ def lattice_episode(e: int, every: int) -> bool:
     return every > 0 and (e == 0 or (e + 1) % every == 0)
 
 
-def blueprint(shape: tuple[int, int], steps: int, swarm: bool = False):
-    """The lattice above the curve (and, in the swarm, a tab of each module's books)."""
+def blueprint(shape: tuple[int, int], steps: int, swarm: bool = False,
+              with_curve: bool = True):
+    """The lattice above the curve (and, in the swarm, a tab of each module's books);
+    the lattice alone, not ``with_curve``."""
     import rerun.blueprint as rrb
     w, h = shape
     lattice = rrb.Spatial2DView(
@@ -91,10 +93,12 @@ def blueprint(shape: tuple[int, int], steps: int, swarm: bool = False):
           if swarm else []),
         name="curve")
     below = rrb.Tabs(curve, *[rrb.TimeSeriesView(origin="modules", name=f"modules: {k}",
-                                                 contents=[f"modules/*/{k}"])
+                                                 contents=[f"modules/{i}/{k}"
+                                                           for i in range(w * h)])
                               for k in ("rounds", "late", "resent", "restarts")],
                      name="curve and modules") if swarm else curve
-    return rrb.Blueprint(rrb.Vertical(lattice, below, row_shares=[3, 2]),
+    return rrb.Blueprint(rrb.Vertical(lattice, below, row_shares=[3, 2])
+                         if with_curve else lattice,
                          rrb.TimePanel(timeline="step", state="collapsed"),
                          rrb.BlueprintPanel(state="collapsed"),
                          rrb.SelectionPanel(state="collapsed"))
@@ -156,7 +160,7 @@ class Recording:
         return url
 
     def blueprint(self):
-        return blueprint(self.shape, self.steps, self.swarm)
+        return blueprint(self.shape, self.steps, self.swarm, self.timeline == "episode")
 
     def _statics(self) -> None:
         """What does not change: the colours of the actions, the modules' labels and
@@ -401,3 +405,20 @@ def read(path: str | Path) -> dict[str, dict[str, np.ndarray]]:
                                                                             "test")
                        else np.asarray(v)[order] for k, v in cols.items()}
     return out
+
+
+def write_episodes(path: str | Path, episodes: list, curve: dict | None = None,
+                   timeline: str = "episode", name: str = "") -> None:
+    """``swarm render --rrd``: ``episodes``, (index, ``render.Episode``) pairs, step by
+    step, into a recording at ``path``; beside them ``curve``, curve.csv's columns (and
+    more: name -> a value per episode)."""
+    start = episodes[0][1].positions[0]  # the start rectangle
+    shape = (int(np.ptp(start[:, 0])) + 1, int(np.ptp(start[:, 1])) + 1)
+    rec = Recording(shape, max(ep.steps for _, ep in episodes), every=1, timeline=timeline,
+                    name=name)
+    rec.save(path)
+    if curve is not None and len(curve["episode"]):
+        rec.episodes(0, {k: v for k, v in curve.items() if k != "episode"})
+    for k, ep in episodes:
+        rec.episode_frames(k, ep.positions, ep.actions, ep.moved)
+    rec.close()
