@@ -315,10 +315,10 @@ def _run_config(d: Path, timeout: float) -> dict:
 
 
 def cmd_watch(args) -> int:
-    name, endpoint, config = where_to(args)
     if args.web is not None:  # Rerun's web viewer in place of the terminal's view
         from .web import cmd_web
-        return cmd_web(args, (name, endpoint, config), Watcher)
+        return cmd_web(args, where_to, Watcher)
+    name, endpoint, config = where_to(args)
     keys = "q or Ctrl-C: end the view (the swarm goes on)"
     try:
         with connect("observer", name, connect=endpoint, mode="client", user_config=config,

@@ -59,25 +59,13 @@ def viewers(port: int) -> int | None:
 
 
 class Feed:
-    """What a watcher hears, into a served Recording, and the web viewer that shows it.
-    ``config``: the run's settings (the world's config reply); ``curve``: episode -> CoM
-    displacement heard so far (``Seen.curve``), for the 100-episode mean."""
+    """What a watcher hears, into ``rec`` (a ``rerunlog.Recording``). ``config``: the run's
+    settings (the world's config reply); ``curve``: episode -> CoM displacement heard so
+    far (``Seen.curve``), for the 100-episode mean."""
 
-    def __init__(self, config: dict, curve: dict, web_port: int, run_id: str | None = None):
-        from ..rerunlog import Recording
-        self.shape, self.steps = tuple(config["shape"]), int(config["steps"])
-        self.n, self.curve = int(config["modules"]), curve
-        self.rec = Recording(self.shape, self.steps, every=1, swarm=True,
-                             recording_id=run_id, flush_every=LIVE_FLUSH,
-                             books_every=BOOKS_FLUSH, name=f"swarm {config['condition']}")
-        self.grpc_port = free_port()
-        grpc = self.rec.serve(self.grpc_port)
-        try:
-            self.rec.rr.serve_web_viewer(web_port=web_port, open_browser=False, connect_to=grpc)
-        except Exception as e:  # rerun-sdk says little more than that it could not
-            raise ConnectError(f"cannot serve the web viewer on port {web_port}: {e}") from None
-        self.url = f"http://127.0.0.1:{web_port}/?url={quote(grpc, safe='')}"
-        self.start = start_positions(*self.shape)
+    def __init__(self, rec, config: dict, curve: dict):
+        self.rec, self.curve = rec, curve
+        self.n, self.start = int(config["modules"]), start_positions(*config["shape"])
         self.last: tuple | None = None  # (e, g, t, positions) of the frame before
 
     def heard(self, kind: str, msg, src: int | None) -> None:
@@ -126,18 +114,38 @@ class Feed:
         self.rec.close()
 
 
+def live_recording(config: dict, run_id: str | None = None):
+    """The recording a live feed goes into: the lattice of every episode, sent often."""
+    from ..rerunlog import Recording
+    return Recording(tuple(config["shape"]), int(config["steps"]), every=1, swarm=True,
+                     recording_id=run_id, flush_every=LIVE_FLUSH, books_every=BOOKS_FLUSH,
+                     name=f"swarm {config['condition']}")
+
+
+def serve(rec, web_port: int) -> tuple[str, int]:
+    """Serve ``rec`` over gRPC, and the web viewer on ``web_port``: (its URL, the gRPC
+    port)."""
+    grpc_port = free_port()
+    grpc = rec.serve(grpc_port)
+    try:
+        rec.rr.serve_web_viewer(web_port=web_port, open_browser=False, connect_to=grpc)
+    except Exception as e:  # rerun-sdk says little more than that it could not
+        raise ConnectError(f"cannot serve the web viewer on port {web_port}: {e}") from None
+    return f"http://127.0.0.1:{web_port}/?url={quote(grpc, safe='')}", grpc_port
+
+
 class Following:
     """The frames and the books, followed while a viewer is connected (``tick``)."""
 
-    def __init__(self, watcher, feed: Feed):
-        self.w, self.feed, self.on, self.looked = watcher, feed, True, 0.0
+    def __init__(self, watcher, feed: Feed, port: int):
+        self.w, self.feed, self.port, self.on, self.looked = watcher, feed, port, True, 0.0
         self.tick(force=True)
 
     def tick(self, force: bool = False) -> None:
         now = time.monotonic()
         if force or now - self.looked >= LOOK_EVERY:
             self.looked = now
-            n = viewers(self.feed.grpc_port)
+            n = viewers(self.port)
             want = n is None or n > 0
             if want != self.on:
                 for kind in FOLLOWED:
@@ -146,13 +154,16 @@ class Following:
         self.feed.rec.flush_if_due()
 
 
-def watch_web(w, port: int, run_dir: Path | None = None) -> tuple[Feed, Following]:
-    """The feed of watcher ``w``, serving the viewer on ``port``; what to tick."""
-    feed = Feed(w.seen.config, w.seen.curve, port, w.run)
+def watch_web(w, port: int, run_dir: Path | None = None) -> tuple[Feed, Following, str]:
+    """The feed of watcher ``w``, serving the viewer on ``port``: the feed, what to tick,
+    the URL to open."""
+    rec = live_recording(w.seen.config, w.run)
+    url, grpc_port = serve(rec, port)
+    feed = Feed(rec, w.seen.config, w.seen.curve)
     w.also = feed.heard
     if run_dir is not None:
         feed.backfill(run_dir)
-    return feed, Following(w, feed)
+    return feed, Following(w, feed, grpc_port), url
 
 
 def add_web_option(p, what: str) -> None:
@@ -164,20 +175,21 @@ def add_web_option(p, what: str) -> None:
                         f"Ctrl-C. Needs pip install 'agreeswarm[viewer]'")
 
 
-def cmd_web(args, where, Watcher) -> int:
-    """``swarm watch --web``: until the world has gone, or Ctrl-C. ``where``: (name,
-    endpoint, Zenoh config); ``Watcher``: ``command.Watcher``, which imports this."""
+def cmd_web(args, where_to, Watcher) -> int:
+    """``swarm watch --web``: until the world has gone, or Ctrl-C. ``where_to`` and
+    ``Watcher`` are ``command``'s (which imports this): the swarm's (name, endpoint, Zenoh
+    config) from the flags, and the watcher."""
     from ..cli import rerun_ready
     rerun_ready("--web")
-    name, endpoint, config = where
+    name, endpoint, config = where_to(args)
     feed = None
     try:
         with connect("observer", name, connect=endpoint, mode="client", user_config=config,
                      retry_for=args.timeout) as bus:
             w = Watcher(bus, name, 1, args.timeout)
-            feed, following = watch_web(w, args.web, Path(args.run_dir) if args.run_dir
-                                        else None)
-            print(f"swarm watch: the web viewer of swarm {name}: open {feed.url}", flush=True)
+            feed, following, url = watch_web(w, args.web, Path(args.run_dir) if args.run_dir
+                                             else None)
+            print(f"swarm watch: the web viewer of swarm {name}: open {url}", flush=True)
             why = _until_gone(w, following)
             w.close()
     except ConnectError as e:
@@ -227,12 +239,12 @@ class RunWeb:
                                                    mode="client", user_config=config,
                                                    retry_for=self.timeout))
             self.w = Watcher(bus, name, timeout=self.timeout)
-            self.feed, self.following = watch_web(self.w, self.port)
+            self.feed, self.following, url = watch_web(self.w, self.port)
         except ConnectError as e:
             self.stack.close()
             print(f"swarm run: no web viewer: {e}", file=sys.stderr)
             return lambda: None
-        print(f"swarm run: the web viewer: open {self.feed.url}", file=sys.stderr, flush=True)
+        print(f"swarm run: the web viewer: open {url}", file=sys.stderr, flush=True)
         return self.tick
 
     def tick(self) -> None:
