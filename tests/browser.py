@@ -1,10 +1,15 @@
 """Headless Chromium, driven over the DevTools protocol with the standard library only: a
 page opened, given time to draw, and its screenshot taken, as a person would see it.
 
-Chromium runs as root here (CI too), with no GPU: ``FLAGS`` are what Rerun's web viewer
-needs to render (WebGL through SwiftShader, the CPU's renderer), beside the flags that
-keep a headless browser from reaching out. It runs in a session of its own, ended by its
-group's id (``Browser.close``)."""
+Chromium runs as root here (CI too), with no GPU. Rerun's web viewer asks for WebGPU,
+which finds no adapter, and falls back to WebGL2: headless Chromium 156 gives it through
+ANGLE on SwiftShader's Vulkan (the CPU's renderer) with no flag at all; ``FLAGS`` ask for
+that renderer by name all the same (``--use-angle=swiftshader``, and
+``--enable-unsafe-swiftshader``, which Chromium wants for WebGL on SwiftShader outside
+headless), beside the flags that keep a browser from reaching out. A software renderer's
+frame costs about as many pixels as the window has: 1000 x 650 keeps a screenshot within
+seconds on a loaded 2-core machine (1400 x 900 took 75 to 97 s). It runs in a session of
+its own, ended by its group's id (``Browser.close``)."""
 from __future__ import annotations
 
 import base64
