@@ -217,26 +217,31 @@ class Recording:
         """The configuration at time t of episode e; ``actions`` (-1: none taken) and
         ``moved``, those of the step that led there (none at t = 0), and ``before``, the
         configuration it started from (for the moves' arrows)."""
-        pos = np.array(positions, dtype=np.float32).reshape(self.n, 2)
-        if actions is None:
-            cls = np.full(self.n, START, dtype=np.uint16)
-        else:
-            acts = np.asarray(actions)
-            cls = np.where(acts < 0, NO_ACTION, acts).astype(np.uint16)
-        if before is not None and moved is not None:
-            m = np.asarray(moved, dtype=bool)
-            origins = np.asarray(before, dtype=np.float32).reshape(self.n, 2)[m]
-            moves = (origins, pos[m] - origins)
-        else:
-            moves = (np.empty((0, 2), np.float32), np.empty((0, 2), np.float32))
-        self.frames.append((int(e), int(t), pos, cls, moves))
+        pos = np.asarray(positions, dtype=np.float32).reshape(1, self.n, 2)
+        acts = np.full((1, self.n), -1 - START if actions is None else 0)
+        if actions is not None:
+            acts[0] = actions
+        moves = np.zeros((1, self.n), bool) if before is None or moved is None else \
+            np.asarray(moved, dtype=bool).reshape(1, self.n)
+        prev = pos if before is None else \
+            np.asarray(before, dtype=np.float32).reshape(1, self.n, 2)
+        self._frames(e, np.array([t]), pos, acts, moves, prev)
 
     def episode_frames(self, e: int, positions, actions, moved) -> None:
         """A whole episode: ``positions`` (L + 1, N, 2) at each time, ``actions`` and
         ``moved`` (L, N) of each step."""
-        self.frame(e, 0, positions[0])
-        for t in range(1, len(positions)):
-            self.frame(e, t, positions[t], actions[t - 1], moved[t - 1], positions[t - 1])
+        pos = np.asarray(positions, dtype=np.float32)
+        acts = np.concatenate([np.full((1, self.n), -1 - START), np.asarray(actions)])
+        moves = np.concatenate([np.zeros((1, self.n), bool), np.asarray(moved, dtype=bool)])
+        self._frames(e, np.arange(len(pos)), pos, acts, moves, np.concatenate([pos[:1],
+                                                                               pos[:-1]]))
+
+    def _frames(self, e: int, t, pos, acts, moved, before) -> None:
+        """Frames t of episode e: ``acts`` (F, N), -1 for none taken and -1 - START at
+        time 0 (START's class); ``moved`` (F, N) the moves drawn, from ``before``."""
+        cls = np.where(acts < -1, START, np.where(acts < 0, NO_ACTION, acts)).astype(np.uint16)
+        self.frames.append((np.full(len(t), e, dtype=np.int64), np.asarray(t, np.int64), pos,
+                            cls, before[moved], (pos - before)[moved], moved.sum(axis=1)))
 
     def block(self, blk) -> None:
         """The lattice episodes of an engine Block (``engine.Block``), step by step."""
@@ -319,25 +324,22 @@ class Recording:
         frames, self.frames = self.frames, []
         if not frames:
             return
-        rr = self.rr
-        e = np.array([f[0] for f in frames], dtype=np.int64)
-        t = np.array([f[1] for f in frames], dtype=np.int64)
-        pos = np.stack([f[2] for f in frames])  # (F, N, 2)
-        per = np.full(len(frames), self.n, dtype=np.int32)
         import pyarrow as pa
-        cls = pa.array(np.concatenate([f[3] for f in frames]), pa.uint16())
-        k = np.array([len(f[4][0]) for f in frames], dtype=np.int32)
+        rr = self.rr
+        e, t, pos, cls, origins, vectors, k = (np.concatenate([f[j] for f in frames])
+                                               for j in range(7))
+        per, one = np.full(len(e), self.n, dtype=np.int32), np.ones(len(e), np.int32)
         cols = [
             self._column("lattice/modules", rr.Boxes2D.descriptor_centers(),
                          _lists(_vec2(pos), per)),
             self._column("lattice/modules", rr.Boxes2D.descriptor_class_ids(),
-                         _lists(cls, per)),
+                         _lists(pa.array(cls.reshape(-1), pa.uint16()), per)),
             self._column("lattice/com", rr.Points2D.descriptor_positions(),
-                         _lists(_vec2(pos.mean(axis=1)), np.ones(len(frames), np.int32))),
+                         _lists(_vec2(pos.mean(axis=1)), one)),
             self._column("lattice/moves", rr.Arrows2D.descriptor_origins(),
-                         _lists(_vec2(np.concatenate([f[4][0] for f in frames])), k)),
+                         _lists(_vec2(origins), k)),
             self._column("lattice/moves", rr.Arrows2D.descriptor_vectors(),
-                         _lists(_vec2(np.concatenate([f[4][1] for f in frames])), k)),
+                         _lists(_vec2(vectors), k)),
         ]
         yield self._batch(e, e * self.stride + t, cols)
 
