@@ -75,26 +75,26 @@ def blueprint(shape: tuple[int, int], steps: int, swarm: bool = False,
               with_curve: bool = True):
     """The lattice above the curve (and, in the swarm, a tab of each module's books);
     the lattice alone, not ``with_curve``."""
+    import rerun as rr
     import rerun.blueprint as rrb
     w, h = shape
+    whole = rrb.archetypes.TimeAxis(view_range=rr.TimeRange(  # the whole run, not a window
+        start=rr.TimeRangeBoundary.infinite(), end=rr.TimeRangeBoundary.infinite()))
+
+    def series(name: str, contents: list[str], origin: str = "curve"):
+        return rrb.TimeSeriesView(origin=origin, name=name, contents=contents, axis_x=whole)
     lattice = rrb.Spatial2DView(
         origin="lattice", name="lattice",
         visual_bounds=rrb.VisualBounds2D(x_range=[-1.5, w + max(6.0, 0.4 * steps)],
                                          y_range=[-h - 2.0, 1.7]))  # y drawn upwards
     curve = rrb.Horizontal(
-        rrb.TimeSeriesView(origin="curve", name="CoM displacement",
-                           contents=["curve/com_displacement", "curve/com_mean100",
-                                     "curve/reward_used"]),
-        rrb.TimeSeriesView(origin="curve", name="agreement rounds",
-                           contents=["curve/agreement_rounds"]),
-        rrb.TimeSeriesView(origin="curve", name="alpha, beta",
-                           contents=["curve/alpha", "curve/beta"]),
-        *([rrb.TimeSeriesView(origin="curve", name="step (ms)", contents=["curve/step_ms"])]
-          if swarm else []),
-        name="curve")
-    below = rrb.Tabs(curve, *[rrb.TimeSeriesView(origin="modules", name=f"modules: {k}",
-                                                 contents=[f"modules/{i}/{k}"
-                                                           for i in range(w * h)])
+        series("CoM displacement", ["curve/com_displacement", "curve/com_mean100",
+                                    "curve/reward_used"]),
+        series("agreement rounds", ["curve/agreement_rounds"]),
+        series("alpha, beta", ["curve/alpha", "curve/beta"]),
+        *([series("step (ms)", ["curve/step_ms"])] if swarm else []), name="curve")
+    below = rrb.Tabs(curve, *[series(f"modules: {k}", [f"modules/{i}/{k}" for i in range(w * h)],
+                                     "modules")
                               for k in ("rounds", "late", "resent", "restarts")],
                      name="curve and modules") if swarm else curve
     return rrb.Blueprint(rrb.Vertical(lattice, below, row_shares=[3, 2])

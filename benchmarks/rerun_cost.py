@@ -25,7 +25,15 @@ and served; and with ``--browser`` as ``browser``, the viewer in headless Chromi
 listener of the episodes alone (one message an episode) gives each episode's mean step;
 the figure is the mean over the episodes after the first third (by then each viewer is
 connected: the run waits for it), as a ratio to the unwatched run's of the same turn.
-Either way a 20-million-iteration Python loop's time is printed before and after. A
+The world alone (``--world``): the world server of 15 modules over ``tests/scripted.py``'s
+bus, whose modules answer at once (as ``benchmarks/world_alone.py`` runs it), for dgaps,
+without and with ``--rerun 100``, each in an interpreter of its own, in turns: the
+world's CPU time a step (its process's, every thread's, the whole run's, the imports
+aside: rerun-sdk's takes a second or so, once, while a swarm assembles) and its
+arbitration a step. What the recording costs the world, apart from the
+machine's other work and from the messages the modules send it.
+
+Each way a 20-million-iteration Python loop's time is printed before and after. A
 report, not a test: it asserts nothing.
 """
 from __future__ import annotations
@@ -175,17 +183,77 @@ def swarm(condition: str, episodes: int, pairs: int, browser: bool) -> None:
     report.end()
 
 
+WORLD = r"""
+import json, resource, sys, tempfile, time
+from pathlib import Path
+import agreeswarm
+sys.path.insert(0, str(Path(agreeswarm.__file__).resolve().parent.parent / "tests"))
+import test_world_server as T
+from scripted import ScriptedBus, alive
+from agreeswarm.bus import Keys
+from agreeswarm.config import RunConfig
+from agreeswarm.world_server.server import WorldServer
+episodes, rerun = int(sys.argv[1]), None if sys.argv[2] == "none" else int(sys.argv[2])
+T.N, T.E = 15, episodes
+keys = Keys("alone")
+bus = ScriptedBus(keys, respond=T.Modules(keys))
+bus.inbox = [alive(keys, i) for i in range(15)]
+cfg = RunConfig(modules=15, shape=(5, 3), steps=50, episodes=episodes, condition="dgaps")
+def cpu():
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_utime + r.ru_stime
+if rerun is not None:  # a second or so, once, while a swarm assembles: not a step's
+    import importlib
+    for m in ("pyarrow", "rerun", "rerun.blueprint"):
+        importlib.import_module(m)
+with tempfile.TemporaryDirectory() as d:
+    c0 = cpu()
+    s = WorldServer(bus, cfg, Path(d), progress=False, timeout=30, rerun=rerun).run()
+    c = cpu() - c0
+print(json.dumps({"cpu_step_us": 1e6 * c / (episodes * 50),
+                  "arbitrate_us": 1e3 * s["step_phases_ms"]["arbitrate"]}))
+"""
+
+
+def world(episodes: int, pairs: int) -> None:
+    import json
+    report = harness.Report(f"the world alone, 15 modules, dgaps, {episodes} episodes a run, "
+                            f"{pairs} turns")
+    for turn, order in harness.turns(("none", str(EVERY)), pairs):
+        got = {}
+        for arm in order:
+            r = subprocess.run([sys.executable, "-c", WORLD, str(episodes), arm],
+                               capture_output=True, text=True, timeout=3600)
+            if r.returncode:
+                sys.exit(f"the world alone ({arm}) failed:\n{r.stderr[-2000:]}")
+            got[arm] = json.loads(r.stdout.strip().splitlines()[-1])
+        off, on = got["none"], got[str(EVERY)]
+        for name, v in (("without", off), ("with", on)):
+            report.add(name, "CPU a step us", v["cpu_step_us"], ".0f")
+            report.add(name, "arbitrate us", v["arbitrate_us"], ".1f")
+        report.add("with / without", "CPU a step us", on["cpu_step_us"] / off["cpu_step_us"],
+                   ".3f")
+        print(f"turn {turn + 1}: CPU a step {off['cpu_step_us']:.0f} us without, "
+              f"{on['cpu_step_us']:.0f} us with ({on['cpu_step_us'] / off['cpu_step_us']:.3f}x)"
+              f"; arbitrate {off['arbitrate_us']:.1f} and {on['arbitrate_us']:.1f} us",
+              flush=True)
+    report.end()
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--episodes", type=int, default=None,
                    help="a run's episodes (default 3000; with --swarm 150)")
     p.add_argument("--pairs", type=int, default=None, help="turns (default 5; --swarm 3)")
     p.add_argument("--swarm", action="store_true", help="the swarm's arms instead")
+    p.add_argument("--world", action="store_true", help="the world alone, over a scripted bus")
     p.add_argument("--condition", default="dgaps", help="--swarm's condition (default dgaps)")
     p.add_argument("--browser", action="store_true",
                    help="--swarm: also the viewer in headless Chromium, on the same cores")
     a = p.parse_args()
-    if a.swarm:
+    if a.world:
+        world(a.episodes or 300, a.pairs or 5)
+    elif a.swarm:
         swarm(a.condition, a.episodes or 150, a.pairs or 3, a.browser)
     else:
         engine(a.episodes or 3000, a.pairs or 5)
