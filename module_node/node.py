@@ -34,6 +34,7 @@ from typing import Callable, Generator
 
 from agreeswarm import inputs
 from agreeswarm.bus import Bus
+from agreeswarm.bus.kinds import sent_by_modules
 from agreeswarm.conditions import condition
 from agreeswarm.config import RunConfig
 from agreeswarm.endpoint import Endpoint, EndpointError, Where
@@ -116,6 +117,9 @@ class ModuleNode(Endpoint):
         warm_up()
         self._fetch_config()
         k = self.keys
+        # the datagram kinds' publishers before the first is needed (bus/transport.py)
+        self.bus.declare(k.of(kind.name, src=self.i) for kind in sent_by_modules()
+                         if kind.datagram)
         self.bus.watch(k.alive_world)
         self.bus.subscribe(k.module_inbox(self.i))
         self.bus.token(k.alive_module(self.i))
@@ -301,7 +305,7 @@ class ModuleNode(Endpoint):
         """Everyone's own counts, for the central learner: mine to every other module;
         returns all of them, in id order."""
         others = [j for j in range(self.n) if j != self.i]
-        self.nbrs.send_counts(e, self.where.g, *own.wire(), others,
+        self.nbrs.send_counts(e, self.where.g, *own.tallies(), others,
                               [j for j in others if j not in self.inbox.counts])
         self.to(Phase.GATHERING)
         yield Wait(lambda: set(others) <= set(self.inbox.counts),
@@ -331,7 +335,7 @@ class ModuleNode(Endpoint):
     def _send_policy(self) -> None:
         g = self.where.g
         self.answers.send("theta", g, g=g, theta=self.learner.theta.astype("<f8").tobytes(),
-                          books=self.tally.books())
+                          books={**self.tally.books(), "traffic": self.bus.traffic})
 
     # --- joining ---------------------------------------------------------------------------
 
@@ -375,15 +379,19 @@ class ModuleNode(Endpoint):
         self.to(Phase.JOINING, t=0)
 
     def _ping(self, now: float) -> None:
-        """Ping everyone (joining.py), and tell the world whom I hear: it starts once
-        everyone hears everyone, and names those no one reaches. At the end of the run,
-        ready is all."""
-        w = self.where
-        heard = self.pings.get(w.g, set())
-        if self.ping.due(now, len(heard)):
+        """Ping everyone (joining.py), and tell the world whom I hear: with each ping, and
+        at once when I hear everyone. It starts once everyone hears everyone, and names
+        those no one reaches. At the end of the run, ready is all."""
+        w, ping = self.where, self.ping
+        heard = self.pings.get(w.g, set()) - {self.i}
+        complete = len(heard) == self.n - 1
+        pinged = ping.due(now, len(heard))
+        if pinged:
             self.send("ping", g=w.g)
-            self.send("ready", e=w.e, g=w.g, heard=sorted(heard - {self.i}), cause=self.cause)
-            if w.e == self.cfg.episodes and heard >= set(range(self.n)) - {self.i}:
+        if pinged or (complete and not ping.complete):
+            ping.complete = complete
+            self.send("ready", e=w.e, g=w.g, heard=sorted(heard), cause=self.cause)
+            if w.e == self.cfg.episodes and complete:
                 self._finish()
 
     def _restore(self, e: int) -> None:
@@ -430,9 +438,12 @@ class ModuleNode(Endpoint):
         if filed is Filed.LATE:
             self.tally.late += 1
             return
-        self.send("ended", e=m.e, g=m.g)  # the world may stop sending it
-        if filed is Filed.COPY:
+        ended = self.message("ended", e=m.e, g=m.g)  # the world may stop sending it
+        if filed is Filed.COPY:  # it has not heard my ended, or my done
+            self.again(ended, "ended", answer=True)
             self.answers.copy("end", "done", m.e)
+        else:
+            self.bus.put(*ended)
 
     def _on_agree(self, m, src):
         self._on_round("agree", (m.e, m.stage, m.t), m.phase, src, m)
@@ -443,8 +454,10 @@ class ModuleNode(Endpoint):
     def _on_round(self, kind: str, key, phase: int, src: int, m) -> None:
         filed = self.inbox.file_agreement(kind, key, src, m)
         if filed is Filed.NEW:
+            # its timer stops only when the message I wait for has come: an early one (its
+            # next round) says it has mine, not that I have its, which a POKE must still fetch
             x = self.inbox.exchange
-            if x is not None and x[0] == key:
+            if x is not None and x[0] == key and src not in x[1].missing():
                 self.nbrs.heard(src)
         elif filed is Filed.COPY:
             self.nbrs.copy(kind, key, m.round, phase, src)

@@ -24,7 +24,7 @@ class Neighbours:
 
     def __init__(self, out: Endpoint, me: int, wire: str):
         self.out, self.me, self.wire = out, me, wire
-        self.resend = out.bus.delivery.timer()
+        self.resend = out.bus.timer(wire)
         self.said: dict = {}  # (exchange key or "counts", round or e, phase, dst) -> sent
 
     def clear(self) -> None:
@@ -52,12 +52,12 @@ class Neighbours:
         self.resend.clear()
         self.said = {k: v for k, v in self.said.items() if k[0] == key}
 
-    def send_counts(self, e: int, g: int, rows: bytes, vals: bytes, others: list[int],
+    def send_counts(self, e: int, g: int, cells: bytes, tallies: bytes, others: list[int],
                     missing: list[int]) -> None:
-        """My own counts of episode e to every other module; a timer for those whose
-        counts have not come."""
-        payload = encode("counts", self.out.run_id, src=self.me, e=e, g=g, rows=rows,
-                         vals=vals)
+        """My own counts of episode e (``Values.tallies``) to every other module; a timer
+        for those whose counts have not come."""
+        payload = encode("counts", self.out.run_id, src=self.me, e=e, g=g, cells=cells,
+                         tallies=tallies)
         for j in others:
             sent = (self.out.keys.of("counts", dst=j, src=self.me), payload)
             self.out.bus.put(*sent)
@@ -88,7 +88,7 @@ class Answers:
     def __init__(self, out: Endpoint):
         self.out = out
         self.held: dict = {}  # kind -> (what it answers, sent)
-        self.until_heard = out.bus.delivery.timer()
+        self.until_heard = out.bus.timer("done")
 
     def clear(self) -> None:
         self.held = {}

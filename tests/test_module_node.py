@@ -54,7 +54,8 @@ class World:
         kind = KEYS.parse(key)[0]
         m = decode(kind, payload)
         T = self.cfg.steps
-        if kind == "ready" and m.e < self.cfg.episodes:
+        if kind == "ready" and len(m.heard) == self.cfg.modules - 1 and \
+                m.e < self.cfg.episodes:  # everyone hears everyone: the episode starts
             return [self.obs(m.e, 0)]
         if kind == "act":
             if m.t + 1 < T:
@@ -152,13 +153,14 @@ def test_a_newer_hello_mid_episode_sends_the_module_back_to_its_start(tmp_path):
     again = [m.a for m in acts if m.e == 1 and m.g == 1]
     assert len(first) == 3 and again[:3] == first and len(again) == cfg.steps
     assert (Phase.JOINING, 1, 0) in phases
-    assert [(m.e, m.g) for m in bus.messages("ready", src=0)] == [(0, 0), (1, 1)]
+    # a ready with the first ping, and another once it hears everyone
+    assert list(dict.fromkeys((m.e, m.g) for m in bus.messages("ready", src=0))) == \
+        [(0, 0), (1, 1)]
 
 
 def test_a_module_sent_back_to_the_end_of_the_run_sends_its_policy_again(tmp_path):
     """After the last episode (e = E, a new generation) there is no episode to wait for:
-    it says ready, sends its policy again, and answers the ping of a module that joins
-    after it stopped pinging."""
+    it says ready and sends its policy again."""
     n, bus, phases, cfg = node(tmp_path, episodes=3)
     E, g = cfg.episodes, 1
     theta = np.full((256, 9), 0.5)
@@ -178,7 +180,8 @@ def test_a_module_sent_back_to_the_end_of_the_run_sends_its_policy_again(tmp_pat
     assert {(m.e, m.g) for m in ready} == {(E, g)} and ready[-1].heard == [1, 2]
     assert len(policies) == 1 and policies[0].g == g
     assert np.array_equal(np.frombuffer(policies[0].theta, "<f8").reshape(256, 9), theta)
-    assert len(bus.messages("ping", src=0)) == 2  # one while joining, one for module 2 after
+    # one, as it joined: module 2, heard already, gets no other when it pings again
+    assert len(bus.messages("ping", src=0)) == 1
 
 
 def test_an_exchange_whose_messages_came_early_goes_on_without_waiting(tmp_path):
@@ -187,15 +190,15 @@ def test_an_exchange_whose_messages_came_early_goes_on_without_waiting(tmp_path)
     n, bus, phases, cfg = node(tmp_path, modules=2, shape=(2, 1), steps=1, episodes=1,
                                condition="agree-reward", agreement="flood", timeout=20.0)
     g = 0
-    relay = dict(e=0, g=g, rows=[b""], vals=[b""], sigs=[b""])
+    relay = dict(e=0, g=g, cells=[b""], tallies=[b""], sigs=[b""])
     early = [item(KEYS, "relay", dst=0, src=1, round=1, complete=False, have=b"\x02", ids=[1],
                   Rs=[-1.0], ws=[2.0], **relay),
              item(KEYS, "relay", dst=0, src=1, round=2, complete=True, have=b"\x03", ids=[],
-                  Rs=[], ws=[], **{**relay, "rows": [], "vals": [], "sigs": []})]
+                  Rs=[], ws=[], **{**relay, "cells": [], "tallies": [], "sigs": []})]
 
     def respond(key, payload):
         kind = KEYS.parse(key)[0]
-        if kind == "ready":
+        if kind == "ready" and decode("ready", payload).heard == [1]:
             return [item(KEYS, "obs", dst=0, e=0, g=g, t=0, o=0, dx=0, missed=False, links=[])]
         if kind == "act":
             return [*early, item(KEYS, "end", dst=0, e=0, g=g, R=1.0, mean=None, dx=0,
@@ -210,6 +213,42 @@ def test_an_exchange_whose_messages_came_early_goes_on_without_waiting(tmp_path)
     (done,) = bus.messages("done", src=0)
     assert done.R == (2 * 1.0 + 2 * -1.0) / 4 and done.rounds == 2
     assert n.tally.total == 0
+
+
+def test_a_round_lost_before_its_next_came_is_asked_for_again(tmp_path):
+    """Module 1's relay of round 1 is lost and its round 2 comes (it has mine): module 0
+    still waits for round 1, and sends its own again until module 1 answers with it.
+    Stopping the timer on the early round 2 left both waiting for ever (issue 30)."""
+    fast = Delivery(initial=0.02, floor=0.01, cap=0.05, copies=1)
+    n, bus, phases, cfg = node(tmp_path, modules=2, shape=(2, 1), steps=1, episodes=1,
+                               condition="agree-reward", agreement="flood", timeout=2.0,
+                               delivery=fast)
+    g = 0
+    relay = dict(e=0, g=g, cells=[b""], tallies=[b""], sigs=[b""])
+    first = item(KEYS, "relay", dst=0, src=1, round=1, complete=False, have=b"\x02", ids=[1],
+                 Rs=[-1.0], ws=[2.0], **relay)
+    second = item(KEYS, "relay", dst=0, src=1, round=2, complete=True, have=b"\x03", ids=[],
+                  Rs=[], ws=[], **{**relay, "cells": [], "tallies": [], "sigs": []})
+    mine = []
+
+    def respond(key, payload):
+        kind = KEYS.parse(key)[0]
+        if kind == "ready" and decode("ready", payload).heard == [1]:
+            return [item(KEYS, "obs", dst=0, e=0, g=g, t=0, o=0, dx=0, missed=False, links=[])]
+        if kind == "act":
+            return [item(KEYS, "end", dst=0, e=0, g=g, R=1.0, mean=None, dx=0, missed=False,
+                         links=[1])]
+        if kind == "relay" and decode("relay", payload).round == 1:
+            mine.append(payload)  # the first: module 1 takes it; its round 1 is lost
+            return [second] if len(mine) == 1 else [first]  # a copy: the answer comes
+        if kind == "theta":
+            return [item(KEYS, "bye")]
+    bus.respond = respond
+    bus.inbox += [item(KEYS, "hello", e=0, g=g), item(KEYS, "ping", src=1, g=g)]
+    n.run()
+    assert len(mine) >= 2
+    (done,) = bus.messages("done", src=0)
+    assert done.R == (2 * 1.0 + 2 * -1.0) / 4 and done.rounds == 2
 
 
 def test_abort_sends_the_policy_and_stops(tmp_path):

@@ -1,8 +1,10 @@
 """Sessions: one place that configures Zenoh for the swarm, ``connect`` for every process
 (the router, the world, a module), and ``Bus``, a process's inbox and outbox.
 
-Every session has multicast scouting off and explicit endpoints only. Zenoh's
-callbacks only put what arrives on one queue; the process reads it in its own thread.
+Every session has multicast scouting off and explicit endpoints only. What arrives
+waits in each declaration's channel; a thread of the process's own moves it to one
+queue, which the process reads in its main thread. No Zenoh thread ever waits for
+Python.
 """
 from __future__ import annotations
 
@@ -12,14 +14,16 @@ import os
 import queue
 import re
 import socket
+import threading
 import time
 from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass
 from typing import Callable, Iterator
 
-from ..resend import RELIABLE, Delivery, delivery_for
+from ..resend import Resend
 from .keys import Keys
 from .kinds import TABLE
+from .transport import best_effort, delivery, listening, transport_of
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 MODES = ("peer", "client")
@@ -142,18 +146,6 @@ def _is_loopback(host: str) -> bool:
         return False
 
 
-def listening(endpoint: str) -> bool:
-    """Does something accept TCP connections at this tcp/ or tls/ endpoint?"""
-    m = re.match(r"^(?:tcp|tls)/\[?([^\]]+?)\]?:(\d+)$", endpoint or "")
-    if not m:
-        return False
-    try:
-        with socket.create_connection((m.group(1), int(m.group(2))), timeout=1.0):
-            return True
-    except OSError:
-        return False
-
-
 def open_session(conf, what: str, retry_for: float = 0.0, connect: str | None = None,
                  who: str = ""):
     """``zenoh.open(conf)``, tried again for ``retry_for`` seconds (a router may come up
@@ -190,7 +182,7 @@ def connect(role: str, name: str, *, listen: str | None = None, connect: str | N
             mode: str | None = None, credentials: str | None = None,
             security: dict | None = None, user_config: str | None = None,
             retry_for: float = 0.0, warn: Callable[[str], None] | None = None,
-            modules: int = 0) -> Iterator["Bus"]:
+            modules: int = 0, copies: int = 1) -> Iterator["Bus"]:
     """A session of the swarm ``name`` for ``role`` (``router``, ``world`` or
     ``module-<i>``), as a Bus, closed on leaving.
 
@@ -199,7 +191,8 @@ def connect(role: str, name: str, *, listen: str | None = None, connect: str | N
     ``credentials`` is the role's file (``security.load`` refuses another role's);
     ``security`` the same keys given directly (swarm run's router). Every collision
     with ``user_config`` is reported through ``warn``. A router sizes its receiving
-    threads to ``modules``. Failures are ConnectError."""
+    threads to ``modules``. The transport is the endpoint's (``transport.py``); over
+    QUIC each datagram goes ``copies`` times. Failures are ConnectError."""
     from .. import security as sec
     who = {"router": "the router", "world": "the world"}.get(role, role.replace("-", " "))
     try:
@@ -226,7 +219,7 @@ def connect(role: str, name: str, *, listen: str | None = None, connect: str | N
     for key in clash:
         (warn or logging.getLogger("agreeswarm").warning)(collided(key))
     with session:
-        bus = Bus(session, Keys(name), delivery_for(listen or connect))
+        bus = Bus(session, Keys(name), transport_of(listen or connect), copies)
         try:
             yield bus
         finally:
@@ -245,6 +238,10 @@ class Item:
     tag: bytes | None = None  # the sample's attachment: POKE, ANSWER, or none
 
 
+# samples one declaration holds until the process's own thread takes them. A full channel
+# would stop the Zenoh thread that pushes into it: far more than any burst the swarm sends
+CHANNEL = 1 << 16
+
 # a message sent again carries one of these as its Zenoh attachment: POKE, sent again
 # because its answer did not come; ANSWER, a copy sent again to answer a POKE. A receiver
 # answers a copy of what it has already taken unless that copy is itself an ANSWER, so
@@ -253,37 +250,60 @@ POKE, ANSWER = b"p", b"a"
 
 
 class Bus:
-    """A process's connection: Zenoh callbacks put what arrives on one queue, unread.
+    """A process's connection: what arrives goes on one queue, unread.
 
-    Everything else (decoding, checks, replies) happens in the caller's thread, in
-    ``next``. Publications are reliable. Their congestion control is the kind's
+    Each declaration (subscriber, liveliness subscriber, queryable) has a Zenoh channel
+    and a thread of this process that moves what comes out of it onto the queue. Zenoh's
+    own threads only push into the channel: they never wait for the GIL. (A Zenoh thread
+    that called into Python waited for the GIL at every sample; with the swarm's lean
+    runtime it is the thread that also sends the keep-alives, so a process busy for 10 s
+    in Python, or a burst of samples on a starved host, lost its session when the router
+    expired its lease: docs/faults.md.) Everything else (decoding, checks, replies)
+    happens in the caller's thread, in ``next``.
+
+    Publications are reliable, but for a ``datagram`` kind over QUIC, which goes best
+    effort (``transport.py``; ``copies`` times). Their congestion control is the kind's
     (``Kind.once``): a kind that is sent again until answered is dropped by a queue that
     stays full, rather than block. A blocked put stalls the sender, and, in the router,
     every later message of that sender, behind one dead or starved receiver
     (docs/faults.md, "Networks").
     """
 
-    def __init__(self, session, keys: Keys, delivery: Delivery = RELIABLE):
+    def __init__(self, session, keys: Keys, transport: str = "tcp", copies: int = 1):
         import zenoh
         self._zenoh = zenoh
         self.session = session
         self.keys = keys
-        self.delivery = delivery
+        self.transport, self.copies = transport, copies
         self.q: queue.SimpleQueue = queue.SimpleQueue()
         self._decls: list = []
+        self._drains: list[threading.Thread] = []  # one a declaration, ended by close
         self._pubs: dict[str, object] = {}
+        self._twins: dict[str, int] = {}  # key -> copies of each put, beyond the first
+        self._kinds: dict[str, str] = {}  # key -> its kind
+        # what this process sent for the first time, by kind: [messages, bytes] (a message
+        # sent again, and a datagram's copies, are counted apart: Tally.resent)
+        self.traffic: dict[str, list[int]] = {}
         self._matching: dict[str, list[bool]] = {}
 
     def _handler(self):
-        # called on Zenoh's own thread (not a Python thread of zenoh-python's between):
-        # it only hands the sample over
-        return self._zenoh.handlers.Callback(self.q.put, indirect=False)
+        return self._zenoh.handlers.FifoChannel(CHANNEL)
+
+    def _drained(self, decl):
+        """``decl`` (declared with ``_handler``), kept; a thread moves what it receives to
+        the queue, until it is undeclared."""
+        def drain():
+            for x in decl:
+                self.q.put(x)
+        t = threading.Thread(target=drain, daemon=True, name=f"bus {decl.key_expr}")
+        t.start()
+        self._drains.append(t)
+        self._decls.append(decl)
+        return decl
 
     def subscribe(self, key: str):
         """Samples on ``key`` into the queue; the subscriber, for ``unsubscribe``."""
-        sub = self.session.declare_subscriber(key, self._handler())
-        self._decls.append(sub)
-        return sub
+        return self._drained(self.session.declare_subscriber(key, self._handler()))
 
     def unsubscribe(self, sub) -> None:
         self._decls.remove(sub)
@@ -291,26 +311,47 @@ class Bus:
 
     def watch(self, key: str) -> None:
         """Liveliness of the tokens on ``key``, including those that exist already."""
-        self._decls.append(self.session.liveliness().declare_subscriber(
-            key, self._handler(), history=True))
+        self._drained(self.session.liveliness().declare_subscriber(key, self._handler(),
+                                                                  history=True))
 
     def serve(self, key: str) -> None:
-        self._decls.append(self.session.declare_queryable(key, self._handler()))
+        self._drained(self.session.declare_queryable(key, self._handler()))
 
     def token(self, key: str) -> None:
         self._decls.append(self.session.liveliness().declare_token(key))
 
+    def timer(self, kind: str) -> Resend:
+        """A retransmission timer for requests of ``kind``, as its link needs (resend.py)."""
+        return delivery(kind, self.transport).timer()
+
     def _publisher(self, key: str):
         pub = self._pubs.get(key)
         if pub is None:
-            cc = self._zenoh.CongestionControl
-            once = TABLE[self.keys.parse(key)[0]].once
+            z = self._zenoh
+            kind = self._kinds[key] = self.keys.parse(key)[0]
+            datagram = best_effort(kind, self.transport)
             pub = self._pubs[key] = self.session.declare_publisher(
-                key, congestion_control=cc.BLOCK if once else cc.DROP)
+                key, congestion_control=z.CongestionControl.BLOCK if TABLE[kind].once
+                else z.CongestionControl.DROP, reliability=z.Reliability.BEST_EFFORT
+                if datagram else z.Reliability.RELIABLE)
+            self._twins[key] = self.copies - 1 if datagram else 0
         return pub
 
+    def declare(self, keys) -> None:
+        """Publishers for ``keys``, now: a datagram sent on a key declared just before it
+        can overtake the declaration, and the router drops it (transport.py)."""
+        for key in keys:
+            self._publisher(key)
+
     def put(self, key: str, payload: bytes, tag: bytes | None = None) -> None:
-        self._publisher(key).put(payload, attachment=tag)
+        pub = self._publisher(key)
+        pub.put(payload, attachment=tag)
+        if tag is None:
+            n = self.traffic.setdefault(self._kinds[key], [0, 0])
+            n[0] += 1
+            n[1] += len(payload)
+        for _ in range(self._twins[key]):  # more copies of a datagram, never answered
+            pub.put(payload, attachment=tag or ANSWER)
 
     def watched(self, key: str) -> bool:
         """Does anyone subscribe to ``key`` now? Zenoh's matching status of its publisher,
@@ -376,3 +417,8 @@ class Bus:
         self._decls.clear()
         self._pubs.clear()
         self._matching.clear()
+        # each drain ends with its declaration: none may be left inside Zenoh's channel
+        # when the interpreter stops (a thread ended there aborts the process)
+        for t in self._drains:
+            t.join(timeout=2.0)
+        self._drains.clear()
