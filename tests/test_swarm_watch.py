@@ -34,8 +34,11 @@ class Tmux:
         self.sock = unique_name("tmux")
 
     def __call__(self, *args) -> str:
+        # the pane's size is -x by -y: no COLUMNS or LINES of ours (pytest's environment
+        # can hold 80 and 24) may override what its programs read from the terminal
+        env = {k: v for k, v in os.environ.items() if k not in ("COLUMNS", "LINES")}
         return subprocess.run(["tmux", "-L", self.sock, *args], capture_output=True,
-                              text=True, timeout=10).stdout
+                              text=True, timeout=10, env=env).stdout
 
     def start(self, command: str, width: int = 150, height: int = 42,
               pane: str = "main") -> None:
