@@ -1,6 +1,7 @@
 """Speed of the swarm beside the floors of its messages, measured in turns in one run.
 
     python benchmarks/swarm.py [--sizes 15,20,40] [--episodes 30] [--pairs 3] [--quick]
+    python benchmarks/swarm.py --sizes 100 --episodes 5 --schemes flood   # issue 29's run
 
 Each turn measures, for each N, the floors and every run, each turn starting with the
 next of them (``benchmarks/harness.py``); the summary gives the median of each figure
@@ -17,8 +18,10 @@ after. Printed:
 - for each N, `dgaps` and `agree-all` with each scheme in the closed swarm (as
   shipped), and the open one at N = 15: episodes per second, the mean timestep as a
   ratio to the plain floor and to the swarm's floor, the mean agreement round as a
-  ratio to the plain floor and to the round floor, and the agreement bytes sent per
-  episode (every agree/relay payload, heard by the observer).
+  ratio to the plain floor and to the round floor, the end of an episode (ms), the
+  messages sent again (a clean loopback should need none), the restarts, and the
+  agreement bytes sent per episode (every agree/relay payload, heard by the observer).
+  T is 50, and 100 at N = 100 (10x10, as issue 29 measures it).
 
 A report, not a test: it asserts nothing.
 """
@@ -114,6 +117,7 @@ print(json.dumps([statistics.median(out), statistics.median(go)]))
 
 
 THIS = harness.Build("this", sys.executable)
+SHAPES = {15: ((5, 3), 50), 20: ((5, 4), 50), 40: ((8, 5), 50), 100: ((10, 10), 100)}
 
 
 def floors(n: int, shape: tuple[int, int], rounds: int = 400) -> tuple[float, float]:
@@ -169,8 +173,9 @@ def agreement_bytes(out: Path, name: str, ep: str, closed: bool, stop_ev, total:
 
 def swarm(n: int, condition: str, agreement: str, episodes: int, closed: bool) -> dict:
     """summary.json of a `swarm run`, the command's wall time, and the agreement bytes."""
-    shape = {15: "5x3", 20: "5x4", 40: "8x5"}[n]
-    options = ["--modules", str(n), "--shape", shape, "--steps", "50", "--episodes",
+    shape, steps = SHAPES[n]
+    options = ["--modules", str(n), "--shape", f"{shape[0]}x{shape[1]}", "--steps", str(steps),
+               "--episodes",
                str(episodes), "--condition", condition, "--agreement", agreement]
     with harness.Swarm(THIS, options + ([] if closed else ["--open", "--mode", "client"])) as run:
         stop_ev, total = threading.Event(), [0]
@@ -210,7 +215,7 @@ def one_size(report: harness.Report, turn: int, n: int, schemes: list[str],
         if arm == "plain":
             got[arm] = fan_floor(n, BY_NAME["plain"])
         elif arm == "floors":
-            got[arm] = floors(n, {15: (5, 3), 20: (5, 4), 40: (8, 5)}[n])
+            got[arm] = floors(n, SHAPES[n][0])
         else:
             got[arm] = swarm(n, *arm[1:])
     plain, (fan, rnd) = got["plain"], got["floors"]
@@ -229,6 +234,11 @@ def one_size(report: harness.Report, turn: int, n: int, schemes: list[str],
         report.add(row, "episodes/s", s["episodes_per_second"])
         report.add(row, "step/plain", step / plain)
         report.add(row, "step/swarm floor", step / fan)
+        resent = sum(sum(s["recovered"][who]["resent"].values()) for who in ("world", "modules"))
+        report.add(row, "end ms", s["mean_end_ms"], ".0f")
+        report.add(row, "sent again", resent, ".0f")
+        report.add(row, "restarts", len(s["restarts"]), ".0f")
+        report.add(row, "start+stop s", s["command_s"] - s["wall_time_s"], ".1f")
         line = (f"  {label:30s} {s['episodes_per_second']:6.2f} ep/s; step "
                 f"{step:.2f} ms ({step / plain:.2f}x plain, {step / fan:.2f}x swarm floor)")
         if s.get("mean_round_ms"):
@@ -247,10 +257,13 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=30)
     ap.add_argument("--pairs", type=int, default=3, help="turns of floors and runs")
     ap.add_argument("--quick", action="store_true", help="15 modules, fewer schemes")
+    ap.add_argument("--schemes", default="neighbour-average,pairwise,flood,flood-mean",
+                    help="agree-all's schemes (dgaps always runs)")
     a = ap.parse_args()
     sizes = [15] if a.quick else [int(x) for x in a.sizes.split(",")]
-    schemes = ["flood"] if a.quick else ["neighbour-average", "pairwise", "flood",
-                                         "flood-mean"]
+    if any(n not in SHAPES for n in sizes):
+        ap.error(f"--sizes: each of {', '.join(map(str, SHAPES))}")
+    schemes = ["flood"] if a.quick else a.schemes.split(",")
     report = harness.Report(
         f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} at start, "
         f"{a.pairs} turns; ZENOH_RUNTIME="
