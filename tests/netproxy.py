@@ -71,7 +71,7 @@ async def udp(args) -> None:
     loop = asyncio.get_running_loop()
     up = args.to.rsplit(":", 1)
     up = (up[0], int(up[1]))
-    clients: dict = {}  # client address -> its upstream transport
+    clients: dict = {}  # client address -> the task that opens its upstream transport
 
     class Upstream(asyncio.DatagramProtocol):
         def __init__(self, client):
@@ -85,10 +85,13 @@ async def udp(args) -> None:
             loop.create_task(forward(data, addr))
 
     async def forward(data, addr):
-        t = clients.get(addr)
-        if t is None:
-            t, _ = await loop.create_datagram_endpoint(lambda: Upstream(addr), remote_addr=up)
-            clients[addr] = t
+        # one upstream socket a client, even for datagrams that come while it opens (two
+        # would look like two clients, or a migrating one, to a QUIC server)
+        opening = clients.get(addr)
+        if opening is None:
+            opening = clients[addr] = loop.create_task(loop.create_datagram_endpoint(
+                lambda: Upstream(addr), remote_addr=up))
+        t, _ = await opening
         loop.call_later(hold(args.delay, args.jitter), t.sendto, data)
 
     host, port = args.listen.rsplit(":", 1)
