@@ -1,18 +1,23 @@
-"""The swarm's episode time against the delay and loss of its links, beside a model of it.
+"""The swarm's episode time against the delay and loss of its links, by transport, beside a
+model of it.
 
-    python benchmarks/network.py [--delays 0,1,5,20] [--losses 0,1,5] [--episodes 3]
-                                 [--pairs 3]
+    python benchmarks/network.py [--transports tcp,quic] [--delays 10] [--losses 0,1,3]
+                                 [--episodes 3] [--pairs 3]
 
-For each delay (ms, each way, on every module host's link) and loss (%, of the packets
-leaving either end of every link), on the network bed of tests/netbed.py (root, network
-namespaces, nftables): 15 modules on 3 hosts, `agree-all` with `flood`, T = 20; the
-world is the router. It prints the mean episode time and the agreement rounds, and the
-model: (T + rounds) x the expected slowest of N round trips, where the round trips are
-measured on the same links by a probe (one process beside the router, one on a module
-host, 200 round trips of 40 bytes) and the slowest of N is drawn from them. Each setting
-runs in turns with a clean one (no delay, no loss), each turn starting with the other
-(``benchmarks/harness.py``): the ratio of their episode times is what the machine's
-drift leaves alone. Each figure is the median [min, max] over the turns, with a
+For each transport (`--transport tcp` or `quic`), delay (ms, each way, on every module
+host's link) and loss (%, of the packets leaving either end of every link), on the
+network bed of tests/netbed.py (root, network namespaces, nftables): 15 modules on 3
+hosts, `agree-all` with `flood`, T = 20, an open swarm; the world is the router, and the
+delaying proxy carries TCP or UDP (QUIC) as the transport needs. It prints the mean
+episode time, the step and the agreement rounds, and the model: (T + rounds) x the
+expected slowest of N round trips, where the round trips are measured on the same links
+by a probe (one process beside the router, one on a module host, 200 round trips of 40
+bytes over the same transport) and the slowest of N is drawn from them. For each delay,
+each turn runs every transport and loss once, each turn starting with the next
+(``benchmarks/harness.py``); the ratios are taken within a turn, where the machine's
+drift leaves them alone: a run's episode time over the loss-free run of its transport
+and delay (``/loss-free``), and QUIC's over TCP's of the same delay and loss
+(``quic/tcp``). Each figure is the median [min, max] over the turns, with a
 20-million-iteration Python loop's time before and after.
 
 A report, not a test: it asserts nothing.
@@ -33,6 +38,8 @@ sys.path.insert(0, str(HERE.parent / "tests"))
 sys.path.insert(0, str(HERE))
 import harness  # noqa: E402
 from netbed import NetBed  # noqa: E402
+
+from agreeswarm.bus.transport import endpoint_for  # noqa: E402
 
 PY = sys.executable
 ROUTER, PROXY = 7447, 7500
@@ -72,15 +79,17 @@ with zenoh.open(c) as s:
 """
 
 
-def round_trips(bed: NetBed, port: int, n: int = 200) -> list[float]:
+def round_trips(bed: NetBed, transport: str, port: int, n: int = 200) -> list[float]:
     """Round trips world side <-> module host 0, through its link (and proxy)."""
-    router = bed.start(bed.router, [PY, "-c", PROBE, "router", f"tcp/0.0.0.0:{ROUTER}", "0"],
+    def ep(where):
+        return endpoint_for(f"tcp/{where}", transport)
+    router = bed.start(bed.router, [PY, "-c", PROBE, "router", ep(f"0.0.0.0:{ROUTER}"), "0"],
                        stdout=subprocess.PIPE, text=True)
     router.stdout.readline()
-    echo = bed.start(bed.hosts[0], [PY, "-c", PROBE, "echo", f"tcp/{bed.router_ip(0)}:{port}",
+    echo = bed.start(bed.hosts[0], [PY, "-c", PROBE, "echo", ep(f"{bed.router_ip(0)}:{port}"),
                                     "0"], stdout=subprocess.PIPE, text=True)
     echo.stdout.readline()
-    ping = bed.start(bed.router, [PY, "-c", PROBE, "ping", f"tcp/127.0.0.1:{ROUTER}", str(n)],
+    ping = bed.start(bed.router, [PY, "-c", PROBE, "ping", ep(f"127.0.0.1:{ROUTER}"), str(n)],
                      stdout=subprocess.PIPE, text=True)
     try:
         return json.loads(ping.communicate(timeout=600)[0])
@@ -93,10 +102,11 @@ def slowest_of(sample: list[float], n: int, draws: int = 5000) -> float:
     return statistics.fmean(max(rng.choices(sample, k=n)) for _ in range(draws))
 
 
-def swarm(bed: NetBed, port: int, episodes: int, tmp: Path) -> dict:
+def swarm(bed: NetBed, transport: str, port: int, episodes: int, tmp: Path) -> dict:
     sw = [PY, "-m", "agreeswarm.cli"]
     args = ["--modules", str(N), "--shape", "5x3", "--steps", str(T), "--episodes",
-            str(episodes), "--condition", "agree-all", "--agreement", "flood", "--seed", "1"]
+            str(episodes), "--condition", "agree-all", "--agreement", "flood", "--seed", "1",
+            "--transport", transport]
     out = tmp / "run"
     world = bed.start(bed.router, [*sw, "world", *args, "--quiet", "--listen",
                                    f"tcp/0.0.0.0:{ROUTER}", "--name", "bench", "--out",
@@ -106,7 +116,8 @@ def swarm(bed: NetBed, port: int, episodes: int, tmp: Path) -> dict:
         k = i * HOSTS // N
         bed.start(bed.hosts[k], [*sw, "module", "--id", str(i), "--connect",
                                  f"tcp/{bed.router_ip(k)}:{port}", "--name", "bench",
-                                 "--state", str(tmp / "states" / str(i))],
+                                 "--state", str(tmp / "states" / str(i)),
+                                 "--transport", transport],
                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     _, err = world.communicate(timeout=1800)
     if world.returncode != 0:
@@ -118,19 +129,20 @@ def swarm(bed: NetBed, port: int, episodes: int, tmp: Path) -> dict:
             "step_ms": s["mean_step_ms"], "recovered": s["recovered"]}
 
 
-def measure(delay: float, loss: int, episodes: int) -> tuple[dict, list[float]]:
-    """One swarm run on a fresh bed with this delay (ms) and loss (%), and the round trips
-    of its links."""
+def measure(transport: str, delay: float, loss: int, episodes: int) -> tuple[dict, list]:
+    """One swarm run over ``transport`` on a fresh bed with this delay (ms) and loss (%),
+    and the round trips of its links."""
     with NetBed(HOSTS) as bed, tempfile.TemporaryDirectory() as tmp:
         if loss:
             bed.loss(loss)
         port = ROUTER
         if delay:
             for k in range(HOSTS):
-                bed.proxy(k, "tcp", PROXY, f"127.0.0.1:{ROUTER}", delay / 1e3, 0.0)
+                bed.proxy(k, "udp" if transport == "quic" else "tcp", PROXY,
+                          f"127.0.0.1:{ROUTER}", delay / 1e3, 0.0)
             port = PROXY
-        rtt = round_trips(bed, port)
-        return swarm(bed, port, episodes, Path(tmp)), rtt
+        rtt = round_trips(bed, transport, port)
+        return swarm(bed, transport, port, episodes, Path(tmp)), rtt
 
 
 def figures(report: harness.Report, row: str, r: dict, rtt: list[float]) -> dict:
@@ -150,31 +162,39 @@ def figures(report: harness.Report, row: str, r: dict, rtt: list[float]) -> dict
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description="episode time against delay and loss, and its "
-                                            "model; each setting in turns with a clean run")
-    p.add_argument("--delays", default="0,1,5,20", help="ms each way, comma-separated")
-    p.add_argument("--losses", default="0,1,5", help="percent, comma-separated")
+    p = argparse.ArgumentParser(description="episode time against delay and loss, by "
+                                            "transport, and its model; in turns")
+    p.add_argument("--transports", default="tcp,quic", help="comma-separated")
+    p.add_argument("--delays", default="10", help="ms each way, comma-separated")
+    p.add_argument("--losses", default="0,1,3", help="percent, comma-separated (0 is the "
+                                                      "baseline of each ratio, run anyway)")
     p.add_argument("--episodes", type=int, default=3)
-    p.add_argument("--pairs", type=int, default=3,
-                   help="clean run, run with the setting: this many pairs per setting")
+    p.add_argument("--pairs", type=int, default=3, help="turns of every setting")
     a = p.parse_args()
-    report = harness.Report(f"{N} modules on {HOSTS} hosts, agree-all flood, T = {T}; "
-                            f"{a.pairs} turns of each setting with a clean run")
+    transports = a.transports.split(",")
+    losses = sorted({0, *(int(x) for x in a.losses.split(","))})
+    report = harness.Report(f"{N} modules on {HOSTS} hosts, agree-all flood, T = {T}, "
+                            f"{a.episodes} episodes; {a.pairs} turns of every setting")
     for delay in (float(x) for x in a.delays.split(",")):
-        for loss in (int(x) for x in a.losses.split(",")):
-            if not delay and not loss:
-                continue
-            row = f"delay {delay:g} ms, loss {loss}%"
-            for turn, order in harness.turns([(0.0, 0), (delay, loss)], a.pairs):
-                got = {arm: measure(*arm, a.episodes) for arm in order}
-                (clean, clean_rtt), (r, rtt) = got[(0.0, 0)], got[(delay, loss)]
-                figures(report, "clean (no delay, no loss)", clean, clean_rtt)
+        arms = [(t, delay, loss) for t in transports for loss in losses]
+        for turn, order in harness.turns(arms, a.pairs):
+            got = {arm: measure(*arm, a.episodes) for arm in order}
+            for arm in arms:
+                (r, rtt), (t, _, loss) = got[arm], arm
+                row = f"{t}, delay {delay:g} ms, loss {loss}%"
                 f = figures(report, row, r, rtt)
-                ratio = report.add(row, "/clean", r["episode_ms"] / clean["episode_ms"])
-                print(f"{row}, turn {turn + 1}: episode {r['episode_ms']:.1f} ms, "
-                      f"{r['rounds']:.1f} rounds, step {r['step_ms']:.2f} ms, model "
-                      f"{f['model']:.1f} ms, {ratio:.2f}x clean, resent {f['resent']}",
-                      flush=True)
+                text = f"{row}, turn {turn + 1}: episode {r['episode_ms']:.1f} ms, " \
+                       f"{r['rounds']:.1f} rounds, step {r['step_ms']:.2f} ms, model " \
+                       f"{f['model']:.1f} ms, resent {f['resent']}"
+                clean = got[(t, delay, 0)][0]
+                if loss:
+                    ratio = report.add(row, "/loss-free", r["episode_ms"] / clean["episode_ms"])
+                    text += f", {ratio:.2f}x loss-free"
+                if t != "tcp" and ("tcp", delay, loss) in got:
+                    ratio = report.add(row, f"{t}/tcp", r["episode_ms"] /
+                                       got[("tcp", delay, loss)][0]["episode_ms"])
+                    text += f", {ratio:.2f}x tcp"
+                print(text, flush=True)
     report.end()
 
 
