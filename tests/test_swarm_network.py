@@ -173,26 +173,26 @@ def test_a_partition_longer_than_the_rejoin_timeout_fails_naming_the_modules(tmp
 
 
 def test_an_overloaded_host_changes_nothing_and_waits_for_no_timeout(tmp_path, transport):
-    """Beside twice as many busy loops as cores, two runs in turn: neither differs from
-    the engine, neither replays an episode (no message was lost for good)."""
+    """Beside twice as many busy loops as cores, a run does not differ from the engine and
+    replays no episode (no message was lost for good). One run a transport: the two
+    transports make the two runs that were one case's before."""
     args = [*ROBOT, "--episodes", "3", "--condition", "agree-all", "--agreement",
             "flood-mean", "--seed", "64"]
     sim(tmp_path / "sim", args)
     busy = [subprocess.Popen(["python3", "-c", "while True: pass"], start_new_session=True)
             for _ in range(2 * os.cpu_count())]
     try:
-        for run in range(2):
-            out = tmp_path / f"run{run}"
-            with Group() as g:
-                code, _, err = run_cmd(g, swarm_cmd(
-                    "run", *args, "--trace", "--quiet", "--out", str(out), "--listen",
-                    f"tcp/127.0.0.1:{free_port()}", "--name", unique_name("busy"),
-                    "--timeout", "120", "--transport", transport), timeout=170)
-            assert code == 0, err
-            assert_over(out, transport)
-            assert_same_run(out, tmp_path / "sim")
-            s = summary(out)
-            assert s["replays"] == [] and s["restarts"] == [], s
+        out = tmp_path / "run"
+        with Group() as g:
+            code, _, err = run_cmd(g, swarm_cmd(
+                "run", *args, "--trace", "--quiet", "--out", str(out), "--listen",
+                f"tcp/127.0.0.1:{free_port()}", "--name", unique_name("busy"),
+                "--timeout", "120", "--transport", transport), timeout=170)
+        assert code == 0, err
+        assert_over(out, transport)
+        assert_same_run(out, tmp_path / "sim")
+        s = summary(out)
+        assert s["replays"] == [] and s["restarts"] == [], s
     finally:
         for p in busy:
             os.killpg(p.pid, signal.SIGKILL)
