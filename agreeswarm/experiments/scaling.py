@@ -150,8 +150,11 @@ def swarm_check(out: Path, profile: Profile, T: dict[str, dict],
                           f"{episodes} episodes, against swarm run", file=sys.stderr)
                 swarm = _swarm_run(cfg, where)
                 engine = simulate(cfg, plot=False).summary
+                # a missed deadline leaves a module where it was: another run than the
+                # engine's (a starved host); the report says so beside the check
                 write_json(done, {"episodes": episodes, "swarm": swarm["traffic"],
                                   "engine": engine["traffic"],
+                                  "missed_actions": swarm.get("missed_actions", 0),
                                   "seconds": round(time.perf_counter() - t0, 1)})
             c = json.loads(done.read_text())
             found[key(n, scheme)] = c
@@ -341,6 +344,11 @@ def markdown(profile, seeds, D, verdicts, trows, checks, timing, h) -> str:
     return "\n".join(L) + "\n"
 
 
+def _missed(check: dict | None) -> str:
+    n = (check or {}).get("missed_actions", 0)
+    return f" ({n} actions missed their deadline: not the engine's run)" if n else ""
+
+
 def _traffic_section(trows, checks) -> list[str]:
     L = ["\n## What agreement costs on the wire\n",
          "Per episode, every process of a closed swarm together, first sends only (resends "
@@ -363,7 +371,8 @@ def _traffic_section(trows, checks) -> list[str]:
                   [[r[0], r[2], f"{r[3]:,.0f}", f"{r[4]:,.0f}",
                     "-" if r[5] is None else f"{r[5]:,.0f}",
                     "-" if r[6] is None else f"{r[6]:,.0f}",
-                    "-" if r[7] is None else ("yes" if r[7] else "no"),
+                    "-" if r[7] is None else ("yes" if r[7] else "no")
+                    + _missed(checks.get(key(r[0], r[2]))),
                     f"{r[9]:,.0f}"] + [f"{x:.3g}" for x in r[10:]] for r in trows]),
          "\n![bytes per episode](traffic.png)\n"]
     return L
