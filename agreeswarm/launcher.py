@@ -2,7 +2,8 @@
 
 It starts the world server, whose session is the swarm's Zenoh router (one hop from
 the world to each module), and N module processes, all in one process group of its
-own. It
+own; with ``--hosts K``, on a network bed of K hosts, each with a router of its own
+(``hosts.py``). It
 shows the world's progress (or, with ``--watch``, the live view of ``swarm watch``) and
 leaves the world's outputs. A module that dies is
 started again (``--restarts`` times at most), from its own state folder; the world
@@ -20,12 +21,14 @@ import subprocess
 import sys
 import time
 from contextlib import nullcontext
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
 from . import checkpoint as ck
 from . import exits, security
 from .bus.transport import listening
+from .netbed import netns_path
 from .cli import config_from_args, default_out, resume_config, run_flags, tensorboard_from
 from .exits import StartError, UsageError
 from .outputs import prepare_out, result_line
@@ -35,6 +38,7 @@ from .zygote import Zygote
 
 STOP_GRACE = 3.0  # seconds between SIGTERM and SIGKILL for the children
 WORLD = "the world server"
+ROUTER = "router"  # the name of each host's router starts with it (--hosts)
 LOG = "swarm.log"  # with --watch: every child's stderr, and the launcher's own lines
 
 
@@ -77,17 +81,25 @@ class Swarm:
 
     Modules are forked by a zygote (``agreeswarm.zygote``) that has imported and
     compiled everything once; without one they start as processes of their own.
-    ``log``: a file for every child's stderr (``--watch``), else the launcher's."""
+    A child may run in a network namespace of its own (``--hosts``), a module forked
+    by the zygote too. ``log``: a file for every child's stderr (``--watch``), else the
+    launcher's."""
 
     def __init__(self, log=None):
         self.procs: dict[str, subprocess.Popen | Forked] = {}
-        self.argv: dict[str, list[str]] = {}
+        self.argv: dict[str, list[str]] = {}  # a module's arguments of swarm module
+        self.commands: dict[str, tuple[list[str], str | None]] = {}  # another's, and where
+        self.netns: dict[str, str] = {}  # a module's network namespace, by its name
         self.pgid: int | None = None
         self.zygote: Zygote | None = None
         self.log = log
 
-    def start(self, name: str, argv: list[str]) -> None:
-        p = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stderr=self.log,
+    def start(self, name: str, argv: list[str], netns: str | None = None) -> None:
+        """``argv`` as child ``name``, in namespace ``netns`` if given (``ip netns exec``,
+        which becomes the command: the child is still the launcher's)."""
+        self.commands.setdefault(name, (argv, netns))
+        p = subprocess.Popen(["ip", "netns", "exec", netns, *argv] if netns else argv,
+                             stdin=subprocess.DEVNULL, stderr=self.log,
                              process_group=0 if self.pgid is None else self.pgid)
         if self.pgid is None:
             self.pgid = p.pid
@@ -97,24 +109,32 @@ class Swarm:
         """The fork server; each module it forks runs ``entry`` (``zygote.load_entry``)."""
         self.zygote = Zygote(sys.executable, label, entry, self.pgid, stderr=self.log)
 
-    def start_modules(self, modules: dict[str, list[str]], extra: tuple[str, ...] = ()) -> None:
+    def start_modules(self, modules: dict[str, list[str]], extra: tuple[str, ...] = (),
+                      netns: dict[str, str] | None = None) -> None:
         """Each module ``name: argv`` (the arguments of ``swarm module``, kept for a
-        restart), all at once; ``extra``: more for this start only (``--parent`` is set
-        here)."""
+        restart), all at once, each in its namespace ``netns[name]`` if given (kept);
+        ``extra``: more for this start only (``--parent`` is set here)."""
         self.argv.update(modules)
+        self.netns.update(netns or {})
         if self.zygote is None or not self.zygote.alive:
             for name, argv in modules.items():
                 self.start(name, [sys.executable, "-m", "agreeswarm.module_node", *argv,
-                                  *extra, "--parent", str(os.getpid())])
+                                  *extra, "--parent", str(os.getpid())], self.netns.get(name))
             return
         mine = ["--parent", str(self.zygote.proc.pid)]
-        pids = self.zygote.fork_all({n: [*a, *extra, *mine] for n, a in modules.items()})
+        pids = self.zygote.fork_all({n: [*a, *extra, *mine] for n, a in modules.items()},
+                                    netns={n: netns_path(self.netns[n]) for n in modules
+                                           if n in self.netns})
         for name, pid in pids.items():
             self.procs[name] = Forked(pid, self.zygote)
 
     def restart(self, name: str, extra: list[str]) -> None:
-        """A module again, with its own arguments and ``extra`` (why it is restarted)."""
-        self.start_modules({name: self.argv[name]}, tuple(extra))
+        """A module again, with its own arguments and ``extra`` (why it is restarted); any
+        other child again as it was started."""
+        if name in self.argv:
+            self.start_modules({name: self.argv[name]}, tuple(extra))
+        else:
+            self.start(name, *self.commands[name])
 
     def dead(self) -> list[tuple[str, subprocess.Popen | Forked]]:
         return [(n, p) for n, p in self.procs.items() if p.poll() is not None]
@@ -138,6 +158,23 @@ class Swarm:
             self.zygote.close()
 
 
+@dataclass
+class Plan:
+    """What ``swarm run`` starts, and where: the world's router listens at ``listen``
+    (in namespace ``world_ns``, if given); ``routers``: other children, name ->
+    (argv, namespace); ``modules``: each module's own arguments of ``swarm module``, in
+    its namespace ``netns[name]``; ``hint``: what to say once the router is up, waited
+    for at ``wait`` (from this namespace) if given."""
+    listen: str
+    modules: dict[str, list[str]]
+    hint: str | None = None
+    wait: str | None = None
+    world_ns: str | None = None
+    credentials: Path | None = None  # the world's
+    routers: dict[str, tuple[list[str], str]] = field(default_factory=dict)
+    netns: dict[str, str] = field(default_factory=dict)
+
+
 def _check_states(out: Path, n: int, saved: ck.Checkpoint) -> None:
     """Before anything starts: each module's state folder holds this run's episode."""
     from .module_node.state import ModuleStates, StateError
@@ -154,16 +191,27 @@ def _prepare(args):
     """(settings, run config, output folder, trace) of ``swarm run``, checked before
     anything is written or started."""
     s = settings(args, "run")
+    if s.hosts:
+        from .hosts import check_machine
+        check_machine()
     user_config_readable(args.zenoh_config)
     tensorboard_from(args)  # tensorboardX is there, before anything starts
     if args.resume:
         cfg, out = resume_config(args)
+        _can_run(args, s, cfg)
         saved = resumable(cfg, out)
         _check_states(out, cfg.modules, saved)
         return s, cfg, out, saved.meta["trace"]
     cfg = config_from_args(args)
+    _can_run(args, s, cfg)
     return s, cfg, prepare_out(Path(args.out) if args.out else default_out(cfg), args.force), \
         args.trace
+
+
+def _can_run(args, s, cfg) -> None:
+    if s.hosts:
+        from .hosts import check
+        check(args, s, cfg.modules)
 
 
 def _security(args, s, cfg, out: Path, connect_to: str) -> str | None:
@@ -185,8 +233,8 @@ def _security(args, s, cfg, out: Path, connect_to: str) -> str | None:
             f"{security.observer_command(creds / 'observer.json5', s.name)}")
 
 
-def _world_argv(args, s, cfg, out: Path, trace: bool, common: list) -> list:
-    world = [sys.executable, "-m", "agreeswarm.world_server", "--listen", s.listen,
+def _world_argv(args, s, cfg, out: Path, trace: bool, common: list, plan: Plan) -> list:
+    world = [sys.executable, "-m", "agreeswarm.world_server", "--listen", plan.listen,
              "--deadline", repr(float(s.deadline)),
              "--rejoin-timeout", repr(float(s.rejoin_timeout)),
              "--checkpoint-every", str(s.checkpoint_every), *common, "--parent", str(os.getpid())]
@@ -197,37 +245,56 @@ def _world_argv(args, s, cfg, out: Path, trace: bool, common: list) -> list:
                                                                         else [])
     world += ["--quiet"] if args.quiet or args.watch else []  # --watch: the view shows it
     world += ["--tensorboard", str(args.tensorboard)] if args.tensorboard is not None else []
-    world += [] if args.open else ["--credentials", str(out / "credentials" / "world.json")]
+    world += [] if plan.credentials is None else ["--credentials", str(plan.credentials)]
     return world
 
 
 def cmd_run(args, module_entry: str) -> int:
     """``swarm run``; each module process runs ``module_entry`` (``swarm module``'s)."""
     s, cfg, out, trace = _prepare(args)
+    if not s.hosts:
+        return _launch(args, s, cfg, out, trace, module_entry, _plan(args, s, cfg, out))
+    from . import hosts
+    with hosts.bed(s.hosts) as bed:  # removed in every outcome
+        return _launch(args, s, cfg, out, trace, module_entry,
+                       Plan(**hosts.plan(args, s, cfg, out, bed)))
+
+
+def _plan(args, s, cfg, out: Path) -> Plan:
+    """Every module a client of the world's router (or, with --open, its peer)."""
     connect_to = s.listen.replace("/0.0.0.0:", "/127.0.0.1:")
     if listening(connect_to):  # the world would fail to listen, after the modules started
         raise StartError(f"swarm run: cannot start the router: something is listening at "
                          f"{s.listen} already; give another --listen")
     hint = _security(args, s, cfg, out, connect_to)
+    creds = out / "credentials"
+    modules = {f"module {i}": [
+        "--id", str(i), "--connect", connect_to, "--mode", s.mode,
+        "--state", str(out / "modules" / str(i)),
+        *([] if args.open else ["--credentials", str(creds / f"module-{i}.json")])]
+        for i in range(cfg.modules)}
+    return Plan(s.listen, modules, hint, connect_to if hint or args.watch else None,
+                credentials=None if args.open else creds / "world.json")
+
+
+def _launch(args, s, cfg, out: Path, trace: bool, module_entry: str, plan: Plan) -> int:
     common = ["--name", s.name, "--timeout", repr(float(s.timeout)), "--log-level",
               args.log_level, "--transport", s.transport, "--copies", str(s.copies)]
     common += ["--zenoh-config", args.zenoh_config] if args.zenoh_config else []
     log = open(out / LOG, "a") if args.watch else None  # the view shows its last lines
     swarm = Swarm(log)
     try:
-        swarm.start(WORLD, _world_argv(args, s, cfg, out, trace, common))
+        swarm.start(WORLD, _world_argv(args, s, cfg, out, trace, common, plan), plan.world_ns)
+        for name, (argv, ns) in plan.routers.items():
+            swarm.start(name, argv, ns)
         swarm.start_zygote(s.name, module_entry)
-        swarm.start_modules({f"module {i}": [
-            "--id", str(i), "--connect", connect_to, "--mode", s.mode,
-            "--state", str(out / "modules" / str(i)), *common,
-            *([] if args.open else ["--credentials", str(out / "credentials" /
-                                                           f"module-{i}.json")])]
-            for i in range(cfg.modules)})
-        if hint or args.watch:  # these work once the world's router is up
-            _until_listening(swarm.procs[WORLD], connect_to, s.timeout)
-        if hint and not args.watch:
-            print(hint, file=sys.stderr)
-        with _view(args, s, connect_to, out, cfg.episodes) as tick:
+        swarm.start_modules({n: [*a, *common] for n, a in plan.modules.items()},
+                            netns=plan.netns)
+        if plan.wait:  # the hint and the view work once the world's router is up
+            _until_listening(swarm.procs[WORLD], plan.wait, s.timeout)
+        if plan.hint and not args.watch:
+            print(plan.hint, file=sys.stderr)
+        with _view(args, s, plan.wait, out, cfg.episodes) as tick:
             code = _supervise(swarm, out, s.restarts, s.timeout, tick, _say(log))
     except KeyboardInterrupt:
         off_bar = "\n" if sys.stderr.isatty() else ""  # off the line of the world's bar
@@ -278,46 +345,57 @@ def _supervise(swarm: Swarm, out: Path, restarts: int, timeout: float,
                tick: Callable[[], None] = lambda: None,
                say: Callable[[str], None] | None = None) -> int:
     """Wait for the world to finish and the modules to follow; start again a module that
-    dies (``restarts`` times at most); 1 if the world fails, or a module for good.
-    ``tick()`` comes after each look (the live view); ``say`` tells what happened."""
+    dies, or a host's router (``restarts`` times at most each); 1 if the world fails, or
+    a module for good. ``tick()`` comes after each look (the live view); ``say`` tells
+    what happened."""
     say = say or _say(None)
     world = swarm.procs[WORLD]
-    left = {n: restarts for n in swarm.procs if n.startswith("module")}
-    gone: set[str] = set()  # modules dead for good: the world ends the run without them
+    left = {n: restarts for n in swarm.procs if n != WORLD}
+    gone: set[str] = set()  # dead for good: the world ends the run without them
     finished_at = None
     while True:
         for n, p in swarm.dead():
-            if p.returncode in (exits.OK, exits.STOPPED) or n == WORLD or n in gone:
-                continue  # done, or stopped by the world: nothing to start again
-            how = describe(p.returncode)
-            if p.returncode == exits.UNUSABLE:  # it would fail the same way again
-                gone.add(n)
-                say(f"swarm run: {n} (pid {p.pid}) cannot run with this run's settings or "
-                    f"its state folder (its error is above); it is not started again")
-                continue
-            if world.poll() is None and left[n] > 0:
-                left[n] -= 1
-                say(f"swarm run: {n} (pid {p.pid}) {how}; starting it again "
-                    f"({restarts - left[n]} of {restarts})")
-                swarm.restart(n, ["--cause", f"{n} (pid {p.pid}) {how}"])
-                continue
-            gone.add(n)
-            if world.poll() is None:
-                say(f"swarm run: {n} (pid {p.pid}) {how}; no restarts left: the world "
-                    f"ends the run when its rejoin timeout passes")
+            if n != WORLD and n not in gone:
+                _dead(swarm, n, p, world, left, gone, restarts, say)
         ended = world.poll()  # once: the world may exit between two looks
         if ended is not None and ended != 0:
             say(f"swarm run: {WORLD} (pid {world.pid}) {describe(ended)}; "
                 f"stopping the swarm; outputs so far in {out}; go on with: swarm run "
                 f"--resume {out}")
             return exits.FAILED
-        if ended == 0 and all(p.poll() is not None for p in swarm.procs.values()):
+        staying = [n for n, p in swarm.procs.items()
+                   if p.poll() is None and not n.startswith(ROUTER)]
+        if ended == 0 and not staying:  # the hosts' routers are stopped with the group
             return 0
         if ended == 0:
             finished_at = finished_at or time.monotonic()
             if time.monotonic() - finished_at > timeout:
-                waiting = [n for n, p in swarm.procs.items() if p.poll() is None]
-                say(f"swarm run: {', '.join(waiting)} did not exit after the run")
+                say(f"swarm run: {', '.join(staying)} did not exit after the run")
                 return 1
         time.sleep(0.05)
         tick()
+
+
+def _dead(swarm: Swarm, n: str, p, world, left: dict, gone: set, restarts: int,
+          say: Callable[[str], None]) -> None:
+    """Child ``n`` (not the world) has exited: start it again, or let it go."""
+    module = not n.startswith(ROUTER)
+    if module and p.returncode in (exits.OK, exits.STOPPED):
+        return  # done, or stopped by the world: nothing to start again for
+    how = describe(p.returncode)
+    if p.returncode == (exits.UNUSABLE if module else exits.USAGE):  # it would fail again
+        gone.add(n)
+        say(f"swarm run: {n} (pid {p.pid}) cannot run with this run's settings or "
+            f"{'its state folder' if module else 'its arguments'} (its error is above); it "
+            f"is not started again")
+        return
+    if world.poll() is None and left[n] > 0:
+        left[n] -= 1
+        say(f"swarm run: {n} (pid {p.pid}) {how}; starting it again "
+            f"({restarts - left[n]} of {restarts})")
+        swarm.restart(n, ["--cause", f"{n} (pid {p.pid}) {how}"])
+        return
+    gone.add(n)
+    if world.poll() is None:
+        say(f"swarm run: {n} (pid {p.pid}) {how}; no restarts left: the world "
+            f"ends the run when its rejoin timeout passes")

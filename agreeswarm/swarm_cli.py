@@ -1,5 +1,6 @@
 """The swarm's commands: ``swarm run`` (launcher.py), and its parts started one at a time,
-for swarms that span machines: ``swarm world``, ``swarm module`` and ``swarm keys``.
+for swarms that span machines: ``swarm world``, ``swarm module``, ``swarm router`` (a
+host's router, for a swarm with a router per host) and ``swarm keys``.
 
 ``python -m agreeswarm.world_server`` and ``python -m agreeswarm.module_node`` are the
 same commands as ``swarm world`` and ``swarm module``.
@@ -11,6 +12,7 @@ import logging
 import os
 import signal
 import sys
+import time
 from pathlib import Path
 
 from . import exits, security
@@ -142,23 +144,92 @@ def cmd_module(args) -> int:
         return exits.FAILED
 
 
+NO_SHARED_MEMORY = {"transport": {"shared_memory": {"enabled": False}}}
+
+
+def cmd_router(args) -> int:
+    """``swarm router``: a host's Zenoh router. Its modules join it as clients (--listen)
+    and it joins the world's router (--connect); its credentials hold the access list of
+    its modules and of its link to the world's router (security.hosts_access_lists)."""
+    die_with_parent(args.parent)
+    _sigterm_is_interrupt()
+    setup_logging(args.log_level)
+    s, k = settings(args, "router"), args.id
+    if k < 0:
+        raise UsageError(f"--id must be a host router's number >= 0, got {k}")
+    if not s.connect:
+        raise UsageError("give --connect: the world's router, which this router joins")
+    if args.modules is not None and args.modules < 0:
+        raise UsageError(f"--modules must be a whole number >= 0, got {args.modules}")
+    user_config_readable(args.zenoh_config)
+    role = security.role_of_router(k)
+    keys = security.load(args.credentials, role) if args.credentials else {}
+    mods = security.modules_of(args.credentials, role) if args.credentials else []
+    # Shared memory off: every payload crosses the links it would cross between machines
+    # (on one machine, Zenoh passes payloads of 3 KB and more through shared memory, around
+    # a network bed's links), and no module keeps a 16 MB pool for it.
+    keys = {**keys, "transport": {**keys.get("transport", {}),
+                                  **NO_SHARED_MEMORY["transport"]}}
+    set_title(f"swarm router {k} [{s.name}]")
+    log = logging.getLogger("agreeswarm")
+    try:
+        with connect(role, s.name, listen=s.listen, connect=s.connect, security=keys,
+                     user_config=args.zenoh_config,
+                     modules=len(mods) if args.modules is None else args.modules,
+                     warn=lambda m: log.warning(f"swarm router: router {k}: {m}")) as bus:
+            _route(bus, f"swarm router: router {k}", s.connect, log)
+    except ConnectError as e:
+        log.error(f"swarm router: {e}")
+        return exits.FAILED
+    return exits.OK
+
+
+def _route(bus, who: str, upstream: str, log) -> None:
+    """Route until stopped, saying when the link to the world's router goes and comes
+    back (Zenoh closes it when its lease of 10 s runs out, and connects it again)."""
+    linked = was = False
+    while True:
+        now = bool(list(bus.session.info.routers_zid()))
+        if now != linked and (was or not now):
+            log.warning(f"{who}: linked again to the world's router at {upstream}" if now
+                        else f"{who}: lost its link to the world's router at {upstream}; "
+                             f"its modules wait for it")
+        linked, was = now, was or now
+        time.sleep(1.0)
+
+
 def cmd_keys(args) -> int:
     d = Path(args.dir)
     if d.exists() and any(d.iterdir()) and not args.force:
         raise UsageError(f"{d} exists and is not empty; give --force to write new keys there")
+    if not 0 <= args.routers <= args.modules:
+        raise UsageError(f"--routers must be a whole number from 0 to --modules, got "
+                         f"{args.routers}")
     hosts = [h.strip() for h in (args.host or []) if h.strip()] or ["127.0.0.1", "localhost"]
     args.connect = args.connect or f"tls/{hosts[0]}:7447"
-    security.make_keys(d, args.name, args.modules, hosts, args.connect)
-    print(f"wrote a certificate authority and the credentials of the world, {args.modules} "
-          f"modules and the observer in {d} (valid for the world at {', '.join(hosts)})")
+    if args.routers:
+        security.make_hosts(d, args.name, args.modules, args.routers, hosts, args.connect,
+                            passwords=False)
+    else:
+        security.make_keys(d, args.name, args.modules, hosts, args.connect)
+    routers = f"{args.routers} host routers, " if args.routers else ""
+    print(f"wrote a certificate authority and the credentials of the world, {routers}"
+          f"{args.modules} modules and the observer in {d} (valid for the world at "
+          f"{', '.join(hosts)})")
     print(f"  swarm world --listen tls/0.0.0.0:7447 --credentials {d / 'world.json'} ...")
-    print(f"  swarm module --id I --connect {args.connect} --credentials {d}/module-I.json")
+    if args.routers:
+        print(f"  swarm router --id K --listen tls/127.0.0.1:7448 --connect {args.connect} "
+              f"--credentials {d}/router-K.json      # on each host K")
+        print(f"  swarm module --id I --connect tls/127.0.0.1:7448 --credentials "
+              f"{d}/module-I.json   # on host I*{args.routers}//{args.modules}")
+    else:
+        print(f"  swarm module --id I --connect {args.connect} --credentials {d}/module-I.json")
     print(f"  {security.observer_command(d / 'observer.json5', args.name)}")
     return exits.OK
 
 
 def register(sub) -> None:
-    for add in (_run_parser, _world_parser, _keys_parser, _module_parser):
+    for add in (_run_parser, _world_parser, _keys_parser, _module_parser, _router_parser):
         add(sub)
 
 
@@ -219,6 +290,11 @@ def _keys_parser(sub) -> None:
     k.add_argument("--connect", metavar="ENDPOINT",
                    help="the world's endpoint, for the observer's zenoh-cli config and the "
                         "commands printed (default tls/<first --host>:7447)")
+    k.add_argument("--routers", type=int, default=0, metavar="K",
+                   help="a router per host, on K hosts (module I on host I*K//N): the "
+                        "credentials of K host routers too, each module's for its host's "
+                        "router (docs/swarm.md, \"Many hosts\"; default 0: the world is "
+                        "every module's router)")
     k.add_argument("--force", action="store_true", help="write into a non-empty DIR")
     k.set_defaults(func=cmd_keys)
 
@@ -240,6 +316,26 @@ def _module_parser(sub) -> None:
     m.add_argument("--cause", help=argparse.SUPPRESS)  # how the process before died
     add_options(m, "module")
     m.set_defaults(func=cmd_module)
+
+
+def _router_parser(sub) -> None:
+    r = sub.add_parser(
+        "router", help="run a host's router, for a swarm with a router per host",
+        description="Run host router --id K: a Zenoh router that this host's modules join "
+                    "as its clients (--listen), joined to the world's router (--connect). "
+                    "With credentials from swarm keys --routers it checks each module's "
+                    "certificate and lets it speak only as itself, and its link to the "
+                    "world's router carries only what its modules may say and hear. It "
+                    "runs until stopped.")
+    r.add_argument("--id", type=int, required=True, help="the host router's number, 0 .. K-1")
+    r.add_argument("--credentials", metavar="FILE",
+                   help="this router's credentials (router-K.json, from swarm keys --routers "
+                        "or swarm run --hosts)")
+    r.add_argument("--modules", type=int, metavar="M",
+                   help="how many modules join this router: it keeps a receiving thread for "
+                        "each (default: those its credentials are for)")
+    add_options(r, "router")
+    r.set_defaults(func=cmd_router)
 
 
 def entry(command: str, argv: list[str] | None = None) -> None:

@@ -23,7 +23,8 @@ TIMEOUT = 60.0  # seconds to assemble the swarm, or to wait for any other messag
 REJOIN_TIMEOUT = 60.0  # seconds for a module that died to come back
 CHECKPOINT_EVERY = 10  # episodes between the world's checkpoints
 RESTARTS = 3  # restarts of each module, at most
-RUN, WORLD, MODULE = "run", "world", "module"
+RUN, WORLD, MODULE, ROUTER = "run", "world", "module", "router"
+MAX_HOSTS = 250  # the network bed's addresses: 10.80.<host>.0/24
 
 
 class SettingError(ValueError):
@@ -65,6 +66,11 @@ def _copies(flag, v):
         raise SettingError(f"{flag} must be a whole number from 1 to 4, got {v!r}")
 
 
+def _hosts(flag, v):
+    if not (isinstance(v, int) and not isinstance(v, bool) and 0 <= v <= MAX_HOSTS):
+        raise SettingError(f"{flag} must be a whole number from 0 to {MAX_HOSTS}, got {v!r}")
+
+
 def _mode(flag, v):
     if v is not None and v not in MODES:
         raise SettingError(f"{flag} must be peer or client, got {v!r}")
@@ -82,13 +88,18 @@ def setting(defaults: dict, help: str, check, metavar: str | None = None, choice
 @dataclass
 class SwarmSettings:
     listen: str | None = setting(
-        {RUN: DEFAULT_ENDPOINT, WORLD: None}, "where the router listens", _endpoint,
-        "ENDPOINT", notes={WORLD: f"be the router, listening here (the default, at "
-                                  f"{DEFAULT_ENDPOINT}, when --connect is not given)"})
+        {RUN: DEFAULT_ENDPOINT, WORLD: None, ROUTER: DEFAULT_ENDPOINT},
+        "where the router listens", _endpoint, "ENDPOINT",
+        notes={WORLD: f"be the router, listening here (the default, at "
+                      f"{DEFAULT_ENDPOINT}, when --connect is not given)",
+               ROUTER: f"where this host's modules join it (default {DEFAULT_ENDPOINT})"})
     connect: str | None = setting(
-        {WORLD: None, MODULE: DEFAULT_ENDPOINT}, "a router (or world) to connect to",
-        _endpoint, "ENDPOINT", notes={WORLD: "join the router here instead; not with --listen"})
-    name: str = setting({RUN: DEFAULT_NAME, WORLD: DEFAULT_NAME, MODULE: DEFAULT_NAME},
+        {WORLD: None, MODULE: DEFAULT_ENDPOINT, ROUTER: None},
+        "a router (or world) to connect to", _endpoint, "ENDPOINT",
+        notes={WORLD: "join the router here instead; not with --listen",
+               ROUTER: "the world's router (required)"})
+    name: str = setting({RUN: DEFAULT_NAME, WORLD: DEFAULT_NAME, MODULE: DEFAULT_NAME,
+                         ROUTER: DEFAULT_NAME},
                         "the swarm's name: its keys are swarm/<name>/...", _name)
     deadline: float = setting(
         {RUN: DEADLINE, WORLD: DEADLINE},
@@ -115,8 +126,13 @@ class SwarmSettings:
                     "--open)"})
     restarts: int = setting({RUN: RESTARTS}, "times each module is started again after dying",
                             _whole, "N")
+    hosts: int = setting(
+        {RUN: 0}, "run the swarm on K hosts of a network bed on this machine (root only): "
+        "network namespaces joined by veth pairs, the world's router in one, and in each of "
+        "K more a Zenoh router of its own with its modules as its clients (module i on host "
+        "i*K//N), joined to the world's router (docs/swarm.md; 0: none)", _hosts, "K")
     transport: str = setting(
-        {RUN: "tcp", WORLD: "tcp", MODULE: "tcp"},
+        {RUN: "tcp", WORLD: "tcp", MODULE: "tcp", ROUTER: "tcp"},
         "tcp, or quic: QUIC, with each step's small messages best effort, in datagrams, "
         "sent again by the swarm's own short timers, and the rest on QUIC's stream (a lost "
         "packet costs about a round trip, not TCP's 200 ms); a tcp/ (tls/) endpoint becomes "

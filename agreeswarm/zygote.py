@@ -7,7 +7,9 @@ child could not use one), and each child it forks is a whole module process of i
 own, in the swarm's process group, that opens its own session.
 
 The protocol, one JSON object a line: on stdin ``{"start": NAME, "argv": [...]}``
-(the arguments of ``swarm module``); on the file descriptor given, ``{"ready": true}``
+(the arguments of ``swarm module``), with ``"netns": PATH`` for a child that runs in
+that network namespace (``swarm run --hosts``: one zygote for every host); on the file
+descriptor given, ``{"ready": true}``
 once, then ``{"started": NAME, "pid": PID}`` and ``{"exited": PID, "code": CODE}``
 (CODE as subprocess gives it: negative for a signal). ``Zygote`` is the launcher's
 side of it.
@@ -23,7 +25,7 @@ import sys
 import time
 from importlib import import_module
 
-from .exits import StartError
+from .exits import UNUSABLE, StartError
 
 
 def die_with_parent(pid: int | None) -> None:
@@ -54,10 +56,18 @@ def load_entry(spec: str):
     return getattr(import_module(module), name)
 
 
-def _child(run, argv: list[str], out_fd: int) -> None:
-    """In the forked child: become ``run(ARGV)`` (``swarm module ARGV``), and never
-    return."""
+def _child(run, argv: list[str], out_fd: int, netns: str | None = None) -> None:
+    """In the forked child: become ``run(ARGV)`` (``swarm module ARGV``), in network
+    namespace ``netns`` if given, and never return."""
     os.close(out_fd)
+    if netns:
+        from .netbed import enter
+        try:
+            enter(netns)  # before any socket: Zenoh's threads start in it too
+        except OSError as e:
+            print(f"swarm zygote: cannot enter the network namespace {netns}: {e.strerror}",
+                  file=sys.stderr, flush=True)
+            os._exit(UNUSABLE)
     fd = os.open(os.devnull, os.O_RDONLY)
     os.dup2(fd, 0)
     os.close(fd)
@@ -106,7 +116,7 @@ def main() -> None:
                 cmd = json.loads(line)
                 pid = os.fork()
                 if pid == 0:
-                    _child(run, cmd["argv"], out_fd)
+                    _child(run, cmd["argv"], out_fd, cmd.get("netns"))
                 say(started=cmd["start"], pid=pid)
         while True:  # reap
             try:
@@ -172,15 +182,19 @@ class Zygote:
         """Module ``name`` as ``swarm module ARGV``; its pid."""
         return self.fork_all({name: argv}, timeout)[name]
 
-    def fork_all(self, modules: dict[str, list[str]], timeout: float = 10.0) -> dict[str, int]:
+    def fork_all(self, modules: dict[str, list[str]], timeout: float = 10.0,
+                 netns: dict[str, str] | None = None) -> dict[str, int]:
         """Every module ``name: argv`` at once (the zygote forks them one after another,
-        without waiting for the launcher in between); their pids by name. It fails when
-        none has started for ``timeout`` seconds."""
+        without waiting for the launcher in between), each in its network namespace
+        ``netns[name]`` if given; their pids by name. It fails when none has started for
+        ``timeout`` seconds."""
+        netns = netns or {}
         for name in modules:
             self.started.pop(name, None)
         try:
-            self.proc.stdin.write(b"".join(json.dumps({"start": n, "argv": a}).encode() + b"\n"
-                                           for n, a in modules.items()))
+            self.proc.stdin.write(b"".join(json.dumps(
+                {"start": n, "argv": a, **({"netns": netns[n]} if n in netns else {})}
+            ).encode() + b"\n" for n, a in modules.items()))
             self.proc.stdin.flush()
         except OSError as e:
             raise StartError(f"swarm run: the module zygote is gone: {e.strerror}") from None
