@@ -186,15 +186,20 @@ def cmd_router(args) -> int:
 
 def _route(bus, who: str, upstream: str, log) -> None:
     """Route until stopped, saying when the link to the world's router goes and comes
-    back (Zenoh closes it when its lease of 10 s runs out, and connects it again)."""
-    linked = was = False
+    back (Zenoh closes it when its lease of 10 s runs out, and connects it again). A
+    link is lost when it is missing at two looks in a row, a second apart: the world
+    that ends a run closes it a moment before swarm run stops the routers."""
+    linked, missing, was = False, 0, False
     while True:
         now = bool(list(bus.session.info.routers_zid()))
-        if now != linked and (was or not now):
-            log.warning(f"{who}: linked again to the world's router at {upstream}" if now
-                        else f"{who}: lost its link to the world's router at {upstream}; "
-                             f"its modules wait for it")
-        linked, was = now, was or now
+        missing = 0 if now else missing + 1
+        if now and not linked and was:
+            log.warning(f"{who}: linked again to the world's router at {upstream}")
+        if missing == 2 and was:
+            log.warning(f"{who}: lost its link to the world's router at {upstream}; its "
+                        f"modules wait for it")
+        linked = now or (linked and missing < 2)
+        was = was or now
         time.sleep(1.0)
 
 

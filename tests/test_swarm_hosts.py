@@ -18,8 +18,8 @@ from pathlib import Path
 import pytest
 
 from agreeswarm.netbed import NetBed, ip, tools_missing
-from swarmutil import (SMALL, Group, assert_same_run, our_processes, run, sim, swarm_cmd,
-                       summary, unique_name, wait_for)
+from swarmutil import (SMALL, Group, assert_same_run, assert_same_traffic, our_processes, run,
+                       sim, summary, swarm_cmd, unique_name, wait_for)
 
 pytestmark = pytest.mark.swarm  # every test here starts a swarm
 
@@ -200,6 +200,7 @@ def test_a_hundred_modules_on_8_hosts_learn_as_the_engine_through_a_5_s_outage(t
     assert code == 0, said
     assert 1 <= during < 3, during  # the link was down while the run went on
     assert_same_run(out, tmp_path / "sim")
+    assert_same_traffic(out, tmp_path / "sim")  # first sends, as the engine predicts them
     s = summary(out)
     assert s["restarts"] == [] and s["replays"] == [] and s["missed_actions"] == 0, s
     assert s["bad_messages"]["total"] == 0
