@@ -144,9 +144,6 @@ def cmd_module(args) -> int:
         return exits.FAILED
 
 
-NO_SHARED_MEMORY = {"transport": {"shared_memory": {"enabled": False}}}
-
-
 def cmd_router(args) -> int:
     """``swarm router``: a host's Zenoh router. Its modules join it as clients (--listen)
     and it joins the world's router (--connect); its credentials hold the access list of
@@ -165,11 +162,6 @@ def cmd_router(args) -> int:
     role = security.role_of_router(k)
     keys = security.load(args.credentials, role) if args.credentials else {}
     mods = security.modules_of(args.credentials, role) if args.credentials else []
-    # Shared memory off: every payload crosses the links it would cross between machines
-    # (on one machine, Zenoh passes payloads of 3 KB and more through shared memory, around
-    # a network bed's links), and no module keeps a 16 MB pool for it.
-    keys = {**keys, "transport": {**keys.get("transport", {}),
-                                  **NO_SHARED_MEMORY["transport"]}}
     set_title(f"swarm router {k} [{s.name}]")
     log = logging.getLogger("agreeswarm")
     try:
