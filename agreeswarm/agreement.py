@@ -24,6 +24,7 @@ import numpy as np
 from numba import njit
 
 from .lattice import OFFSETS, neighbours, occupant, pair_partner
+from .state import leaf
 
 # who a module exchanges with: its lattice neighbours (faces; faces and corners with
 # --connectivity 8), or one partner per pairwise phase
@@ -80,10 +81,12 @@ def exchange_table(grid, ox, pos, links, diag):
     return table, counts
 
 
-@njit(cache=True)
+@leaf
 def exchange_table_into(grid, ox, pos, links, diag, table, counts):
     """``exchange_table`` into the caller's arrays (the engine's step exchanges)."""
-    table[:] = -1
+    for i in range(table.shape[0]):
+        for a in range(table.shape[1]):
+            table[i, a] = -1
     phases = 8 if diag else 4
     for i in range(pos.shape[0]):
         if links == LINK_NEIGHBOURS:
@@ -94,7 +97,7 @@ def exchange_table_into(grid, ox, pos, links, diag, table, counts):
             counts[i] = phases
 
 
-@njit(cache=True, inline='always')
+@leaf
 def round_into(values, table, counts, links, out, spare):
     """One synchronous round for every module (rows); the result goes to ``out``.
 
@@ -117,7 +120,9 @@ def round_into(values, table, counts, links, out, spare):
                 for d in range(src.shape[1]):
                     dst[i, d] = src[i, d]
         src = dst
-    out[:] = spare
+    for i in range(n):
+        for d in range(out.shape[1]):
+            out[i, d] = spare[i, d]
 
 
 @njit(cache=True)
@@ -128,39 +133,73 @@ def agreement_round(values, table, counts, links):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, inline='always')
+def _change(d, prev, new, i):
+    """max(d, |R_i(r) - R_i(r-1)|): the stopping rule's measure, one module at a time."""
+    v = abs(new[i, 0] - prev[i, 0])
+    return v if v > d else d
+
+
+@leaf
 def converged(prev, new, tol):
     """MODEL.md's stopping rule on the rewards: max_i |R_i(r) - R_i(r-1)| <= tol. The
     rewards are a column (N, 1), as the rounds carry them."""
     d = 0.0
     for i in range(prev.shape[0]):
-        v = abs(new[i, 0] - prev[i, 0])
-        if v > d:
-            d = v
+        d = _change(d, prev, new, i)
     return d <= tol
 
 
-@njit(cache=True)
+@leaf
 def is_last_round(prev, new, r, tol, max_rounds):
     """Round r is the last: the rewards changed by at most tol, or r reached the cap."""
     return converged(prev, new, tol) or r >= max_rounds
 
 
+@njit(cache=True, inline='always')
+def _neighbour_round(values, table, counts, out, r, tol, max_rounds):
+    """A round of neighbour-average on the rewards, each module's change measured as its
+    value is made (a pass of its own over the robot made the round 1.6 times as long);
+    is round r the last (as is_last_round)?"""
+    d = 0.0
+    for i in range(values.shape[0]):
+        out[i, 0] = neighbour_mean(values, i, 0, table, counts[i])
+        d = _change(d, values, out, i)
+    return d <= tol or r >= max_rounds
+
+
+@njit(cache=True, inline='always')
+def _last_round(values, table, counts, links, out, spare, r, tol, max_rounds):
+    """Round r from ``values`` into ``out``; is it the last? (Inlined, as is
+    _neighbour_round: called, handing over their arrays one field at a time, they made
+    a round 1.7 times as long.)"""
+    if links == LINK_NEIGHBOURS and values.shape[1] == 1:
+        return _neighbour_round(values, table, counts, out, r, tol, max_rounds)
+    round_into(values, table, counts, links, out, spare)
+    return is_last_round(values, out, r, tol, max_rounds)
+
+
+@leaf
+def _rounds(a, b, spare, table, counts, links, tol, max_rounds):
+    """Rounds from ``a`` until the last, two a turn (a to b and back: no arrays change
+    places); returns their number. The result is in b when it is odd, else in a."""
+    r = 0
+    while True:
+        r += 1
+        if _last_round(a, table, counts, links, b, spare, r, tol, max_rounds):
+            return r
+        r += 1
+        if _last_round(b, table, counts, links, a, spare, r, tol, max_rounds):
+            return r
+
+
 @njit(cache=True)
 def agree_rewards(R, table, counts, links, tol, max_rounds):
     """Run rounds on the rewards until they converge or hit the cap; return (R, rounds)."""
-    cur = R.reshape(-1, 1).copy()
-    nxt = np.empty_like(cur)
-    spare = np.empty_like(cur)
-    rounds = 0
-    while True:
-        round_into(cur, table, counts, links, nxt, spare)
-        rounds += 1
-        done = is_last_round(cur, nxt, rounds, tol, max_rounds)
-        cur, nxt = nxt, cur
-        if done:
-            break
-    return cur[:, 0].copy(), rounds
+    a = R.reshape(-1, 1).copy()
+    b = np.empty_like(a)
+    rounds = _rounds(a, b, np.empty_like(a), table, counts, links, tol, max_rounds)
+    return (b if rounds % 2 else a)[:, 0].copy(), rounds
 
 
 @njit(cache=True)
@@ -171,46 +210,70 @@ def round_matrix(table, counts, links):
 
 @njit(cache=True)
 def _matmul(A, B):
-    # small matrices; a loop keeps SciPy's BLAS out of the dependencies
-    out = np.zeros((A.shape[0], B.shape[1]))
-    for i in range(A.shape[0]):
+    """A @ B for matrices >= 0, each entry summed over k in order from zero (a loop keeps
+    SciPy's BLAS out of the dependencies). Four rows at a time read a row of B once for
+    the four; a k at which all four A[i, k] are zero is left out, and a zero one among
+    them adds zero, which changes nothing."""
+    n, m = A.shape[0], B.shape[1]
+    out = np.zeros((n, m))
+    for i in range(0, n - n % 4, 4):
+        for k in range(A.shape[1]):
+            a0, a1, a2, a3 = A[i, k], A[i + 1, k], A[i + 2, k], A[i + 3, k]
+            if a0 != 0.0 or a1 != 0.0 or a2 != 0.0 or a3 != 0.0:
+                for j in range(m):
+                    b = B[k, j]
+                    out[i, j] += a0 * b
+                    out[i + 1, j] += a1 * b
+                    out[i + 2, j] += a2 * b
+                    out[i + 3, j] += a3 * b
+    for i in range(n - n % 4, n):
         for k in range(A.shape[1]):
             a = A[i, k]
             if a != 0.0:
-                for j in range(B.shape[1]):
+                for j in range(m):
                     out[i, j] += a * B[k, j]
     return out
 
 
 @njit(cache=True)
 def matrix_power(W, r):
-    """W**r by repeated squaring."""
+    """W**r by repeated squaring. The first factor is taken as it is (the identity times
+    it is it, to the bit), and the square after the last is not made."""
     result = np.eye(W.shape[0])
     base = W.copy()
+    first = True
     while r > 0:
         if r & 1:
-            result = _matmul(result, base)
-        base = _matmul(base, base)
+            result = base.copy() if first else _matmul(result, base)
+            first = False
         r >>= 1
+        if r > 0:
+            base = _matmul(base, base)
     return result
 
 
 @njit(cache=True)
-def mix_counts(P, C, N_o, seen_by, out_C, out_N):
-    """out[i] = sum_j P[i, j] counts[j]: the result of the agreement rounds P stands for.
-
-    ``seen_by[j]`` lists the rows module j observed; other rows of C[j] are zero.
-    ``out`` must be zero on entry.
-    """
-    n = C.shape[0]
-    for j in range(n):
-        for o in seen_by[j]:
-            for i in range(n):
-                p = P[i, j]
-                if p != 0.0:
-                    for a in range(C.shape[2]):
-                        out_C[i, o, a] += p * C[j, o, a]
-                    out_N[i, o] += p * N_o[j, o]
+def mix_counts(P, C, N_o, rows, out_C, out_N):
+    """out[i] = sum_j P[i, j] counts[j] on ``rows``: the result of the agreement rounds P
+    stands for. Each sum runs over ascending j from zero; the terms of a zero count are
+    left out and those of a zero P[i, j] kept: adding a zero changes nothing, as P and
+    the counts are >= 0. Other rows of ``out`` are left as they are."""
+    n, n_act = C.shape[0], C.shape[2]
+    PT = np.ascontiguousarray(P.T)  # PT[j]: column j of P, what module j's counts get
+    acc = np.empty((n_act + 1, n))  # acc[a, i]: out_C[i, o, a]; acc[n_act, i]: out_N[i, o]
+    for o in rows:
+        acc[:] = 0.0
+        for j in range(n):
+            if N_o[j, o] != 0.0:  # else module j's row is zero
+                for a in range(n_act + 1):
+                    c = C[j, o, a] if a < n_act else N_o[j, o]
+                    if c != 0.0:
+                        for i in range(n):
+                            acc[a, i] += PT[j, i] * c
+        for i in range(n):
+            for a in range(n_act):
+                out_C[i, o, a] = acc[a, i]
+            out_N[i, o] = acc[n_act, i]
 
 
 def limit_weights(neighbour_counts) -> np.ndarray:
@@ -324,9 +387,10 @@ def agree_end(robot, rules, counts, local, rows, with_counts, out_R):
     """Every module's end-of-episode agreement on its final configuration.
 
     Writes the agreed rewards into ``out_R`` and, ``with_counts``, the agreed counts
-    into ``counts.C_agreed`` / ``N_agreed`` (zero on entry; ``rows``: those anyone
-    saw). Returns the rounds: where MODEL.md's rule stopped (rounds family), or when
-    the last module ended its relay (flood family).
+    into ``counts.C_agreed`` / ``N_agreed`` on ``rows`` (those anyone saw; other rows
+    are left as they are). A flood gives every module the same counts: they are written
+    once, into row 0. Returns the rounds: where MODEL.md's rule stopped (rounds family),
+    or when the last module ended its relay (flood family).
     """
     diag = robot.phys.connectivity == 8
     if rules.family == ROUNDS:
@@ -336,8 +400,7 @@ def agree_end(robot, rules, counts, local, rows, with_counts, out_R):
         out_R[:] = R
         if with_counts:
             P = matrix_power(round_matrix(table, n_links, rules.links), rounds)
-            seen_by = [np.nonzero(counts.N_o[j])[0] for j in range(local.shape[0])]
-            mix_counts(P, counts.C, counts.N_o, seen_by, counts.C_agreed, counts.N_agreed)
+            mix_counts(P, counts.C, counts.N_o, rows, counts.C_agreed, counts.N_agreed)
         return rounds
     table, n_links = exchange_table(robot.grid, robot.ox, robot.pos, LINK_NEIGHBOURS, diag)
     w = flood_weights(n_links, rules.unit_weights)
@@ -345,10 +408,4 @@ def agree_end(robot, rules, counts, local, rows, with_counts, out_R):
     if with_counts:
         weighted_counts(counts.C, counts.N_o, w, rows, flood_scale(w), counts.C_agreed[0],
                         counts.N_agreed[0])
-        C, N = counts.C_agreed, counts.N_agreed
-        for i in range(1, local.shape[0]):  # every module computes the same values
-            for o in rows:
-                for a in range(C.shape[2]):
-                    C[i, o, a] = C[0, o, a]
-                N[i, o] = N[0, o]
     return flood_rounds(robot.grid, robot.ox, robot.pos, diag)

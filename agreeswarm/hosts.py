@@ -49,9 +49,11 @@ def check(args, s, n: int) -> None:
     check_machine()
     if s.hosts > n:
         raise UsageError(f"--hosts {s.hosts}: more hosts than the run's {n} modules")
-    if args.watch:
-        raise UsageError("--watch cannot reach the world's router in its namespace; swarm "
-                         "run --hosts prints how to watch from there")
+    web = getattr(args, "web", None) is not None
+    for flag, on in (("--watch", args.watch), ("--web", web)):
+        if on:
+            raise UsageError(f"{flag} cannot reach the world's router in its namespace; "
+                             f"swarm run --hosts prints how to watch from there")
     if s.mode == "peer":
         raise UsageError("--hosts: the modules join their host's router as its clients: "
                          "--mode peer cannot be used")

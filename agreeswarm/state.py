@@ -2,13 +2,23 @@
 
 Plain ``NamedTuple`` classes, so a kernel reads ``robot.pos`` or ``rules.tol``
 instead of taking twenty positional arguments, and Python code builds them with
-keywords. None of them holds logic.
+keywords. None of them holds logic. Also how the compiled functions that allocate
+nothing are compiled (``leaf``, ``inlined_leaf``).
 """
 from __future__ import annotations
 
 from typing import NamedTuple
 
 import numpy as np
+from numba import njit
+
+# The compiled functions that allocate nothing and return no array are compiled without
+# Numba's reference counts (its private ``_nrt`` option): their caller holds every array
+# they are handed, and the counts taken and given back at each call (an atomic add and
+# subtract per array) cost about a tenth of an episode. Those that a loop over modules
+# calls are inlined too, into leaves only: a call hands over each array field by field.
+leaf = njit(cache=True, _nrt=False)
+inlined_leaf = njit(cache=True, _nrt=False, inline='always')
 
 
 class Physics(NamedTuple):
@@ -36,7 +46,7 @@ class Robot(NamedTuple):
 class Learners(NamedTuple):
     """The policies: module i acts with ``theta[table[i]]``. theta and beta stay fixed
     within an episode, so pi(. | o) is worked out once per table and observation and
-    kept in ``pi`` while ``known`` (gaps.cached_policy)."""
+    kept in ``pi`` while ``known`` (gaps.cached_action)."""
     theta: np.ndarray  # (tables, 256, 9): one table per module, or one shared
     table: np.ndarray  # (N,) int64
     pi: np.ndarray  # (tables, 256, 9)
@@ -48,7 +58,9 @@ class Learners(NamedTuple):
 
 
 class Counts(NamedTuple):
-    """An episode's experience, and the agreed (or central) counts made from it."""
+    """An episode's experience, and the agreed (or central) counts made from it: those
+    are written on the episode's rows only, and once, into row 0, when every module's
+    are the same (a flood, the central counts)."""
     C: np.ndarray  # (N, 256, 9)
     N_o: np.ndarray  # (N, 256)
     C_agreed: np.ndarray  # (N, 256, 9)
@@ -76,6 +88,15 @@ class Rules(NamedTuple):
     tol: float
     max_rounds: int
     central_sum: bool  # the central counts summed, not averaged
+
+
+class Scratch(NamedTuple):
+    """lattice.arbitrate_into's scratch, for N modules."""
+    work: np.ndarray  # (2 N,) int64, connected_without's
+    go: np.ndarray  # (N,) bool: the simultaneous kinds' legal moves,
+    to: np.ndarray  # (N, 2) int64: their targets,
+    clash: np.ndarray  # (N,) bool: those into the same cell,
+    start: np.ndarray  # (N, 2) int64: the positions at the start of the step
 
 
 class Draws(NamedTuple):

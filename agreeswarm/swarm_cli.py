@@ -19,6 +19,7 @@ from . import exits, security
 from .bus import DEFAULT_ENDPOINT, DEFAULT_NAME, ConnectError, connect
 from .bus.transport import endpoint_for
 from .cli import add_run_options, config_from_args, default_out, resume_config, tensorboard_from
+from .cli import rerun_from
 from .endpoint import setup_logging
 from .exits import StartError, UsageError
 from .outputs import prepare_out, result_line
@@ -53,7 +54,7 @@ def cmd_world(args) -> int:
     if s.listen and s.connect:
         raise UsageError("give --listen (be the router) or --connect (use one), not both")
     user_config_readable(args.zenoh_config)
-    tensorboard = tensorboard_from(args)
+    tensorboard, rerun = tensorboard_from(args), rerun_from(args)
     set_title(f"swarm world [{s.name}]")
     saved = None
     if args.resume:
@@ -79,7 +80,7 @@ def cmd_world(args) -> int:
                 bus, cfg, out, trace=trace, progress=not args.quiet, deadline=s.deadline,
                 timeout=s.timeout, endpoint=listen or s.connect,
                 rejoin_timeout=s.rejoin_timeout, checkpoint_every=s.checkpoint_every,
-                resume=saved, verify_keys=keys, tensorboard=tensorboard).run()
+                resume=saved, verify_keys=keys, tensorboard=tensorboard, rerun=rerun).run()
     except (ConnectError, WorldError) as e:
         print(f"swarm world: {e}; outputs so far in {out}; go on with --resume {out}",
               file=sys.stderr)
@@ -245,6 +246,8 @@ def _run_parser(sub) -> None:
     p.add_argument("--watch", action="store_true",
                    help="show the live view of swarm watch in place of the progress bar: q "
                         "goes back to the bar, Ctrl-C stops the run")
+    from .watch.web import add_web_option
+    add_web_option(p, "with the progress bar, the live view in a browser: ")
     p.add_argument("--open", action="store_true",
                    help="an open bus, as before credentials: anyone who reaches the router may "
                         "speak as any process (for tests that inject messages)")

@@ -2,6 +2,8 @@
 earlier build of the engine measured in the same run.
 
     python benchmarks/engine_speed.py --baseline BUILD [--episodes 3000] [--pairs 3]
+    python benchmarks/engine_speed.py --baseline BUILD --modules 100 --shape 10x10 \
+        --steps 100 --episodes 300 --conditions dgaps,agree-all,centralized
 
 BUILD is a commit (``--baseline 24e734b``: a worktree with a venv of its own, made for
 the run and removed after), a checkout (``git worktree add /tmp/base <commit>``, then
@@ -10,8 +12,9 @@ or the interpreter of a venv where the earlier build is installed.
 
 Each figure is ``simulate()`` itself, as ``swarm sim`` runs it: the compiled engine, the
 curve written to a run folder, the checkpoint and the policies at the end (no plot).
-15 modules, T = 50, the default rates. Every condition is run with
-``neighbour-average``, and every condition that accepts it with ``flood``.
+15 modules, T = 50, the default rates (or ``--modules``, ``--shape``, ``--steps``). Every
+condition (or those of ``--conditions``) is run with ``neighbour-average``, and every
+one that accepts it with ``flood``.
 
 The machine's speed drifts, so the two builds run in turns (``benchmarks/harness.py``):
 a process of one build runs every condition, then one of the other, ``--pairs`` times,
@@ -40,9 +43,10 @@ import json, sys, tempfile, time
 from agreeswarm import RunConfig
 from agreeswarm.sim import simulate
 episodes, specs = int(sys.argv[1]), json.loads(sys.argv[2])
+setup = json.loads(sys.argv[3]) if len(sys.argv) > 3 else {}
 out = []
 for cond, sch in specs:
-    kw = dict(condition=cond, agreement=sch, seed=1)
+    kw = dict(condition=cond, agreement=sch, seed=1, **setup)
     with tempfile.TemporaryDirectory() as d:
         simulate(RunConfig(**kw, episodes=3), f"{d}/warm", plot=False)
         t = time.perf_counter()
@@ -53,11 +57,12 @@ print(json.dumps(out))
 """
 
 
-def specs() -> list[tuple[str, str]]:
+def specs(only=None) -> list[tuple[str, str]]:
     from agreeswarm import CONDITIONS
     from agreeswarm.conditions import condition
-    rows = [(c, "neighbour-average") for c in CONDITIONS]
-    return rows + [(c, "flood") for c in CONDITIONS if not condition(c).step_exchanges]
+    conds = [c for c in CONDITIONS if only is None or c in only]
+    rows = [(c, "neighbour-average") for c in conds]
+    return rows + [(c, "flood") for c in conds if not condition(c).step_exchanges]
 
 
 def main() -> None:
@@ -66,16 +71,34 @@ def main() -> None:
                    help="the build to compare with: " + harness.BUILD_HELP)
     p.add_argument("--episodes", type=int, default=3000)
     p.add_argument("--pairs", type=int, default=3, help="turns of the two builds")
+    p.add_argument("--modules", type=int, help="N (default 15)")
+    p.add_argument("--shape", help="start rectangle WxH (needed beside --modules but 15, 20)")
+    p.add_argument("--steps", type=int, help="episode length T")
+    p.add_argument("--conditions", help="comma-separated conditions (default: all)")
     args = p.parse_args()
-    rows = specs()
+    from agreeswarm import CONDITIONS
+    from agreeswarm.config import ConfigError, parse_shape
+    only = args.conditions.split(",") if args.conditions else None
+    if only and set(only) - set(CONDITIONS):
+        p.error(f"--conditions: unknown {', '.join(sorted(set(only) - set(CONDITIONS)))}")
+    try:
+        shape = parse_shape(args.shape) if args.shape else None
+    except ConfigError as e:
+        p.error(str(e))
+    setup = {k: v for k, v in (("modules", args.modules), ("shape", shape),
+                               ("steps", args.steps)) if v is not None}
+    rows = specs(only)
     builds = [harness.Build("this", sys.executable, harness.ROOT)]
     if args.baseline:
         builds.append(harness.build("baseline", args.baseline))
+    where = ", ".join(f"{k} {args.shape if k == 'shape' else v}" for k, v in setup.items())
+    where = where or "15 modules, T = 50"
     report = harness.Report(
-        f"15 modules, T = 50, {args.episodes} episodes a run, swarm sim's path, one core; "
+        f"{where}, {args.episodes} episodes a run, swarm sim's path, one core; "
         f"{args.pairs} turns; builds: " + ", ".join(f"{b.name} {b.check()}" for b in builds))
     for turn, order in harness.turns(builds, args.pairs):
-        got = {b.name: b.json(CHILD, str(args.episodes), json.dumps(rows)) for b in order}
+        got = {b.name: b.json(CHILD, str(args.episodes), json.dumps(rows), json.dumps(setup))
+               for b in order}
         for i, (cond, sch) in enumerate(rows):
             (eps, com), row = got["this"][i], f"{cond} {sch}"
             report.add(row, "this ep/s", eps, ".0f")

@@ -85,7 +85,7 @@ def test_the_credentials_of_a_swarm_on_hosts(tmp_path):
 
 
 class Args:
-    watch, open, resume = False, False, None
+    watch, open, resume, web = False, False, None, None
 
 
 class Settings:
@@ -100,6 +100,10 @@ def test_swarm_run_hosts_is_refused_in_one_line_where_it_cannot_run(monkeypatch,
     watch.watch = True
     with pytest.raises(UsageError, match="--watch cannot reach the world's router"):
         hosts.check(watch, Settings(), 100)
+    web = Args()
+    web.web = 9090
+    with pytest.raises(UsageError, match="--web cannot reach the world's router"):
+        hosts.check(web, Settings(), 100)
     monkeypatch.setattr(hosts.shutil, "which", lambda tool: None)
     with pytest.raises(UsageError, match=r"needs the `ip` command \(iproute2\)"):
         hosts.check(Args(), Settings(), 100)
