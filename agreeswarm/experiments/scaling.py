@@ -312,9 +312,11 @@ def markdown(profile, seeds, D, verdicts, trows, checks, timing, h) -> str:
          f"and beta 1 -> 3 over 1,500 episodes, alpha_scale 1). Sizes: {sizes}. Code: "
          f"agreeswarm {h['provenance']['version']}, commit "
          f"`{h['provenance']['git_commit']}`; {time.strftime('%Y-%m-%d %H:%M')}"
-         + (f"; wall time of the runs: {fmt_time(timing['run_seconds'])} on "
-            f"{timing['jobs']} processes" if timing.get("run_seconds") is not None else "")
-         + ".\n",
+         + f"; the runs took {fmt_time(sum(a.wall for a in D.values()))} of one process "
+         f"each (their wall times summed); this invocation, its runs and analysis, "
+         f"{fmt_time(timing['total_seconds'])}"
+         f" on {timing['jobs']} processes ({timing['ran']} runs made, {timing['skipped']} "
+         f"kept).\n",
          "## Does agree-all keep up with central GAPS?\n",
          "Each agree-all scheme against centralized at the same size: Welch tests on the "
          "final displacement (mean of the last 10% of episodes) and on the learning time "
