@@ -261,43 +261,40 @@ def write(out: Path, profile: Profile, seeds: int, D: dict[str, ArmData], timing
 
 
 def _finals_plot(path: Path, D: dict[str, ArmData]) -> None:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(figsize=(6.5, 4))
-    xs = list(SIZES)
-    for scheme in SCHEMES:
+    def draw(ax, scheme, xs):
         f = [D[key(n, scheme)].finals for n in xs]
-        m = [float(np.mean(v)) for v in f]
         se = [float(np.std(v, ddof=1) / math.sqrt(len(v))) if len(v) > 1 else 0.0 for v in f]
-        ax.errorbar(xs, m, yerr=se, marker="o", capsize=3, label=scheme)
-    ax.set_xscale("log")
-    ax.set_xticks(xs, [str(n) for n in xs])
-    ax.set_xlabel("modules N")
-    ax.set_ylabel("final CoM displacement (± s.e.)")
-    ax.legend(fontsize=8)
-    ax.set_title("Final displacement as the robot grows", fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+        ax.errorbar(xs, [float(np.mean(v)) for v in f], yerr=se, marker="o", capsize=3,
+                    label=scheme)
+    _by_size(path, "Final displacement as the robot grows",
+             "final CoM displacement (± s.e.)", draw, log=False)
 
 
 def _traffic_plot(path: Path, T: dict[str, dict]) -> None:
+    def draw(ax, scheme, xs):
+        ax.plot(xs, [sum(T[key(n, scheme)]["bytes"].values()) for n in xs], marker="o",
+                label=scheme)
+    _by_size(path, "What a closed swarm sends per episode",
+             "bytes per episode, every process (engine's count)", draw, log=True)
+
+
+def _by_size(path: Path, title: str, ylabel: str, draw, log: bool) -> None:
+    """A figure of one line per scheme against N (``draw(ax, scheme, sizes)``)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     fig, ax = plt.subplots(figsize=(6.5, 4))
     xs = list(SIZES)
     for scheme in SCHEMES:
-        ax.plot(xs, [sum(T[key(n, scheme)]["bytes"].values()) for n in xs], marker="o",
-                label=scheme)
+        draw(ax, scheme, xs)
     ax.set_xscale("log")
-    ax.set_yscale("log")
+    if log:
+        ax.set_yscale("log")
     ax.set_xticks(xs, [str(n) for n in xs])
     ax.set_xlabel("modules N")
-    ax.set_ylabel("bytes per episode, every process (engine's count)")
+    ax.set_ylabel(ylabel)
     ax.legend(fontsize=8)
-    ax.set_title("What a closed swarm sends per episode", fontsize=10)
+    ax.set_title(title, fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
