@@ -291,6 +291,7 @@ def _by_size(path: Path, title: str, ylabel: str, draw, log: bool) -> None:
     if log:
         ax.set_yscale("log")
     ax.set_xticks(xs, [str(n) for n in xs])
+    ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
     ax.set_xlabel("modules N")
     ax.set_ylabel(ylabel)
     ax.legend(fontsize=8)
