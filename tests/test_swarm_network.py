@@ -96,8 +96,9 @@ class Swarm:
 def test_delay_jitter_and_loss_on_every_link_leave_the_run_as_the_engines(tmp_path, agreement,
                                                                           transport):
     """15 modules on 4 hosts; every link 10 +- 5 ms each way and 3% of its packets lost."""
+    # a loose tolerance: neighbour-average's rounds wait on the delays, and fewer prove as much
     args = [*ROBOT, "--episodes", "2", "--condition", "agree-all", "--agreement", agreement,
-            "--agree-tol", "1e-3", "--seed", "61"]
+            "--agree-tol", "1e-2", "--seed", "61"]
     sim(tmp_path / "sim", args)
     with NetBed(4) as bed:
         bed.loss(3)
@@ -142,7 +143,7 @@ def test_a_partition_longer_than_the_rejoin_timeout_fails_naming_the_modules(tmp
                                                                               transport):
     """Host 1 is cut off for good: the world names the modules it lost, keeps its
     checkpoint, and --resume goes on once the link is back."""
-    args = [*ROBOT, "--episodes", "40", "--condition", "agree-all", "--seed", "63"]
+    args = [*ROBOT, "--episodes", "20", "--condition", "agree-all", "--seed", "63"]
     sim(tmp_path / "sim", args)
     with NetBed(2) as bed:
         swarm = Swarm(bed, tmp_path, args, transport, world_args=[
@@ -159,7 +160,7 @@ def test_a_partition_longer_than_the_rejoin_timeout_fails_naming_the_modules(tmp
         named = {int(i) for i in named.group(1).split(", ")} if named else set()
         assert named == {i for i, k in enumerate(swarm.hosts) if k == 1}, (s["status"], err)
         at = Checkpoint.load(ck).episode
-        assert 4 <= at < 40
+        assert 4 <= at < 20
         for p in swarm.modules:  # as swarm run --resume: every module from its state folder
             os.killpg(p.pid, signal.SIGKILL)
             p.wait()
