@@ -165,3 +165,15 @@ def test_an_svg_that_cannot_be_written_is_said_and_nothing_else_fails(tmp_path, 
     assert "cannot write --svg" in capsys.readouterr().err
     save_svg(W, "q", str(tmp_path / "x.svg"))
     assert (tmp_path / "x.svg").read_text().startswith("<svg")
+
+
+def test_a_watcher_ends_only_when_the_worlds_token_stays_gone():
+    """The world's token gone for a blink (a reconnect) ends no watcher; gone for more than
+    GONE_AFTER seconds, it does; back again, the clock starts afresh."""
+    from agreeswarm.watch.seen import GONE_AFTER, Gone
+    g = Gone()
+    assert not g.over(True, 0.0)
+    assert not g.over(False, 1.0) and not g.over(False, 1.0 + GONE_AFTER)
+    assert not g.over(True, 2.0 + GONE_AFTER)  # back: the blink is forgotten
+    assert not g.over(False, 10.0) and not g.over(False, 10.0 + GONE_AFTER / 2)
+    assert g.over(False, 10.1 + GONE_AFTER)

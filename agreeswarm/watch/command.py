@@ -22,7 +22,7 @@ from ..bus import DEFAULT_NAME, BadMessage, ConnectError, Keys, check_endpoint, 
 from ..bus.transport import listening
 from ..args import finite_float, int_at_least
 from ..exits import UsageError
-from .seen import Seen
+from .seen import WORLD_GONE, Gone, Seen
 
 WATCHED = ("frame", "episode", "status")  # the kinds a watcher subscribes to
 LAUNCHER = "swarm run: "  # how the launcher's own lines begin
@@ -366,18 +366,14 @@ def _backfill(w: Watcher, run_dir: Path) -> None:
 
 
 def _until_quit(w: Watcher, live, keys: str, key, period: float) -> str:
-    gone_at = None
+    gone = Gone()
     while True:
         w.pump(period)
         if key() in QUIT_KEYS:
             return "view ended (q)"
         draw(live, w, keys)
-        if w.seen.world_alive:
-            gone_at = None
-        else:
-            gone_at = gone_at or time.monotonic()
-            if time.monotonic() - gone_at > 2.0:
-                return "the world has gone: the run is over or stopped"
+        if gone.over(w.seen.world_alive, time.monotonic()):
+            return WORLD_GONE
 
 
 def register(sub) -> None:

@@ -9,6 +9,19 @@ import numpy as np
 from ..bus import frame_arrays
 
 RATE_WINDOW = 20.0  # seconds of episodes behind the episodes per second shown
+GONE_AFTER = 2.0  # seconds without the world's token that end a watcher (not a blink)
+WORLD_GONE = "the world has gone: the run is over or stopped"
+
+
+@dataclass
+class Gone:
+    """Since when the world's token has been gone, from a watcher's looks at it."""
+    since: float | None = None
+
+    def over(self, alive: bool, now: float) -> bool:
+        """Has the world been gone for more than GONE_AFTER seconds at ``now``?"""
+        self.since = None if alive else (self.since or now)
+        return self.since is not None and now - self.since > GONE_AFTER
 
 
 @dataclass

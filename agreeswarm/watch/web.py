@@ -28,6 +28,7 @@ from ..args import int_at_least
 from ..bus import ConnectError, connect, frame_arrays
 from ..lattice import start_positions
 from ..outputs import CURVE_COLUMNS, read_curve, smooth
+from .seen import WORLD_GONE, Gone
 
 WEB_PORT = 9090  # Rerun's own default
 LIVE_FLUSH = 0.25  # seconds: the viewer lags this much behind the swarm
@@ -206,16 +207,12 @@ def cmd_web(args, where_to, Watcher) -> int:
 
 
 def _until_gone(w, following: Following) -> str:
-    gone_at = None
+    gone = Gone()
     while True:
         w.pump(0.1)
         following.tick()
-        if w.seen.world_alive:
-            gone_at = None
-        else:
-            gone_at = gone_at or time.monotonic()
-            if time.monotonic() - gone_at > 2.0:
-                return "the world has gone: the run is over or stopped"
+        if gone.over(w.seen.world_alive, time.monotonic()):
+            return WORLD_GONE
 
 
 class RunWeb:
