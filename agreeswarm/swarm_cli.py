@@ -43,14 +43,20 @@ def cmd_run(args) -> int:
     return run(args, MODULE_ENTRY)
 
 
+def _started(args, role: str):
+    """What every process of a swarm does first: it ends with its parent (--parent), takes
+    SIGTERM as Ctrl-C, logs at --log-level; its settings for ``role``."""
+    die_with_parent(args.parent)
+    _sigterm_is_interrupt()
+    setup_logging(args.log_level)
+    return settings(args, role)
+
+
 def cmd_world(args) -> int:
     """``swarm world``: the world's session (a router with --listen, else a client or peer
     of --connect), and the world server in it."""
     from .world_server.server import WorldError, WorldServer
-    die_with_parent(args.parent)
-    _sigterm_is_interrupt()
-    setup_logging(args.log_level)
-    s = settings(args, "world")
+    s = _started(args, "world")
     if s.listen and s.connect:
         raise UsageError("give --listen (be the router) or --connect (use one), not both")
     user_config_readable(args.zenoh_config)
@@ -104,10 +110,7 @@ def cmd_module(args) -> int:
     """``swarm module``: module --id's session, and the module node in it."""
     from .module_node.node import ModuleNode, NodeError, Stopped, Unusable
     from .module_node.state import ModuleStates
-    die_with_parent(args.parent)
-    _sigterm_is_interrupt()
-    setup_logging(args.log_level)
-    s, i = settings(args, "module"), args.id
+    s, i = _started(args, "module"), args.id
     if i < 0:
         raise UsageError(f"--id must be a module id >= 0, got {i}")
     user_config_readable(args.zenoh_config)
@@ -149,10 +152,7 @@ def cmd_router(args) -> int:
     """``swarm router``: a host's Zenoh router. Its modules join it as clients (--listen)
     and it joins the world's router (--connect); its credentials hold the access list of
     its modules and of its link to the world's router (security.hosts_access_lists)."""
-    die_with_parent(args.parent)
-    _sigterm_is_interrupt()
-    setup_logging(args.log_level)
-    s, k = settings(args, "router"), args.id
+    s, k = _started(args, "router"), args.id
     if k < 0:
         raise UsageError(f"--id must be a host router's number >= 0, got {k}")
     if not s.connect:
