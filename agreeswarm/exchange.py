@@ -115,9 +115,7 @@ class Values:
     def from_tallies(cls, R: float, cells: bytes, tallies: bytes, counts: bool) -> "Values":
         if not counts:
             return cls.reward(R)
-        C = np.zeros(N_OBS * N_ACT)
-        C[np.frombuffer(cells, "<u2")] = tally_values(cells, tallies)
-        C = C.reshape(N_OBS, N_ACT)
+        C = tally_table(cells, tallies)
         return cls.of_counts(R, C, C.sum(axis=1))
 
     @classmethod
@@ -136,6 +134,13 @@ def tally_values(cells: bytes, tallies: bytes) -> np.ndarray:
     """The counts of ``tallies`` (a checked layout: kinds.tallies_layout)."""
     n = len(cells) // 2
     return np.frombuffer(tallies, TALLY_TYPES[len(tallies) // n]) if n else np.zeros(0)
+
+
+def tally_table(cells: bytes, tallies: bytes) -> np.ndarray:
+    """The (N_OBS, N_ACT) counts C(o, a) that ``cells`` and ``tallies`` carry."""
+    C = np.zeros(N_OBS * N_ACT)
+    C[np.frombuffer(cells, "<u2")] = tally_values(cells, tallies)
+    return C.reshape(N_OBS, N_ACT)
 
 
 class Exchange(Protocol):
@@ -502,9 +507,7 @@ class Flood:
         C = np.zeros((len(ids), N_OBS, N_ACT))
         N_o = np.zeros((len(ids), N_OBS))
         for k, j in enumerate(ids):
-            rec = self.known[j]
-            C[k].reshape(-1)[np.frombuffer(rec.cells, "<u2")] = tally_values(rec.cells,
-                                                                              rec.tallies)
+            C[k] = tally_table(self.known[j].cells, self.known[j].tallies)
             N_o[k] = C[k].sum(axis=1)
         rows = np.flatnonzero(N_o.sum(axis=0)).astype(np.int64)
         out_C, out_N = np.zeros((N_OBS, N_ACT)), np.zeros(N_OBS)
