@@ -373,8 +373,7 @@ class Flood:
     complete; I am done when all my links are closed.
 
     ``sign(R, w, cells, tallies)`` signs my record; ``check(j, sig, R, w, cells, tallies)``
-    checks
-    a record of origin j before I take it, even from j itself: a record I take I relay,
+    checks a record of origin j before I take it, even from j itself: a record I take I relay,
     and a bad signature found downstream would name me. A record is checked once, as its
     message arrives (not in a burst when the round's last message comes): the same
     record relayed again, by another neighbour or in another round, is known by its

@@ -3,10 +3,10 @@ module's record says, even as it relays it (no I/O).
 
 In a flood, a module relays the records <R, w, C_o, C_oa> of other modules. Each module
 signs its own record; the signature covers the run id, the generation, the episode,
-the module id, R, w and the bytes of its counts (its cells and tallies). Every receiver checks a record before
-it takes it or relays it, even one that came from its origin. The keys are made per run
-(``security.py``): a module holds its own private key, and learns every public key
-from the world's config reply, which only the world may send.
+the module id, R, w and the bytes of its counts (its cells and tallies). Every receiver
+checks a record before it takes it or relays it, even one that came from its origin. The
+keys are made per run (``security.py``): a module holds its own private key, and learns
+every public key from the world's config reply, which only the world may send.
 
 Signing and checking go through libsodium (PyNaCl): a check took 0.55x the time of
 OpenSSL's through ``cryptography`` here (``benchmarks/check_cost.py``), and each module

@@ -244,8 +244,8 @@ def write(out: Path, profile: Profile, seeds: int, D: dict[str, ArmData], timing
                                      "learning_time", "gaits"], lrows)
     write_csv(out / "traffic.csv", TRAFFIC_HEADER, trows)
     verdicts = {n: {s: keeps_up(D, n, s) for s in AGREEING} for n in SIZES}
-    for n in SIZES:
-        plot(out / f"curves-n{n}.png", f"{n} modules ({SIZES[n][0][0]}x{SIZES[n][0][1]}, T = {SIZES[n][1]})",
+    for n, ((w, h), steps, _) in SIZES.items():
+        plot(out / f"curves-n{n}.png", f"{n} modules ({w}x{h}, T = {steps})",
              [D[key(n, s)] for s in SCHEMES])
     _finals_plot(out / "finals.png", D)
     _traffic_plot(out / "traffic.png", T)
