@@ -82,9 +82,16 @@ def run(group: Group, argv, timeout: float) -> tuple[int, str, str]:
 
 
 def sim(out: Path, args: list[str]) -> None:
-    r = subprocess.run(swarm_cmd("sim", *args, "--trace", "--quiet", "--out", str(out)),
-                       capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr
+    """``swarm sim ARGS --trace`` into ``out``, in this process: a second Python would
+    spend over a second loading Numba and the engine, once for every swarm test."""
+    import contextlib
+    import io
+
+    from agreeswarm.cli import main
+    said = io.StringIO()
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(said):
+        code = main(["sim", *args, "--trace", "--quiet", "--out", str(out)])
+    assert code == 0, said.getvalue()
 
 
 def assert_same_run(swarm_out: Path, sim_out: Path, rounds: bool = True) -> None:
