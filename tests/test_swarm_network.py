@@ -142,8 +142,10 @@ def test_a_link_down_for_5_s_is_waited_for_and_the_run_goes_on_as_it_would_have(
 def test_a_partition_longer_than_the_rejoin_timeout_fails_naming_the_modules(tmp_path,
                                                                               transport):
     """Host 1 is cut off for good: the world names the modules it lost, keeps its
-    checkpoint, and --resume goes on once the link is back."""
-    args = [*ROBOT, "--episodes", "20", "--condition", "agree-all", "--seed", "63"]
+    checkpoint, and --resume goes on once the link is back. 6 modules, not 15: the
+    case is in the world's waits (the lease, the rejoin timeout), and its two starts of
+    every module cost a second or more per module on 2 cores."""
+    args = [*SMALL, "--episodes", "20", "--condition", "agree-all", "--seed", "63"]
     sim(tmp_path / "sim", args)
     with NetBed(2) as bed:
         swarm = Swarm(bed, tmp_path, args, transport, world_args=[
