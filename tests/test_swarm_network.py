@@ -115,8 +115,9 @@ def test_a_link_down_for_5_s_is_waited_for_and_the_run_goes_on_as_it_would_have(
                                                                                  transport):
     """Host 1's link goes down for 5 s in the middle of an episode: longer than a
     heartbeat, shorter than the rejoin timeout and the lease. The swarm waits, goes on
-    within a second of the link's return, and the run is the engine's."""
-    args = [*ROBOT, "--episodes", "6", "--condition", "agree-all", "--seed", "62"]
+    within a second of the link's return, and the run is the engine's. 6 modules: the
+    wait is the world's and the modules', whatever their number."""
+    args = [*SMALL, "--episodes", "6", "--condition", "agree-all", "--seed", "62"]
     sim(tmp_path / "sim", args)
     with NetBed(2) as bed:
         swarm = Swarm(bed, tmp_path, args, transport, world_args=["--deadline", "30"])
@@ -136,7 +137,7 @@ def test_a_link_down_for_5_s_is_waited_for_and_the_run_goes_on_as_it_would_have(
     assert_same_run(swarm.out, tmp_path / "sim")
     s = summary(swarm.out)
     assert s["restarts"] == [] and s["replays"] == [] and s["missed_actions"] == 0
-    assert went_on < 1.0 + 10 * 0.05, went_on  # an episode is about 50 ms here
+    assert went_on < 1.0 + 10 * 0.05, went_on  # an episode is 50 ms here at most
 
 
 def test_a_partition_longer_than_the_rejoin_timeout_fails_naming_the_modules(tmp_path,
