@@ -105,13 +105,13 @@ def test_an_address_with_an_unknown_scheme_is_refused_naming_it(capsys):
 
 
 def test_an_unreachable_scheduler_fails_within_its_timeout(tmp_path, capsys, monkeypatch):
-    monkeypatch.setattr(cluster, "CONNECT_TIMEOUT", 2.0)
+    monkeypatch.setattr(cluster, "CONNECT_TIMEOUT", 1.0)
     t0 = time.monotonic()
     code = main(["reproduce", "--profile", "tiny", "--out", str(tmp_path / "r"), "--scheduler",
                  f"tcp://127.0.0.1:{free_port()}", "--quiet"])
     assert code == 1 and time.monotonic() - t0 < 30
     err = capsys.readouterr().err
-    assert "cannot reach the Dask scheduler at tcp://127.0.0.1:" in err and "within 2 s" in err
+    assert "cannot reach the Dask scheduler at tcp://127.0.0.1:" in err and "within 1 s" in err
 
 
 @pytest.mark.swarm
