@@ -99,7 +99,7 @@ def test_headless_chromium_shows_the_lattice_of_swarm_run_web(tmp_path):
             wait_for(lambda: viewers(grpc_port), 180, "the viewer to connect")
             limit, seen = time.monotonic() + 300, {}
             while time.monotonic() < limit and p.poll() is None:
-                time.sleep(10)
+                time.sleep(2)  # a look every 2 s: the lattice is seen soon after it is drawn
                 b.screenshot(shot)
                 seen = lattice_pixels(shot)
                 if drawn(seen):
