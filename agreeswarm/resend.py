@@ -12,11 +12,15 @@ request again, and the peer, hearing it twice, answers again. The first timeout 
 answer to a request sent once halves it back: a peer that is slow, not lost, is not
 asked again and again.
 
-The RTO is also at least twice the longest answer lately (``peak``, which fades by
-``PEAK_FADE`` an answer, about half in 140): a neighbour's round comes when that
-neighbour has heard all of its own, and a round's lateness has a long tail (100
-modules on 2 cores: a mean of 0.2 s, and 1 to 3 s in the rounds that carry most
-records, which SRTT + 4 RTTVAR does not cover).
+Over a reliable link the RTO is also at least ``peak`` (2) times the longest answer
+lately (which fades by ``PEAK_FADE`` an answer, about half in 140): a neighbour's round
+comes when that neighbour has heard all of its own, and a round's lateness has a long
+tail (100 modules on 2 cores: a mean of 0.2 s, and 1 to 3 s in the rounds that carry
+most records, which SRTT + 4 RTTVAR does not cover). A datagram's answer comes at once
+(an obs's act, an end's ended), and a lost one holds up the whole step for its RTO:
+there, no peak rule, and a floor of 2 ms (a copy sent for nothing costs a datagram; on
+a host that drops 3% of its packets, 6 modules, the peak rule and a 10 ms floor made a
+step 3.6 times a loss-free one, and without them 1.7 times: docs/benchmarks.md).
 """
 from __future__ import annotations
 
@@ -29,8 +33,10 @@ PEAK_FADE = 0.995  # of the longest answer lately, at each answer
 
 
 class Resend:
-    def __init__(self, initial: float = 0.05, floor: float = 0.005, cap: float = 1.0):
+    def __init__(self, initial: float = 0.05, floor: float = 0.005, cap: float = 1.0,
+                 peak: float = 2.0):
         self.initial, self.floor, self.cap = initial, floor, cap
+        self.times_peak = peak  # the RTO is at least this many times the longest answer
         self.srtt: float | None = None
         self.rttvar = 0.0
         self.peak = 0.0  # the longest answer lately, fading
@@ -45,7 +51,7 @@ class Resend:
     @property
     def rto(self) -> float:
         base = self.initial if self.srtt is None else max(self.srtt + 4 * self.rttvar,
-                                                          2 * self.peak, self.floor)
+                                                          self.times_peak * self.peak, self.floor)
         return min(base * self.backoff, self.cap)
 
     def measured(self, rtt: float) -> None:
@@ -135,13 +141,14 @@ class Delivery:
     floor: float
     cap: float
     copies: int
+    peak: float  # the RTO is at least this many times the longest answer lately
 
     def timer(self) -> Resend:
-        return Resend(self.initial, self.floor, self.cap)
+        return Resend(self.initial, self.floor, self.cap, self.peak)
 
 
-RELIABLE = Delivery(initial=2.0, floor=1.0, cap=8.0, copies=1)
+RELIABLE = Delivery(initial=2.0, floor=1.0, cap=8.0, copies=1, peak=2.0)
 # a datagram (QUIC's best-effort link, bus/transport.py) may be lost at any time: sent
-# again after a few round trips (a QUIC round trip on loopback is about 0.5 ms, a step's
-# obs to act about 2 ms on a calm host); ``copies`` > 1 sends each that many times
-DATAGRAM = Delivery(initial=0.05, floor=0.01, cap=1.0, copies=1)
+# again after SRTT + 4 RTTVAR (a QUIC round trip on loopback is about 0.5 ms, a step's
+# obs to act 1.5 to 2 ms on a calm host); ``copies`` > 1 sends each that many times
+DATAGRAM = Delivery(initial=0.05, floor=0.002, cap=1.0, copies=1, peak=0.0)

@@ -12,7 +12,8 @@ import time
 from agreeswarm.bus import Item, Keys, decode, encode
 from agreeswarm.resend import Delivery
 
-PATIENT = Delivery(initial=60.0, floor=60.0, cap=60.0, copies=1)  # nothing is sent again
+# nothing is sent again
+PATIENT = Delivery(initial=60.0, floor=60.0, cap=60.0, copies=1, peak=2.0)
 
 RUN = "0123456789abcdef"
 

@@ -2,7 +2,7 @@
 from requests sent once, and a timeout that doubles at each try."""
 import math
 
-from agreeswarm.resend import Resend
+from agreeswarm.resend import DATAGRAM, RELIABLE, Resend
 
 
 def test_a_peer_that_does_not_answer_is_due_again_and_again_each_time_later():
@@ -85,3 +85,24 @@ def test_a_long_answer_keeps_the_timeout_above_it_for_a_while():
         r.start([1], now=600.0 + k)
         r.answered(1, now=600.0 + k + 0.05)
     assert 2.5 < r.rto < 3.0  # 20 quick answers later: it fades, slowly
+
+
+def test_a_datagram_timer_follows_the_round_trips_not_the_longest_answer():
+    """A lost datagram holds up a step for its RTO: after one slow answer among quick
+    ones, a datagram's RTO comes back to SRTT + 4 RTTVAR, down to its 2 ms floor, where
+    the same timer with a reliable link's peak rule stays above twice the slow answer."""
+    datagram = DATAGRAM.timer()
+    peaked = Resend(DATAGRAM.initial, DATAGRAM.floor, DATAGRAM.cap, peak=RELIABLE.peak)
+    for r in (datagram, peaked):
+        for k in range(50):
+            r.start([1], now=float(k))
+            r.answered(1, now=k + 0.0005)
+    assert datagram.rto == peaked.rto == 0.002  # the floor
+    for r in (datagram, peaked):
+        r.start([1], now=100.0)
+        r.answered(1, now=100.2)  # one answer took 0.2 s (the host was busy)
+        for k in range(60):
+            r.start([1], now=200.0 + k)
+            r.answered(1, now=200.0 + k + 0.0005)
+    assert datagram.rto < 0.003
+    assert peaked.rto > 2 * 0.2 * 0.995 ** 61 > 0.29

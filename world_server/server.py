@@ -42,6 +42,7 @@ from agreeswarm.conditions import condition
 from agreeswarm.config import RunConfig
 from agreeswarm.endpoint import Endpoint, EndpointError, Where
 from agreeswarm.gaps import rates
+from agreeswarm.resend import Resend
 from agreeswarm.outputs import RunRecorder, write_config
 from agreeswarm.schemes import scheme
 from agreeswarm.tblog import SWARM_TAGS
@@ -114,9 +115,10 @@ class WorldServer(Endpoint):
         self.linger_for = self.linger_until = 0.0
         self.ep: Episode | None = None
         # what the world asked each module last (obs, end), sent again when its answer
-        # (act, ended) does not come in time; a module sends its done and its policy again
-        # until the world goes on
-        self.resend = bus.timer("obs")
+        # (act, ended) does not come in time, by a timer of the request's kind (an end's
+        # round trip is not a step's); a module sends its done and its policy again until
+        # the world goes on
+        self.timers = {kind: bus.timer(kind) for kind in ("obs", "end")}
         self.asked: dict[int, tuple[str, bytes]] = {}
         self.taken: dict[tuple, set[int]] = {}  # (e, t) -> modules whose action was taken
         self.clock = [0.0, 0.0]  # of the episode under way: its steps began, obs(t) went out
@@ -229,6 +231,11 @@ class WorldServer(Endpoint):
             return w.since + ABORT_WAIT
         return min(w.since + self.timeout, self.resend.next_at())
 
+    @property
+    def resend(self) -> Resend:
+        """The timer of what the world asks in this phase: obs in a step, end after it."""
+        return self.timers["obs" if self.where.phase is Phase.STEP else "end"]
+
     def _ask_again(self, now: float, kind: str) -> None:
         """Ask again the modules whose answer has not come in time."""
         for i in self.resend.due(now):
@@ -302,7 +309,8 @@ class WorldServer(Endpoint):
         if self.rec.trace and self.where.phase is not Phase.POLICIES:
             self.rec.trace.drop()
         self.lost.clear()
-        self.resend.clear()
+        for timer in self.timers.values():
+            timer.clear()
         self.thetas.clear()  # any sent belong to the attempt dropped
         self.theta_bytes.clear()
         self.ready, self.reached = set(), set()
