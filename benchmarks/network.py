@@ -4,8 +4,8 @@ model of it.
     python benchmarks/network.py [--transports tcp,quic] [--delays 10] [--losses 0,1,3]
                                  [--episodes 3] [--pairs 3]
 
-For each transport (`--transport tcp` or `quic`), delay (ms, each way, on every module
-host's link) and loss (%, of the packets leaving either end of every link), on the
+For each transport (`--transport tcp` or `quic`; `quic:2` is `quic --copies 2`), delay
+(ms, each way, on every module host's link) and loss (%, of the packets leaving either end of every link), on the
 network bed of tests/netbed.py (root, network namespaces, nftables): 15 modules on 3
 hosts, `agree-all` with `flood`, T = 20, an open swarm; the world is the router, and the
 delaying proxy carries TCP or UDP (QUIC) as the transport needs. It prints the mean
@@ -16,8 +16,8 @@ bytes over the same transport) and the slowest of N is drawn from them. For each
 each turn runs every transport and loss once, each turn starting with the next
 (``benchmarks/harness.py``); the ratios are taken within a turn, where the machine's
 drift leaves them alone: a run's episode time over the loss-free run of its transport
-and delay (``/loss-free``), and QUIC's over TCP's of the same delay and loss
-(``quic/tcp``). Each figure is the median [min, max] over the turns, with a
+and delay (``/loss-free``), QUIC's over TCP's of the same delay and loss
+(``quic/tcp``), and ``quic:2``'s over one copy's (``/x1``). Each figure is the median [min, max] over the turns, with a
 20-million-iteration Python loop's time before and after.
 
 A report, not a test: it asserts nothing.
@@ -104,9 +104,10 @@ def slowest_of(sample: list[float], n: int, draws: int = 5000) -> float:
 
 def swarm(bed: NetBed, transport: str, port: int, episodes: int, tmp: Path) -> dict:
     sw = [PY, "-m", "agreeswarm.cli"]
+    transport, _, copies = transport.partition(":")
     args = ["--modules", str(N), "--shape", "5x3", "--steps", str(T), "--episodes",
             str(episodes), "--condition", "agree-all", "--agreement", "flood", "--seed", "1",
-            "--transport", transport]
+            "--transport", transport, "--copies", copies or "1"]
     out = tmp / "run"
     world = bed.start(bed.router, [*sw, "world", *args, "--quiet", "--listen",
                                    f"tcp/0.0.0.0:{ROUTER}", "--name", "bench", "--out",
@@ -129,9 +130,10 @@ def swarm(bed: NetBed, transport: str, port: int, episodes: int, tmp: Path) -> d
             "step_ms": s["mean_step_ms"], "recovered": s["recovered"]}
 
 
-def measure(transport: str, delay: float, loss: int, episodes: int) -> tuple[dict, list]:
-    """One swarm run over ``transport`` on a fresh bed with this delay (ms) and loss (%),
-    and the round trips of its links."""
+def measure(arm: str, delay: float, loss: int, episodes: int) -> tuple[dict, list]:
+    """One swarm run over ``arm`` (TRANSPORT[:COPIES]) on a fresh bed with this delay (ms)
+    and loss (%), and the round trips of its links."""
+    transport = arm.partition(":")[0]
     with NetBed(HOSTS) as bed, tempfile.TemporaryDirectory() as tmp:
         if loss:
             bed.loss(loss)
@@ -142,7 +144,7 @@ def measure(transport: str, delay: float, loss: int, episodes: int) -> tuple[dic
                           f"127.0.0.1:{ROUTER}", delay / 1e3, 0.0)
             port = PROXY
         rtt = round_trips(bed, transport, port)
-        return swarm(bed, transport, port, episodes, Path(tmp)), rtt
+        return swarm(bed, arm, port, episodes, Path(tmp)), rtt
 
 
 def figures(report: harness.Report, row: str, r: dict, rtt: list[float]) -> dict:
@@ -164,7 +166,8 @@ def figures(report: harness.Report, row: str, r: dict, rtt: list[float]) -> dict
 def main() -> None:
     p = argparse.ArgumentParser(description="episode time against delay and loss, by "
                                             "transport, and its model; in turns")
-    p.add_argument("--transports", default="tcp,quic", help="comma-separated")
+    p.add_argument("--transports", default="tcp,quic", help="comma-separated; quic:2 is "
+                                                            "quic with --copies 2")
     p.add_argument("--delays", default="10", help="ms each way, comma-separated")
     p.add_argument("--losses", default="0,1,3", help="percent, comma-separated (0 is the "
                                                       "baseline of each ratio, run anyway)")
@@ -181,7 +184,9 @@ def main() -> None:
             got = {arm: measure(*arm, a.episodes) for arm in order}
             for arm in arms:
                 (r, rtt), (t, _, loss) = got[arm], arm
-                row = f"{t}, delay {delay:g} ms, loss {loss}%"
+                name = t.replace(":", " x") if t.partition(":")[2] not in ("", "1") \
+                    else t.partition(":")[0]
+                row = f"{name}, delay {delay:g} ms, loss {loss}%"
                 f = figures(report, row, r, rtt)
                 text = f"{row}, turn {turn + 1}: episode {r['episode_ms']:.1f} ms, " \
                        f"{r['rounds']:.1f} rounds, step {r['step_ms']:.2f} ms, model " \
@@ -191,9 +196,13 @@ def main() -> None:
                     ratio = report.add(row, "/loss-free", r["episode_ms"] / clean["episode_ms"])
                     text += f", {ratio:.2f}x loss-free"
                 if t != "tcp" and ("tcp", delay, loss) in got:
-                    ratio = report.add(row, f"{t}/tcp", r["episode_ms"] /
+                    ratio = report.add(row, "quic/tcp", r["episode_ms"] /
                                        got[("tcp", delay, loss)][0]["episode_ms"])
                     text += f", {ratio:.2f}x tcp"
+                if t.startswith("quic:") and ("quic", delay, loss) in got:
+                    ratio = report.add(row, "/x1", r["episode_ms"] /
+                                       got[("quic", delay, loss)][0]["episode_ms"])
+                    text += f", {ratio:.2f}x one copy"
                 print(text, flush=True)
     report.end()
 
