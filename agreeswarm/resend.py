@@ -8,9 +8,9 @@ timer that fires means the request, or its answer, was lost: the process sends t
 request again, and the peer, hearing it twice, answers again. The first timeout is
 ``initial``; after it, RTO = SRTT + 4 RTTVAR from the answers of requests sent once
 (Karn's rule), at least ``floor``; each try of the same request doubles it, up to
-``cap``. A timer that fires also doubles the RTO of the requests after it, and each
-answer to a request sent once halves it back: a peer that is slow, not lost, is not
-asked again and again.
+``cap``. Over a reliable link a timer that fires also doubles the RTO of the requests
+after it (``shared``), and each answer to a request sent once halves it back: a peer
+that is slow, not lost, is not asked again and again.
 
 Over a reliable link the RTO is also at least ``peak`` (2) times the longest answer
 lately (which fades by ``PEAK_FADE`` an answer, about half in 140): a neighbour's round
@@ -18,9 +18,11 @@ comes when that neighbour has heard all of its own, and a round's lateness has a
 tail (100 modules on 2 cores: a mean of 0.2 s, and 1 to 3 s in the rounds that carry
 most records, which SRTT + 4 RTTVAR does not cover). A datagram's answer comes at once
 (an obs's act, an end's ended), and a lost one holds up the whole step for its RTO:
-there, no peak rule, and a floor of 2 ms (a copy sent for nothing costs a datagram; on
-a host that drops 3% of its packets, 6 modules, the peak rule and a 10 ms floor made a
-step 3.6 times a loss-free one, and without them 1.7 times: docs/benchmarks.md).
+there, no peak rule, a floor of 2 ms, and a firing doubles only its own request's
+timer (a copy sent for nothing costs a datagram; a doubled RTO, shared, made every step
+after a lost datagram wait twice as long for the next: 3 hosts 10 ms apart, 3% loss).
+On a host that drops 3% of its packets, 6 modules, the peak rule and a 10 ms floor made
+a step 3.6 times a loss-free one, and without them 1.7 times (docs/benchmarks.md).
 """
 from __future__ import annotations
 
@@ -34,9 +36,10 @@ PEAK_FADE = 0.995  # of the longest answer lately, at each answer
 
 class Resend:
     def __init__(self, initial: float = 0.05, floor: float = 0.005, cap: float = 1.0,
-                 peak: float = 2.0):
+                 peak: float = 2.0, shared: bool = True):
         self.initial, self.floor, self.cap = initial, floor, cap
         self.times_peak = peak  # the RTO is at least this many times the longest answer
+        self.shared = shared  # does a firing double the RTO of the requests after it?
         self.srtt: float | None = None
         self.rttvar = 0.0
         self.peak = 0.0  # the longest answer lately, fading
@@ -93,7 +96,8 @@ class Resend:
             heapq.heappop(heap)
 
     def due(self, now: float) -> list:
-        """The peers whose timers fired: the RTO doubles, and each is re-armed with it."""
+        """The peers whose timers fired, each re-armed with its RTO doubled (``shared``:
+        the RTO of every request after them too)."""
         fired = []
         heap = self._soonest
         while True:
@@ -102,12 +106,12 @@ class Resend:
                 break
             fired.append(heapq.heappop(heap)[2])
         if fired:
-            if self.rto < self.cap:
+            if self.shared and self.rto < self.cap:
                 self.backoff *= 2
             for p in fired:
                 t = self.timers[p]
                 t[2] += 1
-                t[1] = now + self.rto
+                t[1] = now + (self.rto if self.shared else min(self.rto * 2 ** t[2], self.cap))
                 self._arm(p, t)
         return fired
 
@@ -142,13 +146,14 @@ class Delivery:
     cap: float
     copies: int
     peak: float  # the RTO is at least this many times the longest answer lately
+    shared: bool  # a firing doubles the RTO of the requests after it too
 
     def timer(self) -> Resend:
-        return Resend(self.initial, self.floor, self.cap, self.peak)
+        return Resend(self.initial, self.floor, self.cap, self.peak, self.shared)
 
 
-RELIABLE = Delivery(initial=2.0, floor=1.0, cap=8.0, copies=1, peak=2.0)
+RELIABLE = Delivery(initial=2.0, floor=1.0, cap=8.0, copies=1, peak=2.0, shared=True)
 # a datagram (QUIC's best-effort link, bus/transport.py) may be lost at any time: sent
 # again after SRTT + 4 RTTVAR (a QUIC round trip on loopback is about 0.5 ms, a step's
 # obs to act 1.5 to 2 ms on a calm host); ``copies`` > 1 sends each that many times
-DATAGRAM = Delivery(initial=0.05, floor=0.002, cap=1.0, copies=1, peak=0.0)
+DATAGRAM = Delivery(initial=0.05, floor=0.002, cap=1.0, copies=1, peak=0.0, shared=False)

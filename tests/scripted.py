@@ -13,7 +13,7 @@ from agreeswarm.bus import Item, Keys, decode, encode
 from agreeswarm.resend import Delivery
 
 # nothing is sent again
-PATIENT = Delivery(initial=60.0, floor=60.0, cap=60.0, copies=1, peak=2.0)
+PATIENT = Delivery(initial=60.0, floor=60.0, cap=60.0, copies=1, peak=2.0, shared=True)
 
 RUN = "0123456789abcdef"
 

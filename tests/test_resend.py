@@ -106,3 +106,27 @@ def test_a_datagram_timer_follows_the_round_trips_not_the_longest_answer():
             r.answered(1, now=200.0 + k + 0.0005)
     assert datagram.rto < 0.003
     assert peaked.rto > 2 * 0.2 * 0.995 ** 61 > 0.29
+
+
+def test_a_datagram_timer_that_fires_slows_only_its_own_request():
+    """A lost datagram is sent again with its own RTO doubled at each try; the requests
+    after it (the next step's) keep the RTO the round trips set, where a reliable link's
+    timer doubles theirs too."""
+    datagram = DATAGRAM.timer()
+    shared = Resend(DATAGRAM.initial, DATAGRAM.floor, DATAGRAM.cap, DATAGRAM.peak, shared=True)
+    for r in (datagram, shared):
+        for k in range(50):
+            r.start([1, 2], now=float(k))
+            r.answered(1, now=k + 0.01)
+            r.answered(2, now=k + 0.01)
+        rto = r.rto
+        r.start([1, 2], now=100.0)
+        r.answered(2, now=100.01)
+        assert r.due(100.0 + rto + 1e-9) == [1]  # 1's request, or its answer, was lost
+        assert math.isclose(r.timers[1][1], 100.0 + 3 * rto)  # its next try, 2 RTO later
+        assert r.due(r.timers[1][1]) == [1]
+        assert math.isclose(r.timers[1][1], 100.0 + 7 * rto)  # then 4 RTO later
+        r.answered(1, now=100.0 + 3 * rto + 0.01)
+        r.start([1, 2], now=101.0)  # the next step
+    assert math.isclose(datagram.next_at(), 101.0 + rto)
+    assert shared.next_at() > 101.0 + 3 * rto  # doubled twice, by the two firings

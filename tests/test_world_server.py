@@ -213,7 +213,7 @@ def test_an_observation_whose_action_does_not_come_is_sent_again(tmp_path):
                 lost.append(1)
                 return [x for x in out if not x.key.endswith("/act/1")]
             return out
-    quick = Delivery(initial=0.05, floor=0.01, cap=0.2, copies=1, peak=2.0)
+    quick = Delivery(initial=0.05, floor=0.01, cap=0.2, copies=1, peak=2.0, shared=True)
     w, bus, _ = world(tmp_path, Lossy(keys), delivery=quick)
     summary = w.run()
     assert summary["status"] == "complete" and summary["missed_actions"] == 0
