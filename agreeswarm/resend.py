@@ -21,8 +21,9 @@ most records, which SRTT + 4 RTTVAR does not cover). A datagram's answer comes a
 there, no peak rule, a floor of 2 ms, and a firing doubles only its own request's
 timer (a copy sent for nothing costs a datagram; a doubled RTO, shared, made every step
 after a lost datagram wait twice as long for the next: 3 hosts 10 ms apart, 3% loss).
-On a host that drops 3% of its packets, 6 modules, the peak rule and a 10 ms floor made
-a step 3.6 times a loss-free one, and without them 1.7 times (docs/benchmarks.md).
+On a host that drops 3% of its packets, 6 modules, the peak rule, a 10 ms floor and a
+shared doubling made a step 3.6 times a loss-free one; without them, 1.6 times
+(docs/benchmarks.md).
 """
 from __future__ import annotations
 
