@@ -16,14 +16,15 @@ Over a reliable link the RTO is also at least ``peak`` (2) times the longest ans
 lately (which fades by ``PEAK_FADE`` an answer, about half in 140): a neighbour's round
 comes when that neighbour has heard all of its own, and a round's lateness has a long
 tail (100 modules on 2 cores: a mean of 0.2 s, and 1 to 3 s in the rounds that carry
-most records, which SRTT + 4 RTTVAR does not cover). A datagram's answer comes at once
-(an obs's act, an end's ended), and a lost one holds up the whole step for its RTO:
-there, no peak rule, a floor of 2 ms, and a firing doubles only its own request's
-timer (a copy sent for nothing costs a datagram; a doubled RTO, shared, made every step
-after a lost datagram wait twice as long for the next: 3 hosts 10 ms apart, 3% loss).
-On a host that drops 3% of its packets, 6 modules, the peak rule, a 10 ms floor and a
-shared doubling made a step 3.6 times a loss-free one; without them, 1.6 times
-(docs/benchmarks.md).
+most records, which SRTT + 4 RTTVAR does not cover).
+
+A datagram's answer comes at once (an obs's act, an end's ended), a lost one holds up
+the whole step for its RTO, and a copy sent for nothing costs only a datagram. So a
+datagram's timer has no peak rule, a floor of 2 ms, and a firing doubles only its own
+request's RTO (shared, it made the step after a lost datagram wait two RTOs for its
+own: 3 hosts 10 ms apart, 3% loss). On a host that drops 3% of its packets (6
+modules), a step took 3.6 times a loss-free one with the reliable link's rules and a
+10 ms floor, and 1.6 times with these (docs/benchmarks.md).
 """
 from __future__ import annotations
 

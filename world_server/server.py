@@ -42,8 +42,8 @@ from agreeswarm.conditions import condition
 from agreeswarm.config import RunConfig
 from agreeswarm.endpoint import Endpoint, EndpointError, Where
 from agreeswarm.gaps import rates
-from agreeswarm.resend import Resend
 from agreeswarm.outputs import RunRecorder, write_config
+from agreeswarm.resend import Resend
 from agreeswarm.schemes import scheme
 from agreeswarm.tblog import SWARM_TAGS
 
