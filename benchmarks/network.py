@@ -5,8 +5,9 @@ model of it.
                                  [--episodes 3] [--pairs 3]
 
 For each transport (`--transport tcp` or `quic`; `quic:2` is `quic --copies 2`), delay
-(ms, each way, on every module host's link) and loss (%, of the packets leaving either end of every link), on the
-network bed of tests/netbed.py (root, network namespaces, nftables): 15 modules on 3
+(ms, each way, on every module host's link) and loss (%, of the packets leaving either
+end of every link), on the network bed of tests/netbed.py (root, network namespaces,
+nftables): 15 modules on 3
 hosts, `agree-all` with `flood`, T = 20, an open swarm; the world is the router, and the
 delaying proxy carries TCP or UDP (QUIC) as the transport needs. It prints the mean
 episode time, the step and the agreement rounds, and the model: (T + rounds) x the
@@ -17,8 +18,9 @@ each turn runs every transport and loss once, each turn starting with the next
 (``benchmarks/harness.py``); the ratios are taken within a turn, where the machine's
 drift leaves them alone: a run's episode time over the loss-free run of its transport
 and delay (``/loss-free``), QUIC's over TCP's of the same delay and loss
-(``quic/tcp``), and ``quic:2``'s over one copy's (``/x1``). Each figure is the median [min, max] over the turns, with a
-20-million-iteration Python loop's time before and after.
+(``quic/tcp``), and ``quic:2``'s over one copy's (``/x1``). Each figure is the median
+[min, max] over the turns, with a 20-million-iteration Python loop's time before and
+after.
 
 A report, not a test: it asserts nothing.
 """
@@ -102,12 +104,24 @@ def slowest_of(sample: list[float], n: int, draws: int = 5000) -> float:
     return statistics.fmean(max(rng.choices(sample, k=n)) for _ in range(draws))
 
 
-def swarm(bed: NetBed, transport: str, port: int, episodes: int, tmp: Path) -> dict:
+def parts(arm: str) -> tuple[str, int]:
+    """TRANSPORT[:COPIES] as (transport, copies)."""
+    transport, _, copies = arm.partition(":")
+    return transport, int(copies or 1)
+
+
+def name(arm: str) -> str:
+    """How a report names an arm: ``quic x2`` for ``quic:2``, ``quic`` for ``quic:1``."""
+    transport, copies = parts(arm)
+    return transport + (f" x{copies}" if copies > 1 else "")
+
+
+def swarm(bed: NetBed, arm: str, port: int, episodes: int, tmp: Path) -> dict:
     sw = [PY, "-m", "agreeswarm.cli"]
-    transport, _, copies = transport.partition(":")
+    transport, copies = parts(arm)
     args = ["--modules", str(N), "--shape", "5x3", "--steps", str(T), "--episodes",
             str(episodes), "--condition", "agree-all", "--agreement", "flood", "--seed", "1",
-            "--transport", transport, "--copies", copies or "1"]
+            "--transport", transport, "--copies", str(copies)]
     out = tmp / "run"
     world = bed.start(bed.router, [*sw, "world", *args, "--quiet", "--listen",
                                    f"tcp/0.0.0.0:{ROUTER}", "--name", "bench", "--out",
@@ -133,7 +147,7 @@ def swarm(bed: NetBed, transport: str, port: int, episodes: int, tmp: Path) -> d
 def measure(arm: str, delay: float, loss: int, episodes: int) -> tuple[dict, list]:
     """One swarm run over ``arm`` (TRANSPORT[:COPIES]) on a fresh bed with this delay (ms)
     and loss (%), and the round trips of its links."""
-    transport = arm.partition(":")[0]
+    transport = parts(arm)[0]
     with NetBed(HOSTS) as bed, tempfile.TemporaryDirectory() as tmp:
         if loss:
             bed.loss(loss)
@@ -184,9 +198,7 @@ def main() -> None:
             got = {arm: measure(*arm, a.episodes) for arm in order}
             for arm in arms:
                 (r, rtt), (t, _, loss) = got[arm], arm
-                name = t.replace(":", " x") if t.partition(":")[2] not in ("", "1") \
-                    else t.partition(":")[0]
-                row = f"{name}, delay {delay:g} ms, loss {loss}%"
+                row = f"{name(t)}, delay {delay:g} ms, loss {loss}%"
                 f = figures(report, row, r, rtt)
                 text = f"{row}, turn {turn + 1}: episode {r['episode_ms']:.1f} ms, " \
                        f"{r['rounds']:.1f} rounds, step {r['step_ms']:.2f} ms, model " \
@@ -199,9 +211,9 @@ def main() -> None:
                     ratio = report.add(row, "quic/tcp", r["episode_ms"] /
                                        got[("tcp", delay, loss)][0]["episode_ms"])
                     text += f", {ratio:.2f}x tcp"
-                if t.startswith("quic:") and ("quic", delay, loss) in got:
+                if parts(t)[1] > 1 and (parts(t)[0], delay, loss) in got:
                     ratio = report.add(row, "/x1", r["episode_ms"] /
-                                       got[("quic", delay, loss)][0]["episode_ms"])
+                                       got[(parts(t)[0], delay, loss)][0]["episode_ms"])
                     text += f", {ratio:.2f}x one copy"
                 print(text, flush=True)
     report.end()

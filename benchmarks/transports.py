@@ -10,8 +10,9 @@ agreement round and the end phase (ms), the episode (the run's wall time over it
 episodes) and what was sent again; per turn, QUIC's step and episode as a ratio to
 TCP's of the same turn. With ``--baseline BUILD`` (a commit, an interpreter or a
 checkout: ``harness.BUILD_HELP``), each turn also runs QUIC of that build: its step and
-episode over TCP's, and this build's QUIC over it (``quic / baseline``). Every figure is the median [min, max] over the turns, with a
-20-million-iteration Python loop's time before and after. Options after ``--`` go to
+episode over TCP's, and this build's QUIC over it (``quic / baseline``). Every figure
+is the median [min, max] over the turns, with a 20-million-iteration Python loop's
+time before and after. Options after ``--`` go to
 both runs (``-- --modules 6 --shape 3x2``). A report, not a test: it asserts nothing.
 """
 from __future__ import annotations
@@ -22,8 +23,6 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import harness  # noqa: E402
-
-TRANSPORTS = ("tcp", "quic")
 
 
 def resent(s: dict) -> int:
@@ -49,14 +48,14 @@ def main() -> None:
     p.add_argument("extra", nargs="*", help="after --: options for both runs")
     a = p.parse_args()
     this = harness.Build("this", sys.executable)
-    builds = {"tcp": this, "quic": this}
+    builds = {"tcp": (this, "tcp"), "quic": (this, "quic")}  # arm -> (build, transport)
     if a.baseline:
-        builds["baseline quic"] = harness.build("baseline", a.baseline)
+        builds["baseline quic"] = (harness.build("baseline", a.baseline), "quic")
     arms = list(builds)
     report = harness.Report(f"swarm run's defaults, {a.episodes} episodes "
                             f"{' '.join(a.extra)}; {a.pairs} turns of {', '.join(arms)}")
     for turn, order in harness.turns(arms, a.pairs):
-        got = {t: run(builds[t], t.split()[-1], a.episodes, a.extra) for t in order}
+        got = {t: run(*builds[t], a.episodes, a.extra) for t in order}
         for t in arms:
             s = got[t]
             for column, key, fmt in (("step ms", "mean_step_ms", ".2f"),

@@ -8,16 +8,16 @@ tests/test_swarm_hosts.py.
 
 Each tries for a minute to reach its router. ``speak``: a client session with real
 credentials (a module's, or with ``--tls-only`` just the TLS certificate of a router's
-file, without its access list) that asks the
-world's config for the run id, then, every 20 ms until killed, says as module J what
-J says (an action, a done, an agree and a relay to each module V, its books), and, as
-a control, module I's books, which those credentials may say. Each message carries the
+file, without its access list) that asks the world's config for the run id, then,
+every 20 ms until killed, says as module J what J says (an action, a done, an agree and
+a relay to each module V, its books), and, as a control, module I's books, which those
+credentials may say. Each message carries the
 attachment ``impostor`` (as J) or ``impostor-ok`` (as I). It prints ``sending`` once it
 has the run id.
 
 ``watch``: the observer (or a module, with its credentials), subscribed to each KEY
-under ``swarm/NAME/``; it prints ``ready`` once subscribed, then a JSON line ``[key, attachment]`` for every sample that
-carries an impostor's attachment.
+under ``swarm/NAME/``; it prints ``ready`` once subscribed, then a JSON line
+``[key, attachment]`` for every sample that carries an impostor's attachment.
 """
 from __future__ import annotations
 
