@@ -8,12 +8,12 @@ a swarm would. Time passes only as the process waits: ``next`` sleeps at most
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 
 from agreeswarm.bus import Item, Keys, decode, encode
-from agreeswarm.resend import Delivery
+from agreeswarm.resend import RELIABLE, Delivery
 
-# nothing is sent again
-PATIENT = Delivery(initial=60.0, floor=60.0, cap=60.0, copies=1, peak=2.0, shared=True)
+PATIENT = replace(RELIABLE, initial=60.0, floor=60.0, cap=60.0)  # nothing goes again
 
 RUN = "0123456789abcdef"
 

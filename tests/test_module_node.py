@@ -2,6 +2,7 @@
 from hello to policy, going back (to the start of an episode, to the end of the run),
 an exchange whose messages came early, an abort, and the world leaving."""
 import time
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -10,7 +11,7 @@ from agreeswarm.bus import Keys, decode, encode
 from agreeswarm.config import RunConfig
 from agreeswarm.module_node.node import ModuleNode, NodeError, Phase, Stopped
 from agreeswarm.module_node.state import ModuleStates
-from agreeswarm.resend import Delivery
+from agreeswarm.resend import RELIABLE
 from scripted import PATIENT, RUN, ScriptedBus, alive, item
 
 KEYS = Keys("unit")
@@ -108,7 +109,7 @@ def test_a_module_sends_its_status_only_while_someone_watches(tmp_path):
 def test_the_last_done_goes_again_with_the_policy_until_bye(tmp_path):
     """The last episode's done is lost: no next observation will say the world has it, so
     it goes again with the policy, until bye."""
-    quick = Delivery(initial=0.05, floor=0.05, cap=0.2, copies=1, peak=2.0, shared=True)
+    quick = replace(RELIABLE, initial=0.05, floor=0.05, cap=0.2)
     n, bus, phases, cfg = node(tmp_path, episodes=1, delivery=quick)
     world = World(cfg)
     policies = []
@@ -219,7 +220,7 @@ def test_a_round_lost_before_its_next_came_is_asked_for_again(tmp_path):
     """Module 1's relay of round 1 is lost and its round 2 comes (it has mine): module 0
     still waits for round 1, and sends its own again until module 1 answers with it.
     Stopping the timer on the early round 2 left both waiting for ever (issue 30)."""
-    fast = Delivery(initial=0.02, floor=0.01, cap=0.05, copies=1, peak=2.0, shared=True)
+    fast = replace(RELIABLE, initial=0.02, floor=0.01, cap=0.05)
     n, bus, phases, cfg = node(tmp_path, modules=2, shape=(2, 1), steps=1, episodes=1,
                                condition="agree-reward", agreement="flood", timeout=2.0,
                                delivery=fast)

@@ -2,13 +2,14 @@
 that answer at once, and the faults a swarm meets (a module lost mid-episode or after
 the last one, an episode that stalls, a policy sent too early)."""
 import json
+from dataclasses import replace
 
 import pytest
 
 from agreeswarm.bus import Keys, decode
 from agreeswarm.config import RunConfig
 from agreeswarm.world_server.server import Phase, WorldError, WorldServer
-from agreeswarm.resend import Delivery
+from agreeswarm.resend import RELIABLE
 from scripted import PATIENT, ScriptedBus, alive, item
 
 N, E, T = 3, 2, 3
@@ -213,7 +214,7 @@ def test_an_observation_whose_action_does_not_come_is_sent_again(tmp_path):
                 lost.append(1)
                 return [x for x in out if not x.key.endswith("/act/1")]
             return out
-    quick = Delivery(initial=0.05, floor=0.01, cap=0.2, copies=1, peak=2.0, shared=True)
+    quick = replace(RELIABLE, initial=0.05, floor=0.01, cap=0.2)
     w, bus, _ = world(tmp_path, Lossy(keys), delivery=quick)
     summary = w.run()
     assert summary["status"] == "complete" and summary["missed_actions"] == 0
