@@ -30,10 +30,11 @@ import numpy as np
 
 from .agreement import (LINK_PAIRS, flood_scale, neighbour_average, pair_average,
                         weighted_counts, weighted_mean)
-from .bus.kinds import ROW_WIDTH, TALLY_TYPES, tally_width
 from .lattice import N_ACT, N_OBS
+from .tallies import ROW_WIDTH, encode_tallies, tally_table
+from .tallies import N_ACT as WIRE_ACT, N_OBS as WIRE_OBS
 
-assert ROW_WIDTH == 1 + N_ACT  # a row of counts: N_o(o), then C(o, 0..8)
+assert (WIRE_OBS, WIRE_ACT) == (N_OBS, N_ACT)  # the wire's sizes are the lattice's
 WIDTH = 1 + N_OBS * ROW_WIDTH  # R, then per observation o its row
 
 
@@ -101,15 +102,13 @@ class Values:
         t = self.table()
         if t is None:
             return b"", b""
-        C = t[:, 1:].ravel()
-        cells = np.flatnonzero(C)
-        n = C[cells]
+        C = t[:, 1:]
+        n = C[C != 0]
         if not (np.all((n == np.rint(n)) & (n > 0) & (n < 2**32))
                 and np.array_equal(t[:, 0], t[:, 1:].sum(axis=1))):
             raise ValueError("only a module's own counts (whole numbers, N_o the sum of "
                              "its row) travel as tallies")
-        width = tally_width(int(n.max())) if len(n) else 1
-        return cells.astype("<u2").tobytes(), n.astype(TALLY_TYPES[width]).tobytes()
+        return encode_tallies(C)
 
     @classmethod
     def from_tallies(cls, R: float, cells: bytes, tallies: bytes, counts: bool) -> "Values":
@@ -128,19 +127,6 @@ class Values:
         x[1:].reshape(N_OBS, ROW_WIDTH)[r] = np.frombuffer(vals, "<f8").reshape(len(r),
                                                                                ROW_WIDTH)
         return cls(x)
-
-
-def tally_values(cells: bytes, tallies: bytes) -> np.ndarray:
-    """The counts of ``tallies`` (a checked layout: kinds.tallies_layout)."""
-    n = len(cells) // 2
-    return np.frombuffer(tallies, TALLY_TYPES[len(tallies) // n]) if n else np.zeros(0)
-
-
-def tally_table(cells: bytes, tallies: bytes) -> np.ndarray:
-    """The (N_OBS, N_ACT) counts C(o, a) that ``cells`` and ``tallies`` carry."""
-    C = np.zeros(N_OBS * N_ACT)
-    C[np.frombuffer(cells, "<u2")] = tally_values(cells, tallies)
-    return C.reshape(N_OBS, N_ACT)
 
 
 class Exchange(Protocol):

@@ -21,6 +21,7 @@ from numba import njit
 
 from .agreement import LINK_PAIRS, MAX_LINKS, exchange_table_into
 from .bus.kinds import PROTOCOL
+from . import tallies
 from .lattice import grid_for, reset
 
 # the kinds counted, in the order of block_traffic's rows
@@ -111,9 +112,7 @@ def agree_size(i, e, step, t, r, phase, rows, quiet):
             + bin_size(ROW * rows) + bin_size(quiet))
 
 
-@njit(cache=True)
-def tally_width(largest):  # bus.kinds.tally_width
-    return 1 if largest <= 0xFF else 2 if largest <= 0xFFFF else 4
+tally_width = njit(cache=True)(tallies.tally_width)  # the wire's own rule, compiled
 
 
 @njit(cache=True)

@@ -36,7 +36,8 @@ from agreeswarm.agreement import LINK_NEIGHBOURS, exchange_table
 from agreeswarm.bus import encode
 from agreeswarm.config import RunConfig
 from agreeswarm.engine import Engine
-from agreeswarm.exchange import Flood, Rounds, Values, tally_values
+from agreeswarm.exchange import Flood, Rounds, Values
+from agreeswarm.tallies import tally_values
 from agreeswarm.lattice import Lattice
 
 RUN = "0123456789abcdef"

@@ -18,18 +18,10 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Callable, NamedTuple
 
+# the layouts of counts on the wire, and their one codec (re-exported for the table)
+from ..tallies import CELLS, ROW_WIDTH, TALLY_TYPES, tallies_layout, tally_width  # noqa: F401
+
 PROTOCOL = 6  # the wire's version: every payload's first element
-
-
-ROW_WIDTH = 10  # a row of counts on the wire: N_o(o), then C(o, a) for the 9 actions
-CELLS = 256 * 9  # the (o, a) pairs of a module's counts: cell o * 9 + a
-# a tally is as wide as its record's largest count needs: 1, 2 or 4 bytes (little-endian)
-TALLY_TYPES = {1: "u1", 2: "<u2", 4: "<u4"}
-
-
-def tally_width(largest: int) -> int:
-    """The bytes of each tally of a record whose largest count is ``largest``."""
-    return 1 if largest <= 0xFF else 2 if largest <= 0xFFFF else 4
 
 
 class BadMessage(ValueError):
@@ -174,24 +166,6 @@ def counts_layout(rows: bytes, vals: bytes) -> str | None:
     import numpy as np
     if not np.isfinite(np.frombuffer(vals, "<f8")).all():
         return "vals holds a value that is not finite"
-    return None
-
-
-def tallies_layout(cells: bytes, tallies: bytes) -> str | None:
-    """cells: ascending uint16 below CELLS; tallies: one > 0 for each, of 1, 2 or 4 bytes."""
-    n = len(cells) // 2
-    if len(cells) % 2 or (n and len(tallies) // n not in TALLY_TYPES) or \
-            len(tallies) % max(n, 1) or (not n and tallies):
-        return (f"cells and tallies hold {len(cells)} and {len(tallies)} bytes: 2 a cell, "
-                f"and 1, 2 or 4 a tally")
-    if not cells:
-        return None
-    import numpy as np
-    c = np.frombuffer(cells, "<u2")
-    if c[-1] >= CELLS or (len(c) > 1 and not (c[1:] > c[:-1]).all()):
-        return f"cells must be ascending, each below {CELLS}"
-    if not np.frombuffer(tallies, TALLY_TYPES[len(tallies) // n]).all():
-        return "a tally of 0"
     return None
 
 

@@ -13,6 +13,7 @@ import msgpack
 import numpy as np
 
 from . import kinds as K
+from ..tallies import tally_values
 from .kinds import PROTOCOL, ROW_WIDTH, BadMessage
 
 
@@ -108,7 +109,9 @@ def new_run_id() -> str:
 
 # --- the zenoh-cli decoder -------------------------------------------------------------
 
-def _show(f: K.Field, v):
+def _show(f: K.Field, v, msg):
+    """A field as JSON shows it; tallies are read at their width, with the cells of
+    their message."""
     t = f.type
     if t is K.ROWS:
         return list(v)
@@ -117,9 +120,10 @@ def _show(f: K.Field, v):
     if t in (K.CELLS_T, K.CELLS_LIST):  # as [o, a] pairs
         pairs = lambda x: [divmod(int(c), 9) for c in np.frombuffer(x, "<u2")]  # noqa: E731
         return [pairs(x) for x in v] if isinstance(v, list) else pairs(v)
-    if t in (K.TALLIES, K.TALLIES_LIST):
-        ints = lambda x: np.frombuffer(x, "<u4").tolist()  # noqa: E731
-        return [ints(x) for x in v] if isinstance(v, list) else ints(v)
+    if t is K.TALLIES:
+        return tally_values(msg.cells, v).tolist()
+    if t is K.TALLIES_LIST:
+        return [tally_values(c, x).tolist() for c, x in zip(msg.cells, v)]
     if t is K.BITS:
         return np.unpackbits(np.frombuffer(v, np.uint8), bitorder="little").tolist()
     if t is K.THETA:
@@ -163,7 +167,7 @@ def zenoh_cli_decoder(key, payload: bytes) -> str:
         return json.dumps(out)
     fields = {f.name: f for f in K.kind(name).fields}
     for k, v in msg._asdict().items():
-        out[k] = _show(fields[k], v) if k in fields else _plain(v)
+        out[k] = _show(fields[k], v, msg) if k in fields else _plain(v)
     return json.dumps(out, separators=(",", ":"))
 
 
