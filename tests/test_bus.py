@@ -200,3 +200,149 @@ def test_the_access_list_lets_each_module_speak_only_as_itself():
         for k in kinds.sent_by_modules()}
     world = rules["world-ingress-0"]["key_exprs"]
     assert "swarm/lab/module/*/obs" in world and not any("world/" in x for x in world)
+
+
+# --- tallies of every width, and every kind's schema by Hypothesis ------------------------
+
+@pytest.mark.parametrize("largest,width", [(1, 1), (0xFF, 1), (0x100, 2), (0xFFFF, 2),
+                                           (0x10000, 4), (2**32 - 1, 4)])
+def test_the_decoder_shows_tallies_at_their_width(largest, width):
+    """A record's tallies are as wide as its largest count: the zenoh-cli decoder reads
+    them at that width, with their cells (it read every tally as uint32)."""
+    import numpy as np
+
+    from agreeswarm.tallies import CELLS, encode_tallies
+    C = np.zeros(CELLS)
+    C[[3, 40, 2000]] = [1, largest, 7]
+    cells, tallies = encode_tallies(C.reshape(256, 9))
+    assert len(tallies) == 3 * width
+    shown = json.loads(bus.zenoh_cli_decoder(
+        "swarm/x/module/0/counts/1", encode("counts", RUN, src=1, e=0, g=0, cells=cells,
+                                            tallies=tallies)))
+    assert "error" not in shown, shown
+    assert shown["cells"] == [list(divmod(c, 9)) for c in (3, 40, 2000)]
+    assert shown["tallies"] == [1, largest, 7]
+    relay = json.loads(bus.zenoh_cli_decoder("swarm/x/module/0/relay/1", encode(
+        "relay", RUN, src=1, e=0, g=0, round=1, complete=False, have=b"\x03", ids=[0, 1],
+        Rs=[1.0, 2.0], ws=[3.0, 1.0], cells=[cells, b""], tallies=[tallies, b""],
+        sigs=[b"", b""])))
+    assert "error" not in relay and relay["tallies"] == [[1, largest, 7], []], relay
+
+
+N = 6  # modules of the sampled messages: ids, links and positions are checked against it
+
+
+def _strategies():
+    """A Hypothesis strategy per field type of the table: every value the checks pass."""
+    from hypothesis import strategies as st
+    K = kinds
+    ids = st.integers(0, N - 1)
+    floats = st.floats(allow_nan=False, allow_infinity=False)
+    return {
+        K.INT: st.integers(-2**40, 2**40), K.COUNT: st.integers(0, 2**40),
+        K.ROUND: st.integers(1, 2**20), K.ID: ids, K.ACTION: st.integers(0, 8),
+        K.OBSERVATION: st.integers(0, 255), K.PHASE: st.integers(0, 7), K.FLOAT: floats,
+        K.OPT_FLOAT: st.none() | floats, K.BOOL: st.booleans(), K.STR: st.text(max_size=20),
+        K.STAGE: st.sampled_from(K.STAGES),
+        K.MAP: st.dictionaries(st.text(max_size=8), st.integers() | floats | st.text(),
+                               max_size=4),
+        K.LINKS: st.lists(st.integers(-1, N - 1), max_size=8),
+        K.IDS: st.sets(ids).map(sorted), K.FLOATS: st.lists(floats, max_size=6),
+        K.WEIGHTS: st.lists(st.floats(1e-300, 1e300), max_size=6),
+        K.BITS: st.binary(max_size=4),
+        K.POSITIONS: st.binary(min_size=4 * N, max_size=4 * N),
+        K.ACTIONS: st.binary(min_size=N, max_size=N),
+        K.COUNTS: st.lists(st.integers(0, 2**20), min_size=N, max_size=N),
+        K.THETA: st.binary(min_size=8, max_size=8).map(lambda b: b * (256 * 9)),  # small to draw
+        K.SIGS: st.lists(st.sampled_from([b"", bytes(range(64))]), max_size=3),
+        K.PUBLIC_KEYS: st.lists(st.binary(min_size=32, max_size=32), max_size=N),
+        K.BOOKS: st.dictionaries(st.text(max_size=8), st.integers(0, 99), max_size=3),
+    }
+
+
+def _tallies():
+    """(cells, tallies, counts) of a record, its tallies 1, 2 or 4 bytes wide."""
+    import numpy as np
+    from hypothesis import strategies as st
+
+    from agreeswarm.tallies import CELLS, encode_tallies
+
+    @st.composite
+    def record(draw):
+        top = draw(st.sampled_from([0xFF, 0xFFFF, 2**32 - 1]))
+        cells = sorted(draw(st.sets(st.integers(0, CELLS - 1), max_size=12)))
+        counts = [draw(st.integers(1, top)) for _ in cells]
+        C = np.zeros(CELLS)
+        C[cells] = counts
+        return (*encode_tallies(C.reshape(256, 9)), counts)
+    return record()
+
+
+def _rows():
+    from hypothesis import strategies as st
+    row = st.lists(st.floats(allow_nan=False, allow_infinity=False), min_size=10,
+                   max_size=10)
+    return st.dictionaries(st.integers(0, 255), row, max_size=5).map(
+        lambda d: (bytes(sorted(d)), b"".join(
+            __import__("struct").pack("<10d", *d[o]) for o in sorted(d))))
+
+
+def _messages():
+    """(kind, fields, the tallies' counts or None) of every kind in the table."""
+    from hypothesis import strategies as st
+    by_type = _strategies()
+
+    @st.composite
+    def message(draw):
+        k = draw(st.sampled_from(list(kinds.TABLE.values())))
+        names = {f.name for f in k.fields}
+        fields = {f.name: draw(by_type[f.type]) for f in k.fields
+                  if f.type in by_type and f.name not in {"ids", "Rs", "ws", "sigs"}}
+        counts = None
+        if "rows" in names:
+            fields["rows"], fields["vals"] = draw(_rows())
+        if "tallies" in names and "ids" not in names:
+            fields["cells"], fields["tallies"], counts = draw(_tallies())
+        if "ids" in names:  # a flood's records: one of each list per id
+            fields["ids"] = draw(by_type[kinds.IDS])
+            recs = [draw(_tallies()) for _ in fields["ids"]]
+            fields.update(cells=[r[0] for r in recs], tallies=[r[1] for r in recs],
+                          Rs=[draw(by_type[kinds.FLOAT]) for _ in recs],
+                          ws=[draw(st.floats(1e-300, 1e300)) for _ in recs],
+                          sigs=[draw(st.sampled_from([b"", bytes(64)])) for _ in recs])
+            counts = [r[2] for r in recs]
+        missing = names - set(fields)
+        assert not missing, f"no strategy for {k.name}'s {missing}"
+        return k.name, fields, counts
+    return message()
+
+
+def test_every_kind_round_trips_through_the_schema_and_the_decoder():
+    """Any payload that the checks pass, of every kind and with tallies of every width,
+    decodes to what was encoded, and the zenoh-cli decoder shows it with no error and
+    its tallies as the counts sent."""
+    from hypothesis import HealthCheck, given, settings
+
+    keys = Keys("x")
+    seen = set()
+
+    @settings(max_examples=400, deadline=None, database=None,
+              suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+    @given(_messages())
+    def check(sample):
+        kind, fields, counts = sample
+        seen.add(kind)
+        payload = encode(kind, RUN, **fields)
+        msg = decode(kind, payload, RUN, N, fields.get("src"))
+        assert {k: getattr(msg, k) for k in fields} == fields
+        if kinds.kind(kind).query:
+            return  # a queryable's reply has no key of its own to subscribe to
+        key = keys.of(kind, **{k: v for k, v in (("dst", 0), ("src", fields.get("src")))
+                               if f"<{k}>" in kinds.kind(kind).key})
+        shown = json.loads(bus.zenoh_cli_decoder(key, payload))
+        assert shown["kind"] == kind and "error" not in shown, shown
+        if counts is not None:
+            assert shown["tallies"] == counts
+
+    check()
+    assert seen == set(kinds.TABLE), sorted(set(kinds.TABLE) - seen)
