@@ -138,3 +138,62 @@ def test_launch_files_resolve():
                                   str(f)).resolved()
         assert cfg.modules in (15, 20)
         assert bus.check_name(data.get("name", bus.DEFAULT_NAME))
+
+
+# every condition, and every scheme, in as few live runs as cover them: which kinds of
+# agreement message each sends (the rest of a clean run's kinds every one sends), and
+# episodes enough for zenoh-cli to start while the run goes on (the kinds come every
+# episode, but for theta and bye at the end)
+LIVE = [("dgaps", None, set(), 150), ("common-reward", None, set(), 150),
+        ("centralized", None, {"counts"}, 150),
+        ("agree-reward-step", "pairwise", {"agree"}, 50),
+        ("agree-reward", "flood-mean", {"relay"}, 80),
+        ("agree-all", "neighbour-average", {"agree"}, 30),
+        ("agree-all", "flood", {"relay"}, 80)]
+# what a clean run sends from its first episode to its end (hello, ping and ready come
+# before the observer's command is printed; abort and report only when something fails)
+EVERY_RUN = {"obs", "act", "end", "ended", "done", "theta", "bye", "frame", "episode",
+             "status"}
+
+
+@pytest.mark.swarm
+@pytest.mark.parametrize("condition,scheme,agreement,episodes", LIVE,
+                         ids=[f"{c}-{s}" if s else c for c, s, *_ in LIVE])
+def test_zenoh_cli_decodes_every_message_of_a_live_run(tmp_path, condition, scheme,
+                                                       agreement, episodes):
+    """zenoh-cli's own `--decoder swarm`, run as swarm run's printed command says, on a
+    whole run: not one decoder failure, no message it cannot read, every kind that the
+    condition and scheme send seen."""
+    name, ep = unique_name("dec"), f"tcp/127.0.0.1:{free_port()}"
+    out = tmp_path / "swarm"
+    flags = ["--agreement", scheme] if scheme else []
+    with Group() as g:
+        run = g.start(swarm_cmd("run", *SMALL, "--episodes", str(episodes), "--condition", condition,
+                                *flags, "--quiet", "--out", str(out), "--listen", ep,
+                                "--name", name),
+                      stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        first = run.stderr.readline() + run.stderr.readline()
+        argv = shlex.split(next(ln.strip() for ln in first.splitlines()
+                                if ln.strip().startswith("zenoh ")))
+        shown, errors = tmp_path / "shown.txt", tmp_path / "errors.txt"
+        with open(shown, "w") as so, open(errors, "w") as se:
+            cli = g.start([shutil.which("zenoh"), *argv[1:], "--line", "{key} {value}"],
+                          stdout=so, stderr=se)
+        _, err = run.communicate(timeout=300)
+        assert run.returncode == 0, err
+        assert shown.read_text(), "the run ended before zenoh-cli showed a message"
+        wait_for(lambda: '"kind":"bye"' in shown.read_text() or cli.poll() is not None, 30,
+                 "zenoh-cli to show the run's bye")
+        os.killpg(cli.pid, signal.SIGKILL)
+        cli.wait(timeout=10)
+    lines = shown.read_text().splitlines()
+    assert "failed" not in errors.read_text(), errors.read_text()[-3000:]
+    kinds = {}
+    for line in lines:
+        key, value = line.split(" ", 1)
+        msg = json.loads(value)
+        assert key.startswith(f"swarm/{name}/") and "error" not in msg, line
+        kinds[msg["kind"]] = kinds.get(msg["kind"], 0) + 1
+    assert EVERY_RUN | agreement <= set(kinds), sorted(kinds)
+    others = {"agree", "relay", "counts"} - agreement
+    assert not others & set(kinds), kinds  # what the condition does not send, nobody sent
