@@ -13,6 +13,8 @@ range over the turns, with a 20-million-iteration Python loop's time before and 
   time again and every figure's median [min, max].
 - ``Swarm``: a `swarm run` in a process group of its own, and its summary.json.
 - ``start``, ``stop``, ``free_port``: processes by their group's id; a port of 127.0.0.1.
+- ``children_cpu_s``: the CPU-seconds of every process this one has reaped, and of
+  theirs (``Swarm.summary`` adds a run's as ``cpu_s``).
 """
 from __future__ import annotations
 
@@ -21,6 +23,7 @@ import atexit
 import itertools
 import json
 import os
+import resource
 import shutil
 import signal
 import socket
@@ -72,6 +75,14 @@ def stop(*procs: subprocess.Popen | None) -> None:
         except ProcessLookupError:
             pass
         p.wait()
+
+
+def children_cpu_s() -> float:
+    """User and system CPU-seconds of every child this process has reaped, theirs
+    included (each reaps its own: the launcher its world and zygote, the zygote its
+    modules), from the kernel's rusage: a difference of two readings is what ran between."""
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
 
 
 # -- builds ---------------------------------------------------------------------------
@@ -294,7 +305,7 @@ class Swarm:
     def __enter__(self) -> Swarm:
         self._tmp = tempfile.TemporaryDirectory()
         self.out = Path(self._tmp.name) / "run"
-        self.t0 = time.perf_counter()
+        self.t0, self.cpu0 = time.perf_counter(), children_cpu_s()
         try:
             self.proc = self.build.popen(
                 ["-m", "agreeswarm.cli", "run", "--quiet", "--out", str(self.out), "--listen",
@@ -306,13 +317,17 @@ class Swarm:
         return self
 
     def summary(self) -> dict:
-        """Its summary.json once it ends, with ``command_s``: the command's wall time."""
+        """Its summary.json once it ends, with ``command_s``: the command's wall time, and
+        ``cpu_s``: the CPU-seconds of all its processes (world, modules, routers, the
+        launcher and its zygote), counted from its start."""
         _, err = self.proc.communicate(timeout=self.timeout)
+        cpu = children_cpu_s() - self.cpu0
         if self.proc.returncode:
             sys.exit(f"swarm run {' '.join(self.options)} (build {self.build.name}) failed:"
                      f"\n{err[-2000:]}")
         s = json.loads((self.out / "summary.json").read_text())
         s["command_s"] = time.perf_counter() - self.t0
+        s["cpu_s"] = cpu
         return s
 
     def __exit__(self, *exc) -> None:
