@@ -15,16 +15,16 @@ that is slow, not lost, is not asked again and again.
 Over a reliable link the RTO is also at least ``peak`` (2) times the longest answer
 lately (which fades by ``PEAK_FADE`` an answer, about half in 140): a neighbour's round
 comes when that neighbour has heard all of its own, and a round's lateness has a long
-tail (100 modules on 2 cores: a mean of 0.2 s, and 1 to 3 s in the rounds that carry
-most records, which SRTT + 4 RTTVAR does not cover).
+tail in the rounds that carry most records, which SRTT + 4 RTTVAR does not cover (its
+size at 100 modules: docs/benchmarks.md, "a neighbour's round's lateness").
 
 A datagram's answer comes at once (an obs's act, an end's ended), a lost one holds up
 the whole step for its RTO, and a copy sent for nothing costs only a datagram. So a
-datagram's timer has no peak rule, a floor of 2 ms, and a firing doubles only its own
+datagram's timer has no peak rule, a low floor, and a firing doubles only its own
 request's RTO (shared, it made the step after a lost datagram wait two RTOs for its
-own: 3 hosts 10 ms apart, 3% loss). On a host that drops 3% of its packets (6
-modules), a step took 3.6 times a loss-free one with the reliable link's rules and a
-10 ms floor, and 1.6 times with these (docs/benchmarks.md).
+own: docs/benchmarks.md, "15 modules on 3 hosts"). On a host that drops packets, a step
+costs far less with these rules than with the reliable link's (docs/benchmarks.md, "a
+host dropping a share of every packet").
 """
 from __future__ import annotations
 
@@ -32,8 +32,25 @@ import heapq
 import itertools
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 PEAK_FADE = 0.995  # of the longest answer lately, at each answer
+
+
+class Timer(NamedTuple):
+    """A peer's timer: its request was first sent at ``sent``, and has been sent again
+    ``tries`` times; the timer fires at ``due``. ``order`` tells its Entry from stale ones."""
+    sent: float
+    due: float
+    tries: int
+    order: int
+
+
+class Entry(NamedTuple):
+    """A timer armed, in ``Resend._soonest``: soonest first (``order`` breaks ties)."""
+    due: float
+    order: int
+    peer: object
 
 
 class Resend:
@@ -46,9 +63,9 @@ class Resend:
         self.rttvar = 0.0
         self.peak = 0.0  # the longest answer lately, fading
         self.backoff = 1  # doubled by a timer that fires, halved by a clean answer
-        self.timers: dict = {}  # peer -> [sent at, due at, tries, its entry in _soonest]
-        # (due at, order, peer) for every timer armed, soonest first: a process that waits
-        # for N peers finds the soonest in O(1), not by a scan of N timers per arrival.
+        self.timers: dict = {}  # peer -> its Timer
+        # an Entry for every timer armed, soonest first: a process that waits for N peers
+        # finds the soonest in O(1), not by a scan of N timers per arrival.
         # An entry whose timer was stopped or re-armed since is stale, and skipped.
         self._soonest: list = []
         self._order = itertools.count()
@@ -68,16 +85,15 @@ class Resend:
             self.rttvar = 0.75 * self.rttvar + 0.25 * abs(self.srtt - rtt)
             self.srtt = 0.875 * self.srtt + 0.125 * rtt
 
-    def _arm(self, peer, t: list) -> None:
-        t[3] = next(self._order)
-        self.timers[peer] = t
-        heapq.heappush(self._soonest, (t[1], t[3], peer))
+    def _arm(self, peer, sent: float, due: float, tries: int) -> None:
+        t = self.timers[peer] = Timer(sent, due, tries, next(self._order))
+        heapq.heappush(self._soonest, Entry(due, t.order, peer))
 
     def start(self, peers, now: float) -> None:
         """Requests went to ``peers`` at ``now``: arm their timers."""
         due = now + self.rto
         for p in peers:
-            self._arm(p, [now, due, 0, None])
+            self._arm(p, now, due, 0)
 
     def answered(self, peer, now: float) -> float | None:
         """``peer`` answered: stop its timer, and learn the round trip if the request went
@@ -86,15 +102,18 @@ class Resend:
         t = self.timers.pop(peer, None)
         if t is None:
             return None
-        if t[2] == 0:
-            self.measured(now - t[0])
+        if t.tries == 0:
+            self.measured(now - t.sent)
             self.backoff = max(1, self.backoff // 2)
             return 0.0
-        return now - t[0]
+        return now - t.sent
 
     def _drop_stale(self) -> None:
         heap = self._soonest
-        while heap and self.timers.get(heap[0][2], (None,) * 4)[3] != heap[0][1]:
+        while heap:
+            t = self.timers.get(heap[0].peer)
+            if t is not None and t.order == heap[0].order:
+                return
             heapq.heappop(heap)
 
     def due(self, now: float) -> list:
@@ -104,32 +123,27 @@ class Resend:
         heap = self._soonest
         while True:
             self._drop_stale()
-            if not heap or heap[0][0] > now:
+            if not heap or heap[0].due > now:
                 break
-            fired.append(heapq.heappop(heap)[2])
+            fired.append(heapq.heappop(heap).peer)
         if fired:
             if self.shared and self.rto < self.cap:
                 self.backoff *= 2
             for p in fired:
                 t = self.timers[p]
-                t[2] += 1
-                t[1] = now + (self.rto if self.shared else min(self.rto * 2 ** t[2], self.cap))
-                self._arm(p, t)
+                tries = t.tries + 1
+                rto = self.rto if self.shared else min(self.rto * 2 ** tries, self.cap)
+                self._arm(p, t.sent, now + rto, tries)
         return fired
 
     def next_at(self) -> float:
         """When the next timer fires (infinity when none is armed)."""
         self._drop_stale()
-        return self._soonest[0][0] if self._soonest else math.inf
+        return self._soonest[0].due if self._soonest else math.inf
 
     def clear(self) -> None:
         self.timers.clear()
         self._soonest.clear()
-
-    def waited(self, peer, now: float) -> float:
-        """How long ``peer``'s request has waited (0 when none is armed)."""
-        t = self.timers.get(peer)
-        return now - t[0] if t else 0.0
 
 
 @dataclass(frozen=True)
@@ -138,15 +152,14 @@ class Delivery:
 
     Over a reliable transport (TCP, TLS, QUIC's stream) a message is lost only when a
     queue that stays full drops it, or a link closes: a timer waits long before it sends
-    again (a second at least: on a loaded host of 100 modules a neighbour's round takes
-    hundreds of milliseconds to come, and shorter timers sent every tenth message twice).
-    A datagram may be lost at any time: it is sent again after a few round trips, and
-    ``copies`` at once (the receiver drops the copy) cut the chance that a lossy link
-    loses it (3% to 0.09% with two)."""
+    again (a second at least: on a loaded host of 100 modules a neighbour's round is late
+    by much of that, and shorter timers sent many a message twice: docs/benchmarks.md,
+    "a neighbour's round's lateness"). A datagram may be lost at any time: it is sent
+    again after a few round trips. (A datagram's copies sent at once, ``--copies``, are
+    the Bus's: bus/session.py.)"""
     initial: float
     floor: float
     cap: float
-    copies: int
     peak: float  # the RTO is at least this many times the longest answer lately
     shared: bool  # a firing doubles the RTO of the requests after it too
 
@@ -154,8 +167,8 @@ class Delivery:
         return Resend(self.initial, self.floor, self.cap, self.peak, self.shared)
 
 
-RELIABLE = Delivery(initial=2.0, floor=1.0, cap=8.0, copies=1, peak=2.0, shared=True)
+RELIABLE = Delivery(initial=2.0, floor=1.0, cap=8.0, peak=2.0, shared=True)
 # a datagram (QUIC's best-effort link, bus/transport.py) may be lost at any time: sent
-# again after SRTT + 4 RTTVAR (a QUIC round trip on loopback is about 0.5 ms, a step's
-# obs to act 1.5 to 2 ms on a calm host); ``copies`` > 1 sends each that many times
-DATAGRAM = Delivery(initial=0.05, floor=0.002, cap=1.0, copies=1, peak=0.0, shared=False)
+# again after SRTT + 4 RTTVAR, with a floor below a step's obs to act on a calm host
+# (docs/benchmarks.md, "a QUIC round trip on loopback")
+DATAGRAM = Delivery(initial=0.05, floor=0.002, cap=1.0, peak=0.0, shared=False)

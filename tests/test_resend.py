@@ -42,12 +42,12 @@ def test_round_trips_of_requests_sent_once_set_the_timeout():
     assert r.rto == 1.0  # at most the cap
 
 
-def test_how_long_a_request_has_waited():
+def test_clear_stops_every_timer():
     r = Resend()
     r.start([4], now=10.0)
-    assert r.waited(4, 10.25) == 0.25 and r.waited(5, 10.25) == 0.0
+    assert r.next_at() == 10.05
     r.clear()
-    assert r.next_at() == math.inf
+    assert r.next_at() == math.inf and r.due(100.0) == [] and r.answered(4, 10.25) is None
 
 
 def test_the_soonest_timer_is_found_among_many_whatever_was_stopped_or_re_armed():

@@ -22,8 +22,6 @@ from __future__ import annotations
 import re
 import socket
 
-from dataclasses import replace
-
 from ..resend import DATAGRAM, RELIABLE, Delivery
 from .kinds import TABLE
 
@@ -69,11 +67,10 @@ def best_effort(kind: str, transport: str) -> bool:
     return transport == "quic" and TABLE[kind].datagram
 
 
-def delivery(kind: str, transport: str, copies: int = 1) -> Delivery:
+def delivery(kind: str, transport: str) -> Delivery:
     """How hard a process works to get a message of ``kind`` through: short timers for a
-    datagram, sent ``copies`` times; long ones for what a reliable link carries
-    (resend.py)."""
-    return replace(DATAGRAM, copies=copies) if best_effort(kind, transport) else RELIABLE
+    datagram, long ones for what a reliable link carries (resend.py)."""
+    return DATAGRAM if best_effort(kind, transport) else RELIABLE
 
 
 def host_port(endpoint: str) -> tuple[str, int] | None:
