@@ -2,12 +2,13 @@
 arrives and decides what happens next, and the count of dropped messages.
 
 Each process declares ``HANDLERS``, the kinds it takes and the method for each; the
-map is checked when the process starts. A handler only records what arrived (or
-refuses it with BadMessage); it never changes the flow. The process's ``decide``
-holds every transition: the loop calls it after each arrival and whenever the time it
-asked to be woken at comes, until it says the process is done. A message that is not
-one of ours, or that a handler refuses, is dropped, counted and logged, and changes
-nothing.
+map is checked when the process starts. A handler records what arrived, and at most
+answers it at once (a copy's answer sent again, an end's ``ended``, a ping); or it
+refuses it with BadMessage (or the exchange's Refused). It makes no transition: every
+one is in the process's ``transition``, which ``decide`` makes one after another, after
+each arrival and whenever the time ``wake`` asked for comes, until ``wake`` says the
+process is done. A message that is not one of ours, or that a handler refuses, is
+dropped, counted and logged, and changes nothing.
 """
 from __future__ import annotations
 
@@ -97,7 +98,6 @@ class Endpoint:
     """A process on the bus: the world server or a module node."""
     HANDLERS: ClassVar[dict[str, str]] = {}  # kind -> method name
     ACCEPTS: ClassVar[tuple[str, ...]] = ()  # destinations in a key that are ours
-    Error: ClassVar[type[EndpointError]] = EndpointError
 
     def __init__(self, bus: Bus, who: str, timeout: float, src: int | None = None):
         self.bus, self.keys, self.who = bus, bus.keys, who
@@ -201,18 +201,6 @@ class Endpoint:
             item = self.bus.next(max(0.0, wake - time.monotonic()))
             if item is not None:
                 self.handle(item)
-
-    def pump(self, until: Callable[[], bool], seconds: float) -> bool:
-        """Handle arrivals until ``until()`` or for ``seconds``; whether it came true."""
-        limit = time.monotonic() + seconds
-        while not until():
-            left = limit - time.monotonic()
-            if left <= 0:
-                return False
-            item = self.bus.next(left)
-            if item is not None:
-                self.handle(item)
-        return True
 
     # --- what arrives -------------------------------------------------------------------
 

@@ -85,7 +85,6 @@ class ModuleNode(Endpoint):
                 "counts": "_on_counts", "ping": "_on_ping", "hello": "_on_hello",
                 "abort": "_on_abort", "bye": "_on_bye"}
     ACCEPTS = ("*",)
-    Error = NodeError
 
     def __init__(self, bus: Bus, i: int, timeout: float, states: ModuleStates,
                  cause: str = "", signing_key: bytes | None = None):

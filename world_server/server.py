@@ -77,7 +77,6 @@ class WorldServer(Endpoint):
     HANDLERS = {"ready": "_on_ready", "act": "_on_act", "ended": "_on_ended", "done": "_on_done",
                 "theta": "_on_theta", "report": "_on_report", "status": "_on_status"}
     ACCEPTS = ("world", None)  # None: the watchers' keys, of which it hears status (--rerun)
-    Error = WorldError
 
     def __init__(self, bus: Bus, cfg: RunConfig, out: Path, *, trace: bool = False,
                  progress: bool = True, deadline: float = 5.0, timeout: float = 60.0,
