@@ -1,6 +1,6 @@
 """One module's share of an agreement, as a state machine a module node drives (no I/O).
 
-The node only moves messages: it sends what ``outgoing()`` lists, hands every
+The node only moves messages: it sends what ``take_outgoing()`` hands it, hands every
 message that arrives to ``accept()``, and calls ``advance()`` once ``ready()``.
 Everything a module computes goes through the functions of ``agreement.py``, the
 same ones the engine runs for a whole robot, so the values are identical bit for
@@ -131,9 +131,10 @@ class Values:
 
 class Exchange(Protocol):
     """One module's share of one agreement, as a module node drives it: it sends what
-    ``outgoing()`` lists to ``partners()``, hands each neighbour's message (its fields, as
-    that neighbour's ``outgoing()`` made them) to ``accept()``, and calls ``advance()``
-    once ``ready()``, until ``done``; then ``result()``."""
+    ``take_outgoing()`` hands it to ``partners()``, once a phase, hands each neighbour's
+    message (its fields, as that neighbour's ``take_outgoing()`` made them) to
+    ``accept()``, and calls ``advance()`` once ``ready()``, until ``done``; then
+    ``result()``."""
     round: int  # the round under way, from 1
     phase: int  # the phase of the round under way (pairwise has several)
     done: bool
@@ -147,8 +148,9 @@ class Exchange(Protocol):
     def partners(self) -> list[int]:
         """Who I exchange with in the phase under way."""
 
-    def outgoing(self) -> list[tuple[int, dict]]:
-        """The messages of the phase under way: (destination, fields)."""
+    def take_outgoing(self) -> list[tuple[int, dict]]:
+        """The messages of the phase under way, to be sent now: (destination, fields).
+        Taken once a phase: taking them may change what the next phase sends."""
 
     def accept(self, src: int, m: dict) -> bool:
         """File a partner's message: True; False for a copy of one filed or combined
@@ -223,8 +225,8 @@ class Rounds:
             return [j] if j >= 0 else []
         return self.links
 
-    def outgoing(self) -> list[tuple[int, dict]]:
-        """The messages of the phase under way: (destination, fields)."""
+    def take_outgoing(self) -> list[tuple[int, dict]]:
+        """The messages of the phase under way, to be sent now: (destination, fields)."""
         rows, vals = self.v.wire()
         fields = {"round": self.round, "phase": self.phase, "R": self.v.R, "rows": rows,
                   "vals": vals, "quiet": self._quiet_bits()}
@@ -400,7 +402,10 @@ class Flood:
     def partners(self) -> list[int]:
         return sorted(self.open)
 
-    def outgoing(self) -> list[tuple[int, dict]]:
+    def take_outgoing(self) -> list[tuple[int, dict]]:
+        """The messages of the round under way, to be sent now: (destination, fields).
+        Each partner is counted as holding, from now on, the records it is sent (``has``):
+        the next round sends it only what it still lacks."""
         complete = len(self.known) == self.n
         have = _bits([j in self.known for j in range(self.n)])
         out = []

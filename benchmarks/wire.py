@@ -61,7 +61,7 @@ def drive(machines) -> list[tuple[int, int, dict]]:
     """Run an exchange to its end, round by round; every message (src, dst, fields)."""
     sent = []
     while not all(m.done for m in machines.values()):
-        out = {i: m.outgoing() for i, m in machines.items() if not m.done}
+        out = {i: m.take_outgoing() for i, m in machines.items() if not m.done}
         for i, msgs in out.items():
             for dst, fields in msgs:
                 sent.append((i, dst, dict(fields)))

@@ -147,7 +147,7 @@ class Inbox:
             return Filed.LATE
         if kind != self.plan.wire:
             raise BadMessage(f"{kind} messages are not used by {self.plan.scheme}")
-        fields = m._asdict()  # what the sender's Exchange.outgoing made
+        fields = m._asdict()  # what the sender's Exchange.take_outgoing made
         if self.exchange is not None and self.exchange[0] == key:
             return Filed.NEW if self.exchange[1].accept(src, fields) else Filed.COPY
         if self.last_x is not None and _order(key) <= _order(self.last_x):

@@ -42,7 +42,7 @@ FOREIGN = signing.Signer(signing.new_key()[0])  # a key of no module of this run
 kept: dict = {}  # the victim's true records, by the flood they came in
 floods = [0]  # floods so far: one an episode
 lied: set = set()  # (flood, neighbour) lied to already
-honest_outgoing, honest_init = exchange.Flood.outgoing, exchange.Flood.__init__
+honest_outgoing, honest_init = exchange.Flood.take_outgoing, exchange.Flood.__init__
 
 
 def init(self, *a, sign=None, **kw):
@@ -99,7 +99,7 @@ def lie(self):
     return out
 
 
-exchange.Flood.__init__, exchange.Flood.outgoing = init, lie
+exchange.Flood.__init__, exchange.Flood.take_outgoing = init, lie
 from agreeswarm.swarm_cli import entry  # noqa: E402
 
 entry("module", args)

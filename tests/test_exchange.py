@@ -67,7 +67,7 @@ def drive(machines, rng, tamper=None):
         if what == "send":
             m = machines[k]
             sent_for[k] = (m.round, getattr(m, "phase", 0))
-            for dst, fields in m.outgoing():
+            for dst, fields in m.take_outgoing():
                 queue.append((dst, k, dict(fields)))
                 sent += 1
         elif what == "advance":
@@ -184,7 +184,7 @@ def test_a_signed_flood_drops_a_badly_signed_record_even_from_its_origin():
     assert all(sorted(m.known) == [0, 1, 2] and m.forged == [] for m in ms.values())
     ms = flood(bad=True)
     for _ in range(4):  # by hand: the flood cannot end without module 0's record
-        out = {i: m.outgoing() for i, m in ms.items()}
+        out = {i: m.take_outgoing() for i, m in ms.items()}
         for i, sent in out.items():
             for dst, fields in sent:
                 ms[dst].accept(i, dict(fields))
@@ -212,7 +212,7 @@ def test_messages_outside_the_window_are_refused_and_copies_are_duplicates():
     lat, R, C, N_o = robot_counts(SHAPES["rectangle"], seed=2)
     ms = machines_for(lat, R, C, N_o, "rounds", LINK_NEIGHBOURS, False, False, 1e-6, 2000)
     m = ms[0]  # module 0's neighbours are 1 and 5
-    (dst, fields), *_ = ms[1].outgoing()
+    (dst, fields), *_ = ms[1].take_outgoing()
     with pytest.raises(Refused, match="neither the current round"):
         m.accept(1, {**fields, "round": 3})
     with pytest.raises(Refused, match="not my partner"):

@@ -76,7 +76,7 @@ def test_a_floods_relays_are_those_the_modules_send():
                    table[i, :counts[i]].tolist(), n_modules=n, unit=False) for i in range(n)}
     sent = size = 0
     while not all(m.done for m in ms.values()):
-        out = {i: m.outgoing() for i, m in ms.items() if not m.done}
+        out = {i: m.take_outgoing() for i, m in ms.items() if not m.done}
         for i, msgs in out.items():
             for dst, fields in msgs:
                 sent += 1
