@@ -5,9 +5,10 @@ Each message to a module is kept, by exchange, round, phase and receiver. A time
 for every partner whose message of the round under way has not come (``resend.py``):
 when it fires, mine goes again, as a POKE. A partner that sends me a copy of a message I
 took already has not heard me: it gets mine again, as an ANSWER (an ANSWER itself is
-never answered). Both send through the node's ``Endpoint`` methods (``send``,
-``again``, ``copy_came``), which count what goes again; what an exchange computes is
-``agreeswarm/exchange.py``.
+never answered). ``Answers`` sends through the node's ``Endpoint.send``; ``Neighbours``
+encodes a round's payload once and puts the same bytes to every partner (``Bus.put``).
+Both send again through ``Endpoint.again`` and ``copy_came``, which count what goes
+again; what an exchange computes is ``agreeswarm/exchange.py``.
 """
 from __future__ import annotations
 
@@ -37,7 +38,7 @@ class Neighbours:
         e, stage, t = key
         extra = {"stage": stage, "t": t} if self.wire == "agree" else {}
         payloads = {}
-        for dst, fields in ex.outgoing():
+        for dst, fields in ex.take_outgoing():
             payload = payloads.get(id(fields))
             if payload is None:
                 payload = payloads[id(fields)] = encode(self.wire, self.out.run_id, src=self.me,
