@@ -159,8 +159,9 @@ def is_last_round(prev, new, r, tol, max_rounds):
 @njit(cache=True, inline='always')
 def _neighbour_round(values, table, counts, out, r, tol, max_rounds):
     """A round of neighbour-average on the rewards, each module's change measured as its
-    value is made (a pass of its own over the robot made the round 1.6 times as long);
-    is round r the last (as is_last_round)?"""
+    value is made (a pass of its own over the robot made the round longer:
+    docs/benchmarks.md, "a neighbour-average round"); is round r the last (as
+    is_last_round)?"""
     d = 0.0
     for i in range(values.shape[0]):
         out[i, 0] = neighbour_mean(values, i, 0, table, counts[i])
@@ -172,7 +173,7 @@ def _neighbour_round(values, table, counts, out, r, tol, max_rounds):
 def _last_round(values, table, counts, links, out, spare, r, tol, max_rounds):
     """Round r from ``values`` into ``out``; is it the last? (Inlined, as is
     _neighbour_round: called, handing over their arrays one field at a time, they made
-    a round 1.7 times as long.)"""
+    a round longer: docs/benchmarks.md, "a neighbour-average round".)"""
     if links == LINK_NEIGHBOURS and values.shape[1] == 1:
         return _neighbour_round(values, table, counts, out, r, tol, max_rounds)
     round_into(values, table, counts, links, out, spare)

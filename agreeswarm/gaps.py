@@ -20,10 +20,11 @@ from .lattice import N_ACT, N_OBS
 from .state import leaf
 
 # np.exp in Numba calls the C library's exp, on glibc a wrapper (errno on overflow and
-# underflow) around the exp itself, __exp_finite: the wrapper costs 6-8% of an agree-all
-# run. policy_row calls exp itself, by a name of its own: the same function, bit for bit
-# (its arguments are <= 0 and finite, where the wrapper only returns its result). Without
-# glibc's name, the C library's exp.
+# underflow) around the exp itself, __exp_finite: the wrapper is a share of an agree-all
+# run worth saving (docs/benchmarks.md, "glibc's exp wrapper"). policy_row calls exp
+# itself, by a name of its own: the same function, bit for bit (its arguments are <= 0
+# and finite, where the wrapper only returns its result). Without glibc's name, the C
+# library's exp.
 
 
 def _exp_address() -> int:

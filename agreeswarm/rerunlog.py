@@ -15,8 +15,9 @@ t of episode e (0..T, the configuration after t steps) is step e·(T + 1) + t.
 - in the swarm, ``modules/<i>/rounds`` and ``restarts`` each episode and, as module i
   reports them, ``bad``, ``late`` and ``resent`` (its totals so far).
 
-A call into Rerun costs some 100 µs an entity, whatever its rows, so what is recorded is
-kept and sent as Arrow record batches every ``flush_every`` seconds and at ``flush``.
+A call into Rerun costs the same for an entity whatever its rows (docs/benchmarks.md, "a
+call into Rerun"), so what is recorded is kept and sent as Arrow record batches every
+``flush_every`` seconds and at ``flush``.
 
 rerun-sdk (the ``viewer`` extra) is imported here only, when a recording is made. Its
 APIs move between minor versions (the reading API most): ``RERUN`` is the one tested,

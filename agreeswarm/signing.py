@@ -8,16 +8,18 @@ checks a record before it takes it or relays it, even one that came from its ori
 keys are made per run (``security.py``): a module holds its own private key, and learns
 every public key from the world's config reply, which only the world may send.
 
-Signing and checking go through libsodium (PyNaCl): a check took 0.55x the time of
-OpenSSL's through ``cryptography`` here (``benchmarks/check_cost.py``), and each module
-of an N-module swarm checks N - 1 records an episode. The keys and signatures are the
-same 32 and 64 raw bytes either way (Ed25519 is deterministic).
+Signing and checking go through libsodium (PyNaCl): a check takes less time than
+OpenSSL's through ``cryptography`` (docs/benchmarks.md, "an Ed25519 check of a flood
+record"), and each module of an N-module swarm checks N - 1 records an episode. The
+keys and signatures are the same 32 and 64 raw bytes either way (Ed25519 is
+deterministic).
 
 Why not a vector of MACs, one per receiver, from pairwise keys (an HMAC-SHA256 checks
-in about 0.07x a libsodium Ed25519 check)? A record would carry N - 1 tags instead of
-one signature (at 100 modules, 99 x 32 bytes against 64), and a MAC convinces only its
-receiver: an origin that gave its neighbours good tags and a far module a bad one
-would get the honest relayer in between blamed. A signature names the forger.
+in a small share of a libsodium Ed25519 check: the same row)? A record would carry
+N - 1 tags instead of one signature (at 100 modules, 99 x 32 bytes against 64), and a
+MAC convinces only its receiver: an origin that gave its neighbours good tags and a far
+module a bad one would get the honest relayer in between blamed. A signature names the
+forger.
 """
 from __future__ import annotations
 

@@ -27,7 +27,9 @@ from .outputs import OutputError, RunRecorder, prepare_out, read_curve, write_co
 from .tblog import TAGS
 from .traffic import Traffic
 
-CHECKPOINT_EVERY = 2000  # episodes: a few milliseconds each, a second or so of learning
+# episodes: a checkpoint costs little beside the learning between two (docs/benchmarks.md,
+# "a checkpoint")
+CHECKPOINT_EVERY = 2000
 
 
 @dataclass
@@ -71,7 +73,7 @@ def simulate(cfg: RunConfig, out: str | Path | None = None, *, trace: bool = Fal
     """Run ``cfg`` in process. With ``out``, write config/summary/curve/policies (and trace)
     and checkpoints; ``resume`` goes on from ``out``'s checkpoint. ``should_stop()`` is
     asked after every block of episodes (a call of the compiled code: at most
-    engine.BLOCK episodes, some milliseconds), for a clean stop on a signal. ``plot``:
+    engine.BLOCK episodes), for a clean stop on a signal. ``plot``:
     draw curve.png (a sweep's runs leave their curves to its report). ``tensorboard``:
     TensorBoard event files too, an image every that many episodes (0: none). ``rerun``:
     a Rerun recording too (run.rrd), the lattice step by step every that many episodes."""

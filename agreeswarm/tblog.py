@@ -10,8 +10,8 @@ tensorboardX (the ``tb`` extra) gives the protocol buffers: the file's header, t
 images, and the reference each scalar event is checked against in the tests. The
 scalar events themselves are encoded a block at a time by compiled code
 (``encode_scalars``), bytes identical to tensorboardX's: through its protocol buffers
-and framing an event takes some 50 times as long (``benchmarks/tensorboard_cost.py
---parts``). Records are framed as TensorBoard reads them: length, masked CRC-32C of it, data,
+and framing an event takes far longer (docs/benchmarks.md, "TensorBoard's parts").
+Records are framed as TensorBoard reads them: length, masked CRC-32C of it, data,
 masked CRC-32C of that.
 """
 from __future__ import annotations

@@ -1,10 +1,11 @@
 """A fork server for ``swarm run``'s modules: it imports and compiles once, then forks.
 
-A module process spends about 0.6 s of CPU importing numpy and Numba and loading the
-compiled rules before it touches Zenoh; forty of them on two cores take most of a
-quarter of a minute. The zygote pays that once. It opens no Zenoh session (a forked
-child could not use one), and each child it forks is a whole module process of its
-own, in the swarm's process group, that opens its own session.
+A module process's start, importing numpy and Numba and loading the compiled rules
+before it touches Zenoh, costs CPU time that forty of them on two cores feel
+(docs/benchmarks.md, "a module process's start"). The zygote pays that once. It opens
+no Zenoh session (a forked child could not use one), and each child it forks is a
+whole module process of its own, in the swarm's process group, that opens its own
+session.
 
 The protocol, one JSON object a line: on stdin ``{"start": NAME, "argv": [...]}``
 (the arguments of ``swarm module``), with ``"netns": PATH`` for a child that runs in

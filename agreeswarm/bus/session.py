@@ -105,10 +105,10 @@ def session_config(mode: str, connect=(), listen=(), security: dict | None = Non
     else:
         conf = zenoh.Config()
     default = zenoh.Config()
-    # shared memory off: with it, by Zenoh's defaults, a sender of payloads of 3 KB and
-    # more (a flood's relays, at 100 modules) puts them in a 16 MB pool of shared memory
-    # that its receivers map: 100 modules held 5.0 to 6.1 GB with it, 4.1 GB without
-    # (benchmarks/memory.py)
+    # shared memory off: with it, by Zenoh's defaults, a sender of large payloads (a
+    # flood's relays, at 100 modules) puts them in a pool of shared memory that its
+    # receivers map, and the swarm holds far more memory (docs/benchmarks.md, "the
+    # swarm's memory at 100 modules")
     ours = {"mode": mode, "scouting/multicast/enabled": False,
             "transport/shared_memory/enabled": False,
             "connect/endpoints": list(connect), "listen/endpoints": list(listen),

@@ -48,7 +48,8 @@ AGREEMENT_KINDS = ("agree", "relay", "counts")  # what agreement (or the centre)
 LINKS = {"115.2 kbit/s": 115_200, "1 Mbit/s": 1_000_000}
 SWARM_TIMEOUT = 1800.0  # s for one checking swarm run
 # an arm is checked against a swarm only when an episode's traffic is below this: at 40 and
-# 100 modules neighbour-average sends 1.7 and 6.3 GB an episode, hours through one host
+# 100 modules neighbour-average sends far more, hours through one host (docs/benchmarks.md,
+# "neighbour-average's traffic")
 SWARM_BYTES_MAX = 2e8
 
 
