@@ -2,13 +2,17 @@
 messages take as the swarm sends them (protocol 6), as protocol 5 sent them, and with
 the paper's and the issue's ideas for fewer bytes, each measured on real messages.
 
-    python benchmarks/wire.py [--episodes 20] [--modules 15] [--scheme flood]
+    python benchmarks/wire.py [--episodes 20] [--modules 15] [--schemes flood]
+                              [--pairs 1]
 
 For each of ``--episodes`` episodes of a ``swarm sim`` run (default: the default run,
 agree-all, 15 modules, a closed swarm), the episode's agreement is driven in process,
 module by module, through exchange.Flood or exchange.Rounds on the episode's final
-configuration and counts, and every message is encoded as it would travel. Printed:
-bytes per episode of each variant, and its ratio to protocol 6's.
+configuration and counts, and every message is encoded as it would travel. The arms
+are the ``--schemes`` (a comma list), measured in ``--pairs`` turns that rotate which
+goes first (``benchmarks/harness.py``). Printed, with the loop's time before and after
+as every benchmark prints it: each turn's bytes, then for each scheme and variant its
+bytes per episode and its ratio to protocol 6's, median [min, max] over the turns.
 
 Variants (flood: records; neighbour-average: rounds):
 - ``protocol 6``: what the swarm sends (a record's counts as tallies: each (o, a)
@@ -20,13 +24,15 @@ Variants (flood: records; neighbour-average: rounds):
 - neighbour-average only: ``changed entries``: each message carries only the values
   that differ, bit for bit, from the sender's message of the round before (a bit per
   entry says which), the receiver keeping the rest: theta stays bit for bit.
-A report, not a test: it asserts nothing. Bytes are counts, not times: no loop is
-timed, so no loop's time is printed.
+A report, not a test: it asserts nothing. Bytes are counts, not times: they are the same
+in every turn (the run is seeded), and no loop of this script is timed.
 """
 from __future__ import annotations
 
 import argparse
+import sys
 import zlib
+from pathlib import Path
 
 import msgpack
 import numpy as np
@@ -40,6 +46,11 @@ from agreeswarm.exchange import Flood, Rounds, Values
 from agreeswarm.tallies import tally_values
 from agreeswarm.lattice import Lattice
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import harness  # noqa: E402
+
+SCHEMES = ("flood", "neighbour-average")
+SHAPES = {15: (5, 3), 20: (5, 4), 40: (8, 5), 100: (10, 10)}
 RUN = "0123456789abcdef"
 
 
@@ -128,29 +139,55 @@ def rounds_bytes(vals, table, counts, n, cfg) -> dict[str, int]:
     return out
 
 
-def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--episodes", type=int, default=20)
-    p.add_argument("--modules", type=int, default=15)
-    p.add_argument("--scheme", choices=("flood", "neighbour-average"), default="flood")
-    a = p.parse_args()
-    shape = {15: (5, 3), 20: (5, 4), 40: (8, 5), 100: (10, 10)}[a.modules]
-    cfg = RunConfig(modules=a.modules, shape=shape, steps=50 if a.modules == 15 else 100,
-                    episodes=a.episodes, agreement=a.scheme).resolved()
-    keys = [signing.new_key() for _ in range(a.modules)]
+def episode_bytes(cfg: RunConfig, scheme: str) -> dict[str, int]:
+    """Each variant's bytes over every episode of ``cfg``'s run, agreed by ``scheme``."""
+    n = cfg.modules
+    keys = [signing.new_key() for _ in range(n)]
     verifier = signing.Verifier([pub for _, pub in keys])
     totals: dict[str, int] = {}
     for ep in Engine(cfg).episodes():
         vals, table, counts = episode_values(cfg, ep)
-        got = flood_bytes(vals, table, counts, a.modules, keys, verifier) \
-            if a.scheme == "flood" else rounds_bytes(vals, table, counts, a.modules, cfg)
+        got = flood_bytes(vals, table, counts, n, keys, verifier) if scheme == "flood" \
+            else rounds_bytes(vals, table, counts, n, cfg)
         for k, v in got.items():
             totals[k] = totals.get(k, 0) + v
-    base = totals["protocol 6"]
-    print(f"agree-all, {a.scheme}, {a.modules} modules, T = {cfg.steps}, {a.episodes} "
-          f"episodes of swarm sim's run: the agreement's bytes per episode")
-    for k, v in totals.items():
-        print(f"  {k:16s} {v / a.episodes:12,.0f} B   {v / base:6.3f} x protocol 6")
+    return totals
+
+
+def schemes(text: str) -> list[str]:
+    """argparse's type for --schemes: a comma list of SCHEMES."""
+    got = text.split(",")
+    wrong = [s for s in got if s not in SCHEMES]
+    if wrong:
+        raise argparse.ArgumentTypeError(f"not a scheme: {wrong} (one of {', '.join(SCHEMES)})")
+    return got
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--episodes", type=int, default=20)
+    p.add_argument("--modules", type=int, choices=sorted(SHAPES), default=15)
+    p.add_argument("--schemes", type=schemes, default=["flood"],
+                   help=f"a comma list of {', '.join(SCHEMES)} (default flood)")
+    p.add_argument("--pairs", type=int, default=1, help="turns (default 1: bytes do not drift)")
+    a = p.parse_args()
+    cfgs = {s: RunConfig(modules=a.modules, shape=SHAPES[a.modules],
+                         steps=50 if a.modules == 15 else 100, episodes=a.episodes,
+                         agreement=s).resolved() for s in a.schemes}
+    T = cfgs[a.schemes[0]].steps
+    report = harness.Report(f"agree-all, {a.modules} modules, T = {T}, {a.episodes} episodes "
+                            f"of swarm sim's run, {a.pairs} turns: the agreement's bytes per "
+                            "episode")
+    for turn, order in harness.turns(a.schemes, a.pairs):
+        for scheme in order:
+            totals = episode_bytes(cfgs[scheme], scheme)
+            base = totals["protocol 6"]
+            for k, v in totals.items():
+                report.add(f"{scheme}: {k}", "B an episode", v / a.episodes, ",.0f")
+                report.add(f"{scheme}: {k}", "x protocol 6", v / base, ".3f")
+            print(f"turn {turn + 1}, {scheme}: {base / a.episodes:,.0f} B an episode "
+                  "(protocol 6)", flush=True)
+    report.end()
 
 
 if __name__ == "__main__":
