@@ -61,12 +61,13 @@ def write_report(out: Path, profile: Profile, seeds: int, D, timing: dict) -> No
 def reproduce(profile: str | Profile, out: str | Path, jobs: int | None = None,
               seeds: int | None = None, progress: bool = True, report: bool = True,
               scheduler: str | None = None, tensorboard: int | None = None,
-              rerun: int | None = None) -> dict:
+              rerun: int | None = None, report_only: bool = False) -> dict:
     """Run (or resume) a reproduction and write its report; the Python API of the command.
     ``scheduler``: a Dask cluster's address for the runs (``cluster.py``); the local pool
     of ``jobs`` processes without. ``tensorboard``: every run writes TensorBoard event
     files too, with an image every that many episodes (0: none); ``rerun``: a Rerun
-    recording too (run.rrd), the lattice drawn every that many episodes."""
+    recording too (run.rrd), the lattice drawn every that many episodes. ``report_only``:
+    no runs, the report again from the finished ones (``report_again``)."""
     prof = PROFILES[profile] if isinstance(profile, str) else profile
     n_seeds = prof.seeds if seeds is None else seeds
     jobs = jobs or os.cpu_count() or 1
@@ -78,6 +79,8 @@ def reproduce(profile: str | Profile, out: str | Path, jobs: int | None = None,
     try:
         cleaned = clean_partial(out)
         tasks = plan(out, prof, n_seeds, arms_of(prof))
+        if report_only:
+            return report_again(out, prof, n_seeds, tasks, jobs, progress, t0)
         done = [t for t in tasks if t.done()]
         todo = [t for t in tasks if not t.done()]
         with runner(scheduler, jobs) as where:
@@ -108,6 +111,27 @@ def reproduce(profile: str | Profile, out: str | Path, jobs: int | None = None,
         lock.unlink(missing_ok=True)
 
 
+def report_again(out: Path, prof: Profile, seeds: int, tasks, jobs: int, progress: bool,
+                 t0: float) -> dict:
+    """The report from the finished runs, none made; for the scaling study without its run
+    folders, from its committed learning.csv and traffic.csv."""
+    done = sum(t.done() for t in tasks)
+    timing = {"total_seconds": None, "run_seconds": 0.0, "jobs": jobs, "ran": 0,
+              "skipped": done}
+    if done == len(tasks):
+        D = analyse(out, prof, seeds, jobs, progress)
+        timing["total_seconds"] = round(time.perf_counter() - t0, 1)
+        write_report(out, prof, seeds, D, timing)
+    elif prof.study == "scaling" and (out / "learning.csv").exists():
+        scaling.write_from_csv(out, prof, seeds, timing)
+    else:
+        raise SweepError(f"--report-only needs every run in {out / 'runs'}: {done} of "
+                         f"{len(tasks)} are there")
+    return {"runs": len(tasks), "skipped": done, "ran": 0, "failed": [], "run_seconds": 0.0,
+            "jobs": jobs, "out": str(out), "scheduler": None,
+            "total_seconds": round(time.perf_counter() - t0, 1)}
+
+
 def cmd_reproduce(args: argparse.Namespace) -> int:
     from ..cli import rerun_from, tensorboard_from
     from ..exits import UsageError
@@ -117,7 +141,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     try:
         res = reproduce(args.profile, out, args.jobs, args.seeds, progress=not args.quiet,
                         scheduler=args.scheduler, tensorboard=tensorboard_from(args),
-                        rerun=rerun_from(args))
+                        rerun=rerun_from(args), report_only=args.report_only)
     except SweepError as e:
         raise UsageError(str(e)) from None
     except ClusterError as e:
@@ -181,6 +205,10 @@ def register(sub) -> None:
                         "local:N (N worker processes here); needs the extra .[cluster]. "
                         "Default: a local pool of --jobs processes")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    p.add_argument("--report-only", action="store_true",
+                   help="make no runs: write the report again from the finished ones (the "
+                        "scaling study: from its learning.csv and traffic.csv when the run "
+                        "folders are gone)")
     from ..cli import add_rerun_option, add_tensorboard_option
     add_tensorboard_option(p)
     add_rerun_option(p)

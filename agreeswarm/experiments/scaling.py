@@ -5,14 +5,21 @@ sizes).
 At N = 15, 20, 40 and 100 modules (``SIZES``), four schemes learn at Fig. 4's rates
 (``SCHEMES``: centralized GAPS, DGAPS alone, and agree-all with flood and with
 neighbour-average agreement). The report says, size by size, whether agree-all keeps up
-with the central learner (Welch tests on the final displacement and the learning time, as
-the paper profile judges Fig. 4a), and what each scheme sends per episode: the engine's
+with the central learner (an equivalence test on the final displacement against a margin
+fixed before the runs, +-10% of centralized's final at that size, Holm-corrected over the
+table; the learning time as a Kaplan-Meier median beside it), and what each scheme sends
+per episode: the engine's
 count of every message and byte a closed swarm sends for the first time (summary.json's
 ``traffic``, agreeswarm/traffic.py), checked against real swarms (``swarm run``) at the
 sizes the profile names, and what those bytes take on a module-to-module link.
+
+The report is rendered from the per-run and per-arm rows (learning.csv, traffic.csv), so
+``swarm reproduce --report-only`` renders it again from those committed files where the
+run folders are not kept.
 """
 from __future__ import annotations
 
+import csv
 import dataclasses
 import json
 import math
@@ -28,11 +35,12 @@ import numpy as np
 from ..config import RunConfig
 from ..outputs import provenance, write_json
 from ..progress import fmt_time
-from .analysis import TESTS_PER_POLICY, ArmData, learning_times, num
+from ..stats import (BETTER, EQUIVALENT, INCONCLUSIVE, WORSE, Spread, compare, holm,
+                     kaplan_meier, p_text, tost_p, welch)
+from .analysis import LEARNED_FRACTION, TESTS_PER_POLICY, ArmData, num, shared_level
 from .arms import Arm, Profile, fig4_schedule
 from .report import md_table, plot, write_csv
 from .sweep import plan
-from .verdicts import REPRODUCED, ms, p_text, same
 
 # N -> (start shape, T, alpha_start): 15 and 20 as Fig. 4a and 4b; 40 and 100 keep
 # Fig. 4b's T and rate (MODEL.md gives no default for them)
@@ -43,7 +51,8 @@ SCHEMES = {"centralized": dict(condition="centralized"),
            "agree-all-flood": dict(condition="agree-all", agreement="flood"),
            "agree-all-na": dict(condition="agree-all", agreement="neighbour-average")}
 AGREEING = ("agree-all-flood", "agree-all-na")
-COMPARED = ("centralized",) + AGREEING  # the arms whose learning times share a level
+COMPARED = ("centralized",) + AGREEING  # the arms the old rule took the level from
+MARGIN = 0.10  # equivalence: +-10% of centralized's mean final at that size, fixed before
 AGREEMENT_KINDS = ("agree", "relay", "counts")  # what agreement (or the centre) sends
 LINKS = {"115.2 kbit/s": 115_200, "1 Mbit/s": 1_000_000}
 SWARM_TIMEOUT = 1800.0  # s for one checking swarm run
@@ -168,116 +177,279 @@ def same_counts(c: dict) -> bool:
                for k, v in e["messages"].items())
 
 
-def traffic_rows(T: dict[str, dict], checks: dict[str, dict]) -> list[list]:
+TRAFFIC_HEADER = ["modules", "condition", "scheme", "messages_engine", "bytes_engine",
+                  "check_episodes", "messages_engine_checked", "bytes_engine_checked",
+                  "messages_swarm", "bytes_swarm", "swarm_equals_engine", "missed_actions",
+                  "other_bytes_swarm", "agreement_bytes_engine"] + [
+    f"agreement_seconds_{name.split()[0].replace('.', '_')}" for name in LINKS]
+
+
+def _checked(c: dict, side: str) -> tuple[float, float]:
+    """Messages and bytes per episode of one side of a check, over the kinds the engine
+    counts (the swarm's others are other_bytes_swarm)."""
+    t, counted = per_episode(c[side], c["episodes"]), c["engine"]["messages"]
+    return (sum(t["messages"].get(k, 0) for k in counted),
+            sum(t["bytes"].get(k, 0) for k in counted))
+
+
+def traffic_rows(T: dict[str, dict], checks: dict[str, dict]) -> list[dict]:
+    """A row per size and scheme: the engine's traffic per episode over every seed's
+    episodes, and, where a swarm checked it, both counts on the checking swarm's episodes."""
     rows = []
     for n in SIZES:
         for scheme, over in SCHEMES.items():
-            k = key(n, scheme)
-            t = T[k]
+            t, c = T[key(n, scheme)], checks.get(key(n, scheme))
             row = [n, over["condition"], scheme, num(sum(t["messages"].values()), 1),
                    num(sum(t["bytes"].values()), 1)]
-            c = checks.get(k)
-            if c:  # the kinds the engine counts (the swarm's others: other_bytes_swarm)
-                s = per_episode(c["swarm"], c["episodes"])
-                counted = c["engine"]["messages"]
-                row += [num(sum(s["messages"].get(kind, 0) for kind in counted), 1),
-                        num(sum(s["bytes"].get(kind, 0) for kind in counted), 1),
-                        same_counts(c),
-                        num(sum(v for kind, v in s["bytes"].items() if kind not in counted), 1)]
+            if c:
+                (me, be), (ms_, bs) = _checked(c, "engine"), _checked(c, "swarm")
+                swarm = per_episode(c["swarm"], c["episodes"])
+                row += [c["episodes"], num(me, 1), num(be, 1), num(ms_, 1), num(bs, 1),
+                        same_counts(c), c.get("missed_actions", 0),
+                        num(sum(v for k, v in swarm["bytes"].items()
+                                                if k not in c["engine"]["messages"]), 1)]
             else:
-                row += [None, None, None, None]
+                row += [None] * 8
             row += [num(sum(t["bytes"].get(kind, 0.0) for kind in AGREEMENT_KINDS), 1)]
             row += [num(link_seconds(t, n, r), 4) for r in LINKS.values()]
-            rows.append(row)
+            rows.append(dict(zip(TRAFFIC_HEADER, row)))
     return rows
-
-
-TRAFFIC_HEADER = ["modules", "condition", "scheme", "messages_engine", "bytes_engine",
-                  "messages_swarm", "bytes_swarm", "swarm_equals_engine", "other_bytes_swarm",
-                  "agreement_bytes_engine"] + [
-    f"agreement_seconds_{name.split()[0].replace('.', '_')}" for name in LINKS]
 
 
 # --- learning --------------------------------------------------------------------------
 
-def learning_rows(D: dict[str, ArmData]) -> list[list]:
+LEARNING_HEADER = ["modules", "condition", "scheme", "seed", "final", "learning_time",
+                   "reached", "level", "level_rule", "gaits"]
+# how a size's learning-time threshold was chosen, as learning.csv's level_rule says
+LEVEL_RULES = {
+    "centralized": f"{LEARNED_FRACTION:.0%} of centralized's mean final at that size "
+                   f"(centralized alone)",
+    "lowest-compared": f"{LEARNED_FRACTION:.0%} of the lowest mean final among centralized "
+                       f"and the agree-all schemes at that size (the rule when these runs "
+                       f"were analysed; the curves to measure them against centralized's "
+                       f"{LEARNED_FRACTION:.0%} are not committed)",
+}
+
+
+def centralized_level(finals) -> float:
+    """The learning-time threshold of a size: a fraction of centralized's mean final only,
+    so that no scheme's result moves the bar it is timed against (NaN: nothing learned)."""
+    m = float(np.mean(finals))
+    return LEARNED_FRACTION * m if m > 0 else math.nan
+
+
+def learning_rows(D: dict[str, ArmData]) -> list[dict]:
+    """A row per run: its final, and its time to the size's threshold or, when it never
+    reached it, its budget with reached False (censored)."""
     rows = []
     for n in SIZES:
-        lt = learning_times(D, [key(n, s) for s in COMPARED])
+        level = centralized_level(D[key(n, "centralized")].finals)
         for scheme, over in SCHEMES.items():
             a = D[key(n, scheme)]
-            times = lt.get(key(n, scheme), np.full(len(a.seeds), math.nan))
+            times = a.times_to(level)
             for i, seed in enumerate(a.seeds):
-                rows.append([n, over["condition"], scheme, seed, num(a.finals[i]),
-                             num(times[i], 0), int(TESTS_PER_POLICY - a.stuck[i])])
+                rows.append(dict(zip(LEARNING_HEADER, [
+                    n, over["condition"], scheme, seed, num(a.finals[i]), num(times[i], 0),
+                    bool(times[i] < a.episodes), num(level), "centralized",
+                    int(TESTS_PER_POLICY - a.stuck[i])])))
     return rows
 
 
-def keeps_up(D: dict[str, ArmData], n: int, scheme: str) -> tuple[str, str]:
-    """Does ``scheme`` learn as well and as fast as centralized GAPS at ``n`` modules?"""
-    fa, fc = D[key(n, scheme)].finals, D[key(n, "centralized")].finals
-    la, lc = (learning_times(D, [key(n, s) for s in COMPARED])[key(n, x)]
-              for x in (scheme, "centralized"))
-    (vf, wf), (vl, wl) = same(fa, fc), same(la, lc)
-    if not np.isfinite(la).all():
-        return "n/a (nothing learned: a final at or below 0)", \
-            f"final {ms(fa)} vs {ms(fc)} (p = {p_text(wf)})"
-    higher = "above" if np.mean(fa) > np.mean(fc) else "below"
-    text = (f"final {ms(fa)} vs {ms(fc)} ({higher}; p = {p_text(wf)}); learning time "
-            f"{ms(la, 0)} vs {ms(lc, 0)} episodes (p = {p_text(wl)})")
-    if vf == vl == REPRODUCED:
-        return "keeps up", text
-    if np.mean(fa) >= np.mean(fc) and (vl == REPRODUCED or np.mean(la) <= np.mean(lc)):
-        return "keeps up (better)", text
-    return "falls behind", text
+def _value(text: str):
+    """A CSV cell as written by ``write_csv``: None, a bool, a number or the text."""
+    if text in ("", "None"):
+        return None
+    if text in ("True", "False"):
+        return text == "True"
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return text
+
+
+def read_rows(path: Path) -> list[dict]:
+    with open(path, newline="") as f:
+        return [{k: _value(v) for k, v in r.items()} for r in csv.DictReader(f)]
+
+
+def upgrade_learning(rows: list[dict], budget: int) -> list[dict]:
+    """learning.csv as written before it said which runs reached the threshold and which
+    threshold: a time equal to the budget is a run that never reached it (censored), and
+    the level is the rule of then (``shared_level`` of the compared schemes' finals)."""
+    if rows and "reached" in rows[0]:
+        return rows
+    out = []
+    for n in SIZES:
+        mine = [r for r in rows if r["modules"] == n]
+        level = shared_level([_Finals(np.array([r["final"] for r in mine if r["scheme"] == s]))
+                              for s in COMPARED])
+        for r in mine:
+            t = r["learning_time"]
+            out.append({**r, "reached": t is not None and t < budget, "level": num(level),
+                        "level_rule": "lowest-compared", "gaits": r["gaits"]})
+    return [{k: r.get(k) for k in LEARNING_HEADER} for r in out]
+
+
+@dataclasses.dataclass
+class _Finals:
+    finals: np.ndarray
+
+
+def upgrade_traffic(rows: list[dict], profile: Profile) -> list[dict]:
+    """traffic.csv as written before it gave the engine's count on the checking swarm's
+    episodes: where the check found them equal, kind by kind, they are the swarm's; the
+    episodes are the profile's checks."""
+    episodes = dict(profile.swarm_check)
+    out = []
+    for r in rows:
+        r = dict(r)
+        if "bytes_engine_checked" not in r:
+            eq = r["swarm_equals_engine"] is True
+            r["messages_engine_checked"] = r["messages_swarm"] if eq else None
+            r["bytes_engine_checked"] = r["bytes_swarm"] if eq else None
+            r["check_episodes"] = episodes.get(r["modules"]) if eq else None
+        out.append({k: r.get(k) for k in TRAFFIC_HEADER})
+    return out
+
+
+# --- the verdicts ----------------------------------------------------------------------
+
+def _cell(rows: list[dict], n: int, scheme: str) -> list[dict]:
+    return [r for r in rows if r["modules"] == n and r["scheme"] == scheme]
+
+
+def finals(rows: list[dict], n: int, scheme: str) -> np.ndarray:
+    return np.array([r["final"] for r in _cell(rows, n, scheme)], dtype=float)
+
+
+def survival(rows: list[dict], n: int, scheme: str):
+    """Kaplan-Meier of a cell's learning times (censored where a run never reached)."""
+    cell = [r for r in _cell(rows, n, scheme) if r["learning_time"] is not None]
+    return kaplan_meier([r["learning_time"] for r in cell], [r["reached"] for r in cell])
+
+
+def keeps_up(rows: list[dict]) -> dict[tuple[int, str], object]:
+    """Per size and agree-all scheme: its final against centralized's, judged by the
+    equivalence rule (stats.Comparison) with a margin of MARGIN times centralized's mean
+    final, the table's TOST and Welch p-values (two per row) Holm-corrected together."""
+    tests = {}
+    for n in SIZES:
+        c = finals(rows, n, "centralized")
+        for s in AGREEING:
+            tests[n, s] = (welch(finals(rows, n, s), c), MARGIN * abs(float(np.mean(c))))
+    raw = [p for w, m in tests.values() for p in (tost_p(w, m), w.p)]
+    adj = holm(raw)
+    return {k: compare(w, m, (adj[2 * i], adj[2 * i + 1]))
+            for i, (k, (w, m)) in enumerate(tests.items())}
+
+
+VERDICT_WORDS = {EQUIVALENT: "keeps up (equivalent)", BETTER: "better",
+                 WORSE: "falls behind (worse)", INCONCLUSIVE: "inconclusive"}
+
+
+def _median_text(km, budget: int) -> str:
+    if km.n == 0:
+        return "not measured"
+    med, lo, hi = km.median()
+
+    def at(v):
+        return f"> {budget:,}" if not math.isfinite(v) else f"{v:,.0f}"
+    return f"{at(med)} [{at(lo)}, {at(hi)}] ({km.events} of {km.n} reached)"
+
+
+def _verdict_row(rows, n, s, c, budget) -> list:
+    w = c.welch
+    lo, hi = w.ci()
+    ref = float(np.mean(finals(rows, n, "centralized")))
+    return [n, s, format(Spread.of(finals(rows, n, s)), ".2f"),
+            format(Spread.of(finals(rows, n, "centralized")), ".2f"),
+            f"{w.diff:+.2f} [{lo:+.2f}, {hi:+.2f}] ({w.diff / ref:+.0%})",
+            f"± {c.margin:.2f}", f"{p_text(tost_p(w, c.margin))} ({p_text(c.p_equivalence)})",
+            f"{p_text(w.p)} ({p_text(c.p_difference)})", f"**{VERDICT_WORDS[c.verdict]}**",
+            _median_text(survival(rows, n, s), budget),
+            _median_text(survival(rows, n, "centralized"), budget)]
 
 
 # --- the report ------------------------------------------------------------------------
 
 def write(out: Path, profile: Profile, seeds: int, D: dict[str, ArmData], timing: dict,
           progress: bool = True) -> dict:
-    """learning.csv, traffic.csv, headline.json, report.md and its figures."""
+    """From the runs: learning.csv, traffic.csv, the curves, and the report (``render``)."""
     T = engine_traffic(out, profile, seeds)
     checks = swarm_check(out, profile, T, progress)
-    lrows, trows = learning_rows(D), traffic_rows(T, checks)
-    write_csv(out / "learning.csv", ["modules", "condition", "scheme", "seed", "final",
-                                     "learning_time", "gaits"], lrows)
-    write_csv(out / "traffic.csv", TRAFFIC_HEADER, trows)
-    verdicts = {n: {s: keeps_up(D, n, s) for s in AGREEING} for n in SIZES}
     for n, ((w, h), steps, _) in SIZES.items():
         plot(out / f"curves-n{n}.png", f"{n} modules ({w}x{h}, T = {steps})",
              [D[key(n, s)] for s in SCHEMES])
-    _finals_plot(out / "finals.png", D)
-    _traffic_plot(out / "traffic.png", T)
+    meta = {"runs_provenance": provenance(), "run_wall_seconds": sum(a.wall for a in D.values()),
+            "from": "runs"}
+    return render(out, profile, seeds, learning_rows(D), traffic_rows(T, checks), meta, timing)
+
+
+def write_from_csv(out: Path, profile: Profile, seeds: int, timing: dict) -> dict:
+    """From the committed learning.csv, traffic.csv and headline.json alone (no run
+    folders): the report again, with today's statistics; the curves' figures are kept."""
+    old = json.loads((out / "headline.json").read_text())
+    rows = upgrade_learning(read_rows(out / "learning.csv"), profile.fig4_episodes)
+    trows = upgrade_traffic(read_rows(out / "traffic.csv"), profile)
+    meta = {"runs_provenance": old.get("runs_provenance", old["provenance"]),
+            "run_wall_seconds": old.get("timing", {}).get("run_wall_seconds"),
+            "from": "csv"}
+    return render(out, profile, seeds, rows, trows, meta, timing)
+
+
+def render(out: Path, profile: Profile, seeds: int, rows: list[dict], trows: list[dict],
+           meta: dict, timing: dict) -> dict:
+    """learning.csv, traffic.csv, headline.json, report.md, finals.png and traffic.png."""
+    write_csv(out / "learning.csv", LEARNING_HEADER, [[r[k] for k in LEARNING_HEADER]
+                                                      for r in rows])
+    write_csv(out / "traffic.csv", TRAFFIC_HEADER, [[r[k] for k in TRAFFIC_HEADER]
+                                                    for r in trows])
+    verdicts = keeps_up(rows)
+    _finals_plot(out / "finals.png", rows)
+    _traffic_plot(out / "traffic.png", trows)
+    timing = {**timing, "run_wall_seconds": meta["run_wall_seconds"]}
     h = {"profile": profile.name, "seeds": seeds, "sizes": SIZES, "timing": timing,
-         "verdicts": {str(n): {s: {"verdict": v, "evidence": e} for s, (v, e) in vs.items()}
-                      for n, vs in verdicts.items()},
-         "traffic": [dict(zip(TRAFFIC_HEADER, r)) for r in trows],
+         "margin": MARGIN, "correction": "Holm",
+         "verdicts": {str(n): {s: _verdict_json(rows, n, s, c, profile.fig4_episodes)
+                               for (m, s), c in verdicts.items() if m == n} for n in SIZES},
+         "traffic": trows, "runs_provenance": meta["runs_provenance"],
          "provenance": provenance()}
     write_json(out / "headline.json", h)
-    (out / "report.md").write_text(markdown(profile, seeds, D, verdicts, trows, checks,
+    (out / "report.md").write_text(markdown(profile, seeds, rows, verdicts, trows, meta,
                                             timing, h))
     return h
 
 
-def _finals_plot(path: Path, D: dict[str, ArmData]) -> None:
+def _verdict_json(rows, n, s, c, budget) -> dict:
+    w = c.welch
+    med = {x: dict(zip(("median", "low", "high"), map(num, survival(rows, n, x).median())))
+           for x in (s, "centralized")}
+    return {"verdict": c.verdict, "words": VERDICT_WORDS[c.verdict], "difference": num(w.diff),
+            "ci95": [num(v) for v in w.ci()], "ci90": [num(v) for v in w.ci(0.90)],
+            "margin": num(c.margin), "p_tost": num(tost_p(w, c.margin), 4),
+            "p_tost_holm": num(c.p_equivalence, 4), "p_welch": num(w.p, 4),
+            "p_welch_holm": num(c.p_difference, 4), "df": num(w.df, 2),
+            "learning_time_median": med, "budget": budget}
+
+
+def _finals_plot(path: Path, rows: list[dict]) -> None:
     def draw(ax, scheme, xs):
-        f = [D[key(n, scheme)].finals for n in xs]
-        se = [float(np.std(v, ddof=1) / math.sqrt(len(v))) if len(v) > 1 else 0.0 for v in f]
-        ax.errorbar(xs, [float(np.mean(v)) for v in f], yerr=se, marker="o", capsize=3,
+        f = [Spread.of(finals(rows, n, scheme)) for n in xs]
+        # no line between sizes: T and alpha differ between 15 and the others
+        ax.errorbar(xs, [s.mean for s in f], yerr=[s.sd for s in f], fmt="o", capsize=3,
                     label=scheme)
-    _by_size(path, "Final displacement as the robot grows",
-             "final CoM displacement (± s.e.)", draw, log=False)
+    _by_size(path, "Final displacement as the robot grows (T = 50 at 15 modules, 100 above)",
+             "final CoM displacement (mean ± SD over seeds)", draw, log=False)
 
 
-def _traffic_plot(path: Path, T: dict[str, dict]) -> None:
+def _traffic_plot(path: Path, trows: list[dict]) -> None:
     def draw(ax, scheme, xs):
-        ax.plot(xs, [sum(T[key(n, scheme)]["bytes"].values()) for n in xs], marker="o",
-                label=scheme)
+        ax.plot(xs, [next(r["bytes_engine"] for r in trows if r["modules"] == n
+                          and r["scheme"] == scheme) for n in xs], marker="o", label=scheme)
     _by_size(path, "What a closed swarm sends per episode",
              "bytes per episode, every process (engine's count)", draw, log=True)
-
-
 def _by_size(path: Path, title: str, ylabel: str, draw, log: bool) -> None:
     """A figure of one line per scheme against N (``draw(ax, scheme, sizes)``)."""
     import matplotlib
@@ -301,78 +473,141 @@ def _by_size(path: Path, title: str, ylabel: str, draw, log: bool) -> None:
     plt.close(fig)
 
 
-def markdown(profile, seeds, D, verdicts, trows, checks, timing, h) -> str:
+def _title(profile, seeds, meta, timing, h) -> list[str]:
     sizes = ", ".join(f"{n} ({s[0]}x{s[1]}, T = {t}, alpha {a} -> {a / 10:g})"
                       for n, (s, t, a) in SIZES.items())
-    L = ["# Scaling: agreement as the robot grows, and what it costs on the wire\n",
-         f"`swarm reproduce --profile {profile.name}`: {seeds} seeds per scheme and size, "
-         f"{profile.fig4_episodes:,} episodes each at Fig. 4's schedule (alpha to a tenth "
-         f"and beta 1 -> 3 over 1,500 episodes, alpha_scale 1). Sizes: {sizes}. Code: "
-         f"agreeswarm {h['provenance']['version']}, commit "
-         f"`{h['provenance']['git_commit']}`; {time.strftime('%Y-%m-%d %H:%M')}"
-         + f"; the runs took {fmt_time(sum(a.wall for a in D.values()))} of one process "
-         f"each (their wall times summed); this invocation, its runs and analysis, "
-         f"{fmt_time(timing['total_seconds'])}"
-         f" on {timing['jobs']} processes ({timing['ran']} runs made, {timing['skipped']} "
-         f"kept).\n",
-         "## Does agree-all keep up with central GAPS?\n",
-         "Each agree-all scheme against centralized at the same size: Welch tests on the "
-         "final displacement (mean of the last 10% of episodes) and on the learning time "
-         "(the first episode whose 100-episode mean reaches 80% of the lowest final among "
-         "centralized and the agree-all schemes at that size). *Keeps up*: no significant "
-         "difference (p >= 0.05) in either, or agree-all at least as good in both.\n",
-         md_table(["modules", "scheme", "verdict", "evidence"],
-                  [[n, s, v, e] for n, vs in verdicts.items() for s, (v, e) in vs.items()]),
-         "\n## Learning at each size\n",
-         md_table(["modules", "scheme", "final", "learning time", "gaits of 10 tests"],
-                  [[n, s, ms(D[key(n, s)].finals),
-                    ms(learning_times(D, [key(n, c) for c in COMPARED])[key(n, s)], 0)
-                    if s in COMPARED else "-",
-                    f"{TESTS_PER_POLICY - float(np.mean(D[key(n, s)].stuck)):.1f}"]
-                   for n in SIZES for s in SCHEMES]),
-         "\n![final displacement by size](finals.png)\n"]
+    runs_at, now = meta["runs_provenance"]["git_commit"], h["provenance"]["git_commit"]
+    wall = meta["run_wall_seconds"]
+    made = (f"the runs took {fmt_time(wall)} of one process each (their wall times summed)"
+            if wall else "the runs' wall time is not in the committed files")
+    how = (f"this invocation, its runs and analysis, {fmt_time(timing['total_seconds'])} on "
+           f"{timing['jobs']} processes ({timing['ran']} runs made, {timing['skipped']} kept)"
+           if meta["from"] == "runs" else
+           "this report was rendered again from the committed `learning.csv` and "
+           "`traffic.csv` (`swarm reproduce --report-only`; the run folders are not "
+           "committed, so the curves' figures are the runs' own)")
+    return ["# Scaling: agreement as the robot grows, and what it costs on the wire\n",
+            f"`swarm reproduce --profile {profile.name}`: {seeds} seeds per scheme and size, "
+            f"{profile.fig4_episodes:,} episodes each at Fig. 4's schedule (alpha to a tenth "
+            f"and beta 1 -> 3 over 1,500 episodes, alpha_scale 1). Sizes: {sizes}. Runs "
+            f"made with agreeswarm {meta['runs_provenance']['version']} at commit "
+            f"`{runs_at}`; statistics by commit `{now}`, {time.strftime('%Y-%m-%d %H:%M')}; "
+            f"{made}; {how}.\n"]
+
+
+def _keeps_up_section(profile, rows, verdicts) -> list[str]:
+    budget = profile.fig4_episodes
+    return [
+        "## Does agree-all keep up with central GAPS?\n",
+        f"Each agree-all scheme against centralized at the same size, on the final "
+        f"displacement (the mean of a run's last 10% of episodes; cells). The margin, fixed "
+        f"before the runs, is ±{MARGIN:.0%} of centralized's mean final at that size. "
+        f"*keeps up (equivalent)*: the equivalence test (two one-sided Welch tests, TOST) "
+        f"has p < 0.05 after the correction (for one test: the 90% CI of the difference "
+        f"inside ±margin); *better* / *falls behind (worse)*: not equivalent, and the "
+        f"two-sided Welch test has p < 0.05 after the correction, with the difference above "
+        f"/ below 0 (for one test: the 95% CI entirely above / below 0); *inconclusive* "
+        f"otherwise: no significant difference is not taken for equivalence. Correction: "
+        f"**Holm** over this table's {2 * len(verdicts)} p-values (a TOST and a Welch p per "
+        f"row), shown in parentheses beside the raw ones. The CIs shown are the raw 95% "
+        f"Welch CIs (Welch-Satterthwaite df). Learning time is not part of the verdict: "
+        f"its Kaplan-Meier medians are beside it (see below).\n",
+        md_table(["modules", "scheme", "agree-all final, mean ± SD (n)",
+                  "centralized final, mean ± SD (n)", "difference [95% CI] (of centralized)",
+                  "margin", "TOST p (Holm)", "Welch p (Holm)", "verdict",
+                  "learning time, agree-all: median [95% CI]",
+                  "centralized: median [95% CI]"],
+                 [_verdict_row(rows, n, s, c, budget) for (n, s), c in verdicts.items()])]
+
+
+def _learning_section(profile, rows) -> list[str]:
+    budget = profile.fig4_episodes
+    levels = {n: _cell(rows, n, "centralized")[0] for n in SIZES}
+    rules = {r["level_rule"] for r in levels.values()}
+    own = [n for n in SIZES if math.isclose(levels[n]["level"], num(centralized_level(
+        finals(rows, n, "centralized"))), abs_tol=1e-3)]
+    return [
+        "\n## Learning at each size\n",
+        f"Learning time: the first episode whose 100-episode mean reaches the size's "
+        f"threshold, {'; '.join(LEVEL_RULES[r] for r in sorted(rules))}"
+        + ("" if rules == {"centralized"} else
+           f"; at {', '.join(map(str, own)) or 'no size'} modules that is centralized's own "
+           f"{LEARNED_FRACTION:.0%}") + ". A run that never "
+        f"reaches it within its {budget:,} episodes is censored at {budget:,}, not averaged "
+        f"in: the median is Kaplan-Meier's, with a 95% Brookmeyer-Crowley CI from "
+        f"Greenwood's variance on the log-log scale ('> {budget:,}': not reached within the "
+        f"budget). Thresholds: " + ", ".join(f"{levels[n]['level']:.3f} at {n} modules"
+                                            for n in SIZES) + ".\n",
+        md_table(["modules", "scheme", "final, mean ± SD (n)",
+                  "learning time: median [95% CI] (runs reaching the threshold)",
+                  "gaits of 10 tests, mean ± SD (n)"],
+                 [[n, s, format(Spread.of(finals(rows, n, s)), ".2f"),
+                   _median_text(survival(rows, n, s), budget),
+                   format(Spread.of([r["gaits"] for r in _cell(rows, n, s)]), ".1f")]
+                  for n in SIZES for s in SCHEMES]),
+        "\n![final displacement by size](finals.png)\n",
+        "Each point is a size's mean ± SD over its seeds; the sizes are not joined, since T "
+        "and alpha differ between 15 modules and the others.\n"]
+
+
+def markdown(profile, seeds, rows, verdicts, trows, meta, timing, h) -> str:
+    L = _title(profile, seeds, meta, timing, h)
+    L += _keeps_up_section(profile, rows, verdicts)
+    L += _learning_section(profile, rows)
     L += [f"![{n} modules](curves-n{n}.png)" for n in SIZES]
-    L += _traffic_section(trows, checks)
+    L += ["\nThe curves: the mean over seeds of the 100-episode smoothed displacement, with a "
+          "band of ± one standard error of that mean (SE = SD / sqrt(n))."]
+    L += _traffic_section(trows)
     L += ["\n## Files\n",
           "- `learning.csv`: a row per run (modules, condition, scheme, seed, final, "
-          "learning_time, gaits of its 10 test episodes).",
+          "learning_time, reached: whether it reached the threshold (False: censored at the "
+          "budget), level and level_rule: the threshold and how it was chosen, gaits of its "
+          "10 test episodes).",
           "- `traffic.csv`: a row per size and scheme: the engine's messages and bytes per "
-          "episode (the mean over seeds), the checking swarm's, whether they are equal, "
-          "the agreement's bytes and its seconds per episode on each link.",
-          "- `headline.json`: the verdicts and the traffic; `runs/n<N>/<scheme>/seed<k>/`: "
-          "each run as `swarm sim` writes it; `swarm/n<N>/<scheme>/`: the checking swarms."]
+          "episode over every seed's episodes; for the sizes checked, the checking swarm's "
+          "episodes, the engine's count on them and the swarm's, whether they are equal kind "
+          "by kind; the agreement's bytes and its seconds per episode on each link.",
+          "- `headline.json`: the verdicts with their CIs and p-values, and the traffic; "
+          "`runs/n<N>/<scheme>/seed<k>/` (not committed): each run as `swarm sim` writes it; "
+          "`swarm/n<N>/<scheme>/`: the checking swarms."]
     return "\n".join(L) + "\n"
 
 
-def _missed(check: dict | None) -> str:
-    n = (check or {}).get("missed_actions", 0)
+def _missed(row: dict) -> str:
+    n = row.get("missed_actions") or 0
     return f" ({n} actions missed their deadline: not the engine's run)" if n else ""
 
 
-def _traffic_section(trows, checks) -> list[str]:
-    L = ["\n## What agreement costs on the wire\n",
-         "Per episode, every process of a closed swarm together, first sends only (resends "
-         "depend on the network): the engine's count (agreeswarm/traffic.py, exact by "
-         "construction of the protocol; the mean over the seeds' runs). The checking "
-         "swarms are `swarm run` of seed 0 for a few episodes"
-         + (" (" + ", ".join(f"{c['episodes']} episodes at {k.split('/')[0][1:]} modules"
-                             for k, c in checks.items() if k.endswith("/dgaps")) + ")"
-            if checks else "") + ": *equal* means every kind the engine counts, "
-         "messages and bytes, equals what the swarm's processes counted for the same "
-         "episodes (the swarm's columns: those kinds, per episode of its few; what the "
-         "engine does not count, the hellos, pings and the policies sent at the end, is "
-         "`other_bytes_swarm` in traffic.csv). Neighbour-average is checked only where an "
-         f"episode sends less than {SWARM_BYTES_MAX / 1e6:.0f} MB. The link time is "
-         "the agreement's bytes (agree, relay, counts) a mean module sends, one message "
-         "after the other at the link's rate: a lower bound on a robot whose module sends "
-         "on one serial port (framing and the step's own messages aside).\n",
-         md_table(["modules", "scheme", "messages", "bytes", "swarm: messages", "bytes",
-                   "equal", "agreement bytes"] + [f"s on {name}" for name in LINKS],
-                  [[r[0], r[2], f"{r[3]:,.0f}", f"{r[4]:,.0f}",
-                    "-" if r[5] is None else f"{r[5]:,.0f}",
-                    "-" if r[6] is None else f"{r[6]:,.0f}",
-                    "-" if r[7] is None else ("yes" if r[7] else "no")
-                    + _missed(checks.get(key(r[0], r[2]))),
-                    f"{r[9]:,.0f}"] + [f"{x:.3g}" for x in r[10:]] for r in trows]),
-         "\n![bytes per episode](traffic.png)\n"]
-    return L
+def _traffic_section(trows) -> list[str]:
+    def n0(v):
+        return "-" if v is None else f"{v:,.0f}"
+    checked = sorted({(r["modules"], r["check_episodes"]) for r in trows if r["check_episodes"]})
+    return [
+        "\n## What agreement costs on the wire\n",
+        "Per episode, every process of a closed swarm together, first sends only (resends "
+        "depend on the network). *Engine, all episodes*: the engine's count "
+        "(agreeswarm/traffic.py, exact by construction of the protocol), the mean over every "
+        "seed's episodes. The checking swarms are `swarm run` of seed 0 for its first few "
+        "episodes (" + ", ".join(f"{e} at {n} modules" for n, e in checked) + "): *engine, "
+        "check episodes* is the engine's count on those same episodes and *swarm* what the "
+        "swarm's processes counted on them, both per episode, over the kinds the engine "
+        "counts (what it does not count, the hellos, pings and the policies sent at the end, "
+        "is `other_bytes_swarm` in traffic.csv). *swarm = engine* compares those two, kind "
+        "by kind, messages and bytes; it does not compare them with the all-episodes "
+        "columns, which average other episodes. Neighbour-average is checked only where an "
+        f"episode sends less than {SWARM_BYTES_MAX / 1e6:.0f} MB. The link time is the "
+        "agreement's bytes (agree, relay, counts) a mean module sends, one message after the "
+        "other at the link's rate: a lower bound on a robot whose module sends on one serial "
+        "port (framing and the step's own messages aside).\n",
+        md_table(["modules", "scheme", "engine, all episodes: messages", "bytes",
+                  "engine, check episodes: messages", "bytes", "swarm: messages", "bytes",
+                  "swarm = engine", "agreement bytes (engine, all episodes)"]
+                 + [f"s on {name}" for name in LINKS],
+                 [[r["modules"], r["scheme"], n0(r["messages_engine"]), n0(r["bytes_engine"]),
+                   n0(r["messages_engine_checked"]), n0(r["bytes_engine_checked"]),
+                   n0(r["messages_swarm"]), n0(r["bytes_swarm"]),
+                   "-" if r["swarm_equals_engine"] is None else
+                   ("yes" if r["swarm_equals_engine"] else "no") + _missed(r),
+                   n0(r["agreement_bytes_engine"])]
+                  + [f"{r[k]:.3g}" for k in TRAFFIC_HEADER[-len(LINKS):]] for r in trows]),
+        "\n![bytes per episode](traffic.png)\n"]
