@@ -2,7 +2,8 @@
 
 Every arm gets runs with chosen final values, learning times, stuck counts and test
 configurations; each test moves one quantity across one threshold and checks the
-verdict on either side."""
+verdict on either side. A claim is judged as in its table (``judged``): Holm over its own
+tests here."""
 import numpy as np
 import pytest
 
@@ -44,33 +45,44 @@ def evidence(**arms) -> C.Evidence:
 
 
 def verdict(fn, **arms) -> str:
-    return fn(evidence(**arms)).verdict
+    return C.judged([fn], evidence(**arms))[0].verdict
 
 
-def test_better_flips_at_significance_and_direction():
+def tight(m):
+    return runs(np.full(5, m) + SPREAD * 0.01)
+
+
+def test_better_needs_a_significant_difference_in_its_direction():
     # t = d / 1.0 with 8 degrees of freedom: significant beyond about 2.3
-    for d, want in ((3.0, C.REPRODUCED), (1.5, C.PARTLY), (-1.0, C.NOT)):
+    for d, want in ((3.0, C.REPRODUCED), (1.5, C.INCONCLUSIVE), (-1.0, C.INCONCLUSIVE),
+                    (-3.0, C.NOT)):
         assert verdict(C.step_beats_dgaps, fig2_agree_reward_step=runs(3.0 + d),
                        fig2_dgaps=runs(3.0)) == want, d
+    # equivalent within 10%, no difference: not better
+    assert verdict(C.step_beats_dgaps, fig2_agree_reward_step=tight(30.0),
+                   fig2_dgaps=tight(30.0)) == C.NOT
 
 
-def test_same_flips_at_significance_then_at_ten_percent():
+def test_same_needs_equivalence_within_ten_percent():
+    # no significant difference, but too wide to show equivalence: inconclusive
     assert verdict(C.agreement_matches_common, fig2_common_reward=runs(3.0),
-                   fig2_agree_reward=runs(4.0)) == C.REPRODUCED  # p >= 0.05
-    tight = runs(np.full(5, 30.0) + SPREAD * 0.01)
-    near = runs(np.full(5, 32.0) + SPREAD * 0.01)  # significant, 6% apart
-    far = runs(np.full(5, 40.0) + SPREAD * 0.01)  # significant, 25% apart
-    assert verdict(C.agreement_matches_common, fig2_common_reward=tight,
-                   fig2_agree_reward=near) == C.PARTLY
-    assert verdict(C.agreement_matches_common, fig2_common_reward=tight,
-                   fig2_agree_reward=far) == C.NOT
+                   fig2_agree_reward=runs(4.0)) == C.INCONCLUSIVE
+    near = tight(32.0)  # significant, but 7% apart: inside the margin of 3
+    far = tight(40.0)  # significant, 33% apart
+    for other, want in ((tight(30.0), C.REPRODUCED), (near, C.REPRODUCED), (far, C.NOT)):
+        assert verdict(C.agreement_matches_common, fig2_common_reward=tight(30.0),
+                       fig2_agree_reward=other) == want
 
 
-def test_step_estimates_below_the_true_reward():
+def test_step_estimates_below_the_true_reward_and_lower_rewards_learned():
+    below = np.full(5, 3.0) + SPREAD - 6.0  # t = 6: significant after Holm over 4 p-values
+    assert verdict(C.step_reward_lower, fig2_agree_reward_step=runs(3.0, used=below),
+                   fig2_agree_reward=runs(9.0)) == C.REPRODUCED
+    # the estimates are low, but agree-reward-step learns more: its consequence fails
+    assert verdict(C.step_reward_lower, fig2_agree_reward_step=runs(9.0, used=below + 6.0),
+                   fig2_agree_reward=runs(3.0)) == C.PARTLY
     assert verdict(C.step_reward_lower, fig2_agree_reward_step=runs(
-        3.0, used=np.full(5, 3.0) + SPREAD - 3.0)) == C.REPRODUCED
-    assert verdict(C.step_reward_lower, fig2_agree_reward_step=runs(
-        3.0, used=np.full(5, 3.0) + SPREAD + 1.0)) == C.NOT
+        3.0, used=np.full(5, 3.0) + SPREAD + 6.0)) == C.NOT  # estimates above
 
 
 def test_later_learning_uses_the_learning_times():
@@ -116,19 +128,22 @@ def test_modified_reward_flips_at_three_quarters_and_a_ratio_of_0_9(n_below, rat
     assert verdict(C.modified_reward, **arms) == want
 
 
-@pytest.mark.parametrize("n_different, want", [(0, C.REPRODUCED), (1, C.PARTLY), (2, C.NOT)])
-def test_similar_stuck_counts_the_significant_pairs(n_different, want):
-    base = [4.0, 5.0, 6.0, 5.0, 5.0]
+@pytest.mark.parametrize("case, want", [("all-equivalent", C.REPRODUCED),
+                                        ("one-equivalent", C.PARTLY),
+                                        ("two-different", C.NOT),
+                                        ("all-wide", C.INCONCLUSIVE)])
+def test_similar_stuck_needs_each_pair_equivalent_within_one_test(case, want):
+    base = [5.0, 5.1, 4.9, 5.0, 5.0]
+    wide = [2.0, 9.0, 5.0, 8.0, 3.0]  # SD 3: equivalence within 1 cannot be shown
     high = [9.0, 10.0, 9.0, 10.0, 9.5]
     stucks = {"fig2_common_reward": base, "fig2_agree_reward": base,
-              "fig2_agree_reward_step": base}
-    if n_different == 1:  # agree-reward-step differs from both others: 2 pairs ...
-        stucks["fig2_agree_reward_step"] = [5.0, 6.0, 7.0, 6.0, 6.0]  # ... only one significant
-        stucks["fig2_common_reward"] = [3.0, 4.0, 5.0, 4.0, 4.0]
-    if n_different == 2:
-        stucks["fig2_agree_reward_step"] = high
+              "fig2_agree_reward_step": {"all-equivalent": base, "one-equivalent": wide,
+                                         "two-different": high, "all-wide": wide}[case]}
+    if case == "all-wide":
+        stucks.update(fig2_common_reward=[3.0, 8.0, 6.0, 9.0, 2.0],
+                      fig2_agree_reward=[9.0, 2.0, 4.0, 7.0, 6.0])
     ev = evidence(**{k: runs(3.0, stuck=v) for k, v in stucks.items()})
-    assert C.similar_stuck(ev).verdict == want
+    assert C.judged([C.similar_stuck], ev)[0].verdict == want
 
 
 def test_experience_earlier_needs_both_comparisons():
@@ -152,7 +167,9 @@ def test_scale_matters_compares_x10_with_x1():
 
 
 def test_agreement_matches_central_needs_final_and_learning_time():
-    assert verdict(C.agreement_matches_central) == C.REPRODUCED  # all neutral
+    assert verdict(C.agreement_matches_central, fig4a_agree_all=runs(TIGHT),
+                   fig4a_centralized=runs(TIGHT)) == C.REPRODUCED  # both equivalent
+    assert verdict(C.agreement_matches_central) == C.INCONCLUSIVE  # finals too spread
     slow = runs(TIGHT, lt=[300, 310, 320, 330, 340])
     assert verdict(C.agreement_matches_central, fig4a_agree_all=slow,
                    fig4a_centralized=runs(TIGHT)) == C.PARTLY
@@ -210,7 +227,8 @@ def test_pairwise_closes_the_gap_cases():
 
 
 def test_flood_matches_neighbour_average_with_a_few_percent_of_its_rounds():
-    ev = evidence()
+    ev = evidence(**{f"{g}_{a}": runs(TIGHT.copy()) for g in ("fig4a", "fig4b")
+                     for a in ("agree_all", "agree_all_flood")})
     for g in ("fig4a", "fig4b"):
         ev.D[f"{g}/agree-all"].rounds_final[:] = 400.0
         ev.D[f"{g}/agree-all-flood"].rounds_final[:] = 12.0

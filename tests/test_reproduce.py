@@ -18,7 +18,7 @@ from agreeswarm.stats import betainc, mean_se, t_cdf, t_sf, welch
 TINY_RUNS = len(ARMS) * PROFILES["tiny"].seeds
 FIGURES = ("fig2a.png", "fig2b.png", "fig4a.png", "fig4b.png")
 VERDICTS = {"reproduced", "partly reproduced", "not reproduced", "not measurable",
-            "supported", "partly supported", "not supported"}
+            "supported", "partly supported", "not supported", "inconclusive"}
 
 
 def _done(out: Path) -> dict[Path, int]:

@@ -12,7 +12,7 @@ import numpy as np
 
 from ..config import RunConfig
 from ..outputs import final_window, read_curve, smooth, write_json
-from ..stats import mean_se, welch
+from ..stats import benjamini_hochberg, mean_se, welch
 from .arms import PAPER_TABLE1, Arm, Profile
 
 SMOOTH_WINDOW = 100  # the paper's 100-point window
@@ -119,12 +119,17 @@ def num(x, digits=3):
     return None if x is None or not math.isfinite(float(x)) else round(float(x), digits)
 
 
+def sig(x, figures=3):
+    """A p-value for a table or JSON: to ``figures`` significant figures, None if not finite."""
+    return None if x is None or not math.isfinite(float(x)) else float(f"{x:.{figures}g}")
+
+
 FINAL_HEADER = ["arm", "condition", "agreement", "modules", "T", "episodes", "runs",
                 "final_mean", "final_se", "learning_time_mean", "learning_time_se",
                 "stuck_of_10_mean", "stuck_of_10_se", "final_reward_used_mean",
                 "final_agreement_rounds_mean"]
-COMPARISON_HEADER = ["experiment", "a", "b", "metric", "mean_a", "mean_b", "n_a", "n_b", "t",
-                     "df", "p"]
+COMPARISON_HEADER = ["experiment", "a", "b", "metric", "mean_a", "mean_b", "n_a", "n_b",
+                     "difference", "ci95_low", "ci95_high", "t", "df", "p", "q_bh"]
 
 
 @dataclass
@@ -182,9 +187,12 @@ def comparisons(D: dict[str, ArmData]) -> list[dict]:
 
     def cmp(exp, a, b, metric, va, vb):
         w = welch(va, vb)
+        lo, hi = w.ci()
         out.append({"experiment": exp, "a": a, "b": b, "metric": metric,
                     **{k: num(v, 4) if isinstance(v, float) else v
-                       for k, v in w.__dict__.items()}})
+                       for k, v in w.__dict__.items()}, "p": sig(w.p, 4),
+                    "difference": num(w.diff, 4), "ci95_low": num(lo, 4),
+                    "ci95_high": num(hi, 4)})
 
     fin = {k: v.finals for k, v in D.items()}
 
@@ -224,7 +232,17 @@ def comparisons(D: dict[str, ArmData]) -> list[dict]:
     for a in ("fig4b/agree-all", "fig4b/agree-all-pairwise"):
         cmp("fig5", a, "fig4b/centralized", "gait_neighbours", D[a].compactness(),
             D["fig4b/centralized"].compactness())
-    return out
+    return with_q(out)
+
+
+def with_q(comparisons: list[dict]) -> list[dict]:
+    """Each comparison's Benjamini-Hochberg q-value over the tests of its table (its
+    ``experiment``)."""
+    for exp in dict.fromkeys(c["experiment"] for c in comparisons):
+        mine = [c for c in comparisons if c["experiment"] == exp]
+        for c, q in zip(mine, benjamini_hochberg([c["p"] for c in mine])):
+            c["q_bh"] = sig(q, 4)
+    return comparisons
 
 
 def table1(D: dict[str, ArmData]) -> list[dict]:

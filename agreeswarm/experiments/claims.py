@@ -15,19 +15,20 @@ import numpy as np
 
 from ..stats import welch
 from .analysis import LEARNED_FRACTION
-from .verdicts import (ALPHA, NA, NOT, PARTLY, REPRODUCED, SUPPORTED, THRESHOLDS,  # noqa: F401
-                       Claim, Evidence, better, both, claim, ms, p_text, same)
+from .verdicts import (ALPHA, INCONCLUSIVE, NA, NOT, PARTLY, REPRODUCED,  # noqa: F401
+                       SUPPORTED, THRESHOLDS, Claim, Evidence, better, both, claim,
+                       diff_text, judged, ms, p_text, same)
 
 # --- Sect. 4.3, Fig. 2a ---------------------------------------------------------------------
 
 def step_beats_dgaps(ev: Evidence) -> Claim:
     a, b = ev.finals("fig2/agree-reward-step"), ev.finals("fig2/dgaps")
-    v, w = better(a, b)
+    v, c = better(ev, a, b)
     return claim(
         "2a-step-vs-dgaps", "Sect. 4.3, Fig. 2a",
         "Not-quite-agreeing on a common reward (agree-reward-step) is significantly better "
         "than each module's own reward (dgaps).", v,
-        f"final {ms(a)} vs {ms(b)}, p = {p_text(w)}",
+        f"final {ms(a)} vs {ms(b)}; {diff_text(c)}",
         why_not="Our DGAPS learns more than the paper's (see the DGAPS claim), which narrows "
                 "the gap to agree-reward-step.")
 
@@ -35,30 +36,36 @@ def step_beats_dgaps(ev: Evidence) -> Claim:
 def step_reward_lower(ev: Evidence) -> Claim:
     step = ev.finals("fig2/agree-reward-step")
     used = ev.D["fig2/agree-reward-step"].finals_used
-    v, w = better(step, used)
-    wp = welch(ev.finals("fig2/agree-reward"), step)
+    agree = ev.finals("fig2/agree-reward")
+    v1, c1 = better(ev, step, used)  # the estimates are below the true mean reward ...
+    v2, c2 = better(ev, agree, step)  # ... which results in lower rewards learned
     return claim(
         "2a-step-lower", "Sect. 4.3, Fig. 2a",
         "Averaging during the episode (agree-reward-step) stops before agreement has "
         "converged, which results in lower rewards: the modules' estimates at the end of an "
-        "episode are below the true mean reward.", v,
-        f"final episodes of agree-reward-step: true mean reward {ms(step)}, mean estimate "
-        f"used {ms(used)} (p = {p_text(w)}); learned performance agree-reward "
-        f"{ms(ev.finals('fig2/agree-reward'))} vs agree-reward-step {ms(step)} "
-        f"(p = {p_text(wp)})",
+        "episode are below the true mean reward.", both(v1, v2),
+        f"estimates: in the final episodes of agree-reward-step the true mean reward is "
+        f"{ms(step)} and the mean estimate used {ms(used)} ({diff_text(c1)}): "
+        f"{'below' if v1 == REPRODUCED else 'not shown below'}; consequence: learned "
+        f"performance agree-reward {ms(agree)} vs agree-reward-step {ms(step)} "
+        f"({diff_text(c2)}): agree-reward-step learns "
+        + ("less, as claimed" if v2 == REPRODUCED else "more, against the claim"
+           if c2.below else "no less, as far as the runs show"),
         why_not="MODEL.md's agree-reward-step adds each step's own displacement to a running "
                 "estimate and makes two full exchange rounds per step (2T rounds an episode); "
-                "the paper does not say how its running estimate was kept.")
+                "the paper does not say how its running estimate was kept. Its estimates are "
+                "below the truth, but a lower estimate of every module alike does not make "
+                "the learned rewards lower.")
 
 
 def agreement_matches_common(ev: Evidence) -> Claim:
-    a, b = ev.finals("fig2/common-reward"), ev.finals("fig2/agree-reward")
-    v, w = same(a, b)
+    a, b = ev.finals("fig2/agree-reward"), ev.finals("fig2/common-reward")
+    v, c = same(ev, a, b)
     return claim(
         "2a-agree-eq-common", "Sect. 4.3, Fig. 2a",
         "No significant difference between DGAPS with the given common mean reward and "
         "agreement run at the end of each episode.", v,
-        f"final common-reward {ms(a)} vs agree-reward {ms(b)}, p = {p_text(w)}",
+        f"final agree-reward {ms(a)} vs common-reward {ms(b)}; {diff_text(c)}",
         why_not="MODEL.md's neighbour-average agreement converges to the (n_i + 1)-weighted "
                 "mean, not the plain mean (the Fig. 3a effect), so agree-reward learns from a "
                 "different reward than common-reward.")
@@ -66,13 +73,13 @@ def agreement_matches_common(ev: Evidence) -> Claim:
 
 def step_learns_later(ev: Evidence) -> Claim:
     a, b = ev.lt("fig2/agree-reward-step", "fig2/agree-reward")
-    v, w = better(a, b)
+    v, c = better(ev, a, b)
     return claim(
         "2a-step-later", "Sect. 4.3, Fig. 2a",
         "Agreement during locomotion (two exchanges per step) gives a significantly later "
         "learning convergence than agreement at the end of episodes.", v,
-        f"learning time agree-reward-step {ms(a, 0)} vs agree-reward {ms(b, 0)} episodes, "
-        f"p = {p_text(w)}",
+        f"learning time agree-reward-step {ms(a, 0)} vs agree-reward {ms(b, 0)} episodes; "
+        f"{diff_text(c, 0)}",
         why_not="See the claim on lower rewards: with MODEL.md's running estimate and 2 rounds "
                 "per step, agree-reward-step's reward is close to the converged one.")
 
@@ -85,7 +92,8 @@ def dgaps_near_random(ev: Evidence) -> Claim:
     frac = (dg - r15) / span if span > 0 else math.nan
     v = NA if not math.isfinite(frac) else (
         REPRODUCED if frac <= 0.25 else PARTLY if frac <= 0.5 else NOT)
-    evidence = (f"dgaps final {ms(f_dg)}; uniform random policy {r15:.2f} ± {r15_se:.2f}; "
+    evidence = (f"dgaps final {ms(f_dg)}; uniform random policy {r15:.2f} ± {r15_se:.2f} "
+                f"(SE, n = 200); "
                 f"common-reward {ms(f_cr)}; dgaps covers {frac:.0%} of the way from random to "
                 f"common-reward" if math.isfinite(frac) else
                 f"dgaps final {ms(f_dg)}; common-reward does not beat the random policy")
@@ -144,23 +152,27 @@ def modified_reward(ev: Evidence) -> Claim:
                 "reward by n_i + 1.")
 
 
+STUCK_MARGIN = 1.0  # "similar" stuck counts: within one test of 10
+
+
 def similar_stuck(ev: Evidence) -> Claim:
     s = {k: ev.D[f"fig2/{k}"].stuck for k in ("common-reward", "agree-reward",
                                               "agree-reward-step")}
     pairs = [("common-reward", "agree-reward"), ("common-reward", "agree-reward-step"),
              ("agree-reward", "agree-reward-step")]
-    ws = [welch(s[a], s[b]) for a, b in pairs]
-    sig = sum(1 for w in ws if math.isfinite(w.p) and w.p < ALPHA)
-    finite = [w for w in ws if math.isfinite(w.p)]
-    v = NA if not finite else REPRODUCED if sig == 0 else PARTLY if sig == 1 else NOT
+    judged_pairs = [same(ev, s[a], s[b], margin=STUCK_MARGIN) for a, b in pairs]
+    vs = [v for v, _ in judged_pairs]
+    v = NA if NA in vs else REPRODUCED if vs.count(REPRODUCED) == 3 else (
+        NOT if vs.count(NOT) >= 2 else PARTLY if REPRODUCED in vs else INCONCLUSIVE)
     ep2 = ev.D["fig2/dgaps"].episodes
     return claim(
         "3b-similar-stuck", "Sect. 4.3, Fig. 3b",
         "Both types of agreement and the baseline with common reward generate similar numbers "
         "of non-gait policies (the hypothesis of fewer stuck runs with agreement is not "
         "supported).", v,
-        "; ".join(f"{k} {ms(s[k], 1)}" for k in s) + " stuck of 10; pairwise p = "
-        + ", ".join(p_text(w) for w in ws),
+        "; ".join(f"{k} {ms(s[k], 1)}" for k in s) + " stuck of 10; "
+        + "; ".join(f"{a} vs {b}: {v} ({diff_text(c, 1)})"
+                    for (a, b), (v, c) in zip(pairs, judged_pairs)),
         why_not=f"The stuck counts depend on how long the policies learned ({ep2:,} episodes "
                 f"here, 100,000 in the paper) and on the eval criterion, which the paper does "
                 f"not state (ours: 3T steps at the final beta with MODEL.md's test streams, "
@@ -177,18 +189,16 @@ def experience_earlier(ev: Evidence) -> Claim:
     level = _good_level(ev)
     tt = {k: ev.D[k].times_to(level) for k in ("fig2/agree-all-x10", "fig2/common-reward",
                                                "fig2/dgaps")}
-    v1, w1 = better(tt["fig2/agree-all-x10"], tt["fig2/common-reward"], higher=False)
-    v2, w2 = better(tt["fig2/agree-all-x10"], tt["fig2/dgaps"], higher=False)
-    v = REPRODUCED if (v1 == REPRODUCED and v2 == REPRODUCED) else (
-        NOT if NOT in (v1, v2) and REPRODUCED not in (v1, v2) else
-        NA if NA in (v1, v2) else PARTLY)
+    v1, w1 = better(ev, tt["fig2/agree-all-x10"], tt["fig2/common-reward"], higher=False)
+    v2, w2 = better(ev, tt["fig2/agree-all-x10"], tt["fig2/dgaps"], higher=False)
+    v = both(v1, v2)
     return claim(
         "2b-experience-earlier", "Sect. 4.4, Fig. 2b",
         "Including exchanges of experience counts (agree-all, alpha x10) results in dramatic "
         "improvement in how early good policies are found.", v,
         f"episodes to reach {level:.2f} (80% of common-reward's final): agree-all x10 "
         f"{ms(tt['fig2/agree-all-x10'], 0)}, common-reward {ms(tt['fig2/common-reward'], 0)} "
-        f"(p = {p_text(w1)}), dgaps {ms(tt['fig2/dgaps'], 0)} (p = {p_text(w2)}); final "
+        f"({diff_text(w1, 0)}), dgaps {ms(tt['fig2/dgaps'], 0)} ({diff_text(w2, 0)}); final "
         f"agree-all x10 {ms(ev.finals('fig2/agree-all-x10'))}",
         why_not="MODEL.md's agree-all averages the counts (the paper's Alg. 2), so with alpha "
                 "x10 its steps are about 10/N of a summed-count update; how much faster it "
@@ -199,12 +209,12 @@ def scale_matters(ev: Evidence) -> Claim:
     level = _good_level(ev)
     x10, x1 = ev.D["fig2/agree-all-x10"].times_to(level), ev.D["fig2/agree-all-x1"].times_to(
         level)
-    v, w = better(x10, x1, higher=False)
+    v, w = better(ev, x10, x1, higher=False)
     return claim(
         "2b-scale-matters", "Sect. 4.4, Fig. 2b",
         "There is a significant difference in learning speed between the original learning "
         "rate and the rate scaled (x10) to account for the averaging of experience.", v,
-        f"episodes to reach {level:.2f}: x10 {ms(x10, 0)}, x1 {ms(x1, 0)}, p = {p_text(w)}; "
+        f"episodes to reach {level:.2f}: x10 {ms(x10, 0)}, x1 {ms(x1, 0)} ({diff_text(w, 0)}); "
         f"final x10 {ms(ev.finals('fig2/agree-all-x10'))}, x1 "
         f"{ms(ev.finals('fig2/agree-all-x1'))}",
         why_not="With MODEL.md's averaged counts, alpha x1 makes steps N times smaller than a "
@@ -217,14 +227,14 @@ def scale_matters(ev: Evidence) -> Claim:
 def agreement_matches_central(ev: Evidence) -> Claim:
     fa, fc = ev.finals("fig4a/agree-all"), ev.finals("fig4a/centralized")
     la, lc = ev.lt("fig4a/agree-all", "fig4a/centralized")
-    va, wa = same(fa, fc)
-    vb, wb = same(la, lc)
+    va, wa = same(ev, fa, fc)
+    vb, wb = same(ev, la, lc)
     return claim(
         "4a-agree-eq-central", "Sect. 4.4, Fig. 4a",
         "With 15 modules, DGAPS with agreement on reward and experience learns just as fast "
         "and just as well as centralized GAPS (no significant difference).", both(va, vb),
-        f"final agree-all {ms(fa)} vs centralized {ms(fc)} (p = {p_text(wa)}); learning time "
-        f"{ms(la, 0)} vs {ms(lc, 0)} (p = {p_text(wb)})",
+        f"final agree-all {ms(fa)} vs centralized {ms(fc)} ({diff_text(wa)}); learning time "
+        f"{ms(la, 0)} vs {ms(lc, 0)} ({diff_text(wb, 0)})",
         why_not="MODEL.md reads Fig. 4's rates as already scaled (alpha_scale = 1) and uses the "
                 "mean form of the centralized update, so both take steps of one size; the "
                 "remaining differences are neighbour-average's weighted reward and counts.")
@@ -232,13 +242,14 @@ def agreement_matches_central(ev: Evidence) -> Claim:
 
 def agreement_below_central_20(ev: Evidence) -> Claim:
     fc, fa = ev.finals("fig4b/centralized"), ev.finals("fig4b/agree-all")
-    v, w = better(fc, fa)
+    v, c = better(ev, fc, fa)
+    w = c.welch
     wd = welch(fc, ev.finals("fig4b/dgaps"))
     return claim(
         "4b-agree-below-central", "Sect. 4.4, Fig. 4b",
         "With 20 modules (T=100), agreement-based distributed learning gets significantly "
         "less reward than centralized GAPS.", v,
-        f"final centralized {ms(fc)} vs agree-all {ms(fa)} (p = {p_text(w)}); dgaps "
+        f"final centralized {ms(fc)} vs agree-all {ms(fa)} ({diff_text(c)}); dgaps "
         f"{ms(ev.finals('fig4b/dgaps'))} (vs centralized p = {p_text(wd)})",
         why_not="With MODEL.md's reading of the Fig. 4 rates (alpha_scale = 1, centralized in "
                 "the mean form), neighbour-average agree-all differs from centralized only "
@@ -282,13 +293,13 @@ def table1_nongait(ev: Evidence) -> Claim:
 
 def compact_gaits(ev: Evidence) -> Claim:
     ca, cc = ev.D["fig4b/agree-all"].compactness(), ev.D["fig4b/centralized"].compactness()
-    v, w = better(ca, cc)
+    v, w = better(ev, ca, cc)
     return claim(
         "5-compact-gaits", "Sect. 4.4, Fig. 5",
         "Gaits found by agreement are more compact than those found by centralized GAPS "
         "(20 modules).", v,
         f"mean face neighbours per module in gait tests: agree-all {ms(ca)} vs centralized "
-        f"{ms(cc)}, p = {p_text(w)}; final width {ms(ev.D['fig4b/agree-all'].widths(), 1)} vs "
+        f"{ms(cc)} ({diff_text(w)}); final width {ms(ev.D['fig4b/agree-all'].widths(), 1)} vs "
         f"{ms(ev.D['fig4b/centralized'].widths(), 1)} cells",
         why_not="The paper shows one example gait per method (Fig. 5); the difference need "
                 "not hold on average.")
@@ -296,45 +307,47 @@ def compact_gaits(ev: Evidence) -> Claim:
 
 # --- beyond the paper ----------------------------------------------------------------------
 
+def _matches(v: str) -> str:
+    return {REPRODUCED: "is equivalent to centralized", NOT: "differs significantly from "
+            "centralized"}.get(v, "is neither shown equivalent to centralized nor different")
+
+
 def pairwise_closes_the_gap(ev: Evidence) -> Claim:
     fp, fa, fc = (ev.finals(k) for k in ("fig4b/agree-all-pairwise", "fig4b/agree-all",
                                          "fig4b/centralized"))
-    gap, _ = better(fc, fa)  # the paper's Fig. 4b gap
-    vs, ws_ = same(fp, fc)
-    wna = welch(fa, fp)  # neighbour-average vs pairwise
-    differs = math.isfinite(wna.p) and wna.p < ALPHA
-    if not math.isfinite(ws_.p) or not math.isfinite(wna.p):
+    gap, _ = better(ev, fc, fa)  # the paper's Fig. 4b gap
+    vs, cs = same(ev, fp, fc)
+    cna = ev.compare(fa, fp)  # neighbour-average vs pairwise
+    differs = cna.above or cna.below
+    if NA in (gap, vs) or not cna.measurable:
         vv, note = NA, "too few runs to test"
     elif gap == REPRODUCED:
-        above = differs and wna.mean_b > wna.mean_a
+        above = cna.below  # pairwise above neighbour-average
         vv = REPRODUCED if (vs == REPRODUCED and above) else (
-            PARTLY if (vs == REPRODUCED or above) else NOT)
+            PARTLY if (vs == REPRODUCED or above) else vs)
         note = ("neighbour-average agree-all is significantly below centralized, as in the "
-                "paper; pairwise " + ("matches centralized" if vs == REPRODUCED else
-                                      "does not match centralized") +
+                "paper; pairwise " + _matches(vs) +
                 (" and is significantly above neighbour-average" if above else ""))
-    else:
+    elif vs == REPRODUCED:
         direction = "above" if fa.mean() > fc.mean() else "below"
-        if vs == REPRODUCED and differs:
-            vv = PARTLY
-            note = (f"pairwise matches centralized, as Eq. 6 predicts, and neighbour-average "
-                    f"differs significantly from pairwise: its modified reward changes what "
-                    f"is learned. But neighbour-average agree-all is {direction} centralized "
-                    f"here, so there is no Fig. 4b gap for pairwise agreement to close")
-        elif vs == REPRODUCED:
-            vv = PARTLY
-            note = ("pairwise matches centralized, as Eq. 6 predicts, but neighbour-average "
-                    "agree-all does not differ significantly from either, so the modified "
-                    "reward shows no effect here")
-        else:
-            vv, note = NOT, "pairwise agree-all does not match centralized"
+        vv = PARTLY
+        note = (f"pairwise is equivalent to centralized, as Eq. 6 predicts, and "
+                f"neighbour-average differs significantly from pairwise: its modified reward "
+                f"changes what is learned. But neighbour-average agree-all is {direction} "
+                f"centralized here, so there is no Fig. 4b gap for pairwise agreement to "
+                f"close" if differs else
+                "pairwise is equivalent to centralized, as Eq. 6 predicts, but "
+                "neighbour-average agree-all does not differ significantly from either, so "
+                "the modified reward shows no effect here")
+    else:
+        vv, note = vs, "pairwise agree-all " + _matches(vs)
     return Claim(
         "beyond-pairwise", "beyond the paper (Sect. 4.4, Sect. 5)",
         "The Fig. 4b gap comes from neighbour averaging modifying the reward; exact pairwise "
         "averaging (Eq. 5) would not modify it, so agree-all with pairwise agreement should "
         "match centralized GAPS.", SUPPORTED[vv],
-        f"final pairwise {ms(fp)} vs centralized {ms(fc)} (p = {p_text(ws_)}) and vs "
-        f"neighbour-average agree-all {ms(fa)} (p = {p_text(wna)}); {note}",
+        f"final pairwise {ms(fp)} vs centralized {ms(fc)} ({diff_text(cs)}); "
+        f"neighbour-average agree-all {ms(fa)} vs pairwise ({diff_text(cna)}); {note}",
         "With pairwise agreement to convergence and alpha_scale = 1, agree-all makes the "
         "centralized mean-form update exactly (MODEL.md, Eq. 6), up to the modules' separate "
         "initial thetas and the agreement tolerance.")
@@ -347,12 +360,12 @@ def flood_matches_neighbour_average(ev: Evidence) -> Claim:
     parts, verdicts, ratios = [], [], []
     for g, size in (("fig4a", 15), ("fig4b", 20)):
         f, na = ev.D[f"{g}/agree-all-flood"], ev.D[f"{g}/agree-all"]
-        v, w = same(f.finals, na.finals)
+        v, w = same(ev, f.finals, na.finals)
         ratio = float(np.mean(f.rounds_final)) / max(float(np.mean(na.rounds_final)), 1e-12)
         verdicts.append(v)
         ratios.append(ratio)
         parts.append(f"{size} modules: final flood {ms(f.finals)} vs neighbour-average "
-                     f"{ms(na.finals)} (p = {p_text(w)}), rounds {np.mean(f.rounds_final):.1f} "
+                     f"{ms(na.finals)} ({diff_text(w)}), rounds {np.mean(f.rounds_final):.1f} "
                      f"vs {np.mean(na.rounds_final):.1f} ({ratio:.1%})")
     v = both(*verdicts)
     if v == REPRODUCED and max(ratios) > FEW_ROUNDS:
@@ -360,8 +373,8 @@ def flood_matches_neighbour_average(ev: Evidence) -> Claim:
     return Claim(
         "beyond-flood", "beyond the paper (exact agreement in a few rounds)",
         f"agree-all with flood agreement, which ends exactly at neighbour-average's limit, "
-        f"learns as neighbour-average agree-all does (no significant difference), with at "
-        f"most {FEW_ROUNDS:.0%} of its rounds.", SUPPORTED[v], "; ".join(parts),
+        f"learns as neighbour-average agree-all does (equivalent within ±10% of its final), "
+        f"with at most {FEW_ROUNDS:.0%} of its rounds.", SUPPORTED[v], "; ".join(parts),
         "flood relays every module's record and takes the (n_i + 1)-weighted mean: the "
         "value neighbour-average converges to, without its tolerance. The two differ only "
         "where neighbour-average stops short of its limit.")
@@ -375,5 +388,5 @@ CLAIMS = [step_beats_dgaps, step_reward_lower, agreement_matches_common, step_le
 
 
 def judge(ev: Evidence) -> list[Claim]:
-    """Every claim, in the report's order."""
-    return [c(ev) for c in CLAIMS]
+    """Every claim, in the report's order, with Holm over the table's tests."""
+    return judged(CLAIMS, ev)

@@ -19,7 +19,8 @@ from ..progress import fmt_time
 from .analysis import (COMPARISON_HEADER, FINAL_HEADER, SMOOTH_WINDOW, ArmData, Tables,
                        group_levels, num)
 from .arms import ARMS, FIGURES, TABLE1_NAMES, Profile
-from .claims import ALPHA, REPRODUCED, THRESHOLDS, Claim
+from ..stats import Spread, p_text
+from .claims import REPRODUCED, THRESHOLDS, Claim
 
 
 @dataclass
@@ -231,29 +232,36 @@ def _setup(r: Report, h: dict) -> list[str]:
     rnd = r.random
     out.append(f"\nA uniform random policy moves the CoM {rnd[15][0]:.2f} ± {rnd[15][1]:.2f} "
                f"cells in an episode with 15 modules (T=50) and {rnd[20][0]:.2f} ± "
-               f"{rnd[20][1]:.2f} with 20 (T=100) (200 episodes each).\n")
+               f"{rnd[20][1]:.2f} with 20 (T=100) (mean ± SE, n = 200 episodes each).\n")
     return out
 
 
 def perf_table(r: Report, keys: list[str]) -> str:
     fr = {row[0]: row for row in r.tables.final_rows}
+    levels = group_levels(r.D)
     return md_table(
-        ["condition", "final CoM (± s.e.)", "learning time (episodes)",
-         "stuck of 10 (± s.e.)", "agreement rounds (final)"],
-        [[ARMS[k].legend if k in ARMS else k, f"{fr[k][7]:.2f} ± {fr[k][8]:.2f}",
-          "n/a" if fr[k][9] is None else f"{fr[k][9]:.0f} ± {fr[k][10]:.0f}",
-          f"{fr[k][11]:.1f} ± {fr[k][12]:.1f}", f"{fr[k][14]:.1f}"] for k in keys])
+        ["condition", "final CoM, mean ± SD (n)", "learning time (episodes), mean ± SD (n)",
+         "stuck of 10, mean ± SD (n)", "agreement rounds (final, mean)"],
+        [[ARMS[k].legend if k in ARMS else k, format(Spread.of(r.D[k].finals), ".2f"),
+          "n/a" if fr[k][9] is None else format(
+              Spread.of(r.D[k].times_to(levels[r.D[k].arm.group])), ".0f"),
+          format(Spread.of(r.D[k].stuck), ".1f"), f"{fr[k][14]:.1f}"] for k in keys])
+
+
+CMP_NOTE = ("Welch t-tests (A - B with its 95% Welch CI; q: Benjamini-Hochberg over this "
+            "table's tests; the verdicts are decided with Holm, see below):\n")
 
 
 def cmp_table(r: Report, exp: str) -> str:
     def f(v, fmt):
         return "n/a" if v is None else format(v, fmt)
     rows = [[c["a"], c["b"], c["metric"], f(c["mean_a"], ".4g"), f(c["mean_b"], ".4g"),
-             f(c["t"], ".2f"), f(c["df"], ".1f"), f(c["p"], ".3g"),
-             "yes" if (c["p"] is not None and c["p"] < ALPHA) else "no"]
+             f"{f(c['difference'], '+.3g')} [{f(c['ci95_low'], '+.3g')}, "
+             f"{f(c['ci95_high'], '+.3g')}]", f(c["t"], ".2f"), f(c["df"], ".1f"),
+             p_text(c["p"]), p_text(c["q_bh"])]
             for c in r.tables.comparisons if c["experiment"] == exp]
-    return md_table(["A", "B", "metric", "mean A", "mean B", "t", "df", "p", f"p < {ALPHA}"],
-                    rows)
+    return md_table(["A", "B", "metric", "mean A", "mean B", "A - B [95% CI]", "t", "df", "p",
+                     "q (BH)"], rows)
 
 
 def _figures(r: Report, h: dict) -> list[str]:
@@ -265,7 +273,7 @@ def _figures(r: Report, h: dict) -> list[str]:
                 f"{final_window(r.D[keys[0]].episodes):,} episodes. Learning time: episodes "
                 f"until the smoothed curve reaches {h['learning_levels'][keys[0].split('/')[0]]}"
                 f" (80% of the lowest mean final value of this group's conditions).\n",
-                perf_table(r, keys), "\nWelch t-tests:\n", cmp_table(r, name)]
+                perf_table(r, keys), "\n" + CMP_NOTE, cmp_table(r, name)]
         if name == "fig2b":
             out.append("\n`time_to_good`: episodes until the smoothed curve reaches 80% of "
                        "common-reward's mean final value (the run length if never).")
@@ -302,8 +310,8 @@ def _fig3a(r: Report, h: dict) -> list[str]:
 
 def _fig3b(r: Report, h: dict) -> list[str]:
     return ["## Fig. 3b: stuck test runs of the Fig. 2a policies\n",
-            "Mean number of stuck (non-gait) test runs out of 10, ± standard error over the "
-            "learned policies. The paper's numbers are not in our copy; its finding is that "
+            f"Mean number of stuck (non-gait) test runs out of 10, ± standard error (SE) over "
+            f"the {r.seeds} learned policies. The paper's numbers are not in our copy; its finding is that "
             "all three conditions give similar numbers. Rows marked * are not in the paper.\n",
             md_table(["condition", "stuck of 10", "per policy"],
                      [[x["condition"] + ("" if x["in_paper"] else " *"),
@@ -315,8 +323,9 @@ def _fig3b(r: Report, h: dict) -> list[str]:
 def _table1(r: Report, h: dict) -> list[str]:
     pw = r.tables.pairwise_stuck
     return ["## Table 1: non-gait local optima of the Fig. 4 policies\n",
-            "Mean number of non-gait test runs out of 10, ± standard error over the learned "
-            "policies; ours beside the paper's.\n",
+            f"Mean number of non-gait test runs out of 10, ± standard error (SE) over the "
+            f"learned policies (ours: n = {r.seeds}; the paper's: n = 10), as the paper gives "
+            f"them; ours beside the paper's.\n",
             md_table(["", "15 mods, T=50: ours", "paper", "20 mods, T=100: ours", "paper"],
                      [[TABLE1_NAMES[x["condition"]],
                        f"{x['ours_15']:.1f} ± {x['ours_15_se']:.1f}",
@@ -335,7 +344,7 @@ def _beyond(r: Report, h: dict) -> list[str]:
             "and says exact pairwise averaging (Eq. 5) would not. The dashed curve in Fig. 4b "
             "is agree-all with MODEL.md's pairwise scheme, otherwise as Fig. 4b.\n",
             perf_table(r, ["fig4b/centralized", "fig4b/agree-all", "fig4b/agree-all-pairwise"]),
-            "\n" + cmp_table(r, "beyond") + "\n",
+            "\n" + CMP_NOTE, cmp_table(r, "beyond") + "\n",
             "Gait compactness (mean face neighbours per module in gait tests):\n",
             cmp_table(r, "fig5") + "\n",
             f"Finding: **{b.verdict}**. {b.evidence}.\n"]
@@ -350,7 +359,7 @@ def _flood(r: Report, h: dict) -> list[str]:
             "there.\n",
             perf_table(r, ["fig4a/agree-all", "fig4a/agree-all-flood", "fig4b/agree-all",
                            "fig4b/agree-all-flood"]),
-            "\n" + cmp_table(r, "flood") + "\n",
+            "\n" + CMP_NOTE, cmp_table(r, "flood") + "\n",
             f"Finding: **{b.verdict}**. {b.evidence}.\n"]
 
 

@@ -18,10 +18,11 @@ import numpy as np
 from ..outputs import provenance, write_json
 from ..progress import fmt_time
 from ..stats import mean_se, welch
-from .analysis import ArmData, num, random_policy_baseline
+from .analysis import ArmData, num, random_policy_baseline, sig
 from .arms import SECT42, Arm, Profile, fig4_schedule
-from .claims import (NOT, REPRODUCED, Evidence, agreement_above_common, agreement_matches_central,
-                     agreement_matches_common, better, dgaps_near_random, ms, p_text)
+from .claims import (NOT, REPRODUCED, Claim, Evidence, agreement_above_common,
+                     agreement_matches_central, agreement_matches_common, better, diff_text,
+                     dgaps_near_random, judged, ms, p_text)
 from .report import md_table, plot, write_csv
 
 # setting -> the RunConfig fields it changes from the defaults
@@ -69,14 +70,14 @@ def _evidence(D: dict[str, ArmData], s: str, rnd: tuple[float, float]) -> Eviden
     return Evidence(view, {15: rnd})
 
 
-def _ordering(ev: Evidence) -> tuple[str, str]:
+def _ordering(ev: Evidence) -> Claim:
     """Fig. 2a's ordering: common reward significantly above DGAPS."""
-    v, w = better(ev.finals("fig2/common-reward"), ev.finals("fig2/dgaps"))
-    return v, f"common-reward {ms(ev.finals('fig2/common-reward'))} vs dgaps " \
-              f"{ms(ev.finals('fig2/dgaps'))}, p = {p_text(w)}"
+    v, c = better(ev, ev.finals("fig2/common-reward"), ev.finals("fig2/dgaps"))
+    return Claim("2a-ordering", "", "", v, f"common-reward {ms(ev.finals('fig2/common-reward'))}"
+                 f" vs dgaps {ms(ev.finals('fig2/dgaps'))}; {diff_text(c)}")
 
 
-def _table1_15(ev: Evidence) -> tuple[str, str]:
+def _table1_15(ev: Evidence) -> Claim:
     """Table 1's checks that a 15-module study can make."""
     m = {c: float(np.mean(ev.D[f"fig4a/{c}"].stuck)) for c in FIG4}
     checks = {"DGAPS >= 9/10": m["dgaps"] >= 9,
@@ -84,27 +85,21 @@ def _table1_15(ev: Evidence) -> tuple[str, str]:
               "centralized < 5/10": m["centralized"] < 5}
     k = sum(checks.values())
     v = REPRODUCED if k == 3 else ("partly reproduced" if k >= 1 else NOT)
-    return v, "; ".join(f"{c} {m[c]:.1f}" for c in FIG4) + " stuck of 10; " + ", ".join(
-        f"{n} {'yes' if ok else 'no'}" for n, ok in checks.items())
+    return Claim("t1-nongait-15", "", "", v, "; ".join(f"{c} {m[c]:.1f}" for c in FIG4)
+                 + " stuck of 10 (means); " + ", ".join(f"{n} {'yes' if ok else 'no'}"
+                                                        for n, ok in checks.items()))
 
 
 def judge(D: dict[str, ArmData], rnd: dict[str, tuple[float, float]]) -> dict[str, dict]:
-    """Per setting: each claim's (verdict, evidence)."""
+    """Per setting: each claim's (verdict, evidence), Holm over the setting's tests."""
     out = {}
     for s in SETTINGS:
-        ev = _evidence(D, s, rnd[s])
-        v = {"2a-ordering": _ordering(ev)}
-        c = dgaps_near_random(ev)
-        v[c.id] = (c.verdict, c.evidence)
+        fns = [_ordering, dgaps_near_random]
         if "agree-reward" in _conditions(s):
-            for fn in (agreement_matches_common, agreement_above_common):
-                c = fn(ev)
-                v[c.id] = (c.verdict, c.evidence)
+            fns += [agreement_matches_common, agreement_above_common]
         if s in FIG4_SETTINGS:
-            c = agreement_matches_central(ev)
-            v[c.id] = (c.verdict, c.evidence)
-            v["t1-nongait-15"] = _table1_15(ev)
-        out[s] = v
+            fns += [agreement_matches_central, _table1_15]
+        out[s] = {c.id: (c.verdict, c.evidence) for c in judged(fns, _evidence(D, s, rnd[s]))}
     return out
 
 
@@ -166,7 +161,7 @@ def write(out: Path, profile: Profile, seeds: int, D: dict[str, ArmData], timing
         w = welch(f["dgaps"], f["common-reward"])
         rows.append([s] + [num(mean_se(f[c])[0]) if c in f else None for c in FIG2]
                     + [num(mean_se(f[c])[1]) if c in f else None for c in FIG2]
-                    + [num(w.p, 4), num(rnd[s][0])])
+                    + [sig(w.p, 4), num(rnd[s][0])])
     header = (["setting"] + [f"{c}_final" for c in FIG2] + [f"{c}_se" for c in FIG2]
               + ["p_dgaps_vs_common_reward", "random_policy"])
     write_csv(out / "sensitivity.csv", header, rows)
@@ -213,13 +208,15 @@ def markdown(profile, seeds, D, rows, verdicts, rnd, timing, picture, h) -> str:
                                             or "(MODEL.md's reading)"]
                                            for s, o in SETTINGS.items()]),
          "\n## Final performance per setting (Sect. 4.2 rates, 15 modules)\n",
-         "Mean CoM displacement of the last 1,000 episodes (10% of a shorter run), ± s.e. "
-         "over runs; p of the Welch test dgaps vs common-reward; and a uniform random "
-         "policy's displacement under the same setting (200 episodes).\n",
+         f"Mean CoM displacement of the last 1,000 episodes (10% of a shorter run), mean ± "
+         f"SE over the {seeds} runs (SE = SD / sqrt(n)); p of the Welch test dgaps vs "
+         f"common-reward (uncorrected; the verdicts below use Holm over each setting's "
+         f"tests); and a uniform random policy's displacement under the same setting (200 "
+         f"episodes).\n",
          md_table(["setting", "dgaps", "common-reward", "agree-reward", "p (dgaps vs common)",
                    "random policy"],
-                  [[r[0]] + [f"{r[1 + i]:.2f} ± {r[4 + i]:.2f}" if r[1 + i] is not None else "-"
-                             for i in range(3)] + [r[7], r[8]] for r in rows]),
+                  [[r[0]] + [f"{r[1 + i]:.2f} ± {r[4 + i]:.2f} (SE)" if r[1 + i] is not None
+                             else "-" for i in range(3)] + [p_text(r[7]), r[8]] for r in rows]),
          "\n## Verdicts per setting\n",
          md_table(["claim"] + list(SETTINGS),
                   [[name] + [verdicts[s][cid][0] if cid in verdicts[s] else "-"
@@ -251,7 +248,7 @@ def _dgaps_story(D, verdicts, rnd, picture) -> str:
     heights = np.mean([t["height_final"] for t in tests])
     nbrs = np.mean([t["neighbours_last_window"] for t in tests])
     head = ("No setting reproduces Fig. 2a's ordering: in none is common reward "
-            "significantly above DGAPS (p < 0.05)." if not ordered else
+            "significantly above DGAPS (Holm-adjusted p < 0.05)." if not ordered else
             f"Fig. 2a's ordering (common reward significantly above DGAPS) holds under: "
             f"{', '.join(ordered)}.")
     head += (f" DGAPS's mean final value is at least common reward's under "

@@ -6,18 +6,19 @@ The thresholds are stated in ``THRESHOLDS``, which the report prints.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..stats import mean_se, welch
+from ..stats import ALPHA, Comparison, Spread, compare, holm, tost_p, welch
+from ..stats import p_text as _p
 from .analysis import LEARNED_FRACTION, SMOOTH_WINDOW, ArmData, learning_times
 
-ALPHA = 0.05  # significance level of every test
-REPRODUCED, PARTLY, NOT, NA = ("reproduced", "partly reproduced", "not reproduced",
-                               "not measurable")
+MARGIN = 0.10  # equivalence margin: 10% of the reference's mean, fixed before the runs
+REPRODUCED, PARTLY, NOT, NA, INCONCLUSIVE = (
+    "reproduced", "partly reproduced", "not reproduced", "not measurable", "inconclusive")
 SUPPORTED = {REPRODUCED: "supported", PARTLY: "partly supported", NOT: "not supported",
-             NA: NA}
+             NA: NA, INCONCLUSIVE: INCONCLUSIVE}
 
 
 @dataclass
@@ -35,8 +36,13 @@ class Claim:
 
 @dataclass
 class Evidence:
+    """The runs of every arm, and the random-policy baselines. A table of claims is judged
+    twice (``judged``): first recording every test's p-values in order, then with their
+    Holm-adjusted values (``holm_p``), so each verdict carries the table's correction."""
     D: dict[str, ArmData]
     random: dict[int, tuple[float, float]]  # modules -> (mean, s.e.) of a random policy
+    holm_p: list[float] | None = None
+    tested: list[float] = field(default_factory=list)
 
     def finals(self, key: str) -> np.ndarray:
         return self.D[key].finals
@@ -46,6 +52,25 @@ class Evidence:
         t = learning_times(self.D, keys)
         return [t[k] for k in keys]
 
+    def compare(self, a, b, margin: float | None = None) -> Comparison:
+        """A against B (the reference): Welch, and the equivalence test against ``margin``
+        (MARGIN times B's mean if None); two p-values of the table."""
+        w = welch(a, b)
+        m = MARGIN * abs(w.mean_b) if margin is None else margin
+        i = len(self.tested)
+        self.tested += [tost_p(w, m), w.p]
+        return compare(w, m, None if self.holm_p is None else tuple(self.holm_p[i:i + 2]))
+
+
+def judged(fns, ev: Evidence) -> list:
+    """Each of ``fns`` on ``ev``, with every test's p-values Holm-adjusted over all of them
+    (the table's family)."""
+    first = Evidence(ev.D, ev.random)
+    for f in fns:
+        f(first)
+    second = Evidence(ev.D, ev.random, holm(first.tested))
+    return [f(second) for f in fns]
+
 
 def claim(cid, where, text, verdict, evidence, why_not="", why_yes="") -> Claim:
     """A verdict with its reason: ``why_not`` where we do not reproduce, ``why_yes`` else."""
@@ -54,55 +79,84 @@ def claim(cid, where, text, verdict, evidence, why_not="", why_yes="") -> Claim:
 
 
 def p_text(w) -> str:
-    return "n/a" if w.p is None or not math.isfinite(w.p) else (
-        f"{w.p:.2g}" if w.p >= 1e-4 else f"{w.p:.1e}")
+    """A test's p (or a p) to 3 significant figures."""
+    return _p(getattr(w, "p", w))
 
 
 def ms(values, digits=2) -> str:
-    m, s = mean_se(values)
-    if not math.isfinite(m):
-        return "n/a"
-    return f"{m:.{digits}f} ± {s:.{digits}f}"
+    """Mean ± SD (SD, n = k) of the finite values."""
+    return format(Spread.of(values), f".{digits}f")
 
 
-def better(a, b, higher=True):
-    """Verdict for "a is significantly higher (lower) than b"."""
-    w = welch(a, b)
-    if not math.isfinite(w.p):
-        return NA, w
-    right = (w.mean_a > w.mean_b) if higher else (w.mean_a < w.mean_b)
-    if right and w.p < ALPHA:
-        return REPRODUCED, w
-    return (PARTLY if right else NOT), w
+def diff_text(c: Comparison, digits=2) -> str:
+    """A - B with its 95% Welch CI, the margin, and both p-values as judged (adjusted)."""
+    w = c.welch
+    if not c.measurable:
+        return "too few runs to test"
+    lo, hi = w.ci()
+    f = f"+.{digits}f"
+    return (f"difference {w.diff:{f}} [95% CI {lo:{f}}, {hi:{f}}], margin ±{c.margin:.{digits}f}"
+            f"; Welch p = {p_text(w)} (Holm {p_text(c.p_difference)}), equivalence p = "
+            f"{p_text(tost_p(w, c.margin))} (Holm {p_text(c.p_equivalence)})")
 
 
-def same(a, b, rel=0.10):
-    """Verdict for "no significant difference between a and b"."""
-    w = welch(a, b)
-    if not math.isfinite(w.p):
-        return NA, w
-    if w.p >= ALPHA:
-        return REPRODUCED, w
-    scale = max(abs(w.mean_a), abs(w.mean_b))
-    return (PARTLY if scale > 0 and abs(w.mean_a - w.mean_b) <= rel * scale else NOT), w
+def better(ev: Evidence, a, b, higher=True, margin: float | None = None):
+    """Verdict for "a is significantly higher (lower) than b": reproduced when the
+    difference is significant in that direction; not when it is significant the other
+    way or the two are equivalent within the margin; inconclusive otherwise."""
+    c = ev.compare(a, b, margin)
+    if not c.measurable:
+        return NA, c
+    right, wrong = (c.above, c.below) if higher else (c.below, c.above)
+    if right:
+        return REPRODUCED, c
+    return (NOT if (wrong or c.equivalent) else INCONCLUSIVE), c
+
+
+def same(ev: Evidence, a, b, margin: float | None = None):
+    """Verdict for "no difference between a and b (the reference)": reproduced only when
+    the equivalence test shows them within the margin; not when they differ
+    significantly; inconclusive otherwise (non-significance alone proves nothing)."""
+    c = ev.compare(a, b, margin)
+    if not c.measurable:
+        return NA, c
+    if c.equivalent:
+        return REPRODUCED, c
+    return (NOT if (c.above or c.below) else INCONCLUSIVE), c
 
 
 def both(v1: str, v2: str) -> str:
-    """Two verdicts that must both hold."""
+    """Two verdicts that must both hold: reproduced when both are; partly when one is;
+    not when one is not and neither is; inconclusive when both are."""
+    if NA in (v1, v2):
+        return NA
     if v1 == v2 == REPRODUCED:
         return REPRODUCED
-    if v1 == v2 == NOT:
-        return NOT
-    return NA if NA in (v1, v2) else PARTLY
+    if REPRODUCED in (v1, v2) or PARTLY in (v1, v2):
+        return PARTLY
+    return NOT if NOT in (v1, v2) else INCONCLUSIVE
 
 
 THRESHOLDS = [
-    f"Significance: two-sided Welch t-test, p < {ALPHA}. Every test is over the runs "
-    f"(seeds) of the two conditions.",
-    "'A better than B': reproduced when mean A > mean B with p < 0.05; partly when the "
-    "direction is right but p >= 0.05; not reproduced otherwise.",
-    "'No difference between A and B': reproduced when p >= 0.05; partly when p < 0.05 but "
-    "the means differ by at most 10% of the larger; not reproduced otherwise.",
+    f"Every test compares the runs (seeds) of two conditions with Welch's unequal-variance "
+    f"t-test (Welch-Satterthwaite df); every difference is given with its 95% CI. Every "
+    f"'±' is mean ± SD with n, unless it says SE.",
+    f"Correction: Holm, over every p-value of this verdict table (each comparison gives two, "
+    f"its Welch p and its equivalence p); a verdict reads the adjusted values at "
+    f"{ALPHA}. (The Welch-test tables below the figures give Benjamini-Hochberg q-values "
+    f"over each table instead: a list to read, not verdicts.)",
+    f"Equivalence margin, fixed before the runs: ±{MARGIN:.0%} of the reference condition's "
+    f"mean (B in 'A against B'), unless a claim names another.",
+    "'No difference between A and B': reproduced when the equivalence test (two one-sided "
+    "Welch tests) has adjusted p < 0.05 (for one test: the 90% CI of A - B inside "
+    "±margin); not reproduced when the Welch test has adjusted p < 0.05 (the 95% CI "
+    "excludes 0); inconclusive otherwise: no significant difference is not equivalence.",
+    "'A better than B': reproduced when the Welch test has adjusted p < 0.05 with A above B "
+    "(the 95% CI of A - B above 0); not reproduced when it is significant the other way, "
+    "or the two are equivalent within the margin; inconclusive otherwise.",
+    "Two parts that must both hold: reproduced when both are, partly when one is, not "
+    "reproduced when one is not and the other is not shown, inconclusive when neither is "
+    "decided.",
     f"Final performance: mean CoM displacement of the last 1,000 episodes (the last 10% of "
     f"a shorter run). Learning time: first episode at which a run's {SMOOTH_WINDOW}-episode "
     f"smoothed curve reaches one level shared by the conditions compared, "
@@ -121,8 +175,10 @@ THRESHOLDS = [
     "Fig. 3a effect: over the configurations that the Fig. 2a policies reach after T test "
     "steps with a positive mean reward R, reproduced when the neighbour-average value "
     "R^ < R in at least 75% of them and mean R^/R < 0.9; partly when R^ < R in more than 50%.",
-    "Fig. 3b 'similar numbers of stuck policies': reproduced when none of the three pairwise "
-    "tests on stuck counts is significant; partly when one is; not reproduced otherwise.",
+    "Fig. 3b 'similar numbers of stuck policies': each of the three pairs of conditions "
+    "tested for equivalence within ±1 stuck test of 10; reproduced when all three are "
+    "equivalent; not reproduced when two or more differ significantly; partly when at "
+    "least one is equivalent; inconclusive otherwise.",
     "Table 1: four checks - DGAPS mean >= 9 of 10 at both sizes; centralized <= agreement at "
     "both sizes; both centralized and agreement have more non-gait runs at 20 than at 15 "
     "modules; centralized has fewer than 5 of 10 at 15 modules. Reproduced when all four "
