@@ -311,8 +311,9 @@ def _fig3a(r: Report, h: dict) -> list[str]:
 def _fig3b(r: Report, h: dict) -> list[str]:
     return ["## Fig. 3b: stuck test runs of the Fig. 2a policies\n",
             f"Mean number of stuck (non-gait) test runs out of 10, ± standard error (SE) over "
-            f"the {r.seeds} learned policies. The paper's numbers are not in our copy; its finding is that "
-            "all three conditions give similar numbers. Rows marked * are not in the paper.\n",
+            f"the {r.seeds} learned policies. The paper's numbers are not in our copy; its "
+            f"finding is that all three conditions give similar numbers. Rows marked * are not "
+            f"in the paper.\n",
             md_table(["condition", "stuck of 10", "per policy"],
                      [[x["condition"] + ("" if x["in_paper"] else " *"),
                        f"{x['stuck_mean']:.1f} ± {x['stuck_se']:.1f}",

@@ -365,7 +365,7 @@ def _verdict_row(rows, n, s, c, budget) -> list:
     ref = float(np.mean(finals(rows, n, "centralized")))
     return [n, s, format(Spread.of(finals(rows, n, s)), ".2f"),
             format(Spread.of(finals(rows, n, "centralized")), ".2f"),
-            f"{w.diff:+.2f} [{lo:+.2f}, {hi:+.2f}] ({w.diff / ref:+.0%})",
+            f"{w.diff:+.2f} [{lo:+.2f}, {hi:+.2f}]" + (f" ({w.diff / ref:+.0%})" if ref else ""),
             f"± {c.margin:.2f}", f"{p_text(tost_p(w, c.margin))} ({p_text(c.p_equivalence)})",
             f"{p_text(w.p)} ({p_text(c.p_difference)})", f"**{VERDICT_WORDS[c.verdict]}**",
             _median_text(survival(rows, n, s), budget),
@@ -524,8 +524,9 @@ def _learning_section(profile, rows) -> list[str]:
     budget = profile.fig4_episodes
     levels = {n: _cell(rows, n, "centralized")[0] for n in SIZES}
     rules = {r["level_rule"] for r in levels.values()}
-    own = [n for n in SIZES if math.isclose(levels[n]["level"], num(centralized_level(
-        finals(rows, n, "centralized"))), abs_tol=1e-3)]
+    own = [n for n in SIZES if levels[n]["level"] is not None and math.isclose(
+        levels[n]["level"], num(centralized_level(finals(rows, n, "centralized"))) or math.nan,
+        abs_tol=1e-3)]
     return [
         "\n## Learning at each size\n",
         f"Learning time: the first episode whose 100-episode mean reaches the size's "
@@ -536,8 +537,9 @@ def _learning_section(profile, rows) -> list[str]:
         f"reaches it within its {budget:,} episodes is censored at {budget:,}, not averaged "
         f"in: the median is Kaplan-Meier's, with a 95% Brookmeyer-Crowley CI from "
         f"Greenwood's variance on the log-log scale ('> {budget:,}': not reached within the "
-        f"budget). Thresholds: " + ", ".join(f"{levels[n]['level']:.3f} at {n} modules"
-                                            for n in SIZES) + ".\n",
+        f"budget). Thresholds: " + ", ".join(
+            ("none (nothing learned)" if levels[n]["level"] is None else
+             f"{levels[n]['level']:.3f}") + f" at {n} modules" for n in SIZES) + ".\n",
         md_table(["modules", "scheme", "final, mean ± SD (n)",
                   "learning time: median [95% CI] (runs reaching the threshold)",
                   "gaits of 10 tests, mean ± SD (n)"],
