@@ -7,9 +7,9 @@ The Python API, for notebooks::
     run.curve["com_displacement"], run.theta, run.summary
 """
 from .version import __version__
-from .conditions import TABLE as _TABLE  # noqa: E402
-from .config import ConfigError, RunConfig  # noqa: E402
-from .sim import RunResult, load_run, simulate  # noqa: E402
+from .rules.conditions import TABLE as _TABLE  # noqa: E402
+from .rules.config import ConfigError, RunConfig  # noqa: E402
+from .engine.sim import RunResult, load_run, simulate  # noqa: E402
 
 CONDITIONS = tuple(_TABLE)  # the paper's conditions (conditions.names() adds plugins')
 

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from agreeswarm import signing
+from agreeswarm.bus import signing
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import harness  # noqa: E402

@@ -16,9 +16,10 @@ import tempfile
 import time
 from pathlib import Path
 
-from agreeswarm import RunConfig, checkpoint
-from agreeswarm.engine import Engine
-from agreeswarm.sim import CHECKPOINT_EVERY, simulate
+from agreeswarm import RunConfig
+from agreeswarm.files import checkpoint
+from agreeswarm.engine.engine import Engine
+from agreeswarm.engine.sim import CHECKPOINT_EVERY, simulate
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import harness  # noqa: E402

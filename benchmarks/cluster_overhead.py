@@ -39,7 +39,7 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--pairs", type=int, default=3)
     a = ap.parse_args()
-    from agreeswarm.experiments import PROFILES, arms_of, plan
+    from agreeswarm.cli.experiments import PROFILES, arms_of, plan
     prof = PROFILES[a.profile]
     runs = len(plan(Path("/nonexistent"), prof, None, arms_of(prof)))
     report = harness.Report(f"profile {a.profile} ({runs} runs), {a.workers} workers, "

@@ -93,7 +93,7 @@ def main() -> None:
     args = p.parse_args()
     setup = {}
     if args.modules:
-        from agreeswarm.config import ConfigError, parse_shape
+        from agreeswarm.rules.config import ConfigError, parse_shape
         try:
             shape = parse_shape(args.shape) if args.shape else None
         except ConfigError as e:

@@ -59,7 +59,7 @@ print(json.dumps(out))
 
 def specs(only=None) -> list[tuple[str, str]]:
     from agreeswarm import CONDITIONS
-    from agreeswarm.conditions import condition
+    from agreeswarm.rules.conditions import condition
     conds = [c for c in CONDITIONS if only is None or c in only]
     rows = [(c, "neighbour-average") for c in conds]
     return rows + [(c, "flood") for c in conds if not condition(c).step_exchanges]
@@ -77,7 +77,7 @@ def main() -> None:
     p.add_argument("--conditions", help="comma-separated conditions (default: all)")
     args = p.parse_args()
     from agreeswarm import CONDITIONS
-    from agreeswarm.config import ConfigError, parse_shape
+    from agreeswarm.rules.config import ConfigError, parse_shape
     only = args.conditions.split(",") if args.conditions else None
     if only and set(only) - set(CONDITIONS):
         p.error(f"--conditions: unknown {', '.join(sorted(set(only) - set(CONDITIONS)))}")

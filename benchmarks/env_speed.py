@@ -20,8 +20,8 @@ from pathlib import Path
 import numpy as np
 
 from agreeswarm import RunConfig
-from agreeswarm.engine import episodes_per_second
-from agreeswarm.env import parallel_env
+from agreeswarm.engine.engine import episodes_per_second
+from agreeswarm.engine.env import parallel_env
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import harness  # noqa: E402

@@ -119,7 +119,7 @@ def credentials(run: harness.Swarm) -> Path:
 def viewer(b: harness.Build, run: harness.Swarm, kind: str, tmp: Path):
     """``swarm watch RUN --web`` and its viewer (``rerun --save``, or Chromium): the
     processes to stop, and the browser to close."""
-    from agreeswarm.watch.web import viewers
+    from agreeswarm.cli.watch.web import viewers
     credentials(run)
     web = b.popen(["-m", "agreeswarm.cli", "watch", str(run.out), "--web",
                    str(harness.free_port())], stdout=subprocess.PIPE, text=True)

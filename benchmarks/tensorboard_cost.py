@@ -52,8 +52,8 @@ def parts(pairs: int) -> None:
     import numpy as np
     from tensorboardX.proto import event_pb2, summary_pb2
     from tensorboardX.record_writer import masked_crc32c
-    from agreeswarm.lattice import start_positions
-    from agreeswarm.tblog import TAGS, EventWriter, encode_scalars
+    from agreeswarm.rules.lattice import start_positions
+    from agreeswarm.files.tblog import TAGS, EventWriter, encode_scalars
     cols = [np.random.default_rng(k).normal(size=64) for k in range(len(TAGS))]
     steps = np.arange(1000, 1064)
 

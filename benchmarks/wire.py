@@ -31,14 +31,14 @@ import zlib
 import msgpack
 import numpy as np
 
-from agreeswarm import signing
-from agreeswarm.agreement import LINK_NEIGHBOURS, exchange_table
+from agreeswarm.bus import signing
+from agreeswarm.rules.agreement import LINK_NEIGHBOURS, exchange_table
 from agreeswarm.bus import encode
-from agreeswarm.config import RunConfig
-from agreeswarm.engine import Engine
-from agreeswarm.exchange import Flood, Rounds, Values
-from agreeswarm.tallies import tally_values
-from agreeswarm.lattice import Lattice
+from agreeswarm.rules.config import RunConfig
+from agreeswarm.engine.engine import Engine
+from agreeswarm.rules.exchange import Flood, Rounds, Values
+from agreeswarm.rules.tallies import tally_values
+from agreeswarm.rules.lattice import Lattice
 
 RUN = "0123456789abcdef"
 

@@ -14,7 +14,7 @@ import argparse
 import numpy as np
 
 from agreeswarm import RunConfig, simulate
-from agreeswarm.env import parallel_env
+from agreeswarm.engine.env import parallel_env
 
 # the paper's Fig. 4a rates (MODEL.md), for the two GAPS runs compared with
 FIG4A = dict(alpha_start=0.1, alpha_end=0.01, alpha_episodes=1500, beta_start=1.0,

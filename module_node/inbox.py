@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from agreeswarm.bus import BadMessage
-from agreeswarm.exchange import Exchange, Refused, Values
+from agreeswarm.rules.exchange import Exchange, Refused, Values
 
 MAX_EARLY = 8 * 8  # no neighbour sends more than a round ahead
 

@@ -17,7 +17,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from agreeswarm.bus import BadMessage, decode
-from agreeswarm.config import ConfigError, RunConfig
+from agreeswarm.rules.config import ConfigError, RunConfig
 
 PING_AGAIN, PING_EVERY = 5.0, 10.0  # seconds to the second ping, and between later ones
 PING_SOON = 1.0  # seconds from my last ping to the next, when someone new is heard

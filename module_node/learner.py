@@ -8,11 +8,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from agreeswarm import streams
-from agreeswarm.config import RunConfig
-from agreeswarm.exchange import Values
-from agreeswarm.gaps import choose_action, gaps_update, initial_theta
-from agreeswarm.lattice import N_ACT, N_OBS
+from agreeswarm.rules import streams
+from agreeswarm.rules.config import RunConfig
+from agreeswarm.rules.exchange import Values
+from agreeswarm.rules.gaps import choose_action, gaps_update, initial_theta
+from agreeswarm.rules.lattice import N_ACT, N_OBS
 
 
 class Learner:
@@ -63,8 +63,8 @@ class Learner:
 
 def warm_up() -> None:
     """Load the compiled rules now, not in the first episode's critical path."""
-    from agreeswarm.exchange import Flood, Rounds
-    from agreeswarm.inputs import central
+    from agreeswarm.rules.exchange import Flood, Rounds
+    from agreeswarm.rules.inputs import central
     cfg = RunConfig(modules=2, shape=(2, 1), steps=1, episodes=1).resolved()
     lr = Learner(cfg, 0)
     lr.choose(0, 1.0)

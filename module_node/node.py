@@ -32,16 +32,16 @@ import time
 from dataclasses import dataclass
 from typing import Callable, Generator
 
-from agreeswarm import inputs
+from agreeswarm.rules import inputs
 from agreeswarm.bus import Bus
 from agreeswarm.bus.kinds import sent_by_modules
-from agreeswarm.conditions import condition
-from agreeswarm.config import RunConfig
-from agreeswarm.endpoint import Endpoint, EndpointError, Where
-from agreeswarm.exchange import Exchange, Values
-from agreeswarm.gaps import rates
-from agreeswarm.schemes import scheme
-from agreeswarm.signing import Signer, Verifier, for_episode
+from agreeswarm.rules.conditions import condition
+from agreeswarm.rules.config import RunConfig
+from agreeswarm.bus.endpoint import Endpoint, EndpointError, Where
+from agreeswarm.rules.exchange import Exchange, Values
+from agreeswarm.rules.gaps import rates
+from agreeswarm.rules.schemes import scheme
+from agreeswarm.bus.signing import Signer, Verifier, for_episode
 
 from .inbox import Exchanges, Filed, Inbox
 from .joining import ConfigUnusable, Pings, fetch_config

@@ -14,8 +14,8 @@ from __future__ import annotations
 import time
 
 from agreeswarm.bus import encode
-from agreeswarm.endpoint import Endpoint
-from agreeswarm.exchange import Exchange
+from agreeswarm.bus.endpoint import Endpoint
+from agreeswarm.rules.exchange import Exchange
 
 
 class Neighbours:

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from agreeswarm.checkpoint import Checkpoint, CheckpointError
+from agreeswarm.files.checkpoint import Checkpoint, CheckpointError
 
 FILE = re.compile(r"^ep-(\d+)\.npz$")
 

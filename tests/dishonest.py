@@ -26,7 +26,8 @@ from __future__ import annotations
 
 import sys
 
-from agreeswarm import exchange, signing
+from agreeswarm.rules import exchange
+from agreeswarm.bus import signing
 
 args = sys.argv[1:]
 victim = int(args[args.index("--victim") + 1])
@@ -100,6 +101,6 @@ def lie(self):
 
 
 exchange.Flood.__init__, exchange.Flood.outgoing = init, lie
-from agreeswarm.swarm_cli import entry  # noqa: E402
+from agreeswarm.cli.parts import entry  # noqa: E402
 
 entry("module", args)

@@ -28,7 +28,8 @@ import time
 
 import zenoh
 
-from agreeswarm import bus, security
+from agreeswarm import bus
+from agreeswarm.bus import security
 
 BOOKS = {"bad": {}, "late": 0, "resent": {}, "duplicates": {}, "slowest_ms": 0.0}
 

@@ -7,8 +7,8 @@ import subprocess
 import sys
 from pathlib import Path
 
-from agreeswarm import netbed
-from agreeswarm.netbed import ip, nft, tools_missing
+from agreeswarm.swarm import netbed
+from agreeswarm.swarm.netbed import ip, nft, tools_missing
 
 HERE = Path(__file__).parent
 __all__ = ["NetBed", "ip", "nft", "tools_missing"]

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from agreeswarm.outputs import CURVE_COLUMNS, read_curve, read_trace, smooth
-from agreeswarm.rerunlog import NO_ACTION, START, read  # noqa: F401 (read: for the tests)
+from agreeswarm.files.outputs import CURVE_COLUMNS, read_curve, read_trace, smooth
+from agreeswarm.files.rerunlog import NO_ACTION, START, read  # noqa: F401 (read: for the tests)
 
 
 def scalars(rows: dict, entity: str) -> tuple[np.ndarray, np.ndarray]:

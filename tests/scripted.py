@@ -11,7 +11,7 @@ import time
 from dataclasses import replace
 
 from agreeswarm.bus import Item, Keys, decode, encode
-from agreeswarm.resend import RELIABLE, Delivery
+from agreeswarm.bus.resend import RELIABLE, Delivery
 
 PATIENT = replace(RELIABLE, initial=60.0, floor=60.0, cap=60.0)  # nothing goes again
 

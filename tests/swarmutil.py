@@ -16,7 +16,7 @@ import time
 import uuid
 from pathlib import Path
 
-from agreeswarm.compare import differences
+from agreeswarm.files.compare import differences
 
 SMALL = ["--modules", "6", "--shape", "3x2", "--steps", "8"]
 

@@ -2,12 +2,12 @@
 import numpy as np
 import pytest
 
-from agreeswarm.agreement import (LINK_NEIGHBOURS, LINK_PAIRS, agree_rewards, agreement_round,
-                                  converged, exchange_table, limit_weights, matrix_power,
-                                  neighbour_average, round_matrix)
+from agreeswarm.rules.agreement import (LINK_NEIGHBOURS, LINK_PAIRS, agree_rewards, agreement_round,
+                                        converged, exchange_table, limit_weights, matrix_power,
+                                        neighbour_average, round_matrix)
 
 NEIGHBOUR_AVERAGE, PAIRWISE = LINK_NEIGHBOURS, LINK_PAIRS  # the links of the two schemes
-from agreeswarm.lattice import Lattice, start_positions
+from agreeswarm.rules.lattice import Lattice, start_positions
 
 # an arm: the rectangle's modules plus a thin arm, as in the paper's Fig. 3a
 ARM = [(x, y) for y in range(2) for x in range(4)] + [(4, 1), (5, 1), (6, 1), (6, 2), (6, 3)]

@@ -8,7 +8,8 @@ from pathlib import Path
 import msgpack
 import pytest
 
-from agreeswarm import bus, security
+from agreeswarm import bus
+from agreeswarm.bus import security
 from agreeswarm.bus import BadMessage, Keys, decode, encode, kinds
 from agreeswarm.bus.schema import markdown
 

@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 from agreeswarm import RunConfig
-from agreeswarm.checkpoint import NAME, Checkpoint, CheckpointError
-from agreeswarm.engine import Engine
-from agreeswarm.sim import simulate
+from agreeswarm.files.checkpoint import NAME, Checkpoint, CheckpointError
+from agreeswarm.engine.engine import Engine
+from agreeswarm.engine.sim import simulate
 
 SMALL = ["--modules", "6", "--shape", "3x2", "--steps", "8"]
 

@@ -6,9 +6,9 @@ verdict on either side."""
 import numpy as np
 import pytest
 
-from agreeswarm.experiments import claims as C
-from agreeswarm.experiments.analysis import ArmData
-from agreeswarm.experiments.arms import ARMS
+from agreeswarm.cli.experiments import claims as C
+from agreeswarm.cli.experiments.analysis import ArmData
+from agreeswarm.cli.experiments.arms import ARMS
 
 SPREAD = np.array([1.0, 2.0, 3.0, 4.0, 5.0]) - 3.0  # five runs, s.e. of a mean 0.71
 EPISODES = 400

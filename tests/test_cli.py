@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from agreeswarm.cli import build_parser, main
-from agreeswarm.outputs import CURVE_COLUMNS, read_trace
+from agreeswarm.files.outputs import CURVE_COLUMNS, read_trace
 
 SMALL = ["--modules", "6", "--shape", "3x2", "--steps", "10", "--episodes", "25", "--quiet"]
 
@@ -187,7 +187,7 @@ def test_ctrl_c_is_said_by_a_part_alone_and_left_to_swarm_run_by_its_children(
         capsys, monkeypatch, command):
     """Interrupted, a swarm world or module says so; one of swarm run's (--parent) leaves
     the one line to the launcher. Both exit 130."""
-    from agreeswarm import swarm_cli
+    from agreeswarm.cli import parts as swarm_cli
     from agreeswarm.args import OneLineParser
 
     def interrupted(args):

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from agreeswarm.cli import main
-from agreeswarm.experiments import cluster
+from agreeswarm.cli.experiments import cluster
 from swarmutil import Group, free_port, wait_for
 
 dask = pytest.importorskip("dask.distributed", reason="the extra .[cluster] is not installed")

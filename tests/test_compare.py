@@ -4,7 +4,7 @@ import json
 import numpy as np
 
 from agreeswarm import RunConfig, simulate
-from agreeswarm.compare import differences
+from agreeswarm.files.compare import differences
 
 CFG = dict(modules=6, shape=(3, 2), steps=8, episodes=5, condition="agree-all")
 

@@ -4,8 +4,8 @@ import pytest
 
 from agreeswarm import RunConfig
 from agreeswarm import CONDITIONS
-from agreeswarm.engine import Engine
-from agreeswarm.lattice import Lattice
+from agreeswarm.engine.engine import Engine
+from agreeswarm.rules.lattice import Lattice
 
 SMALL = dict(modules=6, shape=(3, 2), steps=12, alpha_start=0.2, alpha_end=0.05,
              alpha_episodes=40, beta_start=1.0, beta_end=3.0, beta_episodes=40)
@@ -61,7 +61,7 @@ def test_eq6_agree_all_with_flood_mean_is_the_central_learner_to_the_last_bit():
 def test_flood_ends_where_neighbour_average_converges(condition):
     """flood's value is the (n_i + 1)-weighted mean, neighbour-average's limit, in a
     diameter of rounds instead of hundreds."""
-    from agreeswarm.agreement import LINK_NEIGHBOURS, agree_rewards, exchange_table
+    from agreeswarm.rules.agreement import LINK_NEIGHBOURS, agree_rewards, exchange_table
     cfg = RunConfig(**SMALL, episodes=15, condition=condition, agreement="flood", seed=8)
     for rec in Engine(cfg).episodes():
         lat = Lattice(rec.final_positions, steps=0)
@@ -153,9 +153,9 @@ def _replay_reference(cfg):
     """Rebuild each episode's rewards and updates from its trace with the shared rules
     (Lattice, agreement_round, gaps_update): an independent walk through MODEL.md's
     condition table, to compare with the compiled episode."""
-    from agreeswarm.agreement import agree_rewards, agreement_round, exchange_table
-    from agreeswarm.gaps import gaps_update, initial_thetas, rates
-    from agreeswarm.schemes import scheme as scheme_of
+    from agreeswarm.rules.agreement import agree_rewards, agreement_round, exchange_table
+    from agreeswarm.rules.gaps import gaps_update, initial_thetas, rates
+    from agreeswarm.rules.schemes import scheme as scheme_of
     cfg = cfg.resolved()
     scheme = scheme_of(cfg.agreement).links
     theta = initial_thetas(cfg)

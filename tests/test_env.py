@@ -8,12 +8,13 @@ from gymnasium.error import ResetNeeded  # noqa: E402
 from gymnasium.utils.env_checker import data_equivalence  # noqa: E402
 from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test  # noqa: E402
 
-from agreeswarm import RunConfig, streams  # noqa: E402
-from agreeswarm.config import ConfigError  # noqa: E402
-from agreeswarm.engine import Engine  # noqa: E402
-from agreeswarm.env import LatticeParallelEnv, env as aec_env, parallel_env  # noqa: E402
-from agreeswarm.outputs import read_trace  # noqa: E402
-from agreeswarm.sim import simulate  # noqa: E402
+from agreeswarm import RunConfig  # noqa: E402
+from agreeswarm.rules import streams  # noqa: E402
+from agreeswarm.rules.config import ConfigError  # noqa: E402
+from agreeswarm.engine.engine import Engine  # noqa: E402
+from agreeswarm.engine.env import LatticeParallelEnv, env as aec_env, parallel_env  # noqa: E402
+from agreeswarm.files.outputs import read_trace  # noqa: E402
+from agreeswarm.engine.sim import simulate  # noqa: E402
 
 SMALL = dict(modules=6, shape=(3, 2), steps=8)
 VARIANTS = [{}, dict(arbitration="simultaneous", wall_support=True),

@@ -5,13 +5,13 @@ import numpy as np
 import pytest
 
 from agreeswarm import RunConfig
-from agreeswarm.agreement import limit_weights
+from agreeswarm.rules.agreement import limit_weights
 from agreeswarm.cli import main
-from agreeswarm.evaluate import (agreed_reward, classify, episode_draws, evaluate_policies,
-                                 mean_face_neighbours, run_test_episode)
-from agreeswarm.lattice import Lattice, start_positions
-from agreeswarm.outputs import write_config, write_json, write_policies
-from agreeswarm import streams
+from agreeswarm.engine.evaluate import (agreed_reward, classify, episode_draws, evaluate_policies,
+                                        mean_face_neighbours, run_test_episode)
+from agreeswarm.rules.lattice import Lattice, start_positions
+from agreeswarm.files.outputs import write_config, write_json, write_policies
+from agreeswarm.rules import streams
 
 
 def rule(o):

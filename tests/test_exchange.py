@@ -6,10 +6,10 @@ import random
 import numpy as np
 import pytest
 
-from agreeswarm.agreement import LINK_NEIGHBOURS, LINK_PAIRS, agree_end, exchange_table
-from agreeswarm.exchange import Flood, Refused, Rounds, Values
-from agreeswarm.lattice import Lattice, start_positions
-from agreeswarm.state import Counts, Robot, Rules
+from agreeswarm.rules.agreement import LINK_NEIGHBOURS, LINK_PAIRS, agree_end, exchange_table
+from agreeswarm.rules.exchange import Flood, Refused, Rounds, Values
+from agreeswarm.rules.lattice import Lattice, start_positions
+from agreeswarm.rules.state import Counts, Robot, Rules
 
 ARM = [(x, y) for y in range(2) for x in range(4)] + [(4, 1), (5, 1), (6, 1), (6, 2), (6, 3)]
 SHAPES = {"rectangle": start_positions(5, 3).tolist(), "arm": ARM,
@@ -166,7 +166,7 @@ def test_a_signed_flood_drops_a_badly_signed_record_even_from_its_origin():
     Module 1 checks it though it came from module 0 itself, drops it and lists (0, 0);
     so module 2 never gets it, and never blames module 1. Without the bad signature every
     module takes every record."""
-    from agreeswarm import signing
+    from agreeswarm.bus import signing
     keys = [signing.new_key() for _ in range(3)]
     verifier = signing.Verifier([pub for _, pub in keys])
     lat, R, C, N_o = robot_counts(SHAPES["line"][:3], seed=4)
@@ -201,7 +201,7 @@ def test_fixed_rounds_are_the_step_exchanges():
     ms = {i: Rounds(i, Values.reward(R[i]), table[i, :n_links[i]].tolist(), False,
                     n_modules=lat.n, fixed=2) for i in range(lat.n)}
     drive(ms, random.Random(3))
-    from agreeswarm.agreement import agreement_round
+    from agreeswarm.rules.agreement import agreement_round
     x = R.reshape(-1, 1)
     for _ in range(2):
         x = agreement_round(x, table, n_links, LINK_NEIGHBOURS)

@@ -8,10 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agreeswarm import conditions, schemes
-from agreeswarm.conditions import Condition
-from agreeswarm.config import ConfigError, RunConfig
-from agreeswarm.schemes import Family, Scheme
+from agreeswarm.rules import conditions, schemes
+from agreeswarm.rules.conditions import Condition
+from agreeswarm.rules.config import ConfigError, RunConfig
+from agreeswarm.rules.schemes import Family, Scheme
 from swarmutil import SMALL, Group, assert_same_run, free_port, run, swarm_cmd, unique_name
 
 PLUGINS = Path(__file__).parent / "plugins"
@@ -47,7 +47,7 @@ def test_a_new_condition_runs_in_the_engine_and_the_swarm_alike(tmp_path, plugin
     assert_same_run(tmp_path / "swarm", tmp_path / "sim")
     # the row did what it says: every module's update used the true mean reward, and
     # the counts were agreed on (rounds ran), unlike common-reward
-    from agreeswarm.outputs import read_curve, read_trace
+    from agreeswarm.files.outputs import read_curve, read_trace
     ends = [x for x in read_trace(tmp_path / "sim" / "trace.jsonl") if "end" in x]
     curve = read_curve(tmp_path / "sim" / "curve.csv")
     assert len(ends) == 4
@@ -84,7 +84,7 @@ def test_a_scheme_family_without_code_is_refused_at_configuration(monkeypatch):
 
 
 def test_a_kind_the_engine_has_but_the_node_lacks_is_refused(monkeypatch):
-    from agreeswarm import inputs
+    from agreeswarm.rules import inputs
     monkeypatch.delitem(inputs.COUNTS, "central")
     with pytest.raises(ConfigError, match=r"counts 'central' has no code in the module node"):
         RunConfig(condition="centralized").resolved()

@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from agreeswarm.gaps import (choose_action, gaps_update, init_theta, log_likelihood, policy_row,
-                             schedule)
+from agreeswarm.rules.gaps import (choose_action, gaps_update, init_theta, log_likelihood,
+                                   policy_row, schedule)
 
 
 def probs(theta_row, beta):

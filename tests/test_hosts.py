@@ -6,7 +6,8 @@ import os
 
 import pytest
 
-from agreeswarm import hosts, security
+from agreeswarm.cli import hosts
+from agreeswarm.bus import security
 from agreeswarm.cli import main
 from agreeswarm.exits import UsageError
 

@@ -80,10 +80,10 @@ def test_the_graph_is_read_from_the_sources():
     mods = modules()
     g = {n: imports(n, p, set(mods)) for n, p in mods.items()}
     assert "agreeswarm.exits" in g["agreeswarm.cli"]
-    assert "agreeswarm.engine" in g["agreeswarm.sim"]
-    assert "agreeswarm.bus.kinds" in g["agreeswarm.endpoint"]  # from .bus import kinds as K
-    assert "agreeswarm.launcher" in g["agreeswarm.swarm_cli"]  # inside cmd_run
-    assert "agreeswarm.swarm_cli" in g["agreeswarm.module_node.__main__"]
+    assert "agreeswarm.engine.engine" in g["agreeswarm.engine.sim"]
+    assert "agreeswarm.bus.kinds" in g["agreeswarm.bus.endpoint"]  # from . import kinds as K
+    assert "agreeswarm.cli.launcher" in g["agreeswarm.cli.run"]  # inside cmd_run
+    assert "agreeswarm.cli.parts" in g["agreeswarm.cli.module"]
     assert "agreeswarm.module_node.inbox" in g["agreeswarm.module_node.node"]
     toy = {"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}
     assert circles(toy) == [["a", "b", "c"]]

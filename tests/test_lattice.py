@@ -4,7 +4,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from agreeswarm.lattice import (OFFSETS, Lattice, is_connected, is_tethered, start_positions)
+from agreeswarm.rules.lattice import (OFFSETS, Lattice, is_connected, is_tethered, start_positions)
 
 N, NE, E, SE, S, SW, W, NW = range(1, 9)
 

@@ -7,10 +7,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from agreeswarm import RunConfig
-from agreeswarm.config import ConfigError
-from agreeswarm.lattice import (OFFSETS, SIMULTANEOUS, SIMULTANEOUS_GREEDY, Lattice,
-                                is_connected, is_tethered)
-from agreeswarm.state import Physics
+from agreeswarm.rules.config import ConfigError
+from agreeswarm.rules.lattice import (OFFSETS, SIMULTANEOUS, SIMULTANEOUS_GREEDY, Lattice,
+                                      is_connected, is_tethered)
+from agreeswarm.rules.state import Physics
 
 N, NE, E, SE, S, SW, W, NW = range(1, 9)
 WALL = Physics(wall_support=True)

@@ -6,9 +6,9 @@ import sys
 import time
 
 from agreeswarm import exits
-from agreeswarm.launcher import WORLD, Forked, Swarm, _supervise
-from agreeswarm.swarm_cli import MODULE_ENTRY
-from agreeswarm.zygote import Zygote
+from agreeswarm.cli.launcher import WORLD, Forked, Swarm, _supervise
+from agreeswarm.cli.parts import MODULE_ENTRY
+from agreeswarm.swarm.zygote import Zygote
 
 
 def wait(p, seconds=30.0):

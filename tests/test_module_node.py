@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from agreeswarm.bus import Keys, decode, encode
-from agreeswarm.config import RunConfig
+from agreeswarm.rules.config import RunConfig
 from agreeswarm.module_node.node import ModuleNode, NodeError, Phase, Stopped
 from agreeswarm.module_node.state import ModuleStates
-from agreeswarm.resend import RELIABLE
+from agreeswarm.bus.resend import RELIABLE
 from scripted import PATIENT, RUN, ScriptedBus, alive, item
 
 KEYS = Keys("unit")

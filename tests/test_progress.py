@@ -8,11 +8,11 @@ import io
 import pytest
 from rich.console import Console
 
-from agreeswarm import progress
-from agreeswarm.experiments import PROFILES, plan
-from agreeswarm.experiments.sweep import SweepProgress
-from agreeswarm.progress import Progress
-from agreeswarm.watch.command import RunView
+from agreeswarm.files import progress
+from agreeswarm.cli.experiments import PROFILES, plan
+from agreeswarm.cli.experiments.sweep import SweepProgress
+from agreeswarm.files.progress import Progress
+from agreeswarm.cli.watch.command import RunView
 
 
 class Clock:

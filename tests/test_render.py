@@ -5,8 +5,8 @@ from PIL import Image
 
 from agreeswarm import RunConfig, simulate
 from agreeswarm.cli import main
-from agreeswarm.outputs import read_trace
-from agreeswarm.render import Episode, episode_from_trace, text_frame
+from agreeswarm.files.outputs import read_trace
+from agreeswarm.engine.render import Episode, episode_from_trace, text_frame
 
 
 @pytest.fixture(scope="module")

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from agreeswarm.cli import main
-from agreeswarm.experiments import (ARMS, PROFILES, plan, shared_level, time_to)
-from agreeswarm.stats import betainc, mean_se, t_cdf, t_sf, welch
+from agreeswarm.cli.experiments import (ARMS, PROFILES, plan, shared_level, time_to)
+from agreeswarm.cli.experiments.stats import betainc, mean_se, t_cdf, t_sf, welch
 
 TINY_RUNS = len(ARMS) * PROFILES["tiny"].seeds
 FIGURES = ("fig2a.png", "fig2b.png", "fig4a.png", "fig4b.png")
@@ -61,7 +61,7 @@ def test_tiny_profile_writes_the_report_and_every_figure(tiny):
 
 @pytest.mark.swarm  # a whole run in a process of its own: the slow tier
 def test_tiny_sensitivity_profile_judges_each_setting(tmp_path):
-    from agreeswarm.experiments import sensitivity
+    from agreeswarm.cli.experiments import sensitivity
     out = tmp_path / "sens"
     assert main(["reproduce", "--profile", "tiny-sensitivity", "--out", str(out), "--jobs",
                  "2", "--quiet"]) == 0
@@ -84,7 +84,7 @@ def test_tiny_sensitivity_profile_judges_each_setting(tmp_path):
 @pytest.mark.swarm  # swarm runs check the traffic: the slow tier
 def test_tiny_scaling_profile_learns_at_each_size_and_checks_the_traffic(tmp_path):
     import csv
-    from agreeswarm.experiments import scaling
+    from agreeswarm.cli.experiments import scaling
     out = tmp_path / "scaling"
     assert main(["reproduce", "--profile", "tiny-scaling", "--out", str(out), "--jobs",
                  "2", "--quiet"]) == 0

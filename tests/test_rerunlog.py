@@ -13,10 +13,10 @@ pytest.importorskip("rerun", reason="needs the viewer extra: pip install -e '.[v
 from agreeswarm import RunConfig, simulate  # noqa: E402
 from agreeswarm.bus import decode, encode, frame_fields  # noqa: E402
 from agreeswarm.cli import main  # noqa: E402
-from agreeswarm.outputs import read_curve, read_trace  # noqa: E402
-from agreeswarm.render import episode_from_test  # noqa: E402
-from agreeswarm.rerunlog import Recording, lattice_episode  # noqa: E402
-from agreeswarm.watch.web import Feed, viewers  # noqa: E402
+from agreeswarm.files.outputs import read_curve, read_trace  # noqa: E402
+from agreeswarm.engine.render import episode_from_test  # noqa: E402
+from agreeswarm.files.rerunlog import Recording, lattice_episode  # noqa: E402
+from agreeswarm.cli.watch.web import Feed, viewers  # noqa: E402
 from rrdutil import check_curve, check_lattice, frames, read, scalars  # noqa: E402
 
 SMALL = ["--modules", "6", "--shape", "3x2", "--steps", "8"]

@@ -2,7 +2,7 @@
 from requests sent once, and a timeout that doubles at each try."""
 import math
 
-from agreeswarm.resend import DATAGRAM, RELIABLE, Resend
+from agreeswarm.bus.resend import DATAGRAM, RELIABLE, Resend
 
 
 def test_a_peer_that_does_not_answer_is_due_again_and_again_each_time_later():

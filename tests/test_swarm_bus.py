@@ -127,8 +127,8 @@ def test_bad_arguments_exit_2_with_one_line(args, why):
 def test_launch_files_resolve():
     from pathlib import Path
 
-    from agreeswarm.config import RunConfig, load_toml
-    from agreeswarm.swarm_settings import LAUNCH_KEYS
+    from agreeswarm.rules.config import RunConfig, load_toml
+    from agreeswarm.swarm.swarm_settings import LAUNCH_KEYS
     files = sorted((Path(__file__).parent.parent / "launch").glob("*.toml"))
     assert {f.stem for f in files} >= {"fig2a-dgaps", "fig2b-agree-all-x10", "fig4a-agree-all",
                                        "fig4b-centralized"}

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from agreeswarm import bus, exits
-from agreeswarm.outputs import read_curve, read_trace
+from agreeswarm.files.outputs import read_curve, read_trace
 from swarmutil import (SMALL, Group, assert_same_run, free_port, in_session, kill_session,
                        module_pid, open_when_up, our_processes, run, run_id_of, sim, summary,
                        swarm_cmd, unique_name, wait_for)
@@ -166,7 +166,7 @@ def test_a_module_that_does_not_come_back_ends_the_run_cleanly(tmp_path):
     assert len(curve["episode"]) == s["episodes"] >= 3
     theta = np.load(out / "policies.npz")["theta"]
     assert np.isnan(theta[3]).all() and np.isfinite(np.delete(theta, 3, axis=0)).all()
-    from agreeswarm.checkpoint import NAME, Checkpoint
+    from agreeswarm.files.checkpoint import NAME, Checkpoint
     assert Checkpoint.load(out / NAME).episode == s["episodes"]
 
 

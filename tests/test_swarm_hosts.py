@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from agreeswarm.netbed import NetBed, ip, tools_missing
+from agreeswarm.swarm.netbed import NetBed, ip, tools_missing
 from swarmutil import (SMALL, Group, assert_same_run, assert_same_traffic, our_processes, run,
                        sim, summary, swarm_cmd, unique_name, wait_for)
 

@@ -14,7 +14,7 @@ import time
 import pytest
 
 from agreeswarm.bus.transport import transport_of
-from agreeswarm.checkpoint import NAME, Checkpoint
+from agreeswarm.files.checkpoint import NAME, Checkpoint
 from netbed import NetBed, nft, tools_missing
 from swarmutil import SMALL, Group, assert_same_run, free_port, sim, summary, swarm_cmd, \
     unique_name, wait_for

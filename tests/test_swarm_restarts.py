@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from agreeswarm import bus
-from agreeswarm.checkpoint import NAME, Checkpoint
+from agreeswarm.files.checkpoint import NAME, Checkpoint
 from swarmutil import (SMALL, Group, assert_same_run, free_port, kill_session, module_pid,
                        observer_config, open_when_up, our_processes, sim, summary, swarm_cmd,
                        unique_name, wait_for)

@@ -12,7 +12,8 @@ import time
 import pytest
 import zenoh
 
-from agreeswarm import bus, security
+from agreeswarm import bus
+from agreeswarm.bus import security
 from swarmutil import (SMALL, Group, assert_same_run, free_port, listening, run, run_id_of, sim,
                        summary, swarm_cmd, unique_name, wait_for)
 

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agreeswarm.compare import differences
+from agreeswarm.files.compare import differences
 from swarmutil import (SMALL, Group, assert_same_run, free_port, run, sim, summary, swarm_cmd,
                        unique_name)
 

@@ -17,9 +17,9 @@ import pytest
 
 pytest.importorskip("rerun", reason="needs the viewer extra: pip install -e '.[viewer]'")
 
-from agreeswarm.outputs import read_curve  # noqa: E402
-from agreeswarm.rerunlog import COLOURS, START  # noqa: E402
-from agreeswarm.watch.web import viewers  # noqa: E402
+from agreeswarm.files.outputs import read_curve  # noqa: E402
+from agreeswarm.files.rerunlog import COLOURS, START  # noqa: E402
+from agreeswarm.cli.watch.web import viewers  # noqa: E402
 from browser import Browser, chromium  # noqa: E402
 from rrdutil import check_curve, check_lattice, read, scalars  # noqa: E402
 from swarmutil import SMALL, Group, free_port, run, swarm_cmd, unique_name, wait_for  # noqa: E402

@@ -17,7 +17,7 @@ import time
 import numpy as np
 import pytest
 
-from agreeswarm.outputs import read_curve, read_trace
+from agreeswarm.files.outputs import read_curve, read_trace
 from screen import drawn_cells
 from swarmutil import (Group, free_port, kill_session, module_pid, our_processes, swarm_cmd,
                        unique_name, wait_for)

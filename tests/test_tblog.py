@@ -10,8 +10,8 @@ import pytest
 
 from agreeswarm import RunConfig, simulate
 from agreeswarm.cli import main
-from agreeswarm.outputs import CURVE_COLUMNS, read_curve
-from agreeswarm.tblog import IMAGE_TAG, TAGS, encode_scalars, frame, lattice_image
+from agreeswarm.files.outputs import CURVE_COLUMNS, read_curve
+from agreeswarm.files.tblog import IMAGE_TAG, TAGS, encode_scalars, frame, lattice_image
 
 tbx = pytest.importorskip("tensorboardX")
 from tensorboardX.proto import event_pb2, summary_pb2  # noqa: E402
@@ -79,7 +79,7 @@ def test_the_image_shows_each_module_in_its_cell():
     pos = np.array([[0, 0], [1, 0], [3, 2]])
     img = lattice_image(pos, (2, 1))
     blue = (img == (60, 110, 190)).all(axis=2)
-    from agreeswarm.tblog import CELL
+    from agreeswarm.files.tblog import CELL
     x0, y1 = -1, 3  # the picture's first column, and its top row's y
     for x, y in pos:
         r, c = (y1 - y) * CELL + CELL // 2, (x - x0) * CELL + CELL // 2
@@ -99,7 +99,7 @@ def test_a_resumed_run_replaces_the_episodes_it_runs_again(tmp_path):
     event file holds: the new file's SessionLog START makes TensorBoard drop the old
     file's episodes from there on."""
     import time
-    from agreeswarm.tblog import EventWriter
+    from agreeswarm.files.tblog import EventWriter
     first = EventWriter(tmp_path, TAGS)
     first.episodes(0, [np.zeros(100)] * len(TAGS))
     first.close()

@@ -6,11 +6,11 @@ import random
 import numpy as np
 import pytest
 
-from agreeswarm import traffic as T
-from agreeswarm.agreement import LINK_NEIGHBOURS, exchange_table
+from agreeswarm.engine import traffic as T
+from agreeswarm.rules.agreement import LINK_NEIGHBOURS, exchange_table
 from agreeswarm.bus import encode
-from agreeswarm.exchange import Flood, Values
-from agreeswarm.lattice import Lattice
+from agreeswarm.rules.exchange import Flood, Values
+from agreeswarm.rules.lattice import Lattice
 
 RUN = "0123456789abcdef"
 rng = random.Random(5)

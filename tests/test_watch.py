@@ -10,9 +10,9 @@ from rich.console import Console
 from agreeswarm import RunConfig, simulate
 from agreeswarm.bus import BadMessage, Keys, connect, decode, encode, frame_arrays, frame_fields
 from agreeswarm.cli import main
-from agreeswarm.outputs import read_trace
-from agreeswarm.watch.seen import Seen
-from agreeswarm.watch.view import curve_rows, screen
+from agreeswarm.files.outputs import read_trace
+from agreeswarm.cli.watch.seen import Seen
+from agreeswarm.cli.watch.view import curve_rows, screen
 from screen import drawn_cells
 from swarmutil import free_port
 
@@ -144,7 +144,7 @@ def test_no_swarm_at_the_endpoint_is_said_plainly(capsys):
 
 
 def test_a_burst_of_module_lines_leaves_the_launchers_on_screen():
-    from agreeswarm.watch.command import Shown
+    from agreeswarm.cli.watch.command import Shown
     lines = ["module 1: joined", "swarm run: module 3 (pid 9) was killed by SIGKILL; starting "
              "it again (1 of 3)"] + [f"module {i}: back to episode 5 (generation 1)"
                                      for i in range(15)]
@@ -156,7 +156,7 @@ def test_a_burst_of_module_lines_leaves_the_launchers_on_screen():
 
 
 def test_an_svg_that_cannot_be_written_is_said_and_nothing_else_fails(tmp_path, capsys):
-    from agreeswarm.watch.command import save_svg
+    from agreeswarm.cli.watch.command import save_svg
 
     class W:
         seen = Seen(RunConfig(episodes=10).resolved().to_dict())
@@ -170,7 +170,7 @@ def test_an_svg_that_cannot_be_written_is_said_and_nothing_else_fails(tmp_path, 
 def test_a_watcher_ends_only_when_the_worlds_token_stays_gone():
     """The world's token gone for a blink (a reconnect) ends no watcher; gone for more than
     GONE_AFTER seconds, it does; back again, the clock starts afresh."""
-    from agreeswarm.watch.seen import GONE_AFTER, Gone
+    from agreeswarm.cli.watch.seen import GONE_AFTER, Gone
     g = Gone()
     assert not g.over(True, 0.0)
     assert not g.over(False, 1.0) and not g.over(False, 1.0 + GONE_AFTER)

@@ -7,9 +7,9 @@ from dataclasses import replace
 import pytest
 
 from agreeswarm.bus import Keys, decode
-from agreeswarm.config import RunConfig
+from agreeswarm.rules.config import RunConfig
 from agreeswarm.world_server.server import Phase, WorldError, WorldServer
-from agreeswarm.resend import RELIABLE
+from agreeswarm.bus.resend import RELIABLE
 from scripted import PATIENT, ScriptedBus, alive, item
 
 N, E, T = 3, 2, 3
@@ -244,7 +244,7 @@ def test_the_world_sends_frames_and_episodes_only_while_someone_watches(tmp_path
     """Unwatched, nothing of the watch/... kinds goes out. Watched, a frame after every
     step (the configuration trace.jsonl holds next) and each episode's row of curve.csv."""
     from agreeswarm.bus import frame_arrays
-    from agreeswarm.outputs import read_curve, read_trace
+    from agreeswarm.files.outputs import read_curve, read_trace
     for d in ("unwatched", "watched"):
         (tmp_path / d).mkdir()
     w, bus, _ = world(tmp_path / "unwatched")

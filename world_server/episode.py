@@ -7,8 +7,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from agreeswarm.agreement import exchange_table, mean_of
-from agreeswarm.lattice import Lattice, local_rewards, start_positions
+from agreeswarm.rules.agreement import exchange_table, mean_of
+from agreeswarm.rules.lattice import Lattice, local_rewards, start_positions
 
 
 class Episode:

@@ -34,18 +34,18 @@ from pathlib import Path
 
 import numpy as np
 
-from agreeswarm import checkpoint as ck
-from agreeswarm import streams
+from agreeswarm.files import checkpoint as ck
+from agreeswarm.rules import streams
 from agreeswarm.bus import PROTOCOL, BadMessage, Bus, encode, floats, frame_fields, new_run_id
 from agreeswarm.bus.kinds import sent_by_world
-from agreeswarm.conditions import condition
-from agreeswarm.config import RunConfig
-from agreeswarm.endpoint import Endpoint, EndpointError, Where
-from agreeswarm.gaps import rates
-from agreeswarm.outputs import RunRecorder, write_config
-from agreeswarm.resend import Resend
-from agreeswarm.schemes import scheme
-from agreeswarm.tblog import SWARM_TAGS
+from agreeswarm.rules.conditions import condition
+from agreeswarm.rules.config import RunConfig
+from agreeswarm.bus.endpoint import Endpoint, EndpointError, Where
+from agreeswarm.rules.gaps import rates
+from agreeswarm.files.outputs import RunRecorder, write_config
+from agreeswarm.bus.resend import Resend
+from agreeswarm.rules.schemes import scheme
+from agreeswarm.files.tblog import SWARM_TAGS
 
 from .books import Books, traffic
 from .episode import Episode, warm_up

@@ -6,6 +6,14 @@
 | ``keys.py`` | the key expressions of a swarm, built and parsed from that table |
 | ``schema.py`` | payloads encoded and checked from it; the zenoh-cli decoder; the docs' tables |
 | ``session.py`` | Zenoh's configuration, ``connect`` for every process, and ``Bus`` |
+| ``transport.py`` | the two transports, and what each means for an endpoint and a timer |
+| ``resend.py`` | when to send again: a retransmission timer per peer (no I/O) |
+| ``endpoint.py`` | what the world and a module share: sending, the loop of what arrives |
+| ``signing.py`` | records signed by their origin (Ed25519), checked by whoever relays them |
+| ``security.py`` | the closed swarm: certificates, credentials, the routers' access lists |
+
+Above the rules (the tallies' codec, the exchange's records), below everything that
+sends.
 
 ``python -m agreeswarm.bus`` prints the tables of keys and payloads that
 docs/protocol.md shows.

@@ -13,7 +13,7 @@ import msgpack
 import numpy as np
 
 from . import kinds as K
-from ..tallies import tally_values
+from ..rules.tallies import tally_values
 from .kinds import PROTOCOL, ROW_WIDTH, BadMessage
 
 

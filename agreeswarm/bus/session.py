@@ -20,7 +20,7 @@ from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass
 from typing import Callable, Iterator
 
-from ..resend import Resend
+from .resend import Resend
 from .keys import Keys
 from .kinds import TABLE
 from .transport import best_effort, delivery, listening, transport_of
@@ -198,7 +198,7 @@ def connect(role: str, name: str, *, listen: str | None = None, connect: str | N
     with ``user_config`` is reported through ``warn``. A router sizes its receiving
     threads to ``modules``. The transport is the endpoint's (``transport.py``); over
     QUIC each datagram goes ``copies`` times. Failures are ConnectError."""
-    from .. import security as sec
+    from . import security as sec
     who = {"router": "the router", "world": "the world"}.get(role, role.replace("-", " "))
     try:
         auth = sec.load(credentials, role) if credentials else security

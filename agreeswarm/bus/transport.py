@@ -24,7 +24,7 @@ import socket
 
 from dataclasses import replace
 
-from ..resend import DATAGRAM, RELIABLE, Delivery
+from .resend import DATAGRAM, RELIABLE, Delivery
 from .kinds import TABLE
 
 TRANSPORTS = ("tcp", "quic")

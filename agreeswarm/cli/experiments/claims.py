@@ -1,0 +1,379 @@
+"""The paper's Sect. 4 claims, each one small function judging it on the data.
+
+Every function takes the ``Evidence`` (the runs of every arm, per arm, and the
+random-policy baselines) and returns a ``Claim``: its verdict, the evidence in
+numbers, and, where we differ, why we may. The thresholds are stated in
+``THRESHOLDS``, which the report prints; ``tests/test_claims.py`` shows each verdict
+flipping at its threshold on synthetic results. How a verdict is reached is
+``verdicts.py``.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .stats import welch
+from .analysis import LEARNED_FRACTION
+from .verdicts import (ALPHA, NA, NOT, PARTLY, REPRODUCED, SUPPORTED, THRESHOLDS,  # noqa: F401
+                       Claim, Evidence, better, both, claim, ms, p_text, same)
+
+# --- Sect. 4.3, Fig. 2a ---------------------------------------------------------------------
+
+def step_beats_dgaps(ev: Evidence) -> Claim:
+    a, b = ev.finals("fig2/agree-reward-step"), ev.finals("fig2/dgaps")
+    v, w = better(a, b)
+    return claim(
+        "2a-step-vs-dgaps", "Sect. 4.3, Fig. 2a",
+        "Not-quite-agreeing on a common reward (agree-reward-step) is significantly better "
+        "than each module's own reward (dgaps).", v,
+        f"final {ms(a)} vs {ms(b)}, p = {p_text(w)}",
+        why_not="Our DGAPS learns more than the paper's (see the DGAPS claim), which narrows "
+                "the gap to agree-reward-step.")
+
+
+def step_reward_lower(ev: Evidence) -> Claim:
+    step = ev.finals("fig2/agree-reward-step")
+    used = ev.D["fig2/agree-reward-step"].finals_used
+    v, w = better(step, used)
+    wp = welch(ev.finals("fig2/agree-reward"), step)
+    return claim(
+        "2a-step-lower", "Sect. 4.3, Fig. 2a",
+        "Averaging during the episode (agree-reward-step) stops before agreement has "
+        "converged, which results in lower rewards: the modules' estimates at the end of an "
+        "episode are below the true mean reward.", v,
+        f"final episodes of agree-reward-step: true mean reward {ms(step)}, mean estimate "
+        f"used {ms(used)} (p = {p_text(w)}); learned performance agree-reward "
+        f"{ms(ev.finals('fig2/agree-reward'))} vs agree-reward-step {ms(step)} "
+        f"(p = {p_text(wp)})",
+        why_not="MODEL.md's agree-reward-step adds each step's own displacement to a running "
+                "estimate and makes two full exchange rounds per step (2T rounds an episode); "
+                "the paper does not say how its running estimate was kept.")
+
+
+def agreement_matches_common(ev: Evidence) -> Claim:
+    a, b = ev.finals("fig2/common-reward"), ev.finals("fig2/agree-reward")
+    v, w = same(a, b)
+    return claim(
+        "2a-agree-eq-common", "Sect. 4.3, Fig. 2a",
+        "No significant difference between DGAPS with the given common mean reward and "
+        "agreement run at the end of each episode.", v,
+        f"final common-reward {ms(a)} vs agree-reward {ms(b)}, p = {p_text(w)}",
+        why_not="MODEL.md's neighbour-average agreement converges to the (n_i + 1)-weighted "
+                "mean, not the plain mean (the Fig. 3a effect), so agree-reward learns from a "
+                "different reward than common-reward.")
+
+
+def step_learns_later(ev: Evidence) -> Claim:
+    a, b = ev.lt("fig2/agree-reward-step", "fig2/agree-reward")
+    v, w = better(a, b)
+    return claim(
+        "2a-step-later", "Sect. 4.3, Fig. 2a",
+        "Agreement during locomotion (two exchanges per step) gives a significantly later "
+        "learning convergence than agreement at the end of episodes.", v,
+        f"learning time agree-reward-step {ms(a, 0)} vs agree-reward {ms(b, 0)} episodes, "
+        f"p = {p_text(w)}",
+        why_not="See the claim on lower rewards: with MODEL.md's running estimate and 2 rounds "
+                "per step, agree-reward-step's reward is close to the converged one.")
+
+
+def dgaps_near_random(ev: Evidence) -> Claim:
+    f_dg, f_cr = ev.finals("fig2/dgaps"), ev.finals("fig2/common-reward")
+    dg, cr = float(np.mean(f_dg)), float(np.mean(f_cr))
+    r15, r15_se = ev.random[15]
+    span = cr - r15
+    frac = (dg - r15) / span if span > 0 else math.nan
+    v = NA if not math.isfinite(frac) else (
+        REPRODUCED if frac <= 0.25 else PARTLY if frac <= 0.5 else NOT)
+    evidence = (f"dgaps final {ms(f_dg)}; uniform random policy {r15:.2f} ± {r15_se:.2f}; "
+                f"common-reward {ms(f_cr)}; dgaps covers {frac:.0%} of the way from random to "
+                f"common-reward" if math.isfinite(frac) else
+                f"dgaps final {ms(f_dg)}; common-reward does not beat the random policy")
+    return claim(
+        "2a-dgaps-random", "Sect. 4.3, Fig. 2a",
+        "Basic DGAPS with no agreement fails to learn anything beyond essentially a random "
+        "policy.", v, evidence,
+        why_not="In our model a module's own displacement is a more telling reward than the "
+                "paper found. The paper's simulator [16] is not specified at MODEL.md's level "
+                "of detail; MODEL.md's choices that bear on it: the moves are applied one "
+                "module at a time in a fresh random order, each checked at its own turn; the "
+                "start is a 5x3 rectangle; theta starts uniform on [0, 0.01); and the update "
+                "has no factor beta.")
+
+
+def agreement_above_common(ev: Evidence) -> Claim:
+    sa = ev.D["fig2/agree-reward"].smoothed.mean(axis=0)
+    sc = ev.D["fig2/common-reward"].smoothed.mean(axis=0)
+    above = float(np.mean(sa > sc))
+    v = REPRODUCED if above >= 0.5 else PARTLY if above >= 0.25 else NOT
+    return claim(
+        "2a-agree-above-common", "Sect. 4.3, Fig. 2a",
+        "Agreement at the end of each episode seems to learn better than the given common "
+        "average R for much of the learning curve.", v,
+        f"the mean smoothed agree-reward curve is above common-reward's in {above:.0%} of "
+        f"{ev.D['fig2/dgaps'].episodes} episodes",
+        why_not="The paper itself gives this as an impression ('seems'), without a test.")
+
+
+FIG3A_SOURCES = ("fig2/common-reward", "fig2/agree-reward", "fig2/agree-reward-step",
+                 "fig2/dgaps")
+
+
+def modified_reward(ev: Evidence) -> Claim:
+    tests = [t for k in FIG3A_SOURCES for t in ev.D[k].tests()]
+    pos = [t for t in tests if t["reward_T"] > 1e-9]
+    if pos:
+        lower = float(np.mean([t["agreed_T"] < t["reward_T"] - 1e-9 for t in pos]))
+        ratio = float(np.mean([t["agreed_T"] / t["reward_T"] for t in pos]))
+        stuck_pos = [t for t in pos if t["stuck"]]
+        v = REPRODUCED if (lower >= 0.75 and ratio < 0.9) else PARTLY if lower > 0.5 else NOT
+        evidence = (f"{len(pos)} end configurations (after T test steps) with R > 0: R^ < R "
+                    f"in {lower:.0%}, mean R^/R = {ratio:.2f}")
+        if stuck_pos:
+            evidence += (f"; in the {len(stuck_pos)} from stuck tests mean R^/R = "
+                         f"{np.mean([t['agreed_T'] / t['reward_T'] for t in stuck_pos]):.2f}")
+    else:
+        v, evidence = NA, "no end configuration with a positive mean reward"
+    return claim(
+        "3a-modified-reward", "Sect. 4.3, Fig. 3a",
+        "In configurations that form an arm, the modules with the greatest rewards have the "
+        "fewest neighbours, so neighbour-average agreement converges below the true mean "
+        "reward (the paper's example: R = 2.4, R^ = 0.63).", v, evidence,
+        why_not="In the end configurations our policies reach, rewards are not concentrated "
+                "on weakly connected modules; MODEL.md's neighbour-average limit weights each "
+                "reward by n_i + 1.")
+
+
+def similar_stuck(ev: Evidence) -> Claim:
+    s = {k: ev.D[f"fig2/{k}"].stuck for k in ("common-reward", "agree-reward",
+                                              "agree-reward-step")}
+    pairs = [("common-reward", "agree-reward"), ("common-reward", "agree-reward-step"),
+             ("agree-reward", "agree-reward-step")]
+    ws = [welch(s[a], s[b]) for a, b in pairs]
+    sig = sum(1 for w in ws if math.isfinite(w.p) and w.p < ALPHA)
+    finite = [w for w in ws if math.isfinite(w.p)]
+    v = NA if not finite else REPRODUCED if sig == 0 else PARTLY if sig == 1 else NOT
+    ep2 = ev.D["fig2/dgaps"].episodes
+    return claim(
+        "3b-similar-stuck", "Sect. 4.3, Fig. 3b",
+        "Both types of agreement and the baseline with common reward generate similar numbers "
+        "of non-gait policies (the hypothesis of fewer stuck runs with agreement is not "
+        "supported).", v,
+        "; ".join(f"{k} {ms(s[k], 1)}" for k in s) + " stuck of 10; pairwise p = "
+        + ", ".join(p_text(w) for w in ws),
+        why_not=f"The stuck counts depend on how long the policies learned ({ep2:,} episodes "
+                f"here, 100,000 in the paper) and on the eval criterion, which the paper does "
+                f"not state (ours: 3T steps at the final beta with MODEL.md's test streams, "
+                f"stuck when the CoM advances < 1 cell over the last T).")
+
+
+# --- Sect. 4.4, Fig. 2b ---------------------------------------------------------------------
+
+def _good_level(ev: Evidence) -> float:
+    return LEARNED_FRACTION * float(np.mean(ev.finals("fig2/common-reward")))
+
+
+def experience_earlier(ev: Evidence) -> Claim:
+    level = _good_level(ev)
+    tt = {k: ev.D[k].times_to(level) for k in ("fig2/agree-all-x10", "fig2/common-reward",
+                                               "fig2/dgaps")}
+    v1, w1 = better(tt["fig2/agree-all-x10"], tt["fig2/common-reward"], higher=False)
+    v2, w2 = better(tt["fig2/agree-all-x10"], tt["fig2/dgaps"], higher=False)
+    v = REPRODUCED if (v1 == REPRODUCED and v2 == REPRODUCED) else (
+        NOT if NOT in (v1, v2) and REPRODUCED not in (v1, v2) else
+        NA if NA in (v1, v2) else PARTLY)
+    return claim(
+        "2b-experience-earlier", "Sect. 4.4, Fig. 2b",
+        "Including exchanges of experience counts (agree-all, alpha x10) results in dramatic "
+        "improvement in how early good policies are found.", v,
+        f"episodes to reach {level:.2f} (80% of common-reward's final): agree-all x10 "
+        f"{ms(tt['fig2/agree-all-x10'], 0)}, common-reward {ms(tt['fig2/common-reward'], 0)} "
+        f"(p = {p_text(w1)}), dgaps {ms(tt['fig2/dgaps'], 0)} (p = {p_text(w2)}); final "
+        f"agree-all x10 {ms(ev.finals('fig2/agree-all-x10'))}",
+        why_not="MODEL.md's agree-all averages the counts (the paper's Alg. 2), so with alpha "
+                "x10 its steps are about 10/N of a summed-count update; how much faster it "
+                "learns than one module's own counts depends on that scale.")
+
+
+def scale_matters(ev: Evidence) -> Claim:
+    level = _good_level(ev)
+    x10, x1 = ev.D["fig2/agree-all-x10"].times_to(level), ev.D["fig2/agree-all-x1"].times_to(
+        level)
+    v, w = better(x10, x1, higher=False)
+    return claim(
+        "2b-scale-matters", "Sect. 4.4, Fig. 2b",
+        "There is a significant difference in learning speed between the original learning "
+        "rate and the rate scaled (x10) to account for the averaging of experience.", v,
+        f"episodes to reach {level:.2f}: x10 {ms(x10, 0)}, x1 {ms(x1, 0)}, p = {p_text(w)}; "
+        f"final x10 {ms(ev.finals('fig2/agree-all-x10'))}, x1 "
+        f"{ms(ev.finals('fig2/agree-all-x1'))}",
+        why_not="With MODEL.md's averaged counts, alpha x1 makes steps N times smaller than a "
+                "summed-count update; if both reach the level late or never, the test cannot "
+                "separate them within the profile's episodes.")
+
+
+# --- Sect. 4.4, Fig. 4 and Table 1 ------------------------------------------------------------
+
+def agreement_matches_central(ev: Evidence) -> Claim:
+    fa, fc = ev.finals("fig4a/agree-all"), ev.finals("fig4a/centralized")
+    la, lc = ev.lt("fig4a/agree-all", "fig4a/centralized")
+    va, wa = same(fa, fc)
+    vb, wb = same(la, lc)
+    return claim(
+        "4a-agree-eq-central", "Sect. 4.4, Fig. 4a",
+        "With 15 modules, DGAPS with agreement on reward and experience learns just as fast "
+        "and just as well as centralized GAPS (no significant difference).", both(va, vb),
+        f"final agree-all {ms(fa)} vs centralized {ms(fc)} (p = {p_text(wa)}); learning time "
+        f"{ms(la, 0)} vs {ms(lc, 0)} (p = {p_text(wb)})",
+        why_not="MODEL.md reads Fig. 4's rates as already scaled (alpha_scale = 1) and uses the "
+                "mean form of the centralized update, so both take steps of one size; the "
+                "remaining differences are neighbour-average's weighted reward and counts.")
+
+
+def agreement_below_central_20(ev: Evidence) -> Claim:
+    fc, fa = ev.finals("fig4b/centralized"), ev.finals("fig4b/agree-all")
+    v, w = better(fc, fa)
+    wd = welch(fc, ev.finals("fig4b/dgaps"))
+    return claim(
+        "4b-agree-below-central", "Sect. 4.4, Fig. 4b",
+        "With 20 modules (T=100), agreement-based distributed learning gets significantly "
+        "less reward than centralized GAPS.", v,
+        f"final centralized {ms(fc)} vs agree-all {ms(fa)} (p = {p_text(w)}); dgaps "
+        f"{ms(ev.finals('fig4b/dgaps'))} (vs centralized p = {p_text(wd)})",
+        why_not="With MODEL.md's reading of the Fig. 4 rates (alpha_scale = 1, centralized in "
+                "the mean form), neighbour-average agree-all differs from centralized only "
+                "by its weighted reward and count averages. "
+                + ("In our runs that modification gets agree-all more reward than centralized, "
+                   "not less (see the beyond-the-paper row, where exact pairwise averaging "
+                   "removes the difference)." if w.mean_b > w.mean_a else
+                   "In our runs it costs agree-all less reward than the paper found.")
+                + " With the paper's sum form of the central update and alpha scaled by about "
+                  "N for agreement (its Sect. 3.2), the step sizes would differ between the "
+                  "two, which MODEL.md's reading rules out.")
+
+
+TABLE1_CHECKS = ["DGAPS >= 9/10 at both sizes", "centralized <= agreement at both sizes",
+                 "more non-gait runs at 20 than 15 modules", "centralized < 5/10 at 15 modules"]
+
+
+def table1_nongait(ev: Evidence) -> Claim:
+    m = {k: (float(np.mean(ev.D[f"fig4a/{k}"].stuck)), float(np.mean(ev.D[f"fig4b/{k}"].stuck)))
+         for k in ("dgaps", "centralized", "agree-all")}
+    checks = [m["dgaps"][0] >= 9 and m["dgaps"][1] >= 9,
+              m["centralized"][0] <= m["agree-all"][0] and m["centralized"][1] <= m["agree-all"][1],
+              m["centralized"][1] > m["centralized"][0] and m["agree-all"][1] > m["agree-all"][0],
+              m["centralized"][0] < 5]
+    k_ok = sum(checks)
+    v = REPRODUCED if k_ok == 4 else PARTLY if k_ok >= 2 else NOT
+    return claim(
+        "t1-nongait", "Sect. 4.4, Table 1",
+        "DGAPS always ends in non-gait local optima (10/10); agreement on reward and experience "
+        "is slightly more likely to find non-gait optima than centralized GAPS; both more so "
+        "at 20 modules.", v,
+        "; ".join(f"{k}: {m[k][0]:.1f} / {m[k][1]:.1f}" for k in m) + " (15 / 20 modules). "
+        "Checks: " + ", ".join(f"{n} {'yes' if c else 'no'}"
+                               for n, c in zip(TABLE1_CHECKS, checks)),
+        why_not=f"Our Fig. 4 policies learned {ev.D['fig4a/dgaps'].episodes:,} episodes (the "
+                f"paper's Fig. 4 shows 10,000), and our eval criterion (3T steps at the final "
+                f"beta, stuck when the CoM advances < 1 cell over the last T) may differ from "
+                f"the paper's unstated one. MODEL.md's reading of the Fig. 4 rates "
+                f"(alpha_scale = 1) sets how far each learner gets in that time.")
+
+
+def compact_gaits(ev: Evidence) -> Claim:
+    ca, cc = ev.D["fig4b/agree-all"].compactness(), ev.D["fig4b/centralized"].compactness()
+    v, w = better(ca, cc)
+    return claim(
+        "5-compact-gaits", "Sect. 4.4, Fig. 5",
+        "Gaits found by agreement are more compact than those found by centralized GAPS "
+        "(20 modules).", v,
+        f"mean face neighbours per module in gait tests: agree-all {ms(ca)} vs centralized "
+        f"{ms(cc)}, p = {p_text(w)}; final width {ms(ev.D['fig4b/agree-all'].widths(), 1)} vs "
+        f"{ms(ev.D['fig4b/centralized'].widths(), 1)} cells",
+        why_not="The paper shows one example gait per method (Fig. 5); the difference need "
+                "not hold on average.")
+
+
+# --- beyond the paper ----------------------------------------------------------------------
+
+def pairwise_closes_the_gap(ev: Evidence) -> Claim:
+    fp, fa, fc = (ev.finals(k) for k in ("fig4b/agree-all-pairwise", "fig4b/agree-all",
+                                         "fig4b/centralized"))
+    gap, _ = better(fc, fa)  # the paper's Fig. 4b gap
+    vs, ws_ = same(fp, fc)
+    wna = welch(fa, fp)  # neighbour-average vs pairwise
+    differs = math.isfinite(wna.p) and wna.p < ALPHA
+    if not math.isfinite(ws_.p) or not math.isfinite(wna.p):
+        vv, note = NA, "too few runs to test"
+    elif gap == REPRODUCED:
+        above = differs and wna.mean_b > wna.mean_a
+        vv = REPRODUCED if (vs == REPRODUCED and above) else (
+            PARTLY if (vs == REPRODUCED or above) else NOT)
+        note = ("neighbour-average agree-all is significantly below centralized, as in the "
+                "paper; pairwise " + ("matches centralized" if vs == REPRODUCED else
+                                      "does not match centralized") +
+                (" and is significantly above neighbour-average" if above else ""))
+    else:
+        direction = "above" if fa.mean() > fc.mean() else "below"
+        if vs == REPRODUCED and differs:
+            vv = PARTLY
+            note = (f"pairwise matches centralized, as Eq. 6 predicts, and neighbour-average "
+                    f"differs significantly from pairwise: its modified reward changes what "
+                    f"is learned. But neighbour-average agree-all is {direction} centralized "
+                    f"here, so there is no Fig. 4b gap for pairwise agreement to close")
+        elif vs == REPRODUCED:
+            vv = PARTLY
+            note = ("pairwise matches centralized, as Eq. 6 predicts, but neighbour-average "
+                    "agree-all does not differ significantly from either, so the modified "
+                    "reward shows no effect here")
+        else:
+            vv, note = NOT, "pairwise agree-all does not match centralized"
+    return Claim(
+        "beyond-pairwise", "beyond the paper (Sect. 4.4, Sect. 5)",
+        "The Fig. 4b gap comes from neighbour averaging modifying the reward; exact pairwise "
+        "averaging (Eq. 5) would not modify it, so agree-all with pairwise agreement should "
+        "match centralized GAPS.", SUPPORTED[vv],
+        f"final pairwise {ms(fp)} vs centralized {ms(fc)} (p = {p_text(ws_)}) and vs "
+        f"neighbour-average agree-all {ms(fa)} (p = {p_text(wna)}); {note}",
+        "With pairwise agreement to convergence and alpha_scale = 1, agree-all makes the "
+        "centralized mean-form update exactly (MODEL.md, Eq. 6), up to the modules' separate "
+        "initial thetas and the agreement tolerance.")
+
+
+FEW_ROUNDS = 0.05  # "a few percent of neighbour-average's rounds"
+
+
+def flood_matches_neighbour_average(ev: Evidence) -> Claim:
+    parts, verdicts, ratios = [], [], []
+    for g, size in (("fig4a", 15), ("fig4b", 20)):
+        f, na = ev.D[f"{g}/agree-all-flood"], ev.D[f"{g}/agree-all"]
+        v, w = same(f.finals, na.finals)
+        ratio = float(np.mean(f.rounds_final)) / max(float(np.mean(na.rounds_final)), 1e-12)
+        verdicts.append(v)
+        ratios.append(ratio)
+        parts.append(f"{size} modules: final flood {ms(f.finals)} vs neighbour-average "
+                     f"{ms(na.finals)} (p = {p_text(w)}), rounds {np.mean(f.rounds_final):.1f} "
+                     f"vs {np.mean(na.rounds_final):.1f} ({ratio:.1%})")
+    v = both(*verdicts)
+    if v == REPRODUCED and max(ratios) > FEW_ROUNDS:
+        v = PARTLY
+    return Claim(
+        "beyond-flood", "beyond the paper (exact agreement in a few rounds)",
+        f"agree-all with flood agreement, which ends exactly at neighbour-average's limit, "
+        f"learns as neighbour-average agree-all does (no significant difference), with at "
+        f"most {FEW_ROUNDS:.0%} of its rounds.", SUPPORTED[v], "; ".join(parts),
+        "flood relays every module's record and takes the (n_i + 1)-weighted mean: the "
+        "value neighbour-average converges to, without its tolerance. The two differ only "
+        "where neighbour-average stops short of its limit.")
+
+
+CLAIMS = [step_beats_dgaps, step_reward_lower, agreement_matches_common, step_learns_later,
+          dgaps_near_random, agreement_above_common, modified_reward, similar_stuck,
+          experience_earlier, scale_matters, agreement_matches_central,
+          agreement_below_central_20, table1_nongait, compact_gaits, pairwise_closes_the_gap,
+          flood_matches_neighbour_average]
+
+
+def judge(ev: Evidence) -> list[Claim]:
+    """Every claim, in the report's order."""
+    return [c(ev) for c in CLAIMS]
