@@ -35,9 +35,11 @@ import harness  # noqa: E402
 CHILD = r"""
 import hashlib, itertools, json, sys
 import numpy as np
-from agreeswarm import CONDITIONS, RunConfig
-from agreeswarm.config import ConfigError
-from agreeswarm.engine import Engine
+from agreeswarm import CONDITIONS, ConfigError, RunConfig
+try:
+    from agreeswarm.engine.engine import Engine
+except ImportError:  # a build from before the layers (issue 38)
+    from agreeswarm.engine import Engine
 
 SCHEMES = ["neighbour-average", "pairwise", "flood", "flood-mean"]
 setup = json.loads(sys.argv[1]) if len(sys.argv) > 1 else {}

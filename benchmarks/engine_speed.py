@@ -40,8 +40,7 @@ import harness  # noqa: E402
 # a child, in the build's interpreter: time simulate() per (condition, scheme)
 CHILD = r"""
 import json, sys, tempfile, time
-from agreeswarm import RunConfig
-from agreeswarm.sim import simulate
+from agreeswarm import RunConfig, simulate
 episodes, specs = int(sys.argv[1]), json.loads(sys.argv[2])
 setup = json.loads(sys.argv[3]) if len(sys.argv) > 3 else {}
 out = []

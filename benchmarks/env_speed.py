@@ -1,4 +1,4 @@
-"""Steps per second of the PettingZoo env (agreeswarm/env.py) beside the compiled engine's.
+"""Steps per second of the PettingZoo env (agreeswarm/engine/env.py) beside the compiled engine's.
 
     python benchmarks/env_speed.py [--steps 50000] [--modules 15] [--pairs 3]
 

@@ -93,7 +93,10 @@ def engine(episodes: int, pairs: int) -> None:
 EPISODES = r"""
 import sys
 from agreeswarm.bus import connect
-from agreeswarm.watch.command import Watcher
+try:
+    from agreeswarm.cli.watch.command import Watcher
+except ImportError:  # a build from before the layers (issue 38)
+    from agreeswarm.watch.command import Watcher
 ep, name, config = sys.argv[1:4]
 with connect("observer", name, connect=ep, mode="client", user_config=config,
              retry_for=60) as bus:
@@ -191,7 +194,7 @@ sys.path.insert(0, str(Path(agreeswarm.__file__).resolve().parent.parent / "test
 import test_world_server as T
 from scripted import ScriptedBus, alive
 from agreeswarm.bus import Keys
-from agreeswarm.config import RunConfig
+from agreeswarm import RunConfig
 from agreeswarm.world_server.server import WorldServer
 episodes, rerun = int(sys.argv[1]), None if sys.argv[2] == "none" else int(sys.argv[2])
 T.N, T.E = 15, episodes

@@ -49,7 +49,10 @@ def build(text: str) -> tuple[str, str, list[str]]:
 WATCHER = r"""
 import sys, time
 from agreeswarm.bus import connect
-from agreeswarm.watch.command import Watcher
+try:
+    from agreeswarm.cli.watch.command import Watcher
+except ImportError:  # a build from before the layers (issue 38)
+    from agreeswarm.watch.command import Watcher
 ep, name, config = sys.argv[1:4]
 with connect("observer", name, connect=ep, mode="client", user_config=config,
              retry_for=60) as bus:

@@ -35,7 +35,7 @@ sys.path.insert(0, str(Path(agreeswarm.__file__).resolve().parent.parent / "test
 import test_world_server as T
 from scripted import ScriptedBus, alive
 from agreeswarm.bus import Keys
-from agreeswarm.config import RunConfig
+from agreeswarm import RunConfig
 from agreeswarm.world_server.server import WorldServer
 episodes, watched = int(sys.argv[1]), sys.argv[2] == "1"
 T.N, T.E = 15, episodes

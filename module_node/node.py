@@ -4,7 +4,7 @@ stream (``learner.py``).
 Its episode reads top to bottom in ``_episode``: T timesteps (its observation in, its
 action out, what its move did, and with step exchanges an agreement after each step),
 then its condition's end (an agreement with its neighbours, ``_exchange``; everyone's
-counts, ``_gather``; or nothing), the GAPS update (``agreeswarm/inputs.py``) and done.
+counts, ``_gather``; or nothing), the GAPS update (``agreeswarm/rules/inputs.py``) and done.
 It is a generator: where it must wait for a message it yields a ``Wait``, and the node
 goes on with it once what it waits for has come. Everything that arrives is filed by
 the handlers (``inbox.py``); what it sends is kept to send again (``outbox.py``).

@@ -7,7 +7,7 @@ when it fires, mine goes again, as a POKE. A partner that sends me a copy of a m
 took already has not heard me: it gets mine again, as an ANSWER (an ANSWER itself is
 never answered). Both send through the node's ``Endpoint`` methods (``send``,
 ``again``, ``copy_came``), which count what goes again; what an exchange computes is
-``agreeswarm/exchange.py``.
+``agreeswarm/rules/exchange.py``.
 """
 from __future__ import annotations
 

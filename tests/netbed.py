@@ -1,4 +1,4 @@
-"""The tests' network bed: agreeswarm/netbed.py (namespaces, veth pairs, loss, outages),
+"""The tests' network bed: agreeswarm/swarm/netbed.py (namespaces, veth pairs, loss, outages),
 with the delay and jitter of real links: ``netproxy.py``, in the router host, in front
 of the router for each module host (this kernel has no netem)."""
 from __future__ import annotations

@@ -95,7 +95,7 @@ def sim(out: Path, args: list[str]) -> None:
 
 
 def assert_same_run(swarm_out: Path, sim_out: Path, rounds: bool = True) -> None:
-    """MODEL.md's promise (agreeswarm.compare): the integer fields of the traces are
+    """MODEL.md's promise (agreeswarm.files.compare): the integer fields of the traces are
     identical; rewards and theta agree within 1e-9; so do the curves, with identical
     agreement rounds (unless ``rounds`` is false)."""
     diff = differences(swarm_out, sim_out, rounds=rounds)
@@ -103,7 +103,7 @@ def assert_same_run(swarm_out: Path, sim_out: Path, rounds: bool = True) -> None
 
 
 def assert_same_traffic(swarm_out: Path, sim_out: Path) -> None:
-    """The engine's prediction of every kind it counts (agreeswarm/traffic.py) is what the
+    """The engine's prediction of every kind it counts (agreeswarm/engine/traffic.py) is what the
     swarm's processes counted of their first sends, message for message and byte for
     byte."""
     got, want = summary(swarm_out)["traffic"], summary(sim_out)["traffic"]

@@ -1,4 +1,5 @@
-"""The PettingZoo env (agreeswarm/env.py): PettingZoo's API, the engine's episodes, bad input."""
+"""The PettingZoo env (agreeswarm/engine/env.py): PettingZoo's API, the engine's episodes,
+bad input."""
 import numpy as np
 import pytest
 

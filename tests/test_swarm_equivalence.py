@@ -3,7 +3,7 @@ Zenoh) and `swarm sim` (one process) give the same run for every condition.
 
 The integer fields of the traces are identical, rewards and theta agree within
 1e-9 and the agreement rounds are the same, on every run; and what the engine predicts
-the swarm sends (agreeswarm/traffic.py) is what its processes counted.
+the swarm sends (agreeswarm/engine/traffic.py) is what its processes counted.
 """
 import pytest
 

@@ -29,7 +29,7 @@ HERE = Path(__file__).parent
 
 @pytest.fixture
 def hosts():
-    """The network bed's router host and two hosts (agreeswarm/netbed.py): host k is
+    """The network bed's router host and two hosts (agreeswarm/swarm/netbed.py): host k is
     10.80.k.2, and reaches the router host at 10.80.k.1."""
     missing = tools_missing(("ip",))
     if missing:

@@ -1,7 +1,7 @@
 """A closed swarm: every process proves who it is, and may speak only as itself.
 
 swarm run makes a user and password for the world, each module and an observer, and
-its router enforces an access list that denies by default (agreeswarm/security.py).
+its router enforces an access list that denies by default (agreeswarm/bus/security.py).
 A rogue without credentials cannot join; module 5's credentials cannot speak for
 module 3; bad credentials and certificates fail at once, naming the process."""
 import json

@@ -1,4 +1,4 @@
-"""The engine's count of the wire (agreeswarm/traffic.py): each kind's size is msgpack's
+"""The engine's count of the wire (agreeswarm/engine/traffic.py): each kind's size is msgpack's
 for the payload ``encode`` makes, and a flood's relays are those exchange.Flood sends.
 (tests/test_swarm_equivalence.py holds the whole prediction against real swarms.)"""
 import random

@@ -423,6 +423,6 @@ def load(path: str | Path, role: str | None = None) -> dict:
     return data
 
 
-if __name__ == "__main__":  # python -m agreeswarm.security NAME N: the router's access list
+if __name__ == "__main__":  # python -m agreeswarm.bus.security NAME N: the router's access list
     import sys
     print(json.dumps(access_list(sys.argv[1], int(sys.argv[2])), indent=2))

@@ -81,7 +81,7 @@ class Forked:
 class Swarm:
     """The children of ``swarm run``, in one process group that is always stopped whole.
 
-    Modules are forked by a zygote (``agreeswarm.zygote``) that has imported and
+    Modules are forked by a zygote (``agreeswarm.swarm.zygote``) that has imported and
     compiled everything once; without one they start as processes of their own.
     A child may run in a network namespace of its own (``--hosts``), a module forked
     by the zygote too. ``log``: a file for every child's stderr (``--watch``), else the

@@ -1,6 +1,6 @@
 """MODEL.md's world as a PettingZoo ``ParallelEnv``, so that other learners can try the task.
 
-    from agreeswarm.env import parallel_env
+    from agreeswarm.engine.env import parallel_env
     env = parallel_env(modules=15, reward="step")  # 5x3, T = 50
     obs, infos = env.reset(seed=0)
     obs, rewards, terminations, truncations, infos = env.step(

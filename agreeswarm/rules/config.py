@@ -244,9 +244,9 @@ def check_dispatch(cond, sch) -> None:
     from .state import HANDLES as engine
     fam = sch.fam
     for where, reward, counts, family in (
-            ("the engine (agreeswarm/engine.py)", engine["reward"], engine["counts"],
+            ("the engine (agreeswarm/engine/engine.py)", engine["reward"], engine["counts"],
              fam.engine is not None),
-            ("the module node (agreeswarm/inputs.py)", inputs.REWARD, inputs.COUNTS,
+            ("the module node (agreeswarm/rules/inputs.py)", inputs.REWARD, inputs.COUNTS,
              fam.protocol is not None)):
         for what, kind, whose, handled in (
                 ("reward", cond.reward, f"condition {cond.name!r}", reward),

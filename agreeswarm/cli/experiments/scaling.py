@@ -8,7 +8,7 @@ neighbour-average agreement). The report says, size by size, whether agree-all k
 with the central learner (Welch tests on the final displacement and the learning time, as
 the paper profile judges Fig. 4a), and what each scheme sends per episode: the engine's
 count of every message and byte a closed swarm sends for the first time (summary.json's
-``traffic``, agreeswarm/traffic.py), checked against real swarms (``swarm run``) at the
+``traffic``, agreeswarm/engine/traffic.py), checked against real swarms (``swarm run``) at the
 sizes the profile names, and what those bytes take on a module-to-module link.
 """
 from __future__ import annotations
@@ -352,7 +352,7 @@ def _missed(check: dict | None) -> str:
 def _traffic_section(trows, checks) -> list[str]:
     L = ["\n## What agreement costs on the wire\n",
          "Per episode, every process of a closed swarm together, first sends only (resends "
-         "depend on the network): the engine's count (agreeswarm/traffic.py, exact by "
+         "depend on the network): the engine's count (agreeswarm/engine/traffic.py, exact by "
          "construction of the protocol; the mean over the seeds' runs). The checking "
          "swarms are `swarm run` of seed 0 for a few episodes"
          + (" (" + ", ".join(f"{c['episodes']} episodes at {k.split('/')[0][1:]} modules"
