@@ -1,4 +1,4 @@
-"""Steps per second of the PettingZoo env (agreeswarm/env.py) beside the compiled engine's.
+"""Steps per second of the PettingZoo env (agreeswarm/engine/env.py) beside the compiled engine's.
 
     python benchmarks/env_speed.py [--steps 50000] [--modules 15] [--pairs 3]
 
@@ -20,8 +20,8 @@ from pathlib import Path
 import numpy as np
 
 from agreeswarm import RunConfig
-from agreeswarm.engine import episodes_per_second
-from agreeswarm.env import parallel_env
+from agreeswarm.engine.engine import episodes_per_second
+from agreeswarm.engine.env import parallel_env
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import harness  # noqa: E402

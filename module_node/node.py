@@ -4,7 +4,7 @@ stream (``learner.py``).
 Its episode reads top to bottom in ``_episode``: T timesteps (its observation in, its
 action out, what its move did, and with step exchanges an agreement after each step),
 then its condition's end (an agreement with its neighbours, ``_exchange``; everyone's
-counts, ``_gather``; or nothing), the GAPS update (``agreeswarm/inputs.py``) and done.
+counts, ``_gather``; or nothing), the GAPS update (``agreeswarm/rules/inputs.py``) and done.
 It is a generator: where it must wait for a message it yields a ``Wait``, and the node
 goes on with it once what it waits for has come. Everything that arrives is filed by
 the handlers (``inbox.py``); what it sends is kept to send again (``outbox.py``).
@@ -32,16 +32,16 @@ import time
 from dataclasses import dataclass
 from typing import Callable, Generator
 
-from agreeswarm import inputs
+from agreeswarm.rules import inputs
 from agreeswarm.bus import Bus
 from agreeswarm.bus.kinds import sent_by_modules
-from agreeswarm.conditions import condition
-from agreeswarm.config import RunConfig
-from agreeswarm.endpoint import Endpoint, EndpointError, Where
-from agreeswarm.exchange import Exchange, Values
-from agreeswarm.gaps import rates
-from agreeswarm.schemes import scheme
-from agreeswarm.signing import Signer, Verifier, for_episode
+from agreeswarm.rules.conditions import condition
+from agreeswarm.rules.config import RunConfig
+from agreeswarm.bus.endpoint import Endpoint, EndpointError, Where
+from agreeswarm.rules.exchange import Exchange, Values
+from agreeswarm.rules.gaps import rates
+from agreeswarm.rules.schemes import scheme
+from agreeswarm.bus.signing import Signer, Verifier, for_episode
 
 from .inbox import Exchanges, Filed, Inbox
 from .joining import ConfigUnusable, Pings, fetch_config

@@ -8,15 +8,15 @@ took already has not heard me: it gets mine again, as an ANSWER (an ANSWER itsel
 never answered). ``Answers`` sends through the node's ``Endpoint.send``; ``Neighbours``
 encodes a round's payload once and puts the same bytes to every partner (``Bus.put``).
 Both send again through ``Endpoint.again`` and ``copy_came``, which count what goes
-again; what an exchange computes is ``agreeswarm/exchange.py``.
+again; what an exchange computes is ``agreeswarm/rules/exchange.py``.
 """
 from __future__ import annotations
 
 import time
 
 from agreeswarm.bus import encode
-from agreeswarm.endpoint import Endpoint
-from agreeswarm.exchange import Exchange
+from agreeswarm.bus.endpoint import Endpoint
+from agreeswarm.rules.exchange import Exchange
 
 
 class Neighbours:

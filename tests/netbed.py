@@ -1,4 +1,4 @@
-"""The tests' network bed: agreeswarm/netbed.py (namespaces, veth pairs, loss, outages),
+"""The tests' network bed: agreeswarm/swarm/netbed.py (namespaces, veth pairs, loss, outages),
 with the delay and jitter of real links: ``netproxy.py``, in the router host, in front
 of the router for each module host (this kernel has no netem)."""
 from __future__ import annotations
@@ -7,8 +7,8 @@ import subprocess
 import sys
 from pathlib import Path
 
-from agreeswarm import netbed
-from agreeswarm.netbed import ip, nft, tools_missing
+from agreeswarm.swarm import netbed
+from agreeswarm.swarm.netbed import ip, nft, tools_missing
 
 HERE = Path(__file__).parent
 __all__ = ["NetBed", "ip", "nft", "tools_missing"]

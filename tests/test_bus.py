@@ -8,7 +8,8 @@ from pathlib import Path
 import msgpack
 import pytest
 
-from agreeswarm import bus, security
+from agreeswarm import bus
+from agreeswarm.bus import security
 from agreeswarm.bus import BadMessage, Keys, decode, encode, kinds
 from agreeswarm.bus.schema import markdown
 
@@ -211,7 +212,7 @@ def test_the_decoder_shows_tallies_at_their_width(largest, width):
     them at that width, with their cells (it read every tally as uint32)."""
     import numpy as np
 
-    from agreeswarm.tallies import CELLS, encode_tallies
+    from agreeswarm.rules.tallies import CELLS, encode_tallies
     C = np.zeros(CELLS)
     C[[3, 40, 2000]] = [1, largest, 7]
     cells, tallies = encode_tallies(C.reshape(256, 9))
@@ -265,7 +266,7 @@ def _tallies():
     import numpy as np
     from hypothesis import strategies as st
 
-    from agreeswarm.tallies import CELLS, encode_tallies
+    from agreeswarm.rules.tallies import CELLS, encode_tallies
 
     @st.composite
     def record(draw):

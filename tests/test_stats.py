@@ -1,4 +1,4 @@
-"""agreeswarm.stats against SciPy on fixed data: Welch's test and the CI of a difference,
+"""agreeswarm.cli.experiments.stats against SciPy on fixed data: Welch's test and the CI of a difference,
 the t quantile, the equivalence test and its four verdicts, Holm and Benjamini-Hochberg,
 and Kaplan-Meier's survival, its log-log CI and its median's CI. SciPy is a test
 dependency only."""
@@ -9,7 +9,7 @@ import pytest
 
 scipy_stats = pytest.importorskip("scipy.stats")
 
-from agreeswarm import stats as S  # noqa: E402
+from agreeswarm.cli.experiments import stats as S  # noqa: E402
 
 A = [6.988, 4.399, 7.576, 5.216, 5.921]  # five finals, as a scaling cell has
 B = [7.35, 8.02, 6.11, 7.93, 6.98, 7.2]

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from agreeswarm.netbed import NetBed, ip, tools_missing
+from agreeswarm.swarm.netbed import NetBed, ip, tools_missing
 from swarmutil import (SMALL, Group, assert_same_run, assert_same_traffic, our_processes, run,
                        sim, summary, swarm_cmd, unique_name, wait_for)
 
@@ -29,7 +29,7 @@ HERE = Path(__file__).parent
 
 @pytest.fixture
 def hosts():
-    """The network bed's router host and two hosts (agreeswarm/netbed.py): host k is
+    """The network bed's router host and two hosts (agreeswarm/swarm/netbed.py): host k is
     10.80.k.2, and reaches the router host at 10.80.k.1."""
     missing = tools_missing(("ip",))
     if missing:

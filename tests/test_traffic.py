@@ -1,4 +1,4 @@
-"""The engine's count of the wire (agreeswarm/traffic.py): each kind's size is msgpack's
+"""The engine's count of the wire (agreeswarm/engine/traffic.py): each kind's size is msgpack's
 for the payload ``encode`` makes, and a flood's relays are those exchange.Flood sends.
 (tests/test_swarm_equivalence.py holds the whole prediction against real swarms.)"""
 import random
@@ -6,11 +6,11 @@ import random
 import numpy as np
 import pytest
 
-from agreeswarm import traffic as T
-from agreeswarm.agreement import LINK_NEIGHBOURS, exchange_table
+from agreeswarm.engine import traffic as T
+from agreeswarm.rules.agreement import LINK_NEIGHBOURS, exchange_table
 from agreeswarm.bus import encode
-from agreeswarm.exchange import Flood, Values
-from agreeswarm.lattice import Lattice
+from agreeswarm.rules.exchange import Flood, Values
+from agreeswarm.rules.lattice import Lattice
 
 RUN = "0123456789abcdef"
 rng = random.Random(5)

@@ -22,7 +22,7 @@ from __future__ import annotations
 import re
 import socket
 
-from ..resend import DATAGRAM, RELIABLE, Delivery
+from .resend import DATAGRAM, RELIABLE, Delivery
 from .kinds import TABLE
 
 TRANSPORTS = ("tcp", "quic")
