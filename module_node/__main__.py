@@ -1,4 +1,0 @@
-"""``python -m agreeswarm.module_node``: the same as ``swarm module``."""
-from agreeswarm.swarm_cli import entry
-
-entry("module")
