@@ -1,13 +1,35 @@
-"""The package's imports form no circle: each file can be read knowing only what it
-imports. The graph is built from the sources (every import, also those inside a
-function), so a circle that Python tolerates at run time fails here."""
+"""The package's imports go only down its layers, and form no circle: each file can be
+read knowing only what it imports, and what lies below it. The graph is built from the
+sources: every import, also those inside a function, and every module named in a string
+(a ``python -m`` command line, the subcommands' modules, the zygote's entry), so a
+circle or an upward tie that Python tolerates at run time, or that a subprocess hides,
+fails here."""
 import ast
+import re
+import tomllib
 from pathlib import Path
 
 ROOT = Path(__file__).parent.parent
 # where each installed package's files are (pyproject.toml's package-dir)
 PACKAGES = {"agreeswarm": ROOT / "agreeswarm", "agreeswarm.world_server": ROOT / "world_server",
             "agreeswarm.module_node": ROOT / "module_node"}
+# The layers, lowest first: a module imports its own layer's and those below, never above.
+# version, exits and args are leaves (they import nothing of the package): every layer
+# reads them. ``agreeswarm`` alone is the package's face (RunConfig, simulate), the
+# engine's. A string that names a module (``-m agreeswarm.cli.world``, ``module:function``)
+# ties its holder to it as an import does.
+LAYERS = [
+    ("leaves", ["agreeswarm.version", "agreeswarm.exits", "agreeswarm.args"]),
+    ("rules", ["agreeswarm.rules"]),
+    ("wire", ["agreeswarm.bus"]),
+    ("files", ["agreeswarm.files"]),
+    ("engine", ["agreeswarm.engine", "agreeswarm"]),
+    ("processes", ["agreeswarm.world_server", "agreeswarm.module_node"]),
+    ("swarm", ["agreeswarm.swarm"]),
+    ("cli", ["agreeswarm.cli"]),
+]
+# a whole string that names a module, or a module's name (an entry point's)
+NAMED = re.compile(r"^(agreeswarm(?:\.\w+)+)(?::(\w+))?$")
 
 
 def modules() -> dict[str, Path]:
@@ -23,11 +45,14 @@ def modules() -> dict[str, Path]:
 
 
 def imports(name: str, path: Path, known: set[str]) -> set[str]:
-    """The modules of ``known`` that module ``name`` imports."""
+    """The modules of ``known`` that module ``name`` imports, or names in a string."""
     package = name if path.name == "__init__.py" else name.rpartition(".")[0]
     found = set()
     for node in ast.walk(ast.parse(path.read_text())):
-        if isinstance(node, ast.Import):
+        if isinstance(node, ast.Constant) and isinstance(node.value, str):
+            m = NAMED.match(node.value)
+            targets = [m.group(1)] if m else []
+        elif isinstance(node, ast.Import):
             targets = [a.name for a in node.names]
         elif isinstance(node, ast.ImportFrom):
             base = node.module or ""
@@ -41,6 +66,62 @@ def imports(name: str, path: Path, known: set[str]) -> set[str]:
             continue
         found.update(t for t in targets if t in known and t != name)
     return found
+
+
+def layer_of(name: str) -> int | None:
+    """The index in LAYERS of module ``name``: its longest listed prefix (``agreeswarm``,
+    the face, only itself); None for a module no layer holds."""
+    best = None
+    for i, (_, prefixes) in enumerate(LAYERS):
+        for p in prefixes:
+            if (name == p or (p != "agreeswarm" and name.startswith(p + "."))) and \
+                    (best is None or len(p) > len(best[1])):
+                best = (i, p)
+    return None if best is None else best[0]
+
+
+def upward(graph: dict[str, set[str]]) -> list[str]:
+    """Every import that climbs: "a (layer) -> b (layer)"."""
+    return [f"{a} ({LAYERS[layer_of(a)][0]}) -> {b} ({LAYERS[layer_of(b)][0]})"
+            for a in sorted(graph) for b in sorted(graph[a]) if layer_of(b) > layer_of(a)]
+
+
+def named_in_strings(path: Path) -> list[tuple[str, str | None]]:
+    """(module, name) for every whole string of ``path`` that names one."""
+    return [(m.group(1), m.group(2)) for node in ast.walk(ast.parse(path.read_text()))
+            if isinstance(node, ast.Constant) and isinstance(node.value, str)
+            for m in [NAMED.match(node.value)] if m]
+
+
+def run_with_m(path: Path) -> list[str]:
+    """The modules that ``path``'s command lines run: the string after a "-m" in a list."""
+    return [b.value for node in ast.walk(ast.parse(path.read_text()))
+            if isinstance(node, ast.List)
+            for a, b in zip(node.elts, node.elts[1:])
+            if isinstance(a, ast.Constant) and a.value == "-m" and isinstance(b, ast.Constant)
+            and isinstance(b.value, str) and NAMED.match(b.value)]
+
+
+def entry_points() -> list[str]:
+    """pyproject.toml's ``module:function`` strings: the scripts and entry points."""
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    return [*project["scripts"].values(),
+            *(v for group in project["entry-points"].values() for v in group.values())]
+
+
+def defines(path: Path, name: str) -> bool:
+    """Module ``path`` binds ``name`` at its top (a def, a class, an assignment, an import)."""
+    for node in ast.parse(path.read_text()).body:
+        if isinstance(node, (ast.FunctionDef, ast.ClassDef)) and node.name == name:
+            return True
+        if isinstance(node, (ast.Import, ast.ImportFrom)) and \
+                name in {(a.asname or a.name).split(".")[0] for a in node.names}:
+            return True
+        if isinstance(node, (ast.Assign, ast.AnnAssign)) and name in {
+                t.id for t in (node.targets if isinstance(node, ast.Assign) else [node.target])
+                if isinstance(t, ast.Name)}:
+            return True
+    return False
 
 
 def circles(graph: dict[str, set[str]]) -> list[list[str]]:
@@ -76,17 +157,28 @@ def circles(graph: dict[str, set[str]]) -> list[list[str]]:
 
 def test_the_graph_is_read_from_the_sources():
     """A guard on the reader itself: it sees the imports it must (relative, absolute,
-    inside functions, and `from package import module`)."""
+    inside functions, `from package import module`, and modules named in strings), and
+    the checks below find what they must."""
     mods = modules()
     g = {n: imports(n, p, set(mods)) for n, p in mods.items()}
     assert "agreeswarm.exits" in g["agreeswarm.cli"]
-    assert "agreeswarm.engine" in g["agreeswarm.sim"]
-    assert "agreeswarm.bus.kinds" in g["agreeswarm.endpoint"]  # from .bus import kinds as K
-    assert "agreeswarm.launcher" in g["agreeswarm.swarm_cli"]  # inside cmd_run
-    assert "agreeswarm.swarm_cli" in g["agreeswarm.module_node.__main__"]
+    assert "agreeswarm.engine.engine" in g["agreeswarm.engine.sim"]
+    assert "agreeswarm.bus.kinds" in g["agreeswarm.bus.endpoint"]  # from . import kinds as K
+    assert "agreeswarm.cli.launcher" in g["agreeswarm.cli.run"]  # inside cmd_run
+    assert "agreeswarm.world_server.server" in g["agreeswarm.cli.parts"]  # inside cmd_world
+    assert "agreeswarm.cli.parts" in g["agreeswarm.cli.module"]
     assert "agreeswarm.module_node.inbox" in g["agreeswarm.module_node.node"]
+    assert "agreeswarm.cli.world" in g["agreeswarm.cli.launcher"]  # -m agreeswarm.cli.world
+    assert "agreeswarm.cli.router" in g["agreeswarm.cli.hosts"]  # -m agreeswarm.cli.router
+    assert "agreeswarm.cli.run" in g["agreeswarm.cli.experiments.scaling"]  # swarm run
+    assert "agreeswarm.cli.watch.command" in g["agreeswarm.cli"]  # SUBCOMMAND_MODULES
     toy = {"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}
     assert circles(toy) == [["a", "b", "c"]]
+    climb = {"agreeswarm.rules.lattice": {"agreeswarm.cli.parts"}, "agreeswarm.cli.parts":
+             {"agreeswarm.rules.lattice", "agreeswarm.exits"}, "agreeswarm.exits": set()}
+    assert upward(climb) == ["agreeswarm.rules.lattice (rules) -> agreeswarm.cli.parts (cli)"]
+    assert layer_of("agreeswarm") == layer_of("agreeswarm.engine.sim")
+    assert layer_of("agreeswarm.new_flat_file") is None
 
 
 def test_no_import_circles():
@@ -96,3 +188,35 @@ def test_no_import_circles():
     described = ["; ".join(f"{a} -> {', '.join(sorted(graph[a] & set(c)))}" for a in c)
                  for c in found]
     assert not found, "import circles:\n" + "\n".join(described)
+
+
+def test_every_module_has_a_layer():
+    """A new file goes into a layer's folder: agreeswarm/'s top holds the face and the
+    leaves alone."""
+    homeless = sorted(n for n in modules() if layer_of(n) is None)
+    assert not homeless, f"in no layer of LAYERS (put each in a layer's folder): {homeless}"
+
+
+def test_imports_go_only_down_the_layers():
+    mods = modules()
+    graph = {n: imports(n, p, set(mods)) for n, p in mods.items()}
+    climbs = upward(graph)
+    assert not climbs, "imports that run back up a layer:\n" + "\n".join(climbs)
+
+
+def test_every_module_named_in_a_string_is_there():
+    """The modules that strings name (``-m`` command lines, entry points, the subcommands)
+    exist, in the package, its tests and benchmarks: a move that left one behind would
+    fail only when that process starts. (This file's own toy names are not looked at.)"""
+    known = modules()
+    where = [p for d in ("agreeswarm", "world_server", "module_node", "tests", "benchmarks",
+                         "examples") for p in (ROOT / d).rglob("*.py")
+             if p != Path(__file__)]
+    named = [(p, m, f) for p in where for m, f in named_in_strings(p)]
+    named += [(ROOT / "pyproject.toml", *NAMED.match(e).groups()) for e in entry_points()]
+    missing = [f"{p.relative_to(ROOT)}: {m}" + (f":{f}" if f else "") for p, m, f in named
+               if m not in known or (f and not defines(known[m], f))]
+    # python -m PACKAGE runs its __main__
+    missing += [f"{p.relative_to(ROOT)}: -m {m}" for p in where for m in run_with_m(p)
+                if known.get(m, Path()).name == "__init__.py" and f"{m}.__main__" not in known]
+    assert len(entry_points()) >= 2 and not missing, f"named, not there: {missing}"
