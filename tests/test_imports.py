@@ -220,3 +220,23 @@ def test_every_module_named_in_a_string_is_there():
     missing += [f"{p.relative_to(ROOT)}: -m {m}" for p in where for m in run_with_m(p)
                 if known.get(m, Path()).name == "__init__.py" and f"{m}.__main__" not in known]
     assert len(entry_points()) >= 2 and not missing, f"named, not there: {missing}"
+
+
+def test_every_import_of_the_package_is_there():
+    """Every ``import agreeswarm...`` and ``from agreeswarm... import`` in the package, its
+    tests, benchmarks and examples names a module that exists: a stale one (a file a merge
+    left behind, say) would fail only when it runs."""
+    known = modules()
+    stale = []
+    for d in ("agreeswarm", "world_server", "module_node", "tests", "benchmarks", "examples"):
+        for p in (ROOT / d).rglob("*.py"):
+            for node in ast.walk(ast.parse(p.read_text())):
+                if isinstance(node, ast.Import):
+                    names = [a.name for a in node.names]
+                elif isinstance(node, ast.ImportFrom) and not node.level and node.module:
+                    names = [node.module]
+                else:
+                    continue
+                stale += [f"{p.relative_to(ROOT)}: {n}" for n in names
+                          if n.split(".")[0] == "agreeswarm" and n not in known]
+    assert not stale, f"imports of modules that are not there: {stale}"
