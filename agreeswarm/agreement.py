@@ -15,6 +15,9 @@ Two families, each a few compiled functions:
   ``weighted_counts``, summed in ascending id. The central learner's exact means use
   the same two functions with unit weights, so flood-mean's values are the central
   ones to the last bit. ``flood_rounds`` is how many rounds the relay takes.
+- **Averaging theta** (the condition ``average-theta``, not a scheme): one consensus
+  round on theta after the GAPS updates, ``consensus_into`` over a module's closed
+  neighbourhood in ascending id; ``average_thetas`` runs it for a whole robot.
 
 Which scheme uses which is the table in ``schemes.py``.
 """
@@ -409,3 +412,83 @@ def agree_end(robot, rules, counts, local, rows, with_counts, out_R):
         weighted_counts(counts.C, counts.N_o, w, rows, flood_scale(w), counts.C_agreed[0],
                         counts.N_agreed[0])
     return flood_rounds(robot.grid, robot.ox, robot.pos, diag)
+
+
+# --- averaging theta: average-theta's consensus step (decentralized SGD) ------------------
+
+@njit(cache=True, inline='always')
+def closed_neighbourhood(i, links, n, out):
+    """Module i and its n neighbours ``links[:n]`` (ascending ids) into ``out``, in
+    ascending id; returns i's place among them."""
+    q, k = 0, -1
+    for a in range(n):
+        if k < 0 and links[a] > i:
+            k, out[q] = q, i
+            q += 1
+        out[q] = links[a]
+        q += 1
+    if k < 0:
+        k, out[q] = q, i
+    return k
+
+
+@njit(cache=True, inline='always')
+def consensus_weights(degrees, k, m, metropolis, w):
+    """The weights of a closed neighbourhood of m modules (ascending id, the module itself
+    at k; ``degrees``: each one's neighbour count n_j). Metropolis-Hastings: 1 / (1 +
+    max(n_i, n_j)) for each neighbour j, and 1 minus their sum (ascending) for itself, so
+    that the robot's matrix is symmetric and doubly stochastic; or the plain mean, 1 / m."""
+    if not metropolis:
+        for q in range(m):
+            w[q] = 1.0 / m
+        return
+    s = 0.0
+    for q in range(m):
+        if q != k:
+            w[q] = 1.0 / (1.0 + max(degrees[k], degrees[q]))
+            s += w[q]
+    w[k] = 1.0 - s
+
+
+@leaf
+def consensus_into(thetas, members, degrees, k, m, metropolis, w, out):
+    """out = sum over the closed neighbourhood (the rows ``members[:m]`` of ``thetas``, in
+    ascending id) of w_j theta_j, each entry summed in that order from zero. The engine
+    passes the whole robot's thetas, a module node its own and its neighbours' stacked:
+    the same arithmetic, bit for bit. ``w``: room for the m weights."""
+    consensus_weights(degrees, k, m, metropolis, w)
+    for o in range(out.shape[0]):
+        for a in range(out.shape[1]):
+            s = 0.0
+            for q in range(m):
+                s += w[q] * thetas[members[q], o, a]
+            out[o, a] = s
+
+
+@njit(cache=True)
+def consensus_of(thetas, degrees, k, metropolis):
+    """A module's theta after the consensus step: ``thetas`` (m, 256, 9) are its closed
+    neighbourhood's in ascending id, itself at k, with their neighbour counts ``degrees``."""
+    m = thetas.shape[0]
+    out = np.empty(thetas.shape[1:])
+    consensus_into(thetas, np.arange(m), degrees, k, m, metropolis, np.empty(m), out)
+    return out
+
+
+@njit(cache=True)
+def average_thetas(robot, theta, metropolis):
+    """Every module's consensus step on the final configuration (neighbours through faces,
+    and corners with 8-connectivity), all at once from the thetas after every update."""
+    table, n_links = exchange_table(robot.grid, robot.ox, robot.pos, LINK_NEIGHBOURS,
+                                    robot.phys.connectivity == 8)
+    out = np.empty_like(theta)
+    members = np.empty(MAX_LINKS + 1, np.int64)
+    degrees = np.empty(MAX_LINKS + 1, np.int64)
+    w = np.empty(MAX_LINKS + 1)
+    for i in range(theta.shape[0]):
+        k = closed_neighbourhood(i, table[i], n_links[i], members)
+        m = n_links[i] + 1
+        for q in range(m):
+            degrees[q] = n_links[members[q]]
+        consensus_into(theta, members, degrees, k, m, metropolis, w, out[i])
+    theta[:] = out

@@ -40,6 +40,9 @@ class Condition:
     shared_theta: bool = False  # one theta for all (each module keeps an identical copy)
     scaled_alpha: bool = False  # alpha times RunConfig.alpha_scale
     step_exchanges: int = 0  # rounds of agreement on R after every timestep ("running")
+    # after its update, each module averages theta with its lattice neighbours (one
+    # consensus round, RunConfig.theta_weights): decentralized SGD's step
+    average_theta: bool = False
     about: str = ""
 
     def __post_init__(self):
@@ -56,6 +59,12 @@ class Condition:
             # the copies stay identical only if every module makes the same update
             raise ConditionError(f"condition {self.name!r}: a shared theta needs the mean "
                                  f"reward and the central counts")
+        if self.average_theta and (self.shared_theta or self.agrees_at_end
+                                   or self.step_exchanges):
+            # one table has no neighbours to average with; and an episode's end carries one
+            # list of links: an agreement's (its scheme's), or the lattice neighbours
+            raise ConditionError(f"condition {self.name!r}: averaging theta takes neither a "
+                                 f"shared theta nor agreement on R or the counts")
 
     @property
     def agrees_at_end(self) -> bool:
@@ -87,6 +96,10 @@ for _c in (
               about="agreement on R, C_o and C_oa (Alg. 2); alpha x alpha-scale"),
     Condition("centralized", "mean", "central", shared_theta=True,
               about="the central learner: mean R, exact counts, one theta"),
+    Condition("average-theta", "own", "own", average_theta=True,
+              about="own R^i, own counts, then theta averaged with the lattice neighbours "
+                    "(decentralized SGD's consensus step; Metropolis-Hastings weights keep "
+                    "the mean of theta)"),
 ):
     register(_c)
 

@@ -21,6 +21,9 @@ from . import conditions, schemes
 from .state import Physics
 
 CENTRAL_FORMS = ("mean", "sum")
+# average-theta's weights: Metropolis-Hastings (symmetric, doubly stochastic: the mean of
+# theta over the robot is kept), or the plain mean over the closed neighbourhood
+THETA_WEIGHTS = ("metropolis", "mean")
 DEFAULT_SCHEME = "flood"  # exact agreement in a few rounds
 STEP_SCHEME = "neighbour-average"  # a flood has no rounds to stop after each step
 # MODEL.md: the default shape and episode length follow N
@@ -84,6 +87,11 @@ class RunConfig:
     central_form: str = setting("mean", "centralized update with the mean counts or the "
                                         "summed counts", AGREEMENT, "FORM",
                                 choices=lambda: CENTRAL_FORMS)
+    theta_weights: str = setting(
+        "metropolis", "average-theta's weights: Metropolis-Hastings, 1 / (1 + max(n_i, n_j)) "
+        "for each neighbour j and the rest for itself (they keep the mean of theta), or the "
+        "plain mean over itself and its neighbours", AGREEMENT, "W",
+        choices=lambda: THETA_WEIGHTS)
     shared_init: bool = setting(False, "every module starts from the one shared theta "
                                        "(stream [S, 2])", AGREEMENT)
     init_scale: float = setting(0.01, "the initial theta is uniform on [0, X)", RATES, "X")
@@ -121,7 +129,8 @@ class RunConfig:
                               f"--agreement {c.agreement} cannot do (a {sch.family} has no "
                               f"rounds to stop after); use neighbour-average or pairwise")
         for name, allowed in (("central_form", CENTRAL_FORMS), ("arbitration", ARBITRATIONS),
-                              ("corners", CORNERS), ("connectivity", CONNECTIVITIES)):
+                              ("corners", CORNERS), ("connectivity", CONNECTIVITIES),
+                              ("theta_weights", THETA_WEIGHTS)):
             if getattr(c, name) not in allowed:
                 raise ConfigError(f"{_flag(name)} must be one of {', '.join(allowed)}, got "
                                   f"{getattr(c, name)!r}")

@@ -2,12 +2,13 @@
 
 Reads top to bottom like the paper: ``run_episode`` is one episode of Alg. 1 for
 every module at once, then ``end_of_episode``: the condition's exchange (Sect. 3,
-Alg. 2) and the GAPS update. It calls the same rule functions as the world server
-and the module nodes (lattice, gaps, agreement), compiled together by Numba, and it
-branches only on the condition's and the scheme's records (``state.Rules``). Random
-numbers come from MODEL.md's numpy streams, drawn in blocks outside the compiled
-code, so the swarm, drawing one at a time, gets the same numbers; ``run_block`` runs
-a block of episodes in one call, so Python is visited once per block, not per episode.
+Alg. 2), the GAPS update and (average-theta) the consensus step on theta. It calls
+the same rule functions as the world server and the module nodes (lattice, gaps,
+agreement), compiled together by Numba, and it branches only on the condition's and
+the scheme's records (``state.Rules``). Random numbers come from MODEL.md's numpy
+streams, drawn in blocks outside the compiled code, so the swarm, drawing one at a
+time, gets the same numbers; ``run_block`` runs a block of episodes in one call, so
+Python is visited once per block, not per episode.
 """
 from __future__ import annotations
 
@@ -18,8 +19,8 @@ import numpy as np
 from numba import njit
 
 from . import streams
-from .agreement import (FLOOD, MAX_LINKS, agree_end, central_counts, exchange_table_into,
-                        mean_of, round_into)
+from .agreement import (FLOOD, MAX_LINKS, agree_end, average_thetas, central_counts,
+                        exchange_table_into, mean_of, round_into)
 from .conditions import condition
 from .config import RunConfig
 from .gaps import cached_action, gaps_update, initial_thetas, rates
@@ -157,6 +158,10 @@ def end_of_episode(robot, learners, counts, rules, local, running, rows, alpha, 
             C, N_o = counts.C_agreed[0 if one else i], counts.N_agreed[0 if one else i]
         k = table[i]
         gaps_update(theta[k], C, N_o, used[i], alpha, beta, pi[k], known[k], rows)
+    if rules.average_theta:  # every row of every theta changes: no policy is known
+        average_thetas(robot, theta, rules.metropolis)
+        known[:] = False
+        rounds += 1
     return used, rounds
 
 
@@ -182,7 +187,8 @@ def rules_of(cfg: RunConfig) -> Rules:
                  step_exchanges=cond.step_exchanges, family=sch.fam.engine, links=sch.links,
                  unit_weights=sch.unit_weights,
                  tol=float(cfg.agree_tol), max_rounds=int(cfg.agree_max_rounds),
-                 central_sum=cfg.central_form == "sum")
+                 central_sum=cfg.central_form == "sum", average_theta=cond.average_theta,
+                 metropolis=cfg.theta_weights == "metropolis")
 
 
 @dataclass

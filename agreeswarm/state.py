@@ -88,6 +88,8 @@ class Rules(NamedTuple):
     tol: float
     max_rounds: int
     central_sum: bool  # the central counts summed, not averaged
+    average_theta: bool = False  # the consensus step on theta after the updates
+    metropolis: bool = True  # its weights Metropolis-Hastings, not the plain mean
 
 
 class Scratch(NamedTuple):

@@ -25,13 +25,14 @@ from . import tallies
 from .lattice import grid_for, reset
 
 # the kinds counted, in the order of block_traffic's rows
-KINDS = ("obs", "act", "end", "ended", "done", "agree", "relay", "counts")
-OBS, ACT, END, ENDED, DONE, AGREE, RELAY, COUNTS = range(len(KINDS))
+KINDS = ("obs", "act", "end", "ended", "done", "agree", "relay", "counts", "consensus")
+OBS, ACT, END, ENDED, DONE, AGREE, RELAY, COUNTS, CONSENSUS = range(len(KINDS))
 RUN_ID = 16  # characters of a run id (bus.new_run_id)
 SIG = 64  # bytes of a record's signature in a closed swarm
 FLOAT = 9  # a float64
 ROW = 80  # bytes of a row of counts in ``vals`` (ROW_WIDTH float64)
 WORDS = 4  # uint64 words of a set of observations (256 bits)
+THETA = 8 * 256 * 9  # bytes of a theta (float64)
 
 
 # --- msgpack's sizes -----------------------------------------------------------------
@@ -119,6 +120,11 @@ tally_width = njit(cache=True)(tallies.tally_width)  # the wire's own rule, comp
 def counts_size(i, e, cells, width):  # src e g cells tallies
     return head(5) + int_size(i) + int_size(e) + 1 + bin_size(2 * cells) + \
         bin_size(width * cells)
+
+
+@njit(cache=True)
+def consensus_size(i, e, degree):  # src e g degree theta
+    return head(5) + int_size(i) + int_size(e) + 1 + int_size(degree) + bin_size(THETA)
 
 
 @njit(cache=True)
@@ -362,8 +368,8 @@ def _own_counts(obs, act, cells, widths, seen):
 def episode_traffic(e, pos, obs, act, final, local, rounds, rules, grid, ox, out, spare):
     """One episode's messages and bytes by kind into ``out`` (len(KINDS), 2). ``rules``:
     (step exchanges, agrees at end, flood, pairs, connectivity 8, mean given, gathers
-    all, agreed counts, signed)."""
-    (step_x, at_end, is_flood, pairs, diag, mean, gathers, agreed, signed) = rules
+    all, agreed counts, signed, averages theta)."""
+    (step_x, at_end, is_flood, pairs, diag, mean, gathers, agreed, signed, averages) = rules
     T, n = obs.shape
     phases = (8 if diag else 4) if pairs else 0  # agreement.pair_phases
     links_kind = LINK_PAIRS if pairs else 0
@@ -379,7 +385,8 @@ def episode_traffic(e, pos, obs, act, final, local, rounds, rules, grid, ox, out
     reset(grid, ox, spare, final)
     exchange_table_into(grid, ox, spare, links_kind, diag, table, counts)
     for i in range(n):
-        m = _links(table, counts, i, pairs, phases, buf) if (at_end or step_x > 0) else 0
+        m = _links(table, counts, i, pairs, phases, buf) \
+            if (at_end or step_x > 0 or averages) else 0
         out[END, 0] += 1
         out[END, 1] += end_size(e, final[i, 0] - pos[T - 1, i, 0], mean, buf, m)
         out[ENDED, 0] += 1
@@ -398,6 +405,11 @@ def episode_traffic(e, pos, obs, act, final, local, rounds, rules, grid, ox, out
         for i in range(n):
             out[COUNTS, 0] += n - 1
             out[COUNTS, 1] += (n - 1) * counts_size(i, e, cells[i], widths[i])
+    if averages:  # the consensus step: one theta to each neighbour, and its round
+        for i in range(n):
+            out[CONSENSUS, 0] += counts[i]
+            out[CONSENSUS, 1] += counts[i] * consensus_size(i, e, counts[i])
+            own_rounds[i] = 1
     for i in range(n):
         out[DONE, 0] += 1
         out[DONE, 1] += done_size(i, e, own_rounds[i] + step_x * T)
@@ -419,10 +431,12 @@ class Traffic:
         from .inputs import GATHERS_ALL
         from .schemes import scheme
         cond, sch = condition(cfg.condition), scheme(cfg.agreement)
+        # (average-theta's links are the lattice neighbours, whatever the scheme)
         self.rules = (int(cond.step_exchanges), bool(cond.agrees_at_end),
-                      sch.family == "flood", sch.links == LINK_PAIRS,
-                      cfg.connectivity == "8", bool(cond.needs_mean),
-                      cond.counts in GATHERS_ALL, cond.counts == "agreed", bool(signed))
+                      sch.family == "flood", sch.links == LINK_PAIRS and not
+                      cond.average_theta, cfg.connectivity == "8", bool(cond.needs_mean),
+                      cond.counts in GATHERS_ALL, cond.counts == "agreed", bool(signed),
+                      bool(cond.average_theta))
         from .lattice import start_positions
         start = start_positions(*cfg.shape)
         self.grid, self.ox = grid_for(start, cfg.steps)

@@ -1,6 +1,6 @@
 """What has come for a module and waits to be taken (no I/O): its observations, the end of
-its episode, the agreement messages of the exchange under way or the next, and
-everyone's counts for the central learner.
+its episode, the agreement messages of the exchange under way or the next,
+everyone's counts for the central learner, and its neighbours' thetas (average-theta).
 
 The node's handlers file each message here. Filing checks that the message belongs
 to the generation, the step or the exchange under way (or the one right after, which a
@@ -68,6 +68,9 @@ class Inbox:
         self.obs: dict = {}  # (e, t) -> message
         self.ends: dict = {}  # e -> message
         self.counts: dict[int, Values] = {}  # module -> its own counts
+        # module -> (its theta after its update, its neighbour count): average-theta
+        self.thetas: dict[int, tuple[bytes, int]] = {}
+        self.neighbours: list[int] = []  # whose theta my consensus step waits for
         self.exchange: tuple | None = None  # (key, the Exchange under way)
         self.next_x = plan.first(e)  # the exchange under way or next
         self.early: dict = {}  # key -> [(src, fields)] for the exchange after it
@@ -180,3 +183,27 @@ class Inbox:
             raise BadMessage("a second set of counts")
         self.counts[src] = got
         return Filed.NEW
+
+    def file_theta(self, m, src: int, e: int, averages: bool) -> Filed:
+        """A neighbour's theta after its update of episode ``m.e``, during my episode ``e``
+        (``averages``: my condition averages theta). It may come before my own update."""
+        if not self._current(m, "a theta"):
+            return Filed.LATE
+        if averages and m.e < e:
+            return Filed.COPY  # a neighbour that still waits for mine of an episode over
+        if not averages or m.e != e:
+            raise BadMessage(f"a theta of episode {m.e} is not expected now")
+        got = (m.theta, m.degree)
+        if src in self.thetas:
+            if self.thetas[src] == got:
+                return Filed.COPY
+            raise BadMessage("a second theta")
+        self.thetas[src] = got
+        return Filed.NEW
+
+    def take_thetas(self, links: list[int]) -> tuple[dict[int, tuple[np.ndarray, int]], list]:
+        """({neighbour: (its theta (256, 9), its neighbour count)}, the ids of the others
+        that sent one: not my neighbours)."""
+        got = {j: (np.frombuffer(self.thetas[j][0], "<f8").reshape(256, 9), self.thetas[j][1])
+               for j in links}
+        return got, sorted(set(self.thetas) - set(links))

@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from agreeswarm import streams
+from agreeswarm.agreement import consensus_of
 from agreeswarm.config import RunConfig
 from agreeswarm.exchange import Values
 from agreeswarm.gaps import choose_action, gaps_update, initial_theta
@@ -55,6 +56,16 @@ class Learner:
         gaps_update(self.theta, self.C if C is None else C, self.N_o if N_o is None else N_o,
                     R, alpha, beta)
 
+    def average(self, others: dict, metropolis: bool) -> None:
+        """average-theta's consensus step: my theta replaced by the weighted sum over me and
+        ``others`` (neighbour id -> (its theta after its update, its neighbour count)), in
+        ascending id, as the engine computes it (agreement.consensus_of)."""
+        ids = sorted([self.i, *others])
+        thetas = np.stack([self.theta if j == self.i else others[j][0] for j in ids])
+        degrees = np.array([len(others) if j == self.i else others[j][1] for j in ids],
+                           np.int64)
+        self.theta[:] = consensus_of(thetas, degrees, ids.index(self.i), metropolis)
+
     def clear(self) -> None:
         self.C[:] = 0.0
         self.N_o[:] = 0.0
@@ -78,4 +89,6 @@ def warm_up() -> None:
                 ex.advance()
             ex.result()
     central([lr.values(0.0, True)] * 2, False)
+    for metropolis in (True, False):
+        lr.average({1: (lr.theta.copy(), 1)}, metropolis)
     lr.update(0.0, 0.0, 1.0, *lr.values(0.0, True).dense())

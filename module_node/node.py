@@ -4,7 +4,8 @@ stream (``learner.py``).
 Its episode reads top to bottom in ``_episode``: T timesteps (its observation in, its
 action out, what its move did, and with step exchanges an agreement after each step),
 then its condition's end (an agreement with its neighbours, ``_exchange``; everyone's
-counts, ``_gather``; or nothing), the GAPS update (``agreeswarm/inputs.py``) and done.
+counts, ``_gather``; or nothing), the GAPS update (``agreeswarm/inputs.py``), for
+average-theta the consensus step with its neighbours (``_average``), and done.
 It is a generator: where it must wait for a message it yields a ``Wait``, and the node
 goes on with it once what it waits for has come. Everything that arrives is filed by
 the handlers (``inbox.py``); what it sends is kept to send again (``outbox.py``).
@@ -15,8 +16,9 @@ The node's phases (``Phase``; docs/protocol.md draws them), and ``transition``:
 - JOINING: back to my saved state at the start of e; ping every other module until
   all have reached me, saying ready with each ping; obs(e, 0) starts my episodes (at
   the end of the run, e = E, ready is all: I send my policy again, FINISHED).
-- ACTING t, EXCHANGING, ENDING, GATHERING: where the episode waits (its obs(t), a
-  round of an exchange, its end, everyone's counts). After the last episode FINISHED.
+- ACTING t, EXCHANGING, ENDING, GATHERING, AVERAGING: where the episode waits (its
+  obs(t), a round of an exchange, its end, everyone's counts, its neighbours' thetas).
+  After the last episode FINISHED.
 - FINISHED: my policy sent; the world's bye (or its leaving) makes it DONE.
 - A newer hello at any time: JOINING again (the episode under way is dropped). abort:
   my policy, then STOPPED.
@@ -65,8 +67,8 @@ class Unusable(NodeError):
 
 class Phase(enum.Enum):
     """The module's phases, in the order a run goes through them (the docstring above)."""
-    (CONFIG, WAITING, JOINING, ACTING, EXCHANGING, GATHERING, ENDING, FINISHED, STOPPED,
-     DONE) = range(10)
+    (CONFIG, WAITING, JOINING, ACTING, EXCHANGING, GATHERING, AVERAGING, ENDING, FINISHED,
+     STOPPED, DONE) = range(11)
 
 
 @dataclass
@@ -82,8 +84,8 @@ Waits = Generator[Wait, None, None]
 
 class ModuleNode(Endpoint):
     HANDLERS = {"obs": "_on_obs", "end": "_on_end", "agree": "_on_agree", "relay": "_on_relay",
-                "counts": "_on_counts", "ping": "_on_ping", "hello": "_on_hello",
-                "abort": "_on_abort", "bye": "_on_bye"}
+                "counts": "_on_counts", "consensus": "_on_consensus", "ping": "_on_ping",
+                "hello": "_on_hello", "abort": "_on_abort", "bye": "_on_bye"}
     ACCEPTS = ("*",)
     Error = NodeError
 
@@ -200,11 +202,15 @@ class ModuleNode(Endpoint):
             (e, stage, t), ex = self.inbox.exchange
             what = f"round {ex.round} ({stage} {t}) from modules {ex.partners()}"
         else:
+            inbox = self.inbox
             what = {Phase.WAITING: "the world's hello", Phase.FINISHED: "the world's goodbye",
                     Phase.ACTING: f"the observation of episode {w.e} step {w.t}",
                     Phase.ENDING: f"the end of episode {w.e}",
                     Phase.GATHERING: f"the counts of modules "
-                                     f"{sorted(others - set(self.inbox.counts))}"}[w.phase]
+                                     f"{sorted(others - set(self.inbox.counts))}",
+                    Phase.AVERAGING: f"the thetas of modules "
+                                     f"{sorted(set(inbox.neighbours) - set(inbox.thetas))}"
+                    }[w.phase]
         return f"module {i}: waited {self.patience:g} s for {what}"
 
     # --- my episodes, top to bottom ----------------------------------------------------
@@ -250,7 +256,11 @@ class ModuleNode(Endpoint):
             rounds += r
         elif cond.counts in inputs.GATHERS_ALL:
             ep.parts = yield from self._gather(e, lr.values(ep.R, True))
-        self._update(e, ep, rounds)
+        R = self._update(ep)
+        if cond.average_theta:
+            yield from self._average(e, ep.links)
+            rounds += 1
+        self._done(e, R, rounds)
 
     def _observation(self, e: int, t: int) -> Waits:
         """obs(e, t), once it has come. Meanwhile my last done goes again while the world
@@ -312,20 +322,42 @@ class ModuleNode(Endpoint):
                    lambda now: self.nbrs.due(now, "counts", "counts", e, 0))
         return [own if j == self.i else self.inbox.counts[j] for j in range(self.n)]
 
-    def _update(self, e: int, ep: inputs.Gathered, rounds: int) -> None:
-        """The GAPS update with my condition's inputs; my state saved for e + 1; done(e)."""
-        cond, g = self.cond, self.where.g
+    def _update(self, ep: inputs.Gathered) -> float:
+        """The GAPS update with my condition's inputs; returns the R it used."""
+        cond = self.cond
         try:
             R = inputs.REWARD[cond.reward](ep)
         except ValueError as err:
             raise NodeError(f"module {self.i}: {err} for {cond.name}") from None
         C, N_o = inputs.COUNTS[cond.counts](ep)
         self.learner.update(R, ep.alpha, ep.beta, C, N_o)
+        return R
+
+    def _average(self, e: int, links: list[int]) -> Waits:
+        """average-theta's consensus step: my theta after my update to each neighbour; once
+        every neighbour's has come, mine becomes the weighted sum over us (learner.average)."""
+        inbox = self.inbox
+        inbox.neighbours = links
+        self.nbrs.send_theta(e, self.where.g, self.learner.theta, links,
+                             [j for j in links if j not in inbox.thetas])
+        self.to(Phase.AVERAGING)
+        yield Wait(lambda: set(links) <= set(inbox.thetas),
+                   lambda now: self.nbrs.due(now, "consensus", "consensus", e, 0))
+        got, strangers = inbox.take_thetas(links)
+        for j in strangers:
+            self.tally.bad(self.keys.of("consensus", dst=self.i, src=j),
+                           f"a theta from module {j}, not my neighbour")
+        self.learner.average(got, self.cfg.theta_weights == "metropolis")
+
+    def _done(self, e: int, R: float, rounds: int) -> None:
+        """My state saved for e + 1; done(e)."""
+        g = self.where.g
         self._save(e + 1)
         self.nbrs.resend.clear()
         self.answers.send("done", e, e=e, g=g, R=float(R), rounds=rounds)
         self.show("status", lambda: dict(e=e, g=g, rounds=rounds, **self.tally.totals()))
         self.inbox.counts.clear()
+        self.inbox.thetas.clear()
 
     def _finish(self) -> None:
         """My policy is on its way: the world may now go."""
@@ -465,12 +497,20 @@ class ModuleNode(Endpoint):
             self.tally.late += 1
 
     def _on_counts(self, m, src):
-        filed = self.inbox.file_counts(m, src, self.where.e,
-                                       self.cond.counts in inputs.GATHERS_ALL)
+        self._on_gathered("counts", self.inbox.file_counts(
+            m, src, self.where.e, self.cond.counts in inputs.GATHERS_ALL), m.e, src)
+
+    def _on_consensus(self, m, src):
+        self._on_gathered("consensus", self.inbox.file_theta(
+            m, src, self.where.e, self.cond.average_theta), m.e, src)
+
+    def _on_gathered(self, kind: str, filed: Filed, e: int, src: int) -> None:
+        """What filing a module's counts or theta of episode e did: its timer stops; a copy
+        is answered with mine; a late one counted."""
         if filed is Filed.NEW:
             self.nbrs.heard(src)
         elif filed is Filed.COPY:
-            self.nbrs.copy("counts", "counts", m.e, 0, src)
+            self.nbrs.copy(kind, kind, e, 0, src)
         else:
             self.tally.late += 1
 

@@ -1,5 +1,5 @@
-"""What a module has sent and may have to send again: its rounds and counts to other
-modules (``Neighbours``), and its answers to the world (``Answers``).
+"""What a module has sent and may have to send again: its rounds, counts and thetas to
+other modules (``Neighbours``), and its answers to the world (``Answers``).
 
 Each message to a module is kept, by exchange, round, phase and receiver. A timer runs
 for every partner whose message of the round under way has not come (``resend.py``):
@@ -19,8 +19,8 @@ from agreeswarm.exchange import Exchange
 
 
 class Neighbours:
-    """Module ``me``'s messages to other modules: its exchanges (of ``wire`` kind) and its
-    counts for the central learner."""
+    """Module ``me``'s messages to other modules: its exchanges (of ``wire`` kind), its
+    counts for the central learner and its theta for its neighbours (average-theta)."""
 
     def __init__(self, out: Endpoint, me: int, wire: str):
         self.out, self.me, self.wire = out, me, wire
@@ -58,10 +58,25 @@ class Neighbours:
         for those whose counts have not come."""
         payload = encode("counts", self.out.run_id, src=self.me, e=e, g=g, cells=cells,
                          tallies=tallies)
-        for j in others:
-            sent = (self.out.keys.of("counts", dst=j, src=self.me), payload)
+        self._send_each("counts", e, payload, others, missing)
+
+    def send_theta(self, e: int, g: int, theta, links: list[int], missing: list[int]) -> None:
+        """average-theta: my theta after my update of episode e, with my neighbour count
+        (their weights need it), to each neighbour; a timer for those whose theta has not
+        come. Only the last episode's are kept, for a neighbour that still waits."""
+        self.said = {k: v for k, v in self.said.items() if k[0] != "consensus"}
+        payload = encode("consensus", self.out.run_id, src=self.me, e=e, g=g,
+                         degree=len(links), theta=theta.astype("<f8").tobytes())
+        self._send_each("consensus", e, payload, links, missing)
+
+    def _send_each(self, kind: str, e: int, payload: bytes, dsts: list[int],
+                   missing: list[int]) -> None:
+        """``payload`` (of ``kind``, episode e) to each of ``dsts``, kept to send again; a
+        timer for each of ``missing``."""
+        for j in dsts:
+            sent = (self.out.keys.of(kind, dst=j, src=self.me), payload)
             self.out.bus.put(*sent)
-            self.said[("counts", e, 0, j)] = sent
+            self.said[(kind, e, 0, j)] = sent
         self.resend.start(missing, time.monotonic())
 
     def due(self, now: float, kind: str, key, r: int, phase: int) -> None:

@@ -119,6 +119,12 @@ def pack(kind, run, **fields):
     ("relay", pack("relay", RUN, src=1, e=0, g=0, round=1, complete=True, have=b"", ids=[0],
                      Rs=[1.0], ws=[1.0], cells=[b"\x07\x00"], tallies=[b""], sigs=[b""]),
      "2 a cell, and 1, 2 or 4 a tally"),
+    ("consensus", pack("consensus", RUN, src=1, e=0, g=0, degree=2,
+                       theta=bytes(8 * 2303)), "256 x 9 float64"),
+    ("consensus", pack("consensus", RUN, src=1, e=0, g=0, degree=2,
+                       theta=bytes(8 * 2303) + b"\x00" * 6 + b"\xf0\x7f"), "not finite"),
+    ("consensus", pack("consensus", RUN, src=1, e=0, g=0, degree=9, theta=bytes(8 * 2304)),
+     "neighbours 9 outside 0..8"),
 ])
 def test_malformed_payloads_are_refused_with_the_reason(kind, payload, why):
     with pytest.raises(BadMessage, match=why):
@@ -254,6 +260,8 @@ def _strategies():
         K.ACTIONS: st.binary(min_size=N, max_size=N),
         K.COUNTS: st.lists(st.integers(0, 2**20), min_size=N, max_size=N),
         K.THETA: st.binary(min_size=8, max_size=8).map(lambda b: b * (256 * 9)),  # small to draw
+        K.FINITE_THETA: floats.map(lambda x: __import__("struct").pack("<d", x) * (256 * 9)),
+        K.DEGREE: st.integers(0, 8),
         K.SIGS: st.lists(st.sampled_from([b"", bytes(range(64))]), max_size=3),
         K.PUBLIC_KEYS: st.lists(st.binary(min_size=32, max_size=32), max_size=N),
         K.BOOKS: st.dictionaries(st.text(max_size=8), st.integers(0, 99), max_size=3),

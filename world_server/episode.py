@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from agreeswarm.agreement import exchange_table, mean_of
+from agreeswarm.agreement import LINK_NEIGHBOURS, exchange_table, mean_of
 from agreeswarm.lattice import Lattice, local_rewards, start_positions
 
 
@@ -43,18 +43,24 @@ class Episode:
 
     def end(self) -> tuple[np.ndarray, float | None, list]:
         """(each module's local reward, the true mean when the condition is given it, each
-        module's links for the agreement at the end)."""
+        module's links for the agreement at the end, or for the consensus step)."""
         cond = self.cond
         self.local = local_rewards(self.lat.pos, self.start)
         mean = float(mean_of(self.local)) if cond.needs_mean else None
-        links = self.exchange_links() if cond.agrees_at_end or cond.step_exchanges \
-            else [[]] * len(self.local)
+        if cond.agrees_at_end or cond.step_exchanges:
+            links = self.exchange_links()
+        elif cond.average_theta:  # the consensus step: the lattice neighbours, any scheme
+            links = self.exchange_links(LINK_NEIGHBOURS)
+        else:
+            links = [[]] * len(self.local)
         return self.local, mean, links
 
-    def exchange_links(self) -> list[list[int]]:
-        """Each module's links for its scheme: neighbours, or pairwise partners."""
+    def exchange_links(self, kind: int | None = None) -> list[list[int]]:
+        """Each module's links for its scheme (or of ``kind``): neighbours, or pairwise
+        partners."""
         lat = self.lat
-        table, counts = exchange_table(lat.grid, lat.ox, lat.pos, self.scheme.links,
+        table, counts = exchange_table(lat.grid, lat.ox, lat.pos,
+                                       self.scheme.links if kind is None else kind,
                                        lat.phys.connectivity == 8)
         return [table[i, :counts[i]].tolist() for i in range(len(counts))]
 

@@ -152,6 +152,21 @@ THETA = Type("theta", bytes, rule=_length(8 * 256 * 9, "theta must hold 256 x 9 
              about="256 x 9 little-endian float64, row-major")
 
 
+def _finite_theta(f, v, n):
+    why = _length(8 * 256 * 9, "theta must hold 256 x 9 float64")(f, v, n)
+    if why is None:
+        import numpy as np
+        if not np.isfinite(np.frombuffer(v, "<f8")).all():
+            why = "theta holds a value that is not finite"
+    return why
+
+
+# a theta that a receiver computes with (average-theta's consensus step)
+FINITE_THETA = Type("finite theta", bytes, rule=_finite_theta,
+                    about="256 x 9 little-endian float64, row-major, each finite")
+DEGREE = Type("neighbours", int, rule=_within(0, 8, "neighbours"), about="0..8")
+
+
 # --- checks across fields ------------------------------------------------------------
 
 def counts_layout(rows: bytes, vals: bytes) -> str | None:
@@ -274,9 +289,10 @@ SRC = Field("src", ID, "the sender; equals `<src>` in the key")
 OUTCOME = (Field("dx", INT, "the module's displacement along x in the step before"),
            Field("missed", BOOL, "its action of the step before missed the deadline and was "
                                  "not taken: take it out of the counts"),
-           Field("links", LINKS, "who it exchanges with in the agreement that follows: "
-                                 "neighbours in ascending id, or a pairwise partner per phase "
-                                 "(-1 for none); [] when none follows"))
+           Field("links", LINKS, "who it exchanges with in the agreement (or average-theta's "
+                                 "consensus step) that follows: neighbours in ascending id, or "
+                                 "a pairwise partner per phase (-1 for none); [] when none "
+                                 "follows"))
 
 TABLE: dict[str, Kind] = {}
 version = [0]  # bumped by register: derived lookups (Keys.parse) start again
@@ -328,6 +344,11 @@ for _k in (
          (SRC, E, G, Field("cells", CELLS_T, "the (o, a) it counted"),
           Field("tallies", TALLIES, "how often")),
          "the sender's own counts, for the central learner", (_tallies,)),
+    Kind("consensus", "module/<dst>/consensus/<src>",
+         (SRC, E, G, Field("degree", DEGREE, "n_j: its lattice neighbours in the episode's "
+                                              "final configuration (the receiver's weights)"),
+          Field("theta", FINITE_THETA, "its theta after its GAPS update of episode e")),
+         "average-theta's consensus step: the sender's theta, for its neighbours to average"),
     Kind("ping", "module/*/ping/<src>", (SRC, G), "I hear the swarm, in generation g"),
     # module -> world
     Kind("ready", "world/ready/<src>",

@@ -126,7 +126,7 @@ def _show(f: K.Field, v, msg):
         return [tally_values(c, x).tolist() for c, x in zip(msg.cells, v)]
     if t is K.BITS:
         return np.unpackbits(np.frombuffer(v, np.uint8), bitorder="little").tolist()
-    if t is K.THETA:
+    if t in (K.THETA, K.FINITE_THETA):
         th = floats(v)
         return {"shape": [256, 9], "min": float(th.min()), "max": float(th.max())}
     return _plain(v)
