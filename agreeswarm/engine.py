@@ -158,9 +158,8 @@ def end_of_episode(robot, learners, counts, rules, local, running, rows, alpha, 
             C, N_o = counts.C_agreed[0 if one else i], counts.N_agreed[0 if one else i]
         k = table[i]
         gaps_update(theta[k], C, N_o, used[i], alpha, beta, pi[k], known[k], rows)
-    if rules.average_theta:  # every row of every theta changes: no policy is known
+    if rules.average_theta:  # after every update (the policy cache is cleared after it)
         average_thetas(robot, theta, rules.metropolis)
-        known[:] = False
         rounds += 1
     return used, rounds
 

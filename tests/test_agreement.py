@@ -93,3 +93,61 @@ def test_convergence_rule_and_round_cap():
         nxt = agreement_round(cur, links, counts, NEIGHBOUR_AVERAGE)
         assert converged(cur, nxt, 1e-2) == (r == r_loose)
         cur = nxt
+
+
+# --- average-theta's consensus step ----------------------------------------------------
+
+def _numpy_consensus(cells, thetas, metropolis, diag=False):
+    """The consensus step written plainly: the adjacency of the cells (faces, and corners
+    with ``diag``), the weight matrix, and W @ theta."""
+    pos = np.array(cells)
+    n = len(pos)
+    d = np.abs(pos[:, None, :] - pos[None, :, :])
+    adj = (d.max(axis=2) == 1) if diag else (d.sum(axis=2) == 1)
+    deg = adj.sum(axis=1)
+    if metropolis:
+        W = np.where(adj, 1.0 / (1.0 + np.maximum(deg[:, None], deg[None, :])), 0.0)
+        W[np.arange(n), np.arange(n)] = 1.0 - W.sum(axis=1)
+    else:
+        W = (adj | np.eye(n, dtype=bool)) / (deg[:, None] + 1.0)
+    return np.einsum("ij,jkl->ikl", W, thetas), W
+
+
+@pytest.mark.parametrize("metropolis", [True, False])
+@pytest.mark.parametrize("cells,diag", [(ARM, False), (start_positions(3, 2).tolist(), True),
+                                        ([(0, 0)], False)])
+def test_average_thetas_is_the_weight_matrix_times_theta(cells, diag, metropolis):
+    """The engine's consensus step on a small lattice is W @ theta, W the Metropolis-Hastings
+    matrix (symmetric, doubly stochastic: the mean of theta over the robot is kept) or
+    the plain mean over each closed neighbourhood (which does not keep it)."""
+    from agreeswarm.agreement import average_thetas
+    from agreeswarm.state import Physics, Robot
+    lat = Lattice(cells, steps=2, phys=Physics(connectivity=8 if diag else 4))
+    n = lat.n
+    thetas = np.random.default_rng(3).normal(size=(n, 256, 9))
+    want, W = _numpy_consensus(cells, thetas, metropolis, diag)
+    got = thetas.copy()
+    average_thetas(Robot(lat.grid, lat.ox, lat.pos, lat.pos.copy(), lat.phys), got, metropolis)
+    assert np.abs(got - want).max() < 1e-12
+    assert np.allclose(W.sum(axis=1), 1.0)
+    if metropolis:
+        assert np.array_equal(W, W.T)
+        assert np.abs(got.mean(axis=0) - thetas.mean(axis=0)).max() < 1e-12
+    elif len(cells) > 1:
+        assert np.abs(got.mean(axis=0) - thetas.mean(axis=0)).max() > 1e-3
+
+
+@pytest.mark.parametrize("metropolis", [True, False])
+def test_a_modules_consensus_step_is_the_engines_to_the_last_bit(metropolis):
+    """A module stacks its own theta and its neighbours' in ascending id (consensus_of), as
+    a module node does: the engine's value for it, bit for bit, for every module."""
+    from agreeswarm.agreement import average_thetas, consensus_of
+    from agreeswarm.state import Robot
+    lat, links, counts = table(ARM, NEIGHBOUR_AVERAGE)
+    thetas = np.random.default_rng(4).normal(size=(lat.n, 256, 9))
+    engine = thetas.copy()
+    average_thetas(Robot(lat.grid, lat.ox, lat.pos, lat.pos.copy()), engine, metropolis)
+    for i in range(lat.n):
+        ids = sorted([i, *links[i, :counts[i]].tolist()])
+        got = consensus_of(thetas[ids], counts[ids], ids.index(i), metropolis)
+        assert np.array_equal(got, engine[i]), i

@@ -127,6 +127,8 @@ def test_rewards_used_follow_the_condition(condition):
             assert np.allclose(used, local.mean(), atol=1e-12) and r["rounds"] == 0
         elif condition == "agree-reward-step":
             assert r["rounds"] == 2 * 12
+        elif condition == "average-theta":  # own R^i; its consensus step is one round
+            assert np.array_equal(used, local) and r["rounds"] == 1
         else:  # agreement to convergence: all modules end within tolerance of each other
             assert r["rounds"] >= 1 and np.ptp(used) < 1e-4
 
@@ -216,3 +218,35 @@ def test_engine_matches_a_replay_of_its_trace(condition, agreement):
         assert np.abs(theta - theta_ref).max() < 1e-9
     if condition == "agree-reward-step":  # the running estimate is not the local reward
         assert any(np.abs(r[0] - np.round(r[0])).max() > 1e-6 for r in ref)
+
+
+@pytest.mark.parametrize("weights", ["metropolis", "mean"])
+def test_average_theta_is_dgaps_then_the_weight_matrix_on_the_final_configuration(weights):
+    """average-theta's thetas after every episode: each module's own GAPS update (own R^i,
+    own counts), then W @ theta, W written out with numpy from the final configuration's
+    face neighbours (Metropolis-Hastings, or the plain mean over the closed
+    neighbourhood)."""
+    from agreeswarm.gaps import gaps_update, initial_thetas, rates
+    cfg = RunConfig(**SMALL, episodes=10, condition="average-theta", theta_weights=weights,
+                    seed=6).resolved()
+    theta = initial_thetas(cfg)
+    eng = Engine(cfg)
+    n = cfg.modules
+    for rec in eng.episodes():
+        alpha, beta = rates(cfg, rec.episode)
+        C = np.zeros((n, 256, 9))
+        np.add.at(C, (np.arange(n)[None, :], rec.observations, rec.actions), 1.0)
+        for i in range(n):
+            gaps_update(theta[i], C[i], C[i].sum(axis=1), rec.local_rewards[i], alpha, beta)
+        pos = rec.final_positions
+        adj = np.abs(pos[:, None, :] - pos[None, :, :]).sum(axis=2) == 1
+        deg = adj.sum(axis=1)
+        if weights == "metropolis":
+            W = np.where(adj, 1.0 / (1.0 + np.maximum(deg[:, None], deg[None, :])), 0.0)
+            W += np.diag(1.0 - W.sum(axis=1))
+        else:
+            W = (adj | np.eye(n, dtype=bool)) / (deg[:, None] + 1.0)
+        theta = np.einsum("ij,jkl->ikl", W, theta)
+        assert np.abs(eng.theta - theta).max() < 1e-12, rec.episode
+        assert np.array_equal(rec.rewards, rec.local_rewards) and rec.rounds == 1
+    assert np.ptp(eng.theta, axis=0).max() > 0  # the modules' thetas are not one yet

@@ -283,3 +283,81 @@ def test_a_world_that_leaves_is_waited_for_then_given_up_on(tmp_path):
                                         "back within 0.5 s"):
         n.run()
     assert 0.4 < time.monotonic() - t0 < 3.0
+
+
+def _average_theta_world(cfg, neighbour_theta, lose_first=False):
+    """Module 0 of a line of 3 in average-theta: its end names module 1, its only
+    neighbour, whose theta (with 2 neighbours of its own) comes before that end, or
+    (``lose_first``) only when module 0 sends its own again; after module 0's done, a copy
+    of module 1's theta, as module 1 sends it when it has not heard module 0's."""
+    world = World(cfg)
+    theirs = item(KEYS, "consensus", dst=0, src=1, e=0, g=0, degree=2,
+                  theta=neighbour_theta.astype("<f8").tobytes())
+    mine = []
+
+    def respond(key, payload):
+        kind = KEYS.parse(key)[0]
+        m = decode(kind, payload)
+        if kind == "act" and m.t + 1 == cfg.steps:
+            end = item(KEYS, "end", dst=0, e=0, g=0, R=3.0, mean=None, dx=1, missed=False,
+                       links=[1])
+            return [end] if lose_first else [theirs, end]
+        if kind == "consensus":
+            mine.append(m)
+            return [theirs] if lose_first and len(mine) == 2 else None
+        if kind == "done":
+            return [theirs]
+        return world(key, payload)
+    return respond, mine, world
+
+
+@pytest.mark.parametrize("weights", ["metropolis", "mean"])
+def test_a_module_averages_its_theta_with_its_neighbours_before_it_says_done(tmp_path,
+                                                                            weights):
+    """average-theta: after its update, module 0 sends its theta to its neighbour, takes
+    the neighbour's (here come before its own end), and only then says done; its theta
+    is the weighted sum of the two, in id order, and the consensus step is one round."""
+    from agreeswarm.gaps import rates
+    from agreeswarm.module_node.learner import Learner
+    n, bus, phases, cfg = node(tmp_path, condition="average-theta", episodes=1,
+                               theta_weights=weights)
+    theirs = np.random.default_rng(1).random((256, 9))
+    respond, mine, world = _average_theta_world(cfg, theirs)
+    bus.respond = respond
+    bus.inbox += world.start()
+    n.run()
+    lr = Learner(cfg, 0)  # module 0's update, made again
+    alpha, beta = rates(cfg, 0)
+    assert [m.a for m in bus.messages("act", src=0)] == [lr.choose(t, beta)
+                                                         for t in range(cfg.steps)]
+    lr.update(3.0, alpha, beta)
+    sent = mine[0]  # and again, as the answer to module 1's copy after the done
+    assert len(mine) == 2 and mine[1] == sent and sent.degree == 1 and sent.e == 0
+    assert np.array_equal(np.frombuffer(sent.theta, "<f8").reshape(256, 9), lr.theta)
+    w1 = 1.0 / (1.0 + 2) if weights == "metropolis" else 1.0 / 2
+    w0 = 1.0 - w1 if weights == "metropolis" else 1.0 / 2
+    (policy,) = bus.messages("theta", src=0)
+    assert np.array_equal(np.frombuffer(policy.theta, "<f8").reshape(256, 9),
+                          w0 * lr.theta + w1 * theirs)
+    kinds = bus.kinds()
+    assert kinds.index("consensus") < kinds.index("done")
+    (done,) = bus.messages("done", src=0)
+    assert done.R == 3.0 and done.rounds == 1
+    assert (Phase.AVERAGING, 0, cfg.steps - 1) in phases
+    assert n.tally.total == 0
+
+
+def test_a_theta_lost_goes_again_and_a_neighbours_copy_is_answered(tmp_path):
+    """Module 1's theta does not come: module 0's goes again until it does. After module
+    0's done, module 1's copy (it has not heard module 0) is answered with module 0's,
+    again."""
+    quick = replace(RELIABLE, initial=0.05, floor=0.05, cap=0.2)
+    n, bus, phases, cfg = node(tmp_path, condition="average-theta", episodes=1,
+                               delivery=quick)
+    respond, mine, world = _average_theta_world(cfg, np.zeros((256, 9)), lose_first=True)
+    bus.respond = respond
+    bus.inbox += world.start()
+    n.run()
+    assert len(mine) == 3 and len({m.theta for m in mine}) == 1
+    assert n.tally.resent == {"consensus": 2} and n.tally.duplicates == {"consensus": 1}
+    assert len(bus.messages("done", src=0)) == 1 and phases[-1][0] is Phase.DONE

@@ -149,7 +149,7 @@ LIVE = [("dgaps", None, set(), 150), ("common-reward", None, set(), 150),
         ("agree-reward-step", "pairwise", {"agree"}, 50),
         ("agree-reward", "flood-mean", {"relay"}, 80),
         ("agree-all", "neighbour-average", {"agree"}, 30),
-        ("agree-all", "flood", {"relay"}, 80)]
+        ("agree-all", "flood", {"relay"}, 80), ("average-theta", None, {"consensus"}, 150)]
 # what a clean run sends from its first episode to its end (hello, ping and ready come
 # before the observer's command is printed; abort and report only when something fails)
 EVERY_RUN = {"obs", "act", "end", "ended", "done", "theta", "bye", "frame", "episode",
@@ -195,5 +195,5 @@ def test_zenoh_cli_decodes_every_message_of_a_live_run(tmp_path, condition, sche
         assert key.startswith(f"swarm/{name}/") and "error" not in msg, line
         kinds[msg["kind"]] = kinds.get(msg["kind"], 0) + 1
     assert EVERY_RUN | agreement <= set(kinds), sorted(kinds)
-    others = {"agree", "relay", "counts"} - agreement
+    others = {"agree", "relay", "counts", "consensus"} - agreement
     assert not others & set(kinds), kinds  # what the condition does not send, nobody sent

@@ -5,6 +5,7 @@ The integer fields of the traces are identical, rewards and theta agree within
 1e-9 and the agreement rounds are the same, on every run; and what the engine predicts
 the swarm sends (agreeswarm/traffic.py) is what its processes counted.
 """
+import numpy as np
 import pytest
 
 from swarmutil import SMALL, Group, assert_same_run, assert_same_traffic, free_port, run, sim, \
@@ -33,6 +34,10 @@ CASES = [
                                    "8", "--corners", "true"]),
     ("agree-reward", "flood", 16, ["--connectivity", "8", "--wall-support"]),
     ("dgaps", "neighbour-average", 17, ["--connectivity", "tether", "--init-scale", "0.5"]),
+    # parameter averaging with the neighbours after the update (decentralized SGD): bit for
+    # bit; its links are the lattice neighbours whatever the scheme
+    ("average-theta", "flood", 18, []),
+    ("average-theta", "pairwise", 19, ["--theta-weights", "mean", "--connectivity", "8"]),
 ]
 
 
@@ -50,6 +55,9 @@ def test_swarm_run_equals_sim(tmp_path, condition, agreement, seed, extra):
     assert "4 episodes" in out
     assert_same_run(tmp_path / "swarm", tmp_path / "sim")
     assert_same_traffic(tmp_path / "swarm", tmp_path / "sim")
+    if condition == "average-theta":  # the same arithmetic in the same order: no tolerance
+        swarm, engine = (np.load(tmp_path / d / "policies.npz")["theta"] for d in ("swarm", "sim"))
+        assert np.array_equal(swarm, engine)
     s = summary(tmp_path / "swarm")
     assert s["engine"] == "swarm" and s["status"] == "complete"
     assert s["bad_messages"]["total"] == 0 and s["missed_actions"] == 0

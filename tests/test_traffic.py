@@ -47,6 +47,9 @@ def test_each_kind_is_the_size_encode_makes(e):
         assert T.counts_size(i, e, cells, width) == len(encode(
             "counts", RUN, src=i, e=e, g=0, cells=bytes(2 * cells),
             tallies=bytes(width * cells)))
+        degree = rng.randint(0, 8)
+        assert T.consensus_size(i, e, degree) == len(encode(
+            "consensus", RUN, src=i, e=e, g=0, degree=degree, theta=bytes(8 * 256 * 9)))
         ids = sorted(rng.sample(range(150), rng.randint(0, 40)))
         cs = {j: (rng.randint(0, 90), rng.choice([1, 2, 4])) for j in ids}
         for signed in (True, False):
