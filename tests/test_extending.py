@@ -97,6 +97,19 @@ def test_a_row_of_unknown_kinds_is_refused_where_it_is_written():
         Scheme("x", "gossip")
 
 
+def test_a_row_that_averages_theta_agrees_on_nothing_else():
+    """An episode's end carries one list of links: an agreement's, or the lattice
+    neighbours of the consensus step; and one shared table has nobody to average with."""
+    for row in (dict(reward="agreed"), dict(counts="agreed", reward="agreed"),
+                dict(reward="running", step_exchanges=2),
+                dict(reward="mean", counts="central", shared_theta=True)):
+        with pytest.raises(conditions.ConditionError, match="averaging theta takes neither"):
+            Condition("x", **{"reward": "own", "counts": "own", **row}, average_theta=True)
+    assert Condition("x", "mean", "own", average_theta=True).average_theta
+    with pytest.raises(ConfigError, match="--theta-weights must be one of metropolis, mean"):
+        RunConfig(condition="average-theta", theta_weights="median").resolved()
+
+
 def test_unknown_names_are_refused_naming_the_choices():
     with pytest.raises(ConfigError, match="unknown condition 'agree-most'; choose one of "
                                           "dgaps, common-reward"):

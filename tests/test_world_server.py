@@ -264,3 +264,26 @@ def test_the_world_sends_frames_and_episodes_only_while_someone_watches(tmp_path
     episodes = bus.messages("episode")
     assert [m.com for m in episodes] == curve["com_displacement"].tolist()
     assert [m.restarts for m in episodes] == [[0] * N] * E
+
+
+@pytest.mark.parametrize("condition,links", [("average-theta", "neighbours"),
+                                             ("agree-reward", "partners"), ("dgaps", "none")])
+def test_an_end_carries_the_lattice_neighbours_for_the_consensus_step(condition, links):
+    """average-theta's modules average with their lattice neighbours, whatever the scheme:
+    with pairwise set, its end still names the neighbours, where an agreement's names
+    the partners of each phase, and dgaps's nobody."""
+    import numpy as np
+
+    from agreeswarm.conditions import condition as cond
+    from agreeswarm.lattice import Lattice
+    from agreeswarm.schemes import scheme
+    from agreeswarm.world_server.episode import Episode
+    cfg = RunConfig(modules=6, shape=(3, 2), steps=1, episodes=1, condition=condition,
+                    agreement="pairwise").resolved()
+    ep = Episode(cfg, cond(condition), scheme("pairwise"), np.array([np.arange(6)]), 0.1, 1.0)
+    ep.observe()
+    ep.step(0, np.zeros(6, np.int64))
+    lat = Lattice(ep.lat.pos.copy())
+    want = {"neighbours": [lat.neighbours(i) for i in range(6)],
+            "partners": [lat.partners(i) for i in range(6)], "none": [[]] * 6}[links]
+    assert ep.end()[2] == want
