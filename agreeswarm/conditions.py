@@ -98,8 +98,9 @@ for _c in (
               about="the central learner: mean R, exact counts, one theta"),
     Condition("average-theta", "own", "own", average_theta=True,
               about="own R^i, own counts, then theta averaged with the lattice neighbours "
-                    "(decentralized SGD's consensus step; Metropolis-Hastings weights keep "
-                    "the mean of theta)"),
+                    "(decentralized SGD's consensus step): by default with Metropolis-"
+                    "Hastings weights, the D-SGD standard, doubly stochastic, so the mean "
+                    "of theta is kept (--theta-weights mean: the plain mean, which does not)"),
 ):
     register(_c)
 

@@ -207,7 +207,7 @@ class ModuleNode(Endpoint):
                     Phase.ACTING: f"the observation of episode {w.e} step {w.t}",
                     Phase.ENDING: f"the end of episode {w.e}",
                     Phase.GATHERING: f"the counts of modules "
-                                     f"{sorted(others - set(self.inbox.counts))}",
+                                     f"{sorted(others - set(inbox.counts))}",
                     Phase.AVERAGING: f"the thetas of modules "
                                      f"{sorted(set(inbox.neighbours) - set(inbox.thetas))}"
                     }[w.phase]
