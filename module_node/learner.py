@@ -6,13 +6,15 @@ its own process makes the same numbers as the engine makes for it.
 """
 from __future__ import annotations
 
+from bisect import bisect_right
+
 import numpy as np
 
 from agreeswarm.rules import streams
 from agreeswarm.rules.agreement import consensus_of
 from agreeswarm.rules.config import RunConfig
 from agreeswarm.rules.exchange import Values
-from agreeswarm.rules.gaps import choose_action, gaps_update, initial_theta
+from agreeswarm.rules.gaps import gaps_update, initial_theta, policy_row
 from agreeswarm.rules.lattice import N_ACT, N_OBS
 
 
@@ -26,10 +28,21 @@ class Learner:
         self.C = np.zeros((N_OBS, N_ACT))
         self.N_o = np.zeros(N_OBS)
         self.last: tuple[int, int] | None = None
+        # pi(. | o)'s running sums, by o, for theta and beta as they are (None: none yet):
+        # both change only between episodes, so each row is worked out once an episode
+        self.sums: dict[int, list[float]] = {}
+        self.sums_beta: float | None = None
 
     def choose(self, o: int, beta: float) -> int:
-        """Draw this step's number, choose the action and count it (Alg. 1)."""
-        a = int(choose_action(self.theta[o], beta, self.rng.random()))
+        """Draw this step's number, choose the action and count it (Alg. 1): the first a
+        whose running sum of pi(. | o) exceeds the draw, as gaps.sample sums, in order."""
+        if beta != self.sums_beta:
+            self.forget_policy()
+            self.sums_beta = beta
+        sums = self.sums.get(o)
+        if sums is None:
+            sums = self.sums[o] = running_sums(self.theta[o], beta)
+        a = min(bisect_right(sums, self.rng.random()), N_ACT - 1)
         self.C[o, a] += 1.0
         self.N_o[o] += 1.0
         self.last = (o, a)
@@ -44,6 +57,7 @@ class Learner:
     def restore(self, theta: np.ndarray, rng_state: dict) -> None:
         """Go back to a saved start of an episode: theta and my stream's state."""
         self.theta[:] = theta
+        self.forget_policy()
         self.rng.bit_generator.state = rng_state
         self.clear()
 
@@ -55,6 +69,7 @@ class Learner:
         """The GAPS update with my counts, or the agreed / central ones."""
         gaps_update(self.theta, self.C if C is None else C, self.N_o if N_o is None else N_o,
                     R, alpha, beta)
+        self.forget_policy()
 
     def average(self, others: dict, metropolis: bool) -> None:
         """average-theta's consensus step: my theta replaced by the weighted sum over me and
@@ -65,11 +80,28 @@ class Learner:
         degrees = np.array([len(others) if j == self.i else others[j][1] for j in ids],
                            np.int64)
         self.theta[:] = consensus_of(thetas, degrees, ids.index(self.i), metropolis)
+        self.forget_policy()
+
+    def forget_policy(self) -> None:
+        """Theta or beta changed: pi's rows are worked out again as they are visited."""
+        self.sums.clear()
+        self.sums_beta = None
 
     def clear(self) -> None:
         self.C[:] = 0.0
         self.N_o[:] = 0.0
         self.last = None
+
+
+def running_sums(theta_row: np.ndarray, beta: float) -> list[float]:
+    """cumsum(pi(. | o)) as gaps.sample adds it up: left to right, in float64."""
+    p = np.empty(N_ACT)
+    policy_row(theta_row, beta, p)
+    sums, c = [], 0.0
+    for x in p.tolist():
+        c += x
+        sums.append(c)
+    return sums
 
 
 def warm_up() -> None:

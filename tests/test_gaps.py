@@ -87,3 +87,28 @@ def test_schedule_is_linear_then_flat():
 def test_init_theta_is_small_uniform():
     t = init_theta(np.random.default_rng(0))
     assert t.shape == (256, 9) and t.min() >= 0 and t.max() < 0.01
+
+
+def test_a_modules_cached_policy_chooses_as_choose_action_does():
+    """A module works out pi(. | o)'s running sums once an episode (theta and beta change
+    only between episodes) and bisects them: the same action as choose_action for every
+    draw, near-1 draws included, and again after theta changes."""
+    from bisect import bisect_right
+
+    from agreeswarm.module_node.learner import Learner, running_sums
+    from agreeswarm.rules.config import RunConfig
+    rng = np.random.default_rng(7)
+    for t in range(3000):
+        row = rng.normal(size=9) * rng.choice([0.01, 1.0, 10.0, 100.0])
+        beta, u = rng.uniform(0.5, 3.0), (np.nextafter(1.0, 0.0) if t % 5 == 0 else rng.random())
+        assert min(bisect_right(running_sums(row, beta), u), 8) == choose_action(row, beta, u)
+    cfg = RunConfig(modules=2, shape=(2, 1), steps=4, episodes=1).resolved()
+    lr, twin = Learner(cfg, 0), Learner(cfg, 0)
+    for beta in (1.0, 1.0, 2.5):
+        for o in (3, 3, 7):
+            u = twin.rng.random()
+            assert lr.choose(o, beta) == choose_action(twin.theta[o], beta, u)
+        lr.update(1.0, 0.5, beta)
+        twin.update(1.0, 0.5, beta, lr.C, lr.N_o)
+        lr.clear()
+        assert np.array_equal(lr.theta, twin.theta)
