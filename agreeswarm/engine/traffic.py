@@ -31,6 +31,9 @@ RUN_ID = 16  # characters of a run id (bus.new_run_id)
 SIG = 64  # bytes of a record's signature in a closed swarm
 FLOAT = 9  # a float64
 ROW = 80  # bytes of a row of counts in ``vals`` (ROW_WIDTH float64)
+# a row as float32 instead: what neighbour-average would send with its rows compressed
+# (summary.json's traffic "compressed_bytes"; the same messages, only vals shorter)
+ROW32 = ROW // 2
 WORDS = 4  # uint64 words of a set of observations (256 bits)
 THETA = 8 * 256 * 9  # bytes of a theta (float64)
 
@@ -247,18 +250,21 @@ def _sum_int_size(a, b):
 def _round_messages(e, step, t, table, counts, pairs, phases, r, quiet, cur, nxt, out):
     """Round r's agree messages into ``out``, from the rows ``cur``, which become the rows
     after the round (``nxt``: scratch, the rows entering each phase). Returns (the
-    messages, their bytes but for int_size(r), whether the rows changed)."""
+    messages, their bytes but for int_size(r), what float32 rows would save of them,
+    whether the rows changed); ``out``'s third column, if it has one, counts the bytes
+    with float32 rows."""
     n = table.shape[0]
-    msgs, size = 0, 0
+    msgs, size, shorter = 0, 0, 0  # shorter: what float32 rows would save
     changed = False
     nxt[:] = cur
     for p in range(phases if pairs else 1):
         for i in range(n):
             k = (1 if table[i, p] >= 0 else 0) if pairs else counts[i]
             if k:
+                rows = _popcount(nxt, i)
                 msgs += k
-                size += k * (agree_size(i, e, step, t, r, p, _popcount(nxt, i), quiet) -
-                             int_size(r))
+                size += k * (agree_size(i, e, step, t, r, p, rows, quiet) - int_size(r))
+                shorter += k * (bin_size(ROW * rows) - bin_size(ROW32 * rows))
         for i in range(n):
             for w in range(WORDS):
                 v = nxt[i, w]
@@ -277,7 +283,9 @@ def _round_messages(e, step, t, table, counts, pairs, phases, r, quiet, cur, nxt
         nxt[:] = cur
     out[AGREE, 0] += msgs
     out[AGREE, 1] += size + msgs * int_size(r)
-    return msgs, size, changed
+    if out.shape[1] > 2:  # the same messages with float32 rows
+        out[AGREE, 2] += size - shorter + msgs * int_size(r)
+    return msgs, size, shorter, changed
 
 
 @njit(cache=True)
@@ -291,11 +299,14 @@ def rounds_of_averaging(e, step, t, table, counts, pairs, phases, rounds, quiet,
     cur = rows.copy()
     nxt = rows.copy()
     for r in range(1, rounds + 1):
-        msgs, size, changed = _round_messages(e, step, t, table, counts, pairs, phases, r,
-                                              quiet, cur, nxt, out)
+        msgs, size, shorter, changed = _round_messages(e, step, t, table, counts, pairs,
+                                                       phases, r, quiet, cur, nxt, out)
         if not changed and r < rounds:
+            tail = msgs * _sum_int_size(r + 1, rounds)
             out[AGREE, 0] += msgs * (rounds - r)
-            out[AGREE, 1] += size * (rounds - r) + msgs * _sum_int_size(r + 1, rounds)
+            out[AGREE, 1] += size * (rounds - r) + tail
+            if out.shape[1] > 2:
+                out[AGREE, 2] += (size - shorter) * (rounds - r) + tail
             return
 
 
@@ -441,10 +452,12 @@ class Traffic:
         start = start_positions(*cfg.shape)
         self.grid, self.ox = grid_for(start, cfg.steps)
         self.spare = start.copy()  # the configuration on the grid
-        self.out = np.zeros((len(KINDS), 2), np.int64)
+        # messages, bytes, and bytes with float32 rows (agree only)
+        self.out = np.zeros((len(KINDS), 3), np.int64)
         if counted:  # a resumed run's, so far
             for k, kind in enumerate(KINDS):
-                self.out[k] = (counted["messages"].get(kind, 0), counted["bytes"].get(kind, 0))
+                self.out[k] = (counted["messages"].get(kind, 0), counted["bytes"].get(kind, 0),
+                               counted.get("compressed_bytes", {}).get(kind, 0))
 
     def add(self, blk) -> None:
         """The episodes of an engine.Block."""
@@ -454,5 +467,8 @@ class Traffic:
 
     def summary(self) -> dict:
         """{"messages": {kind: n}, "bytes": {kind: n}} of the kinds sent at all."""
-        sent = [(kind, int(m), int(b)) for kind, (m, b) in zip(KINDS, self.out) if m]
-        return {"messages": {k: m for k, m, _ in sent}, "bytes": {k: b for k, _, b in sent}}
+        sent = [(kind, int(m), int(b)) for kind, (m, b, _) in zip(KINDS, self.out) if m]
+        out = {"messages": {k: m for k, m, _ in sent}, "bytes": {k: b for k, _, b in sent}}
+        if self.out[AGREE, 2]:  # rounds of averaging: their bytes with float32 rows too
+            out["compressed_bytes"] = {"agree": int(self.out[AGREE, 2])}
+        return out

@@ -18,7 +18,7 @@ from pathlib import Path
 from ...files.progress import fmt_time
 from .analysis import (TESTS_PER_POLICY, analyse_run, gather, random_policy_baseline,
                        shared_level, tables, time_to)
-from . import scaling, sensitivity
+from . import scaling, sensitivity, study
 from .arms import ARMS, PROFILES, Profile
 from .claims import Evidence, judge
 from .cluster import ClusterError, check_address, runner
@@ -61,23 +61,32 @@ def write_report(out: Path, profile: Profile, seeds: int, D, timing: dict) -> No
 def reproduce(profile: str | Profile, out: str | Path, jobs: int | None = None,
               seeds: int | None = None, progress: bool = True, report: bool = True,
               scheduler: str | None = None, tensorboard: int | None = None,
-              rerun: int | None = None, report_only: bool = False) -> dict:
+              rerun: int | None = None, report_only: bool = False,
+              dry_run: bool = False) -> dict:
     """Run (or resume) a reproduction and write its report; the Python API of the command.
     ``scheduler``: a Dask cluster's address for the runs (``cluster.py``); the local pool
     of ``jobs`` processes without. ``tensorboard``: every run writes TensorBoard event
     files too, with an image every that many episodes (0: none); ``rerun``: a Rerun
     recording too (run.rrd), the lattice drawn every that many episodes. ``report_only``:
-    no runs, the report again from the finished ones (``report_again``)."""
+    no runs, the report again from the finished ones (``report_again``). ``dry_run``
+    (the study profiles): no runs, the plan and its estimated CPU time (study.dry_run)."""
     prof = PROFILES[profile] if isinstance(profile, str) else profile
     n_seeds = prof.seeds if seeds is None else seeds
     jobs = jobs or os.cpu_count() or 1
     out = Path(out)
     t0 = time.perf_counter()
+    if dry_run:
+        if prof.study != "study":
+            raise SweepError("--dry-run plans the study profiles only")
+        return study.dry_run(out, prof, n_seeds, jobs, progress)
     out.mkdir(parents=True, exist_ok=True)
     check_marker(out, prof, n_seeds)
     lock = take_lock(out)
     try:
         cleaned = clean_partial(out)
+        if prof.study == "study":
+            return study.reproduce(out, prof, n_seeds, jobs, progress, scheduler, report,
+                                   report_only, t0)
         tasks = plan(out, prof, n_seeds, arms_of(prof))
         if report_only:
             return report_again(out, prof, n_seeds, tasks, jobs, progress, t0)
@@ -141,12 +150,15 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     try:
         res = reproduce(args.profile, out, args.jobs, args.seeds, progress=not args.quiet,
                         scheduler=args.scheduler, tensorboard=tensorboard_from(args),
-                        rerun=rerun_from(args), report_only=args.report_only)
+                        rerun=rerun_from(args), report_only=args.report_only,
+                        dry_run=args.dry_run)
     except SweepError as e:
         raise UsageError(str(e)) from None
     except ClusterError as e:
         print(f"swarm reproduce: {e}", file=sys.stderr)
         return 1
+    if res.get("dry_run"):
+        return 0
     if res["failed"]:
         for run, msg in res["failed"]:
             print(f"swarm reproduce: run {run} failed: {msg}", file=sys.stderr)
@@ -164,7 +176,9 @@ def register(sub) -> None:
     from ...engine.evaluate import CRITERION
     lines = [f"  {p.name:16s} " + (
         f"{p.fig4_episodes:>6,} episodes at N = 15, 20, 40, 100, {p.seeds} seeds"
-        if p.study == "scaling" else f"{p.fig2_episodes:>7,} episodes for Fig. 2/3b, "
+        if p.study == "scaling" else "to a plateau at N = " + ", ".join(
+            map(str, study.SETUPS[p.name].sizes)) + f", {p.seeds} seeds"
+        if p.study == "study" else f"{p.fig2_episodes:>7,} episodes for Fig. 2/3b, "
         f"{p.fig4_episodes:>6,} for Fig. 4/Table 1, {p.seeds} seeds")
         for p in PROFILES.values()]
 
@@ -188,6 +202,10 @@ def register(sub) -> None:
                  "neighbour-average) at 15, 20, 40 and 100 modules at Fig. 4's rates, check "
                  "the engine's traffic count against swarm runs, and report whether "
                  "agreement keeps up with central GAPS and what it costs on the wire."),
+            para("The study profiles redo the scaling study (T by the robot's size, alpha "
+                 "by a sweep on centralized, every run to a plateau, 20 seeds; flood-mean "
+                 "and average-theta beside) with agreement on a budget, and check every arm "
+                 "against swarm runs; --dry-run prints their plan and estimated time."),
             "Profiles:\n" + "\n".join(lines),
             para("Each run is kept in DIR/runs/<group>/<arm>/seed<k>/ once complete; a rerun "
                  "skips finished runs, so an interrupted reproduction resumes."),
@@ -205,6 +223,9 @@ def register(sub) -> None:
                         "local:N (N worker processes here); needs the extra .[cluster]. "
                         "Default: a local pool of --jobs processes")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    p.add_argument("--dry-run", action="store_true",
+                   help="the study profiles: make no runs; measure the engine's speed on "
+                        "short runs and print the plan with its estimated CPU time")
     p.add_argument("--report-only", action="store_true",
                    help="make no runs: write the report again from the finished ones (the "
                         "scaling study: from its learning.csv and traffic.csv when the run "

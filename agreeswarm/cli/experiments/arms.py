@@ -31,6 +31,9 @@ PROFILES = {
     "tiny-sensitivity": Profile("tiny-sensitivity", 30, 20, 2, "sensitivity"),
     "scaling": Profile("scaling", 0, 4_000, 5, "scaling", ((15, 10), (40, 4), (100, 2))),
     "tiny-scaling": Profile("tiny-scaling", 0, 20, 2, "scaling", ((15, 2),)),
+    # the study's episodes, sizes and checks are its Setup's (study.py)
+    "study": Profile("study", 0, 0, 20, "study"),
+    "study-tiny": Profile("study-tiny", 0, 0, 2, "study"),
 }
 
 # The paper's Sect. 4.2 schedule (Fig. 2, 3b): alpha 0.01 -> 0.001, beta 1 -> 3, 7,000 episodes.

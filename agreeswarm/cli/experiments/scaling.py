@@ -35,8 +35,8 @@ import numpy as np
 from ...rules.config import RunConfig
 from ...files.outputs import provenance, write_json
 from ...files.progress import fmt_time
-from .stats import (BETTER, EQUIVALENT, INCONCLUSIVE, WORSE, Spread, compare, holm,
-                     kaplan_meier, p_text, tost_p, welch)
+from .stats import (BETTER, EQUIVALENT, INCONCLUSIVE, WORSE, Spread, judged, kaplan_meier,
+                    p_text, tost_p, welch)
 from .analysis import LEARNED_FRACTION, TESTS_PER_POLICY, ArmData, num, shared_level
 from .arms import Arm, Profile, fig4_schedule
 from .report import md_table, plot, write_csv
@@ -340,10 +340,7 @@ def keeps_up(rows: list[dict]) -> dict[tuple[int, str], object]:
         c = finals(rows, n, "centralized")
         for s in AGREEING:
             tests[n, s] = (welch(finals(rows, n, s), c), MARGIN * abs(float(np.mean(c))))
-    raw = [p for w, m in tests.values() for p in (tost_p(w, m), w.p)]
-    adj = holm(raw)
-    return {k: compare(w, m, (adj[2 * i], adj[2 * i + 1]))
-            for i, (k, (w, m)) in enumerate(tests.items())}
+    return judged(tests)
 
 
 VERDICT_WORDS = {EQUIVALENT: "keeps up (equivalent)", BETTER: "better",

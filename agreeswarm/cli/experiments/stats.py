@@ -300,6 +300,15 @@ def benjamini_hochberg(p) -> list[float]:
     return out.tolist()
 
 
+def judged(tests: dict) -> dict:
+    """A table of comparisons, ``{key: (Welch, margin)}``, each judged (``compare``) with
+    its TOST and Welch p-values Holm-corrected together, two per row."""
+    raw = [p for w, m in tests.values() for p in (tost_p(w, m), w.p)]
+    adj = holm(raw)
+    return {k: compare(w, m, (adj[2 * i], adj[2 * i + 1]))
+            for i, (k, (w, m)) in enumerate(tests.items())}
+
+
 def p_text(p) -> str:
     """A p-value to 3 significant figures (0.0495 and 0.0505 stay apart)."""
     return "n/a" if p is None or not math.isfinite(p) else f"{p:.3g}"

@@ -46,6 +46,11 @@ class Task:
         return self.final.parent / f".{self.final.name}.tmp"
 
     @property
+    def plateau(self) -> dict | None:
+        """The arm's rule for running on to a plateau (plateau.py), None: its episodes."""
+        return getattr(self.arm, "plateau", None)
+
+    @property
     def cost(self) -> float:
         return self.cfg.episodes * episode_cost(self.cfg)
 
@@ -62,16 +67,23 @@ def plan(out: Path, profile: Profile, seeds: int | None = None,
 
 
 def _run_task(cfg_dict: dict, final: str, tmp: str, tensorboard: int | None = None,
-              rerun: int | None = None) -> dict:
-    """Worker: one learning run into ``tmp``, renamed to ``final`` when complete."""
+              rerun: int | None = None, plateau: dict | None = None) -> dict:
+    """Worker: one learning run into ``tmp``, renamed to ``final`` when complete;
+    ``plateau``: run on, chunk by chunk, until that rule says the run is at a plateau
+    (its config's episodes are the cap)."""
     from ...engine.sim import simulate
+    from .plateau import run_to_plateau
     final_p, tmp_p = Path(final), Path(tmp)
     if tmp_p.exists():
         shutil.rmtree(tmp_p)
     # no curve.png: 150 runs would spend most of a tiny profile drawing them, and the
     # report draws every curve
-    res = simulate(RunConfig.from_dict(cfg_dict), out=tmp_p, force=True, plot=False,
-                   tensorboard=tensorboard, rerun=rerun)
+    cfg = RunConfig.from_dict(cfg_dict)
+    if plateau:
+        res = run_to_plateau(cfg, tmp_p, plateau)
+    else:
+        res = simulate(cfg, out=tmp_p, force=True, plot=False, tensorboard=tensorboard,
+                       rerun=rerun)
     if final_p.exists():  # never a finished run: those are skipped
         shutil.rmtree(final_p)
     os.rename(tmp_p, final_p)
@@ -160,12 +172,14 @@ def run_tasks(tasks: list[Task], runner, progress: bool = True,
     if not todo:
         return failures
     ex = runner.executor
+    if runner.remote and any(t.plateau for t in todo):
+        raise SweepError("runs to a plateau go on the local pool (--jobs), not --scheduler")
     if runner.remote:
         futures = {ex.submit(run_remote, t.cfg.to_dict(), tensorboard, rerun): i
                    for i, t in enumerate(todo)}
     else:
         futures = {ex.submit(_run_task, t.cfg.to_dict(), str(t.final), str(t.tmp),
-                             tensorboard, rerun): i for i, t in enumerate(todo)}
+                             tensorboard, rerun, t.plateau): i for i, t in enumerate(todo)}
     pending = set(futures)
     try:
         while pending:
