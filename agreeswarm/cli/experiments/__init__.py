@@ -18,7 +18,7 @@ from pathlib import Path
 from ...files.progress import fmt_time
 from .analysis import (TESTS_PER_POLICY, analyse_run, gather, random_policy_baseline,
                        shared_level, tables, time_to)
-from . import scaling, sensitivity, study
+from . import scaling, sensitivity, study, study_run
 from .arms import ARMS, PROFILES, Profile
 from .claims import Evidence, judge
 from .cluster import ClusterError, check_address, runner
@@ -85,8 +85,8 @@ def reproduce(profile: str | Profile, out: str | Path, jobs: int | None = None,
     try:
         cleaned = clean_partial(out)
         if prof.study == "study":
-            return study.reproduce(out, prof, n_seeds, jobs, progress, scheduler, report,
-                                   report_only, t0)
+            return study_run.reproduce(out, prof, n_seeds, jobs, progress, scheduler,
+                                       report, report_only, t0)
         tasks = plan(out, prof, n_seeds, arms_of(prof))
         if report_only:
             return report_again(out, prof, n_seeds, tasks, jobs, progress, t0)
@@ -171,16 +171,20 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def _profile_line(p: Profile) -> str:
+    if p.study == "scaling":
+        return f"{p.fig4_episodes:>6,} episodes at N = 15, 20, 40, 100, {p.seeds} seeds"
+    if p.study == "study":
+        sizes = ", ".join(map(str, study.SETUPS[p.name].sizes))
+        return f"to a plateau at N = {sizes}, {p.seeds} seeds"
+    return (f"{p.fig2_episodes:>7,} episodes for Fig. 2/3b, {p.fig4_episodes:>6,} for "
+            f"Fig. 4/Table 1, {p.seeds} seeds")
+
+
 def register(sub) -> None:
     from ...args import int_at_least
     from ...engine.evaluate import CRITERION
-    lines = [f"  {p.name:16s} " + (
-        f"{p.fig4_episodes:>6,} episodes at N = 15, 20, 40, 100, {p.seeds} seeds"
-        if p.study == "scaling" else "to a plateau at N = " + ", ".join(
-            map(str, study.SETUPS[p.name].sizes)) + f", {p.seeds} seeds"
-        if p.study == "study" else f"{p.fig2_episodes:>7,} episodes for Fig. 2/3b, "
-        f"{p.fig4_episodes:>6,} for Fig. 4/Table 1, {p.seeds} seeds")
-        for p in PROFILES.values()]
+    lines = [f"  {p.name:16s} " + _profile_line(p) for p in PROFILES.values()]
 
     def para(text):
         return textwrap.fill(text, 79)

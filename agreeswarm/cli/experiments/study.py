@@ -28,7 +28,6 @@ plan with its estimated CPU time (``plan_text``). The report: study_report.py.
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import sys
 import tempfile
@@ -42,7 +41,7 @@ from ...files.outputs import read_curve
 from ...rules.config import RunConfig
 from .arms import Arm, Profile, fig4_schedule
 from .plateau import checkpoints, rule
-from .sweep import Task, plan, run_tasks
+from .sweep import Task, plan
 
 SIZES = {15: (5, 3), 20: (5, 4), 40: (8, 5), 100: (10, 10)}
 T_PER_BOUND = 80 / 3  # T / (N / (W + H)): Fig. 4a's 50 steps at 5x3
@@ -279,54 +278,3 @@ def dry_run(out: Path, prof: Profile, seeds: int, jobs: int, progress: bool) -> 
     return {"runs": len(sweep) + len(main), "skipped": 0, "ran": 0, "failed": [],
             "run_seconds": 0.0, "jobs": jobs, "out": str(out), "scheduler": None,
             "estimate_cpu_seconds": round(sum(r[5] for r in rows), 1), "dry_run": True}
-
-
-def _run(tasks: list[Task], where, progress: bool) -> tuple[list, int]:
-    """The tasks not done yet, run; (the failures, how many ran)."""
-    todo = [t for t in tasks if not t.done()]
-    if progress:
-        print(f"reproduce: {len(tasks)} runs: {len(tasks) - len(todo)} done already, "
-              f"{len(todo)} to run on {where.label}", file=sys.stderr)
-    return run_tasks(todo, where, progress, len(tasks) - len(todo)), len(todo)
-
-
-def reproduce(out: Path, prof: Profile, seeds: int, jobs: int, progress: bool,
-              scheduler: str | None, report: bool, report_only: bool, t0: float) -> dict:
-    """The study: the alpha sweep, then every arm to a plateau at the alphas chosen, then
-    the swarm checks and the report (study_report.write). Resumable as every sweep;
-    ``report_only``: no runs, the report from the finished ones."""
-    from . import study_report
-    from .cluster import runner
-    S = SETUPS[prof.name]
-    loop = [python_loop_s()]
-    failures, ran, main = [], 0, []
-    with runner(scheduler, jobs) as where:
-        sweep, _ = planned(out, prof, seeds, S)
-        if not report_only:
-            failures, ran = _run(sweep, where, progress)
-        if not failures:
-            _need_done(sweep)
-            alphas = choose_alpha(sweep_rows(sweep, S))
-            _, main = planned(out, prof, seeds, S, alphas)
-            if not report_only:
-                failures, more = _run(main, where, progress)
-                ran += more
-    result = {"runs": len(sweep) + len(main), "skipped": len(sweep) + len(main) - ran,
-              "ran": ran - len(failures), "failed": [(str(t.final), m) for t, m in failures],
-              "run_seconds": round(time.perf_counter() - t0, 1), "jobs": jobs,
-              "out": str(out), "scheduler": scheduler}
-    if failures or not report:
-        return result
-    _need_done(main)
-    timing = {"run_seconds": result["run_seconds"], "jobs": jobs, "t0": t0, "loop": loop}
-    study_report.write(out, prof, seeds, S, sweep, main, alphas, timing, progress)
-    result["total_seconds"] = round(time.perf_counter() - t0, 1)
-    return result
-
-
-def _need_done(tasks: list[Task]) -> None:
-    from .sweep import SweepError
-    missing = [t for t in tasks if not t.done()]
-    if missing:
-        raise SweepError(f"--report-only needs every run: {len(missing)} of {len(tasks)} "
-                         f"are not there (the first: {missing[0].final})")

@@ -15,14 +15,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ...files.outputs import provenance, read_curve, write_json
+from ...files.outputs import read_curve, write_json
 from .analysis import LEARNED_FRACTION, num
 from .cluster import pool
 from .report import write_csv
 from .scaling import LINKS, MARGIN, _checked, _swarm_run, per_episode, same_counts
 from .stats import Spread, judged, kaplan_meier, tost_p, welch
-from .study import (COMPARED, HEADLINE, SIZES, UNCAPPED, Setup, budget_label, final_of,
-                    python_loop_s, schemes_at, steps_for, sweep_rows)
+from .study import (COMPARED, HEADLINE, UNCAPPED, Setup, budget_label, final_of,
+                    schemes_at)
 
 # what the learners send each other beyond the world's step messages: agreement's rounds
 # and relays, the central learner's counts, average-theta's thetas
@@ -333,42 +333,3 @@ def verdict_rows(tables: dict, runs: list[dict]) -> list[dict]:
 def _csv(path: Path, rows: list[dict], header: list[str] | None = None) -> None:
     header = header or (list(rows[0]) if rows else ["none"])
     write_csv(path, header, [[r.get(k) for k in header] for r in rows])
-
-
-def write(out: Path, prof, seeds: int, S: Setup, sweep, main, alphas: dict, timing: dict,
-          progress: bool = True) -> dict:
-    """Every CSV, the figures, headline.json and report.md, from the finished runs."""
-    from . import study_text
-    runs = read_all(main, S, timing["jobs"])
-    lv = with_times(runs, S)
-    checks = check_rows(swarm_checks(out, prof, S, main, runs, progress))
-    tables = verdict_tables(runs, S)
-    d = {"alpha": [dict(r, chosen=alphas[r["modules"]] == r["alpha"])
-                   for r in sweep_rows(sweep, S)],
-         "verdicts": verdict_rows(tables, runs), "budget": budget_rows(runs, S),
-         "traffic": traffic_rows(runs, S.sizes), "checks": checks,
-         "levels": {n: num(v, 4) for n, v in lv.items()}, "alphas": alphas}
-    write_csv(out / "runs.csv", RUN_HEADER, [run_row(r) for r in runs])
-    write_csv(out / "curves.csv", CURVE_HEADER, curve_rows(runs, S.block))
-    write_csv(out / "rounds_hist.csv", ["modules", "scheme", "rounds_low", "rounds_high",
-                                        "episodes"], hist_rows(runs))
-    for name in ("alpha", "verdicts", "budget", "traffic"):
-        _csv(out / f"{name}.csv", d[name], VERDICT_HEADER if name == "verdicts" else None)
-    _csv(out / "swarm_checks.csv", checks, ["modules", "arm", "episodes", "messages_engine",
-                                            "bytes_engine", "messages_swarm", "bytes_swarm",
-                                            "equal", "missed_actions", "seconds"])
-    study_text.figures(out, S, runs, d)
-    loop_after = python_loop_s()
-    timing = {"wall_seconds": round(time.perf_counter() - timing["t0"], 1),
-              "run_seconds": timing["run_seconds"], "jobs": timing["jobs"],
-              "loop_before_s": round(timing["loop"][0], 3), "loop_after_s": round(loop_after, 3),
-              "run_cpu_seconds": round(sum(r["wall"] for r in runs), 1)}
-    h = {"profile": prof.name, "seeds": seeds, "timing": timing, "margin": MARGIN,
-         "correction": "Holm", "levels": d["levels"], "alphas": alphas,
-         "steps": {n: steps_for(*SIZES[n]) for n in S.sizes},
-         "verdicts": [{k: v[k] for k in ("table", "modules", "a", "b", "verdict")}
-                      for v in d["verdicts"]],
-         "swarm_checks": checks, "provenance": provenance()}
-    write_json(out / "headline.json", h)
-    (out / "report.md").write_text(study_text.markdown(prof, seeds, S, runs, d, h))
-    return h

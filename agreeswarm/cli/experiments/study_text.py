@@ -14,7 +14,7 @@ from .plateau import PER
 from .report import md_table
 from .scaling import LINKS, MARGIN
 from .stats import Spread, p_text
-from .study import (COMPARED, HEADLINE, SCHEMES, SIZES, T_PER_BOUND, UNCAPPED, budget_label,
+from .study import (HEADLINE, SCHEMES, SIZES, T_PER_BOUND, UNCAPPED, budget_label,
                     schemes_at, steps_for)
 from .study_report import ROUND_EDGES, cap_share, cell, finals, survival
 
