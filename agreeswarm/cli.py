@@ -6,163 +6,25 @@ Exit codes (``exits.py``): 0 done, 1 a run that failed or a part that could not 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import importlib
 import os
 import signal
 import sys
-import time
-from pathlib import Path
 
 from . import exits
-from .args import OneLineParser, finite_float, int_at_least, int_value
+from .args import OneLineParser, int_at_least
 from .checkpoint import CheckpointError
 from .conditions import ConditionError
-from .config import ConfigError, RunConfig, field_types, load_toml, parse_shape
+from .config import ConfigError
 from .exits import StartError, UsageError
+from .run_options import add_run_options, from_args
 from .outputs import OutputError, result_line
 from .security import SecurityError
-from .swarm_settings import LAUNCH_KEYS, SettingError
+from .swarm_settings import SettingError
 
 # modules with a register(subparsers) function, one per group of subcommands
 SUBCOMMAND_MODULES = ["agreeswarm.cli", "agreeswarm.swarm_cli", "agreeswarm.experiments",
                       "agreeswarm.evaluate", "agreeswarm.render", "agreeswarm.watch.command"]
-
-
-def _option_type(name: str, base: type):
-    if base is int:
-        return int_value(_flag(name))
-    if base is float:
-        return finite_float(_flag(name))
-    return None  # str, and the shape (parsed by config)
-
-
-def add_run_options(p: argparse.ArgumentParser, episodes_default: int | None = None) -> None:
-    """The options of a learning run, one per RunConfig field (its metadata holds the
-    help), shared by ``swarm sim``, ``swarm run`` and ``swarm world``."""
-    groups: dict[str, argparse._ArgumentGroup] = {}
-    types = field_types()
-    for f in dataclasses.fields(RunConfig):
-        meta = f.metadata
-        g = groups.get(meta["group"]) or groups.setdefault(
-            meta["group"], p.add_argument_group(meta["group"]))
-        default = episodes_default if (f.name == "episodes" and episodes_default) else f.default
-        help_ = meta["help"]
-        if meta["choices"] is not None:
-            help_ += f": {', '.join(meta['choices']())}"
-        if types[f.name] is bool:
-            g.add_argument(_flag(f.name), action="store_true", default=None, help=help_)
-            continue
-        if default is not None:
-            help_ += f" (default {default:g})" if isinstance(default, float) else \
-                f" (default {default})"
-        g.add_argument(_flag(f.name), type=_option_type(f.name, types[f.name]),
-                       metavar=meta["metavar"], help=help_)
-    g = p.add_argument_group("files")
-    g.add_argument("--config", metavar="FILE.toml",
-                   help="settings in TOML (keys as the long options); flags override it")
-    g.add_argument("--out", help="output folder (default runs/<condition>-s<seed>-<time>)")
-    g.add_argument("--force", action="store_true", help="write into a non-empty --out")
-    g.add_argument("--trace", action="store_true", help="also write trace.jsonl")
-    add_tensorboard_option(g)
-    add_rerun_option(g)
-    g.add_argument("--quiet", action="store_true", help="no progress bar")
-    g.add_argument("--resume", metavar="DIR",
-                   help="go on with the run in DIR from its last checkpoint (its settings; "
-                        "only --episodes may change, to extend it)")
-
-
-def add_tensorboard_option(g) -> None:
-    from .tblog import IMAGE_EVERY
-    g.add_argument("--tensorboard", type=int_at_least("--tensorboard", 0), nargs="?",
-                   const=IMAGE_EVERY, metavar="K",
-                   help=f"also write TensorBoard event files into the run folder: each "
-                        f"episode's curve.csv row as scalars, and the end configuration as an "
-                        f"image every K episodes (default {IMAGE_EVERY}; 0: none). Needs "
-                        f"pip install 'agreeswarm[tb]'")
-
-
-def tensorboard_from(args) -> int | None:
-    """--tensorboard's K, or None without it; a UsageError when tensorboardX is missing."""
-    k = getattr(args, "tensorboard", None)
-    if k is not None:
-        from .tblog import TensorBoardError, require
-        try:
-            require()
-        except TensorBoardError as e:
-            raise UsageError(str(e)) from None
-    return k
-
-
-def add_rerun_option(g) -> None:
-    from .rerunlog import LATTICE_EVERY, NAME
-    g.add_argument("--rerun", type=int_at_least("--rerun", 0), nargs="?", const=LATTICE_EVERY,
-                   metavar="K",
-                   help=f"also write a Rerun recording, {NAME} in the run folder: every column "
-                        f"of curve.csv per episode, and the lattice step by step in episode 0 "
-                        f"and every K-th (default {LATTICE_EVERY}; 0: none); open it with "
-                        f"rerun OUT/{NAME}. Needs pip install 'agreeswarm[viewer]'")
-
-
-def rerun_from(args, option: str = "--rerun") -> int | None:
-    """--rerun's K, or None without it; a UsageError when rerun-sdk is missing."""
-    k = getattr(args, "rerun", None)
-    if k is not None:
-        rerun_ready(option)
-    return k
-
-
-def rerun_ready(option: str) -> None:
-    """rerun-sdk is there (the viewer extra), or a UsageError naming ``option``."""
-    from .rerunlog import RerunError, require
-    try:
-        require(option)
-    except RerunError as e:
-        raise UsageError(str(e)) from None
-
-
-def run_fields() -> tuple[str, ...]:
-    return tuple(f.name for f in dataclasses.fields(RunConfig))
-
-
-def _flag(name: str) -> str:
-    return "--" + name.replace("_", "-")
-
-
-def run_flags(cfg: RunConfig) -> list[str]:
-    """The resolved settings as the flags that ``add_run_options`` reads back."""
-    flags = []
-    types = field_types()
-    for name, v in cfg.to_dict().items():
-        if types[name] is bool:
-            flags += [_flag(name)] if v else []
-        elif v is not None:
-            text = f"{v[0]}x{v[1]}" if types[name] is tuple else (
-                repr(v) if isinstance(v, float) else str(v))
-            flags += [_flag(name), text]
-    return flags
-
-
-def config_from_args(args: argparse.Namespace, episodes_default: int | None = None,
-                     ignore_keys: tuple[str, ...] = LAUNCH_KEYS,
-                     base: dict | None = None) -> RunConfig:
-    """Defaults (or ``base``, a resumed run's settings), then the --config file (but its
-    launch keys), then the flags; resolved and checked."""
-    settings: dict = dict(base or {})
-    if episodes_default is not None and base is None:
-        settings["episodes"] = episodes_default
-    if args.config:
-        data = load_toml(args.config)
-        settings.update({k: v for k, v in data.items() if k not in ignore_keys})
-    for name in run_fields():
-        v = getattr(args, name, None)
-        if v is not None:
-            settings[name] = parse_shape(v) if name == "shape" else v
-    return RunConfig.from_dict(settings, args.config or "options").resolved()
-
-
-def default_out(cfg: RunConfig, kind: str = "") -> Path:
-    return Path("runs") / f"{kind}{cfg.condition}-s{cfg.seed}-{time.strftime('%Y%m%d-%H%M%S')}"
 
 
 class StopOnSignals:
@@ -191,35 +53,20 @@ class StopOnSignals:
             signal.signal(s, h)
 
 
-def resume_config(args, episodes_default: int | None = None,
-                  ignore_keys: tuple[str, ...] = LAUNCH_KEYS) -> tuple[RunConfig, Path]:
-    """For --resume DIR: the run's own settings, with only what the flags change."""
-    from .sim import saved_config
-    if args.out or args.force:
-        raise UsageError("--resume goes on in its own folder: give no --out and no --force")
-    out = Path(args.resume)
-    if not out.is_dir():
-        raise UsageError(f"--resume {out} is not a folder")
-    return config_from_args(args, episodes_default, ignore_keys, base=saved_config(out)), out
-
-
 def cmd_sim(args: argparse.Namespace) -> int:
     from .sim import simulate
-    if args.resume:
-        cfg, out = resume_config(args)
-    else:
-        cfg = config_from_args(args)
-        out = Path(args.out) if args.out else default_out(cfg)
-    tensorboard, rerun = tensorboard_from(args), rerun_from(args)
+    launch = from_args(args, "sim")
+    cfg, f = launch.run, launch.files
     with StopOnSignals() as stop:
-        res = simulate(cfg, out, trace=args.trace, force=args.force, progress=not args.quiet,
-                       resume=bool(args.resume), checkpoint_every=args.checkpoint_every,
-                       should_stop=stop, tensorboard=tensorboard, rerun=rerun)
-    print(result_line(cfg.condition, res.summary, out))
+        res = simulate(cfg, f.out, trace=f.trace, force=f.force, progress=not f.quiet,
+                       resume=f.resume, checkpoint_every=args.checkpoint_every,
+                       should_stop=stop, tensorboard=f.tensorboard, rerun=f.rerun)
+    print(result_line(cfg.condition, res.summary, f.out))
     if res.summary["status"] == "interrupted":
-        print(f"swarm sim: interrupted; go on with: swarm sim --resume {out}", file=sys.stderr)
-        return 130
-    return 0
+        print(f"swarm sim: interrupted; go on with: swarm sim --resume {f.out}",
+              file=sys.stderr)
+        return exits.INTERRUPTED
+    return exits.OK
 
 
 def register(sub) -> None:

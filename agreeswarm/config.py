@@ -4,7 +4,7 @@ The same resolved ``RunConfig`` drives ``swarm sim`` (in one process) and
 ``swarm run`` (one process per module), and is written to ``config.json``. Each
 field carries its command-line help in its metadata, and the options of
 ``swarm sim``, ``swarm run`` and ``swarm world`` are generated from the fields
-(``cli.add_run_options``), so a new setting is one new field here.
+(``run_options.add_run_options``), so a new setting is one new field here.
 """
 from __future__ import annotations
 
@@ -123,7 +123,7 @@ class RunConfig:
         for name, allowed in (("central_form", CENTRAL_FORMS), ("arbitration", ARBITRATIONS),
                               ("corners", CORNERS), ("connectivity", CONNECTIVITIES)):
             if getattr(c, name) not in allowed:
-                raise ConfigError(f"{_flag(name)} must be one of {', '.join(allowed)}, got "
+                raise ConfigError(f"{flag(name)} must be one of {', '.join(allowed)}, got "
                                   f"{getattr(c, name)!r}")
         if c.connectivity == "tether" and (cond.agrees_at_end or cond.step_exchanges):
             raise ConfigError(f"--connectivity tether may split the robot, and --condition "
@@ -222,7 +222,7 @@ def _check_numbers(c: RunConfig) -> None:
     for name in ("alpha_start", "alpha_end", "beta_start", "beta_end", "alpha_scale",
                  "agree_tol"):
         if not math.isfinite(getattr(c, name)):
-            raise ConfigError(f"{_flag(name)} must be a finite number, "
+            raise ConfigError(f"{flag(name)} must be a finite number, "
                               f"got {getattr(c, name)}")
     if not c.agree_tol >= 0:
         raise ConfigError(f"--agree-tol must be >= 0, got {c.agree_tol}")
@@ -231,8 +231,14 @@ def _check_numbers(c: RunConfig) -> None:
     for name, cap in (("episodes", MAX_EPISODES), ("agree_max_rounds", MAX_ROUNDS),
                       ("steps", MAX_STEPS), ("modules", MAX_MODULES)):
         if getattr(c, name) > cap:
-            raise ConfigError(f"{_flag(name)} must be at most {cap:,}, "
+            raise ConfigError(f"{flag(name)} must be at most {cap:,}, "
                               f"got {getattr(c, name):,}")
+
+
+def flag(name: str) -> str:
+    """The command-line option of setting ``name`` (of RunConfig, SwarmSettings or a
+    launch record): ``agree_tol`` is ``--agree-tol``."""
+    return "--" + name.replace("_", "-")
 
 
 def check_dispatch(cond, sch) -> None:
@@ -264,10 +270,6 @@ def _check_types(c: RunConfig) -> None:
         if v is not None:
             _coerce(name, tuple(v) if want is tuple and isinstance(v, list) else v, want,
                     "options")
-
-
-def _flag(name: str) -> str:
-    return "--" + name.replace("_", "-")
 
 
 def parse_shape(text: str) -> tuple[int, int]:

@@ -30,7 +30,9 @@ from typing import Iterator
 from . import security
 from .bus.transport import endpoint_for, host_port
 from .exits import UsageError
+from .launch_record import Launch, Process, module_launch, to_argv
 from .netbed import NetBed
+from .swarm_settings import only
 
 PREFIX = "sw"  # the bed's names: sw<tag>r, sw<tag>h<k>
 
@@ -43,14 +45,14 @@ def check_machine() -> None:
         raise UsageError("--hosts needs the `ip` command (iproute2) to make network namespaces")
 
 
-def check(args, s, n: int) -> None:
-    """Refuse --hosts, in one line, where it cannot run (``n`` modules): before anything
-    is written."""
+def check(launch) -> None:
+    """Refuse --hosts, in one line, where it cannot run: before anything is written."""
     check_machine()
-    if s.hosts > n:
-        raise UsageError(f"--hosts {s.hosts}: more hosts than the run's {n} modules")
-    web = getattr(args, "web", None) is not None
-    for flag, on in (("--watch", args.watch), ("--web", web)):
+    s, v = launch.swarm, launch.view
+    if s.hosts > launch.run.modules:
+        raise UsageError(f"--hosts {s.hosts}: more hosts than the run's {launch.run.modules} "
+                         f"modules")
+    for flag, on in (("--watch", v.watch), ("--web", v.web is not None)):
         if on:
             raise UsageError(f"{flag} cannot reach the world's router in its namespace; "
                              f"swarm run --hosts prints how to watch from there")
@@ -65,50 +67,53 @@ def bed(k: int) -> Iterator[NetBed]:
         yield b
 
 
-def plan(args, s, cfg, out: Path, b: NetBed) -> dict:
+def plan(launch, b: NetBed) -> dict:
     """What swarm run starts on bed ``b``, and where: the fields of ``launcher.Plan``."""
-    n, k = cfg.modules, b.k
+    s, n, k, out, open_ = launch.swarm, launch.run.modules, b.k, launch.files.out, \
+        launch.view.open
     port = host_port(s.listen)[1]
-    tls = "tcp" if args.open else "tls"
+    tls = "tcp" if open_ else "tls"
     world = f"{tls}/0.0.0.0:{port}"
     up = [f"{tls}/{b.router_ip(h)}:{port}" for h in range(k)]
     local = f"tcp/127.0.0.1:{port}"  # in each host's namespace: its router
     creds = out / "credentials"
-    if not args.open:
+    if not open_:
         security.make_hosts(creds, s.name, n, k, ["127.0.0.1", "localhost",
                                                   *(b.router_ip(h) for h in range(k))],
                             endpoint_for(f"tls/127.0.0.1:{port}", s.transport), passwords=True)
-    s.mode = "client"
     host = [security.host_of(i, n, k) for i in range(n)]
-    routers = {}
-    for h in range(k):
-        argv = [sys.executable, "-m", "agreeswarm.router", "--id", str(h), "--listen", local,
-                "--connect", up[h], "--name", s.name, "--transport", s.transport,
-                "--log-level", args.log_level, "--parent", str(os.getpid())]
-        argv += ["--zenoh-config", args.zenoh_config] if args.zenoh_config else []
-        argv += ["--modules", str(host.count(h))] if args.open else \
-            ["--credentials", str(creds / f"{security.role_of_router(h)}.json")]
-        routers[f"router {h}"] = (argv, b.hosts[h])
-    modules = {f"module {i}": [
-        "--id", str(i), "--connect", local, "--mode", "client",
-        "--state", str(out / "modules" / str(i)),
-        *([] if args.open else ["--credentials", str(creds / f"module-{i}.json")])]
+    routers = {f"router {h}": ([sys.executable, "-m", "agreeswarm.router", *to_argv(
+        _router(launch, h, local, up[h], host.count(h), creds))], b.hosts[h]) for h in range(k)}
+    modules = {f"module {i}": module_launch(
+        launch, i, local, "client", None if open_ else creds / f"module-{i}.json")
         for i in range(n)}
     layout = {**b.layout(), "module_hosts": host,
               "world": endpoint_for(world, s.transport),
               "host_routers": [endpoint_for(e, s.transport) for e in up],
               "modules_join": endpoint_for(local, s.transport)}
     (out / "hosts.json").write_text(json.dumps(layout, indent=2) + "\n")
-    return dict(listen=world, modules=modules, hint=_hint(args, s, b, out, creds),
-                world_ns=b.router, credentials=None if args.open else creds / "world.json",
+    return dict(listen=world, modules=modules, hint=_hint(launch, b, creds),
+                world_ns=b.router, credentials=None if open_ else creds / "world.json",
                 routers=routers, netns={f"module {i}": b.hosts[host[i]] for i in range(n)})
 
 
-def _hint(args, s, b: NetBed, out: Path, creds: Path) -> str:
+def _router(launch, h: int, listen: str, up: str, modules: int, creds: Path) -> Launch:
+    """Host h's router: its modules join it at ``listen``, it joins the world's at
+    ``up``; on an open bus it is told how many modules join it, else its credentials."""
+    s, p, open_ = launch.swarm, launch.process, launch.view.open
+    return Launch("router", only(s, "router", listen=listen, connect=up),
+                  Process(p.log_level, p.zenoh_config, parent=os.getpid(), id=h,
+                          credentials=None if open_ else
+                          creds / f"{security.role_of_router(h)}.json",
+                          modules=modules if open_ else None))
+
+
+def _hint(launch, b: NetBed, creds: Path) -> str:
+    out, name = launch.files.out, launch.swarm.name
     where = (f"swarm run: {b.k} hosts on this machine: the world's router in network "
              f"namespace {b.router}, a router with its modules in each of {b.hosts[0]} .. "
              f"{b.hosts[-1]} (the layout: {out / 'hosts.json'})")
-    if args.open:
+    if launch.view.open:
         return where + "; the bus is open"
     return (f"{where}; a closed swarm; credentials in {creds}; to watch it:\n  ip netns exec "
-            f"{b.router} {security.observer_command(creds / 'observer.json5', s.name)}")
+            f"{b.router} {security.observer_command(creds / 'observer.json5', name)}")

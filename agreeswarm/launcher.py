@@ -28,13 +28,11 @@ from typing import Callable
 from . import checkpoint as ck
 from . import exits, security
 from .bus.transport import listening
-from .netbed import netns_path
-from .cli import config_from_args, default_out, resume_config, run_flags, tensorboard_from
-from .cli import rerun_from
 from .exits import StartError, UsageError
+from .launch_record import Launch, module_launch, to_argv, world_launch
+from .netbed import netns_path
 from .outputs import prepare_out, result_line
 from .sim import resumable
-from .swarm_settings import settings, user_config_readable
 from .zygote import Zygote
 
 STOP_GRACE = 3.0  # seconds between SIGTERM and SIGKILL for the children
@@ -88,7 +86,7 @@ class Swarm:
 
     def __init__(self, log=None):
         self.procs: dict[str, subprocess.Popen | Forked] = {}
-        self.argv: dict[str, list[str]] = {}  # a module's arguments of swarm module
+        self.modules: dict[str, Launch] = {}  # a module's launch, kept for a restart
         self.commands: dict[str, tuple[list[str], str | None]] = {}  # another's, and where
         self.netns: dict[str, str] = {}  # a module's network namespace, by its name
         self.pgid: int | None = None
@@ -110,30 +108,30 @@ class Swarm:
         """The fork server; each module it forks runs ``entry`` (``zygote.load_entry``)."""
         self.zygote = Zygote(sys.executable, label, entry, self.pgid, stderr=self.log)
 
-    def start_modules(self, modules: dict[str, list[str]], extra: tuple[str, ...] = (),
+    def start_modules(self, modules: dict[str, Launch], cause: str | None = None,
                       netns: dict[str, str] | None = None) -> None:
-        """Each module ``name: argv`` (the arguments of ``swarm module``, kept for a
-        restart), all at once, each in its namespace ``netns[name]`` if given (kept);
-        ``extra``: more for this start only (``--parent`` is set here)."""
-        self.argv.update(modules)
+        """Each module ``name: launch`` (kept for a restart), all at once, each in its
+        namespace ``netns[name]`` if given (kept); ``cause``: why this start is a restart.
+        Its parent is set here: the zygote that forks it, or the launcher."""
+        self.modules.update(modules)
         self.netns.update(netns or {})
         if self.zygote is None or not self.zygote.alive:
-            for name, argv in modules.items():
-                self.start(name, [sys.executable, "-m", "agreeswarm.module_node", *argv,
-                                  *extra, "--parent", str(os.getpid())], self.netns.get(name))
+            for name, m in modules.items():
+                self.start(name, [sys.executable, "-m", "agreeswarm.module_node",
+                                  *to_argv(m.child(os.getpid(), cause))], self.netns.get(name))
             return
-        mine = ["--parent", str(self.zygote.proc.pid)]
-        pids = self.zygote.fork_all({n: [*a, *extra, *mine] for n, a in modules.items()},
+        pid = self.zygote.proc.pid
+        pids = self.zygote.fork_all({n: to_argv(m.child(pid, cause)) for n, m in modules.items()},
                                     netns={n: netns_path(self.netns[n]) for n in modules
                                            if n in self.netns})
         for name, pid in pids.items():
             self.procs[name] = Forked(pid, self.zygote)
 
-    def restart(self, name: str, extra: list[str]) -> None:
-        """A module again, with its own arguments and ``extra`` (why it is restarted); any
-        other child again as it was started."""
-        if name in self.argv:
-            self.start_modules({name: self.argv[name]}, tuple(extra))
+    def restart(self, name: str, cause: str) -> None:
+        """A module again, as it was launched, after ``cause``; any other child again as
+        it was started."""
+        if name in self.modules:
+            self.start_modules({name: self.modules[name]}, cause)
         else:
             self.start(name, *self.commands[name])
 
@@ -163,11 +161,11 @@ class Swarm:
 class Plan:
     """What ``swarm run`` starts, and where: the world's router listens at ``listen``
     (in namespace ``world_ns``, if given); ``routers``: other children, name ->
-    (argv, namespace); ``modules``: each module's own arguments of ``swarm module``, in
-    its namespace ``netns[name]``; ``hint``: what to say once the router is up, waited
-    for at ``wait`` (from this namespace) if given."""
+    (argv, namespace); ``modules``: each module's launch, in its namespace
+    ``netns[name]``; ``hint``: what to say once the router is up, waited for at ``wait``
+    (from this namespace) if given."""
     listen: str
-    modules: dict[str, list[str]]
+    modules: dict[str, Launch]
     hint: str | None = None
     wait: str | None = None
     world_ns: str | None = None
@@ -188,118 +186,80 @@ def _check_states(out: Path, n: int, saved: ck.Checkpoint) -> None:
             raise UsageError(f"cannot resume {out}: {e}") from None
 
 
-def _prepare(args):
-    """(settings, run config, output folder, trace) of ``swarm run``, checked before
-    anything is written or started."""
-    s = settings(args, "run")
-    if s.hosts:
-        from .hosts import check_machine
-        check_machine()
-    user_config_readable(args.zenoh_config)
-    tensorboard_from(args)  # tensorboardX is there, before anything starts
-    rerun_from(args)  # and rerun-sdk
-    web_ready(args)
-    if args.resume:
-        cfg, out = resume_config(args)
-        _can_run(args, s, cfg)
-        saved = resumable(cfg, out)
-        _check_states(out, cfg.modules, saved)
-        return s, cfg, out, saved.meta["trace"]
-    cfg = config_from_args(args)
-    _can_run(args, s, cfg)
-    return s, cfg, prepare_out(Path(args.out) if args.out else default_out(cfg), args.force), \
-        args.trace
-
-
-def _can_run(args, s, cfg) -> None:
+def _prepare(launch: Launch) -> None:
+    """Check everything ``swarm run`` needs, then make its output folder ready: nothing
+    is written or started before."""
+    s, cfg, f = launch.swarm, launch.run, launch.files
     if s.hosts:
         from .hosts import check
-        check(args, s, cfg.modules)
+        check(launch)
+    if f.resume:
+        _check_states(f.out, cfg.modules, resumable(cfg, f.out))
+    else:
+        prepare_out(f.out, f.force)
 
 
-def _security(args, s, cfg, out: Path, connect_to: str) -> str | None:
-    """Write everyone's credentials, the world's (the router's) included; what to say
-    once the router is up (how to watch the swarm)."""
-    if args.open:
+def _security(launch: Launch, connect_to: str) -> tuple[str | None, str]:
+    """Write everyone's credentials, the world's (the router's) included; (what to say
+    once the router is up: how to watch the swarm, the modules' mode)."""
+    s = launch.swarm
+    if launch.view.open:
         print(f"swarm run: --open: the bus is open; anyone who reaches {s.listen} can "
               f"publish as any module or as the world, and flood records are not signed",
               file=sys.stderr)
-        s.mode = s.mode or ("client" if s.transport == "quic" else "peer")
-        return None
+        return None, s.mode or ("client" if s.transport == "quic" else "peer")
     if s.mode == "peer":
         raise UsageError("a closed swarm's modules join as clients of the router, which "
                          "checks everyone: --mode peer needs --open")
-    s.mode = "client"
-    creds = out / "credentials"
-    security.make_passwords(creds, s.name, cfg.modules, connect_to)
+    creds = launch.files.out / "credentials"
+    security.make_passwords(creds, s.name, launch.run.modules, connect_to)
     return (f"swarm run: a closed swarm; credentials in {creds}; to watch it:\n  "
-            f"{security.observer_command(creds / 'observer.json5', s.name)}")
+            f"{security.observer_command(creds / 'observer.json5', s.name)}"), "client"
 
 
-def _world_argv(args, s, cfg, out: Path, trace: bool, common: list, plan: Plan) -> list:
-    world = [sys.executable, "-m", "agreeswarm.world_server", "--listen", plan.listen,
-             "--deadline", repr(float(s.deadline)),
-             "--rejoin-timeout", repr(float(s.rejoin_timeout)),
-             "--checkpoint-every", str(s.checkpoint_every), *common, "--parent", str(os.getpid())]
-    if args.resume:
-        world += ["--resume", str(out), "--episodes", str(cfg.episodes)]
-    else:
-        world += [*run_flags(cfg), "--out", str(out), "--prepared"] + (["--trace"] if trace
-                                                                        else [])
-    world += ["--quiet"] if args.quiet or args.watch else []  # --watch: the view shows it
-    world += ["--tensorboard", str(args.tensorboard)] if args.tensorboard is not None else []
-    world += ["--rerun", str(args.rerun)] if args.rerun is not None else []
-    world += [] if plan.credentials is None else ["--credentials", str(plan.credentials)]
-    return world
-
-
-def cmd_run(args, module_entry: str) -> int:
+def cmd_run(launch: Launch, module_entry: str) -> int:
     """``swarm run``; each module process runs ``module_entry`` (``swarm module``'s)."""
-    s, cfg, out, trace = _prepare(args)
-    if not s.hosts:
-        return _launch(args, s, cfg, out, trace, module_entry, _plan(args, s, cfg, out))
+    _prepare(launch)
+    if not launch.swarm.hosts:
+        return _launch(launch, module_entry, _plan(launch))
     from . import hosts
-    with hosts.bed(s.hosts) as bed:  # removed in every outcome
-        return _launch(args, s, cfg, out, trace, module_entry,
-                       Plan(**hosts.plan(args, s, cfg, out, bed)))
+    with hosts.bed(launch.swarm.hosts) as bed:  # removed in every outcome
+        return _launch(launch, module_entry, Plan(**hosts.plan(launch, bed)))
 
 
-def _plan(args, s, cfg, out: Path) -> Plan:
+def _plan(launch: Launch) -> Plan:
     """Every module a client of the world's router (or, with --open, its peer)."""
+    s, v = launch.swarm, launch.view
     connect_to = s.listen.replace("/0.0.0.0:", "/127.0.0.1:")
     if listening(connect_to):  # the world would fail to listen, after the modules started
         raise StartError(f"swarm run: cannot start the router: something is listening at "
                          f"{s.listen} already; give another --listen")
-    hint = _security(args, s, cfg, out, connect_to)
-    creds = out / "credentials"
-    modules = {f"module {i}": [
-        "--id", str(i), "--connect", connect_to, "--mode", s.mode,
-        "--state", str(out / "modules" / str(i)),
-        *([] if args.open else ["--credentials", str(creds / f"module-{i}.json")])]
-        for i in range(cfg.modules)}
-    viewed = args.watch or getattr(args, "web", None) is not None
+    hint, mode = _security(launch, connect_to)
+    creds = None if v.open else launch.files.out / "credentials"
+    modules = {f"module {i}": module_launch(launch, i, connect_to, mode,
+                                            creds and creds / f"module-{i}.json")
+               for i in range(launch.run.modules)}
+    viewed = v.watch or v.web is not None
     return Plan(s.listen, modules, hint, connect_to if hint or viewed else None,
-                credentials=None if args.open else creds / "world.json")
+                credentials=creds and creds / "world.json")
 
 
-def _launch(args, s, cfg, out: Path, trace: bool, module_entry: str, plan: Plan) -> int:
-    common = ["--name", s.name, "--timeout", repr(float(s.timeout)), "--log-level",
-              args.log_level, "--transport", s.transport, "--copies", str(s.copies)]
-    common += ["--zenoh-config", args.zenoh_config] if args.zenoh_config else []
-    log = open(out / LOG, "a") if args.watch else None  # the view shows its last lines
+def _launch(launch: Launch, module_entry: str, plan: Plan) -> int:
+    s, out, watch = launch.swarm, launch.files.out, launch.view.watch
+    log = open(out / LOG, "a") if watch else None  # the view shows its last lines
     swarm = Swarm(log)
     try:
-        swarm.start(WORLD, _world_argv(args, s, cfg, out, trace, common, plan), plan.world_ns)
+        swarm.start(WORLD, [sys.executable, "-m", "agreeswarm.world_server",
+                            *to_argv(world_launch(launch, plan.listen, plan.credentials))], plan.world_ns)
         for name, (argv, ns) in plan.routers.items():
             swarm.start(name, argv, ns)
         swarm.start_zygote(s.name, module_entry)
-        swarm.start_modules({n: [*a, *common] for n, a in plan.modules.items()},
-                            netns=plan.netns)
+        swarm.start_modules(plan.modules, netns=plan.netns)
         if plan.wait:  # the hint and the view work once the world's router is up
             _until_listening(swarm.procs[WORLD], plan.wait, s.timeout)
-        if plan.hint and not args.watch:
+        if plan.hint and not watch:
             print(plan.hint, file=sys.stderr)
-        with _view(args, s, plan.wait, out, cfg.episodes) as tick:
+        with _view(launch, plan.wait) as tick:
             code = _supervise(swarm, out, s.restarts, s.timeout, tick, _say(log))
     except KeyboardInterrupt:
         off_bar = "\n" if sys.stderr.isatty() else ""  # off the line of the world's bar
@@ -312,7 +272,7 @@ def _launch(args, s, cfg, out: Path, trace: bool, module_entry: str, plan: Plan)
             log.close()
     if code == 0:
         summary = json.loads((out / "summary.json").read_text())
-        print(result_line(cfg.condition, summary, out))
+        print(result_line(launch.run.condition, summary, out))
     return code
 
 
@@ -324,31 +284,19 @@ def _until_listening(world, endpoint: str, timeout: float) -> None:
         time.sleep(0.1)
 
 
-def web_ready(args) -> None:
-    """--web: not with --watch, and rerun-sdk is there."""
-    if getattr(args, "web", None) is not None:
-        if args.watch:
-            raise UsageError("give --watch (the terminal's view) or --web (a browser's), "
-                             "not both")
-        from .cli import rerun_ready
-        rerun_ready("--web")
-
-
-def _view(args, s, endpoint: str, out: Path, episodes: int):
+def _view(launch: Launch, endpoint: str):
     """--watch: the live view, whose ``tick`` the loop calls; --web: the web viewer's
     feed; else a tick that does nothing."""
-    if getattr(args, "web", None) is not None:
+    s, v, out = launch.swarm, launch.view, launch.files.out
+    creds = None if v.open else str(out / "credentials" / "observer.json5")
+    if v.web is not None:
         from .watch.command import Watcher
         from .watch.web import RunWeb
-        creds = out / "credentials" / "observer.json5"
-        return RunWeb(s.name, endpoint, None if args.open else str(creds), args.web,
-                      s.timeout, Watcher)
-    if not args.watch:
+        return RunWeb(s.name, endpoint, creds, v.web, s.timeout, Watcher)
+    if not v.watch:
         return nullcontext(lambda: None)
     from .watch.command import RunView
-    creds = out / "credentials" / "observer.json5"
-    return RunView(s.name, endpoint, None if args.open else str(creds), episodes, out / LOG,
-                   s.timeout)
+    return RunView(s.name, endpoint, creds, launch.run.episodes, out / LOG, s.timeout)
 
 
 def _say(log) -> Callable[[str], None]:
@@ -415,7 +363,7 @@ def _dead(swarm: Swarm, n: str, p, world, left: dict, gone: set, restarts: int,
         left[n] -= 1
         say(f"swarm run: {n} (pid {p.pid}) {how}; starting it again "
             f"({restarts - left[n]} of {restarts})")
-        swarm.restart(n, ["--cause", f"{n} (pid {p.pid}) {how}"])
+        swarm.restart(n, f"{n} (pid {p.pid}) {how}")
         return
     gone.add(n)
     if world.poll() is None:

@@ -287,7 +287,7 @@ def cmd_render(args: argparse.Namespace) -> int:
 def write_rrd(args, path: Path, trace: Path | None, test: int | None) -> int:
     """--rrd FILE: every episode of ``trace`` (or --episode E) beside the run's curve.csv,
     or test episode ``test`` of the run in ``path``, as a Rerun recording."""
-    from .cli import rerun_ready
+    from .run_options import rerun_ready
     from .exits import UsageError
     from .outputs import read_curve, read_trace, smooth
     from .rerunlog import write_episodes

@@ -23,6 +23,7 @@ import json
 import os
 import secrets
 import stat
+from dataclasses import dataclass
 from pathlib import Path
 
 from .bus import kinds
@@ -379,33 +380,19 @@ def make_hosts(folder: str | Path, name: str, n: int, k: int, world_hosts, conne
 
 # --- reading a process's credentials ------------------------------------------------------
 
-def modules_of(path: str | Path, role: str) -> list[int]:
-    """The ids of the modules a host router's credentials are for (``make_hosts``)."""
-    meta = json.loads(Path(path).read_text()).get("metadata", {})
-    return [int(i) for i in meta.get("modules", [])] if meta.get("swarm_role") == role else []
+@dataclass(frozen=True)
+class Credentials:
+    """A process's credentials file, read once: its Zenoh keys (authentication, TLS, a
+    router's access list) and what it holds for signed records and a host's router."""
+    zenoh: dict
+    role: str
+    signing_key: bytes | None = None  # a module's, to sign its flood records
+    verify_keys: tuple[bytes, ...] = ()  # the world's: every module's public key
+    modules: tuple[int, ...] = ()  # a host router's: the ids of its modules
 
 
-def signing(path: str | Path, role: str) -> dict:
-    """What a credentials file holds for signed records: a module's ``signing_key``,
-    the world's ``verify_keys`` (raw bytes); empty for a file without them."""
-    data = json.loads(Path(path).read_text())
-    meta = data.get("metadata", {}) if isinstance(data, dict) else {}
-    if meta.get("swarm_role") != role:
-        raise SecurityError(f"{path} holds no credentials of {role}")
-    out = {}
-    try:
-        if "signing_key" in meta:
-            out["signing_key"] = bytes.fromhex(meta["signing_key"])
-        if "verify_keys" in meta:
-            out["verify_keys"] = [bytes.fromhex(k) for k in meta["verify_keys"]]
-    except (TypeError, ValueError):
-        raise SecurityError(f"{path}: its signing keys are not hex") from None
-    return out
-
-
-def load(path: str | Path, role: str | None = None) -> dict:
-    """A credentials file's Zenoh keys (without its metadata); with ``role``, refuse
-    the file of another process."""
+def read(path: str | Path, role: str | None = None) -> Credentials:
+    """A credentials file; with ``role``, refuse the file of another process."""
     p = Path(path)
     try:
         data = json.loads(p.read_text())
@@ -420,7 +407,17 @@ def load(path: str | Path, role: str | None = None) -> dict:
     if role is not None and have != role:
         raise SecurityError(f"{p} holds the credentials of {have.replace('-', ' ')}, not of "
                             f"{role.replace('-', ' ')}")
-    return data
+    try:
+        key = bytes.fromhex(meta["signing_key"]) if "signing_key" in meta else None
+        verify = tuple(bytes.fromhex(k) for k in meta.get("verify_keys", []))
+    except (TypeError, ValueError):
+        raise SecurityError(f"{p}: its signing keys are not hex") from None
+    return Credentials(data, have, key, verify, tuple(int(i) for i in meta.get("modules", [])))
+
+
+def load(path: str | Path, role: str | None = None) -> dict:
+    """A credentials file's Zenoh keys (without its metadata)."""
+    return read(path, role).zenoh
 
 
 if __name__ == "__main__":  # python -m agreeswarm.security NAME N: the router's access list

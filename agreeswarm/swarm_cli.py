@@ -13,18 +13,20 @@ import os
 import signal
 import sys
 import time
+from contextlib import contextmanager
 from pathlib import Path
+from typing import Iterator
 
 from . import exits, security
-from .bus import DEFAULT_ENDPOINT, DEFAULT_NAME, ConnectError, connect
-from .bus.transport import endpoint_for
-from .cli import add_run_options, config_from_args, default_out, resume_config, tensorboard_from
-from .cli import rerun_from
+from .bus import DEFAULT_NAME, ConnectError, Join, connect
+from .bus.session import role_name
 from .endpoint import setup_logging
 from .exits import StartError, UsageError
+from .launch_record import Launch, Process
+from .run_options import add_run_options, from_args
 from .outputs import prepare_out, result_line
 from .sim import resumable
-from .swarm_settings import add_options, settings, user_config_readable
+from .swarm_settings import add_options
 from .zygote import die_with_parent, set_title
 
 
@@ -37,69 +39,96 @@ def _sigterm_is_interrupt() -> None:
     signal.signal(signal.SIGINT, handler)
 
 
+@contextmanager
+def signals_held() -> Iterator[None]:
+    """SIGTERM and SIGINT wait while the compiled rules load, and stop the process as
+    Ctrl-C does after: raised in Numba's callbacks (through ctypes), a KeyboardInterrupt
+    is printed as a traceback and lost, and the process goes on."""
+    held: list[int] = []
+    old = {s: signal.signal(s, lambda signum, frame: held.append(signum))
+           for s in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        if held:
+            raise KeyboardInterrupt
+
+
 def cmd_run(args) -> int:
     from .launcher import cmd_run as run
     _sigterm_is_interrupt()  # stopped from outside: stop the swarm as on Ctrl-C
-    return run(args, MODULE_ENTRY)
+    return run(from_args(args, "run"), MODULE_ENTRY)
 
 
-def _started(args, role: str):
-    """What every process of a swarm does first: it ends with its parent (--parent), takes
-    SIGTERM as Ctrl-C, logs at --log-level; its settings for ``role``."""
-    die_with_parent(args.parent)
+def _started(args, command: str) -> Launch:
+    """What every process of a swarm does first: its launch, read; it ends with its parent
+    (--parent), takes SIGTERM as Ctrl-C, logs at --log-level, and says who it is in ps."""
+    launch = from_args(args, command)
+    p = launch.process
+    die_with_parent(p.parent)
     _sigterm_is_interrupt()
-    setup_logging(args.log_level)
-    return settings(args, role)
+    setup_logging(p.log_level)
+    set_title(f"swarm {command}{'' if p.id is None else f' {p.id}'} [{launch.swarm.name}]")
+    return launch
+
+
+def _credentials(p: Process, role: str) -> security.Credentials:
+    """``role``'s credentials, read once (none: an open bus); a file it cannot use is a
+    failure to join, as the router's refusal is."""
+    if p.credentials is None:
+        return security.Credentials({}, role)
+    try:
+        return security.read(p.credentials, role)
+    except security.SecurityError as e:
+        raise ConnectError(f"{role_name(role)}: {e}") from None
+
+
+def _join(launch: Launch, keys: dict, **more) -> Join:
+    """How this process joins the swarm: its settings and ``keys``."""
+    s, p = launch.swarm, launch.process
+    return Join(s.name, listen=s.listen, connect=s.connect, mode=s.mode, keys=keys or None,
+                user_config=None if p.zenoh_config is None else str(p.zenoh_config),
+                copies=s.copies or 1, **more)
+
+
+def _warn(who: str):
+    log = logging.getLogger("agreeswarm")
+    return lambda m: log.warning(f"{who}: {m}")
 
 
 def cmd_world(args) -> int:
     """``swarm world``: the world's session (a router with --listen, else a client or peer
     of --connect), and the world server in it."""
-    from .world_server.server import WorldError, WorldServer
-    s = _started(args, "world")
-    if s.listen and s.connect:
-        raise UsageError("give --listen (be the router) or --connect (use one), not both")
-    user_config_readable(args.zenoh_config)
-    tensorboard, rerun = tensorboard_from(args), rerun_from(args)
-    set_title(f"swarm world [{s.name}]")
-    saved = None
-    if args.resume:
-        cfg, out = resume_config(args)
-        saved = resumable(cfg, out)
-        trace = saved.meta["trace"]
-    else:
-        cfg, trace = config_from_args(args), args.trace
-        out = Path(args.out) if args.prepared else \
-            prepare_out(Path(args.out) if args.out else default_out(cfg), args.force)
-    listen = s.listen or (None if s.connect else endpoint_for(DEFAULT_ENDPOINT, s.transport))
-    log = logging.getLogger("agreeswarm")
     from .world_server.episode import warm_up
-    warm_up()  # the compiled rules loaded before the session opens, not while modules ask
+    from .world_server.server import WorldError, WorldServer
+    launch = _started(args, "world")
+    cfg, files = launch.run, launch.files
+    saved = resumable(cfg, files.out) if files.resume else None
+    if not (files.resume or files.prepared):
+        prepare_out(files.out, files.force)
+    with signals_held():
+        warm_up()  # the compiled rules loaded before the session opens, not while modules ask
     try:
-        with connect("world", s.name, listen=listen, connect=s.connect,
-                     credentials=args.credentials, user_config=args.zenoh_config,
-                     warn=lambda m: log.warning(f"swarm world: {m}"),
-                     modules=cfg.modules, copies=s.copies) as bus:
-            keys = security.signing(args.credentials, "world").get("verify_keys", []) \
-                if args.credentials else []
-            summary = WorldServer(
-                bus, cfg, out, trace=trace, progress=not args.quiet, deadline=s.deadline,
-                timeout=s.timeout, endpoint=listen or s.connect,
-                rejoin_timeout=s.rejoin_timeout, checkpoint_every=s.checkpoint_every,
-                resume=saved, verify_keys=keys, tensorboard=tensorboard, rerun=rerun).run()
+        creds = _credentials(launch.process, "world")
+        with connect("world", _join(launch, creds.zenoh, modules=cfg.modules),
+                     _warn("swarm world")) as bus:
+            summary = WorldServer(bus, cfg, files, launch.swarm, resume=saved,
+                                  verify_keys=creds.verify_keys).run()
     except (ConnectError, WorldError) as e:
-        print(f"swarm world: {e}; outputs so far in {out}; go on with --resume {out}",
-              file=sys.stderr)
-        return _exit(args, exits.FAILED)
-    if not args.parent:
-        print(result_line(cfg.condition, summary, out))
-    return _exit(args, exits.OK)
+        print(f"swarm world: {e}; outputs so far in {files.out}; go on with --resume "
+              f"{files.out}", file=sys.stderr)
+        return _exit(launch, exits.FAILED)
+    if not launch.process.parent:
+        print(result_line(cfg.condition, summary, files.out))
+    return _exit(launch, exits.OK)
 
 
-def _exit(args, code: int) -> int:
+def _exit(launch: Launch, code: int) -> int:
     """The world's exit code; under swarm run (--parent) at once, its outputs written and
     its session closed: the interpreter's teardown took seconds of the run's stop."""
-    if args.parent:
+    if launch.process.parent:
         sys.stdout.flush()
         sys.stderr.flush()
         os._exit(code)
@@ -108,71 +137,58 @@ def _exit(args, code: int) -> int:
 
 def cmd_module(args) -> int:
     """``swarm module``: module --id's session, and the module node in it."""
+    from .module_node.learner import warm_up
     from .module_node.node import ModuleNode, NodeError, Stopped, Unusable
-    from .module_node.state import ModuleStates
-    s, i = _started(args, "module"), args.id
-    if i < 0:
-        raise UsageError(f"--id must be a module id >= 0, got {i}")
-    user_config_readable(args.zenoh_config)
-    set_title(f"swarm module {i} [{s.name}]")
-    state = Path(args.state or Path("swarm-state") / s.name / f"module-{i}")
-    log = logging.getLogger("agreeswarm")
-    try:  # who I am now, for whoever looks after this module
-        state.mkdir(parents=True, exist_ok=True)
-        (state / "pid").write_text(f"{os.getpid()}\n")
-    except OSError as e:
-        raise StartError(f"swarm module: module {i}: cannot use its state folder {state}: "
-                         f"{e.strerror}") from None
+    launch = _started(args, "module")
+    p, i, timeout = launch.process, launch.process.id, launch.swarm.timeout
+    states = _own_state(p)
+    with signals_held():
+        warm_up()
     try:  # the router or world may come up after the module: it tries for --timeout
-        with connect(f"module-{i}", s.name, connect=s.connect, mode=s.mode,
-                     credentials=args.credentials, user_config=args.zenoh_config,
-                     retry_for=s.timeout, copies=s.copies,
-                     warn=lambda m: log.warning(f"swarm module: module {i}: {m}")) as bus:
-            key = security.signing(args.credentials, f"module-{i}").get("signing_key") \
-                if args.credentials else None
-            ModuleNode(bus, i, s.timeout, ModuleStates(state, i), args.cause or "",
-                       signing_key=key).run()
-            return exits.OK
+        creds = _credentials(p, f"module-{i}")
+        with connect(f"module-{i}", _join(launch, creds.zenoh, retry_for=timeout),
+                     _warn(f"swarm module: module {i}")) as bus:
+            ModuleNode(bus, i, timeout, states, p.cause or "", creds.signing_key).run()
+        return exits.OK
     except ConnectError as e:
         who = "" if str(e).startswith(f"module {i}:") else f"module {i}: "
-        log.error(f"swarm module: {who}{e}")
+        logging.getLogger("agreeswarm").error(f"swarm module: {who}{e}")
         return exits.FAILED
-    except Stopped as e:
-        log.error(f"swarm module: {e}")
-        return exits.STOPPED
-    except Unusable as e:
-        log.error(f"swarm module: {e}")
-        return exits.UNUSABLE
     except NodeError as e:
-        log.error(f"swarm module: {e}")
-        return exits.FAILED
+        logging.getLogger("agreeswarm").error(f"swarm module: {e}")
+        return {Stopped: exits.STOPPED, Unusable: exits.UNUSABLE}.get(type(e), exits.FAILED)
+
+
+def _own_state(p: Process):
+    """Module p.id's state folder, which says who I am now (my pid), for whoever looks
+    after this module."""
+    from .module_node.state import ModuleStates
+    try:
+        p.state.mkdir(parents=True, exist_ok=True)
+        (p.state / "pid").write_text(f"{os.getpid()}\n")
+    except OSError as e:
+        raise StartError(f"swarm module: module {p.id}: cannot use its state folder "
+                         f"{p.state}: {e.strerror}") from None
+    return ModuleStates(p.state, p.id)
 
 
 def cmd_router(args) -> int:
     """``swarm router``: a host's Zenoh router. Its modules join it as clients (--listen)
     and it joins the world's router (--connect); its credentials hold the access list of
     its modules and of its link to the world's router (security.hosts_access_lists)."""
-    s, k = _started(args, "router"), args.id
-    if k < 0:
-        raise UsageError(f"--id must be a host router's number >= 0, got {k}")
-    if not s.connect:
-        raise UsageError("give --connect: the world's router, which this router joins")
-    if args.modules is not None and args.modules < 0:
-        raise UsageError(f"--modules must be a whole number >= 0, got {args.modules}")
-    user_config_readable(args.zenoh_config)
+    launch = _started(args, "router")
+    p, k = launch.process, launch.process.id
     role = security.role_of_router(k)
-    keys = security.load(args.credentials, role) if args.credentials else {}
-    mods = security.modules_of(args.credentials, role) if args.credentials else []
-    set_title(f"swarm router {k} [{s.name}]")
-    log = logging.getLogger("agreeswarm")
+    creds = security.read(p.credentials, role) if p.credentials else \
+        security.Credentials({}, role)
+    modules = len(creds.modules) if p.modules is None else p.modules
     try:
-        with connect(role, s.name, listen=s.listen, connect=s.connect, security=keys,
-                     user_config=args.zenoh_config,
-                     modules=len(mods) if args.modules is None else args.modules,
-                     warn=lambda m: log.warning(f"swarm router: router {k}: {m}")) as bus:
-            _route(bus, f"swarm router: router {k}", s.connect, log)
+        with connect(role, _join(launch, creds.zenoh, modules=modules),
+                     _warn(f"swarm router: router {k}")) as bus:
+            _route(bus, f"swarm router: router {k}", launch.swarm.connect,
+                   logging.getLogger("agreeswarm"))
     except ConnectError as e:
-        log.error(f"swarm router: {e}")
+        logging.getLogger("agreeswarm").error(f"swarm router: {e}")
         return exits.FAILED
     return exits.OK
 

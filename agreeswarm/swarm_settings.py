@@ -14,9 +14,11 @@ import argparse
 import dataclasses
 import typing
 from dataclasses import dataclass
+from typing import Mapping
 
 from .bus import DEFAULT_ENDPOINT, DEFAULT_NAME, MODES, check_endpoint, check_name
 from .bus.transport import TRANSPORTS, endpoint_for
+from .config import flag, load_toml
 
 DEADLINE = 5.0  # seconds for a module's action, each step
 TIMEOUT = 60.0  # seconds to assemble the swarm, or to wait for any other message
@@ -148,8 +150,22 @@ LAUNCH_KEYS = tuple(FIELDS)  # a launch file's keys for the swarm, not for the r
 TYPES = {name: t for name, t in typing.get_type_hints(SwarmSettings).items()}
 
 
-def _flag(name: str) -> str:
-    return "--" + name.replace("_", "-")
+def taken_by(command: str) -> tuple[str, ...]:
+    """The settings ``command`` takes, in their order."""
+    return tuple(n for n, f in FIELDS.items() if command in f.metadata["defaults"])
+
+
+def defaults(command: str, **given) -> SwarmSettings:
+    """``command``'s settings, its defaults but for ``given`` (unchecked): a test's, or a
+    child's of swarm run."""
+    return SwarmSettings(**{**{n: FIELDS[n].metadata["defaults"][command]
+                               for n in taken_by(command)}, **given})
+
+
+def only(s: SwarmSettings, command: str, **given) -> SwarmSettings:
+    """``s`` as ``command`` takes it: its settings, and none of the others; ``given``
+    replace some."""
+    return SwarmSettings(**{**{n: getattr(s, n) for n in taken_by(command)}, **given})
 
 
 def _base(t) -> type:
@@ -160,17 +176,15 @@ def _base(t) -> type:
 def add_options(p: argparse.ArgumentParser, command: str) -> None:
     """The swarm's options of ``command``, then the flags every part takes."""
     g = p.add_argument_group("the swarm")
-    for name, f in FIELDS.items():
-        defaults = f.metadata["defaults"]
-        if command not in defaults:
-            continue
-        default, help_ = defaults[command], f.metadata["notes"].get(command)
+    for name in taken_by(command):
+        f = FIELDS[name]
+        default, help_ = f.metadata["defaults"][command], f.metadata["notes"].get(command)
         if help_ is None:
             help_ = f.metadata["help"] + (f" (default {default:g})" if isinstance(default, float)
                                           else f" (default {default})" if default is not None
                                           else "")
         base = _base(TYPES[name])
-        g.add_argument(_flag(name), type=base if base in (int, float) else None,
+        g.add_argument(flag(name), type=base if base in (int, float) else None,
                        metavar=f.metadata["metavar"], choices=f.metadata["choices"],
                        help=help_)
     g.add_argument("--zenoh-config", metavar="FILE",
@@ -184,27 +198,33 @@ def add_options(p: argparse.ArgumentParser, command: str) -> None:
     g.add_argument("--parent", type=int, help=argparse.SUPPRESS)
 
 
-def settings(args: argparse.Namespace, command: str) -> SwarmSettings:
-    """``command``'s settings: each flag given, else the --config file's key, else the
-    command's default; every one checked (SettingError names the flag)."""
-    from .config import load_toml
-    data = load_toml(args.config) if getattr(args, "config", None) else {}
+def settings(given: Mapping[str, object], command: str,
+             launch_file: str | None = None) -> SwarmSettings:
+    """``command``'s settings: each flag ``given`` (None: not given), else the launch
+    file's key, else the command's default; every one checked (SettingError names the
+    flag). The world listens at the default endpoint unless it joins a router; a host's
+    router joins the world's."""
+    data = load_toml(launch_file) if launch_file else {}
     values = {}
-    for name, f in FIELDS.items():
-        defaults = f.metadata["defaults"]
-        if command not in defaults:
-            continue
-        v = getattr(args, name, None)
-        v = v if v is not None else data.get(name, defaults[command])
-        f.metadata["check"](_flag(name), v)
+    for name in taken_by(command):
+        f = FIELDS[name]
+        v = given.get(name)
+        v = v if v is not None else data.get(name, f.metadata["defaults"][command])
+        f.metadata["check"](flag(name), v)
         values[name] = v
     s = SwarmSettings(**values)
+    if command == WORLD and s.listen and s.connect:
+        raise SettingError("give --listen (be the router) or --connect (use one), not both")
+    if command == WORLD and not s.connect:
+        s.listen = s.listen or DEFAULT_ENDPOINT
+    if command == ROUTER and not s.connect:
+        raise SettingError("give --connect: the world's router, which this router joins")
     for name in ("listen", "connect"):  # as the transport takes them
         if getattr(s, name):
             try:
                 setattr(s, name, endpoint_for(getattr(s, name), s.transport))
             except ValueError as e:
-                raise SettingError(f"{_flag(name)}: {e}") from None
+                raise SettingError(f"{flag(name)}: {e}") from None
     if s.transport == "quic" and s.mode == "peer":
         raise SettingError("--mode peer with --transport quic: peers over QUIC did not "
                            "assemble in our tests; the modules join as clients of the "

@@ -92,11 +92,10 @@ def engine(episodes: int, pairs: int) -> None:
 # each episode's mean step, as the world tells watchers: a listener of the episodes alone
 EPISODES = r"""
 import sys
-from agreeswarm.bus import connect
+from agreeswarm.bus import connect, observer
 from agreeswarm.watch.command import Watcher
 ep, name, config = sys.argv[1:4]
-with connect("observer", name, connect=ep, mode="client", user_config=config,
-             retry_for=60) as bus:
+with connect("observer", observer(name, ep, config, 60)) as bus:
     w = Watcher(bus, name, timeout=60)
     w.unfollow("frame")
     w.unfollow("status")
@@ -192,6 +191,8 @@ import test_world_server as T
 from scripted import ScriptedBus, alive
 from agreeswarm.bus import Keys
 from agreeswarm.config import RunConfig
+from agreeswarm.launch_record import Files
+from agreeswarm.swarm_settings import defaults
 from agreeswarm.world_server.server import WorldServer
 episodes, rerun = int(sys.argv[1]), None if sys.argv[2] == "none" else int(sys.argv[2])
 T.N, T.E = 15, episodes
@@ -208,7 +209,8 @@ if rerun is not None:  # a second or so, once, while a swarm assembles: not a st
         importlib.import_module(m)
 with tempfile.TemporaryDirectory() as d:
     c0 = cpu()
-    s = WorldServer(bus, cfg, Path(d), progress=False, timeout=30, rerun=rerun).run()
+    s = WorldServer(bus, cfg, Files(Path(d), quiet=True, rerun=rerun),
+                    defaults("world", timeout=30)).run()
     c = cpu() - c0
 print(json.dumps({"cpu_step_us": 1e6 * c / (episodes * 50),
                   "arbitrate_us": 1e3 * s["step_phases_ms"]["arbitrate"]}))

@@ -48,11 +48,10 @@ def build(text: str) -> tuple[str, str, list[str]]:
 # +watch: swarm watch's session, taking every message until the world goes
 WATCHER = r"""
 import sys, time
-from agreeswarm.bus import connect
+from agreeswarm.bus import connect, observer
 from agreeswarm.watch.command import Watcher
 ep, name, config = sys.argv[1:4]
-with connect("observer", name, connect=ep, mode="client", user_config=config,
-             retry_for=60) as bus:
+with connect("observer", observer(name, ep, config, 60)) as bus:
     w = Watcher(bus, name, timeout=60)
     heard = 0
     while w.seen.world_alive:

@@ -36,6 +36,8 @@ import test_world_server as T
 from scripted import ScriptedBus, alive
 from agreeswarm.bus import Keys
 from agreeswarm.config import RunConfig
+from agreeswarm.launch_record import Files
+from agreeswarm.swarm_settings import defaults
 from agreeswarm.world_server.server import WorldServer
 episodes, watched = int(sys.argv[1]), sys.argv[2] == "1"
 T.N, T.E = 15, episodes
@@ -45,7 +47,7 @@ bus.watchers = watched
 bus.inbox = [alive(keys, i) for i in range(15)]
 cfg = RunConfig(modules=15, shape=(5, 3), steps=50, episodes=episodes, condition="dgaps")
 with tempfile.TemporaryDirectory() as d:
-    s = WorldServer(bus, cfg, Path(d), progress=False, timeout=30).run()
+    s = WorldServer(bus, cfg, Files(Path(d), quiet=True), defaults("world", timeout=30)).run()
 print(json.dumps({k: 1e3 * v for k, v in s["step_phases_ms"].items()}))
 """
 

@@ -200,3 +200,24 @@ def test_ctrl_c_is_said_by_a_part_alone_and_left_to_swarm_run_by_its_children(
     assert capsys.readouterr().err == f"swarm {command}: interrupted\n"
     assert main([command, *ids, "--parent", "4242"], parser) == 130
     assert capsys.readouterr().err == ""
+
+
+def test_a_signal_while_the_compiled_rules_load_comes_after_they_have_loaded():
+    """Raised inside Numba's callbacks (ctypes), a KeyboardInterrupt is printed and lost:
+    a process of the swarm holds SIGTERM while it loads them, and takes it after."""
+    import os
+    import signal
+
+    from agreeswarm.swarm_cli import _sigterm_is_interrupt, signals_held
+    old = {s: signal.getsignal(s) for s in (signal.SIGTERM, signal.SIGINT)}
+    _sigterm_is_interrupt()
+    loaded = False
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            with signals_held():
+                os.kill(os.getpid(), signal.SIGTERM)
+                loaded = True  # not interrupted in the middle
+        assert loaded
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)

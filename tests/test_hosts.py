@@ -8,7 +8,10 @@ import pytest
 
 from agreeswarm import hosts, security
 from agreeswarm.cli import main
+from agreeswarm.config import RunConfig
 from agreeswarm.exits import UsageError
+from agreeswarm.launch_record import Launch, View
+from agreeswarm.swarm_settings import defaults
 
 S = "swarm/lab"
 
@@ -62,7 +65,7 @@ def test_the_credentials_of_a_swarm_on_hosts(tmp_path):
     for p in d.iterdir():
         assert oct(p.stat().st_mode & 0o777) == "0o600", p
     r3 = security.load(d / "router-3.json", "router-3")
-    assert security.modules_of(d / "router-3.json", "router-3") == [6, 7]
+    assert security.read(d / "router-3.json", "router-3").modules == (6, 7)
     users = (d / "users-router-3.txt").read_text().splitlines()
     assert [u.split(":")[0] for u in users] == ["module-6", "module-7"]
     assert r3["transport"]["auth"]["usrpwd"]["dictionary_file"].endswith("users-router-3.txt")
@@ -71,8 +74,8 @@ def test_the_credentials_of_a_swarm_on_hosts(tmp_path):
     world = security.load(d / "world.json", "world")
     assert "usrpwd" not in world["transport"].get("auth", {})  # only certificates reach it
     assert world["transport"]["link"]["tls"]["enable_mtls"]
-    assert len(security.signing(d / "world.json", "world")["verify_keys"]) == 16
-    assert security.signing(d / "module-6.json", "module-6")["signing_key"]
+    assert len(security.read(d / "world.json", "world").verify_keys) == 16
+    assert security.read(d / "module-6.json", "module-6").signing_key
     keys = tmp_path / "keys"  # across machines: certificates for every process
     security.make_hosts(keys, "lab", 16, 8, ["10.0.0.1"], "tls/10.0.0.1:7447", passwords=False)
     r3 = security.load(keys / "router-3.json", "router-3")
@@ -84,29 +87,23 @@ def test_the_credentials_of_a_swarm_on_hosts(tmp_path):
     assert (keys / "ca.key").exists()
 
 
-class Args:
-    watch, open, resume, web = False, False, None, None
-
-
-class Settings:
-    hosts, mode = 8, None
+def run(modules=100, **view) -> Launch:
+    """swarm run --hosts 8's launch, of ``modules`` modules."""
+    return Launch("run", defaults("run", hosts=8), run=RunConfig(modules=modules),
+                  view=View(**view))
 
 
 def test_swarm_run_hosts_is_refused_in_one_line_where_it_cannot_run(monkeypatch, capsys):
-    hosts.check(Args(), Settings(), 100)  # root, with ip: fine
+    hosts.check(run())  # root, with ip: fine
     with pytest.raises(UsageError, match="more hosts than the run's 6 modules"):
-        hosts.check(Args(), Settings(), 6)
-    watch = Args()
-    watch.watch = True
+        hosts.check(run(6))
     with pytest.raises(UsageError, match="--watch cannot reach the world's router"):
-        hosts.check(watch, Settings(), 100)
-    web = Args()
-    web.web = 9090
+        hosts.check(run(watch=True))
     with pytest.raises(UsageError, match="--web cannot reach the world's router"):
-        hosts.check(web, Settings(), 100)
+        hosts.check(run(web=9090))
     monkeypatch.setattr(hosts.shutil, "which", lambda tool: None)
     with pytest.raises(UsageError, match=r"needs the `ip` command \(iproute2\)"):
-        hosts.check(Args(), Settings(), 100)
+        hosts.check(run())
     monkeypatch.setattr(hosts.os, "geteuid", lambda: 1000)
     assert main(["run", "--hosts", "2", "--modules", "6", "--shape", "3x2", "--out",
                  "/nonexistent/never"]) == 2

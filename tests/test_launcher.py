@@ -6,6 +6,7 @@ import sys
 import time
 
 from agreeswarm import exits
+from agreeswarm.launch_record import Launch
 from agreeswarm.launcher import WORLD, Forked, Swarm, _supervise
 from agreeswarm.swarm_cli import MODULE_ENTRY
 from agreeswarm.zygote import Zygote
@@ -96,7 +97,7 @@ def test_a_module_that_cannot_run_is_not_started_again(tmp_path, capsys):
     sw = Swarm()
     sw.start("the world server", [sys.executable, "-c", "import time; time.sleep(2)"])
     sw.start("module 0", [sys.executable, "-c", f"import sys; sys.exit({exits.UNUSABLE})"])
-    sw.argv["module 0"] = ["--id", "0"]
+    sw.modules["module 0"] = Launch("module")
     try:
         assert _supervise(sw, tmp_path, restarts=3, timeout=10) == exits.OK
     finally:

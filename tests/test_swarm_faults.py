@@ -251,3 +251,29 @@ def test_ctrl_c_stops_every_process(tmp_path):
     s = summary(out)
     assert s["status"] == "interrupted"
     assert len(read_curve(out / "curve.csv")["episode"]) == s["episodes"] >= 2
+
+
+@pytest.mark.parametrize("delay", [0.0, 0.6, 1.5])
+def test_sigterm_while_the_children_start_says_interrupted_once_and_no_traceback(
+        tmp_path, delay):
+    """SIGTERM to swarm run while its world and modules are still starting (reading their
+    arguments, loading the compiled rules): the one line of the launcher, exit 130, and
+    no child's traceback (a KeyboardInterrupt raised inside Numba's callbacks was printed
+    as one, and lost)."""
+    out = tmp_path / "swarm"
+    with Group() as g:
+        p = g.start(swarm_cmd("run", *SMALL, "--episodes", "100000", "--out", str(out),
+                              "--listen", f"tcp/127.0.0.1:{free_port()}", "--quiet",
+                              "--name", unique_name("term")),
+                    stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:  # the credentials are written just before the children start
+            wait_for((out / "credentials" / "world.json").exists, 90, "the children start")
+            time.sleep(delay)
+            os.kill(p.pid, signal.SIGTERM)
+            _, err = p.communicate(timeout=60)
+        finally:
+            kill_session(p.pid)
+    assert p.returncode == 130, err
+    assert "Traceback" not in err, err
+    said = [line for line in err.splitlines() if "interrupted" in line]
+    assert len(said) == 1 and said[0].startswith("swarm run: interrupted;"), err

@@ -8,7 +8,8 @@ import pytest
 from rich.console import Console
 
 from agreeswarm import RunConfig, simulate
-from agreeswarm.bus import BadMessage, Keys, connect, decode, encode, frame_arrays, frame_fields
+from agreeswarm.bus import (BadMessage, Join, Keys, connect, decode, encode, frame_arrays,
+                            frame_fields, observer)
 from agreeswarm.cli import main
 from agreeswarm.outputs import read_trace
 from agreeswarm.watch.seen import Seen
@@ -111,8 +112,8 @@ def test_matching_status_says_whether_anyone_subscribes():
         while not cond() and time.monotonic() < limit:
             time.sleep(0.01)
         return cond()
-    with connect("router", "m", listen=ep), connect("world", "m", connect=ep, mode="client") \
-            as world, connect("observer", "m", connect=ep, mode="client") as watcher:
+    with connect("router", Join("m", listen=ep)), connect("world", observer("m", ep)) as world, \
+            connect("observer", observer("m", ep)) as watcher:
         assert not world.watched(key)
         sub = watcher.subscribe(Keys("m").of("frame"))
         assert until(lambda: world.watched(key))

@@ -8,6 +8,8 @@ import pytest
 
 from agreeswarm.bus import Keys, decode
 from agreeswarm.config import RunConfig
+from agreeswarm.launch_record import Files
+from agreeswarm.swarm_settings import defaults
 from agreeswarm.world_server.server import Phase, WorldError, WorldServer
 from agreeswarm.resend import RELIABLE
 from scripted import PATIENT, ScriptedBus, alive, item
@@ -66,8 +68,8 @@ def world(tmp_path, modules=None, timeout=30.0, delivery=PATIENT, rejoin_timeout
     bus.inbox = [alive(keys, i) for i in range(N)]
     c = RunConfig(**{**dict(modules=N, shape=(3, 1), steps=T, episodes=E, condition="dgaps"),
                      **cfg})
-    w = WorldServer(bus, c, tmp_path, progress=False, timeout=timeout,
-                    rejoin_timeout=rejoin_timeout)
+    w = WorldServer(bus, c, Files(tmp_path, quiet=True),
+                    defaults("world", timeout=timeout, rejoin_timeout=rejoin_timeout))
     phases = []
     to = w.to
 

@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import enum
 import time
-from pathlib import Path
+from typing import Sequence
 
 import numpy as np
 
@@ -42,9 +42,11 @@ from agreeswarm.conditions import condition
 from agreeswarm.config import RunConfig
 from agreeswarm.endpoint import Endpoint, EndpointError, Where
 from agreeswarm.gaps import rates
+from agreeswarm.launch_record import Files
 from agreeswarm.outputs import RunRecorder, write_config
 from agreeswarm.resend import Resend
 from agreeswarm.schemes import scheme
+from agreeswarm.swarm_settings import SwarmSettings
 from agreeswarm.tblog import SWARM_TAGS
 
 from .books import Books, traffic
@@ -79,19 +81,18 @@ class WorldServer(Endpoint):
     ACCEPTS = ("world", None)  # None: the watchers' keys, of which it hears status (--rerun)
     Error = WorldError
 
-    def __init__(self, bus: Bus, cfg: RunConfig, out: Path, *, trace: bool = False,
-                 progress: bool = True, deadline: float = 5.0, timeout: float = 60.0,
-                 endpoint: str = "", rejoin_timeout: float = 60.0, checkpoint_every: int = 10,
-                 resume: ck.Checkpoint | None = None, verify_keys: list[bytes] = (),
-                 tensorboard: int | None = None, rerun: int | None = None):
-        super().__init__(bus, "world", timeout)
+    def __init__(self, bus: Bus, cfg: RunConfig, files: Files, swarm: SwarmSettings, *,
+                 resume: ck.Checkpoint | None = None, verify_keys: Sequence[bytes] = ()):
+        """The run ``cfg`` into ``files`` (a resumed run keeps the trace it had), with the
+        world's ``swarm`` settings; ``resume``: the checkpoint to go on from."""
+        super().__init__(bus, "world", swarm.timeout)
         self.cfg = cfg.resolved()
         self.cond, self.scheme = condition(self.cfg.condition), scheme(self.cfg.agreement)
-        self.out, self.trace, self.progress = Path(out), trace, progress
-        self.deadline, self.endpoint = deadline, endpoint
-        self.rejoin_timeout, self.every, self.resumed = rejoin_timeout, checkpoint_every, resume
-        self.tensorboard = tensorboard  # event files too, an image every that many episodes
-        self.rerun = rerun  # a Rerun recording too, the lattice drawn every that many episodes
+        self.files, self.out = files, files.out
+        self.trace = resume.meta["trace"] if resume else files.trace
+        self.deadline, self.endpoint = swarm.deadline, swarm.listen or swarm.connect or ""
+        self.rejoin_timeout, self.every = swarm.rejoin_timeout, swarm.checkpoint_every
+        self.resumed = resume
         self.n = self.cfg.modules
         self.everyone = set(range(self.n))
         self.verify_keys = list(verify_keys)  # handed to the modules: signed records
@@ -109,7 +110,7 @@ class WorldServer(Endpoint):
         self.thetas: dict[int, dict] = {}
         self.theta_bytes: dict[int, int] = {}
         # while assembling: how long the missing get, and what they are said to have done
-        self.assembly = (timeout, "did not appear")
+        self.assembly = (self.timeout, "did not appear")
         self.hello_at, self.hello_every = 0.0, HELLO_EVERY
         self.there: set[int] = set()  # ABORTING: the modules whose policies are awaited
         self.linger_for = self.linger_until = 0.0
@@ -135,9 +136,10 @@ class WorldServer(Endpoint):
                                title=f"{cfg.condition}, {cfg.modules} modules, T={cfg.steps} "
                                      f"(swarm)",
                                resume=(resume.episode, resume.meta["outputs"]) if resume
-                               else None, shape=cfg.shape, images=self.tensorboard or 0,
-                               tensorboard=None if self.tensorboard is None else SWARM_TAGS,
-                               rerun=self.rerun, steps=cfg.steps, swarm=True)
+                               else None, shape=cfg.shape, images=self.files.tensorboard or 0,
+                               tensorboard=None if self.files.tensorboard is None
+                               else SWARM_TAGS, rerun=self.files.rerun, steps=cfg.steps,
+                               swarm=True)
         write_config(self.out, cfg.to_dict(), engine="swarm", swarm=k.name,
                      endpoint=self.endpoint, protocol=PROTOCOL)
         # the datagram kinds' publishers before the first is needed (bus/transport.py)
@@ -323,7 +325,7 @@ class WorldServer(Endpoint):
     def _begin(self, e: int) -> None:
         """Episode e's first step (or, at e = E, the policies)."""
         if self.rec.bar is None:  # the swarm is there: the run's clock starts
-            self.rec.start(self.progress)
+            self.rec.start(not self.files.quiet)
             self.t0 = time.perf_counter()
         self.start = (e, self.world_rng.bit_generator.state)
         if e == self.cfg.episodes:

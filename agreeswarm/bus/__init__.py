@@ -14,10 +14,10 @@ from .keys import DEFAULT_NAME, Keys, check_name
 from .kinds import PROTOCOL, ROW_WIDTH, BadMessage
 from .schema import (decode, encode, floats, frame_arrays, frame_fields, new_run_id,
                      zenoh_cli_decoder)
-from .session import (DEFAULT_ENDPOINT, MODES, Bus, ConnectError, Item, check_endpoint,
-                      connect, session_config, use_lean_runtime)
+from .session import (DEFAULT_ENDPOINT, MODES, Bus, ConnectError, Item, Join, check_endpoint,
+                      connect, observer, session_config, use_lean_runtime)
 
 __all__ = ["DEFAULT_ENDPOINT", "DEFAULT_NAME", "MODES", "PROTOCOL", "ROW_WIDTH", "BadMessage",
-           "Bus", "ConnectError", "Item", "Keys", "check_endpoint", "check_name", "connect",
-           "decode", "encode", "floats", "frame_arrays", "frame_fields", "new_run_id",
-           "session_config", "use_lean_runtime", "zenoh_cli_decoder"]
+           "Bus", "ConnectError", "Item", "Join", "Keys", "check_endpoint", "check_name",
+           "connect", "decode", "encode", "floats", "frame_arrays", "frame_fields", "new_run_id",
+           "observer", "session_config", "use_lean_runtime", "zenoh_cli_decoder"]

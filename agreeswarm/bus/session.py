@@ -182,49 +182,68 @@ def open_session(conf, what: str, retry_for: float = 0.0, connect: str | None = 
                 time.sleep(0.5)
 
 
-@contextmanager
-def connect(role: str, name: str, *, listen: str | None = None, connect: str | None = None,
-            mode: str | None = None, credentials: str | None = None,
-            security: dict | None = None, user_config: str | None = None,
-            retry_for: float = 0.0, warn: Callable[[str], None] | None = None,
-            modules: int = 0, copies: int = 1) -> Iterator["Bus"]:
-    """A session of the swarm ``name`` for ``role`` (``router``, ``world`` or
-    ``module-<i>``), as a Bus, closed on leaving.
+@dataclass(frozen=True)
+class Join:
+    """How a process joins swarm ``name``: as its router, listening at ``listen``; else
+    through ``connect``, as a client when it has ``keys`` (the router checks them), else
+    as ``mode`` (default peer). ``keys``: the role's Zenoh keys (its credentials, read
+    once: ``security.read``). ``user_config``: a Zenoh config of the user's under ours.
+    A session that joins tries for ``retry_for`` seconds; a router sizes its receiving
+    threads to ``modules``. Over QUIC each datagram goes ``copies`` times."""
+    name: str
+    listen: str | None = None
+    connect: str | None = None
+    mode: str | None = None
+    keys: dict | None = None
+    user_config: str | None = None
+    retry_for: float = 0.0
+    modules: int = 0
+    copies: int = 1
 
-    With ``listen`` the session is a router there; otherwise it joins ``connect``: as a
-    client with credentials (the router checks them), else as ``mode`` (default peer).
-    ``credentials`` is the role's file (``security.load`` refuses another role's);
-    ``security`` the same keys given directly (swarm run's router). Every collision
-    with ``user_config`` is reported through ``warn``. A router sizes its receiving
-    threads to ``modules``. The transport is the endpoint's (``transport.py``); over
-    QUIC each datagram goes ``copies`` times. Failures are ConnectError."""
-    from .. import security as sec
-    who = {"router": "the router", "world": "the world"}.get(role, role.replace("-", " "))
-    try:
-        auth = sec.load(credentials, role) if credentials else security
-    except sec.SecurityError as e:
-        raise ConnectError(f"{who}: {e}") from None
+
+def role_name(role: str) -> str:
+    """A role as a message names it: the world, module 3."""
+    return {"router": "the router", "world": "the world"}.get(role, role.replace("-", " "))
+
+
+def observer(name: str, endpoint: str, user_config: str | None = None,
+             retry_for: float = 0.0) -> Join:
+    """How an observer (swarm watch, a benchmark) joins: a client of the router at
+    ``endpoint``."""
+    return Join(name, connect=endpoint, mode="client", user_config=user_config,
+                retry_for=retry_for)
+
+
+@contextmanager
+def connect(role: str, join: Join, warn: Callable[[str], None] | None = None
+            ) -> Iterator["Bus"]:
+    """A session of ``role`` (``router``, ``world``, ``module-<i>``, ``observer``) as
+    ``join`` says, as a Bus, closed on leaving. The transport is the endpoint's
+    (``transport.py``). Every collision with the user's config is reported through
+    ``warn``. Failures are ConnectError."""
+    who = role_name(role)
+    auth, listen, to = join.keys, join.listen, join.connect
     if listen:
         mode, eps, what = "router", [listen], f"listen on {listen}"
     else:
         use_lean_runtime()  # not a router: a lean runtime
-        mode = "client" if auth else (mode or "peer")
-        eps, what = (peer_listen(connect) if mode == "peer" else []), f"reach {connect}"
+        mode = "client" if auth else (join.mode or "peer")
+        eps, what = (peer_listen(to) if mode == "peer" else []), f"reach {to}"
     clash: list[str] = []
     try:
-        conf = session_config(mode, connect=[connect] if connect else [], listen=eps,
-                              security=auth, user_config=user_config, collisions=clash)
+        conf = session_config(mode, connect=[to] if to else [], listen=eps, security=auth,
+                              user_config=join.user_config, collisions=clash)
     except ValueError as e:
         raise ConnectError(str(e)) from None
-    if retry_for and not listen:
-        what += f" within {retry_for:g} s"
-    with router_runtime(modules) if listen else nullcontext():
-        session = open_session(conf, what, retry_for, connect if auth and not listen else None,
+    if join.retry_for and not listen:
+        what += f" within {join.retry_for:g} s"
+    with router_runtime(join.modules) if listen else nullcontext():
+        session = open_session(conf, what, join.retry_for, to if auth and not listen else None,
                                who)
     for key in clash:
         (warn or logging.getLogger("agreeswarm").warning)(collided(key))
     with session:
-        bus = Bus(session, Keys(name), transport_of(listen or connect), copies)
+        bus = Bus(session, Keys(join.name), transport_of(listen or to), join.copies)
         try:
             yield bus
         finally:

@@ -109,7 +109,7 @@ def reproduce(profile: str | Profile, out: str | Path, jobs: int | None = None,
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
-    from ..cli import rerun_from, tensorboard_from
+    from ..run_options import rerun_from, tensorboard_from
     from ..exits import UsageError
     out = Path(args.out)
     if out.exists() and not out.is_dir():
@@ -181,7 +181,7 @@ def register(sub) -> None:
                         "local:N (N worker processes here); needs the extra .[cluster]. "
                         "Default: a local pool of --jobs processes")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
-    from ..cli import add_rerun_option, add_tensorboard_option
+    from ..run_options import add_rerun_option, add_tensorboard_option
     add_tensorboard_option(p)
     add_rerun_option(p)
     p.set_defaults(func=cmd_reproduce)

@@ -18,7 +18,8 @@ from pathlib import Path
 from typing import Callable, Iterator
 
 from .. import exits
-from ..bus import DEFAULT_NAME, BadMessage, ConnectError, Keys, check_endpoint, connect, decode
+from ..bus import (DEFAULT_NAME, BadMessage, ConnectError, Keys, check_endpoint, connect, decode,
+                   observer)
 from ..bus.transport import listening
 from ..args import finite_float, int_at_least
 from ..exits import UsageError
@@ -173,9 +174,8 @@ class RunView:
         name, endpoint, config = self.args
         self.stack = ExitStack()
         try:
-            bus = self.stack.enter_context(connect("observer", name, connect=endpoint,
-                                                   mode="client", user_config=config,
-                                                   retry_for=self.timeout))
+            bus = self.stack.enter_context(connect(
+                "observer", observer(name, endpoint, config, self.timeout)))
             self.w = Watcher(bus, name, timeout=self.timeout)  # the world may be starting
         except ConnectError as e:  # the swarm's lines are still printed, as they come
             self.stack.close()
@@ -321,8 +321,7 @@ def cmd_watch(args) -> int:
     name, endpoint, config = where_to(args)
     keys = "q or Ctrl-C: end the view (the swarm goes on)"
     try:
-        with connect("observer", name, connect=endpoint, mode="client", user_config=config,
-                     retry_for=args.timeout) as bus:
+        with connect("observer", observer(name, endpoint, config, args.timeout)) as bus:
             w = Watcher(bus, name, args.every, args.timeout)
             if args.run_dir:
                 _backfill(w, Path(args.run_dir))

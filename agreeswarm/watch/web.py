@@ -25,7 +25,7 @@ import numpy as np
 
 from .. import exits
 from ..args import int_at_least
-from ..bus import ConnectError, connect, frame_arrays
+from ..bus import ConnectError, connect, frame_arrays, observer
 from ..lattice import start_positions
 from ..outputs import CURVE_COLUMNS, read_curve, smooth
 from .seen import WORLD_GONE, Gone
@@ -180,13 +180,12 @@ def cmd_web(args, where_to, Watcher) -> int:
     """``swarm watch --web``: until the world has gone, or Ctrl-C. ``where_to`` and
     ``Watcher`` are ``command``'s (which imports this): the swarm's (name, endpoint, Zenoh
     config) from the flags, and the watcher."""
-    from ..cli import rerun_ready
+    from ..run_options import rerun_ready
     rerun_ready("--web")
     name, endpoint, config = where_to(args)
     feed = None
     try:
-        with connect("observer", name, connect=endpoint, mode="client", user_config=config,
-                     retry_for=args.timeout) as bus:
+        with connect("observer", observer(name, endpoint, config, args.timeout)) as bus:
             w = Watcher(bus, name, 1, args.timeout)
             feed, following, url = watch_web(w, args.web, Path(args.run_dir) if args.run_dir
                                              else None)
@@ -232,9 +231,8 @@ class RunWeb:
         Watcher = self.Watcher
         self.stack = ExitStack()
         try:
-            bus = self.stack.enter_context(connect("observer", name, connect=endpoint,
-                                                   mode="client", user_config=config,
-                                                   retry_for=self.timeout))
+            bus = self.stack.enter_context(connect(
+                "observer", observer(name, endpoint, config, self.timeout)))
             self.w = Watcher(bus, name, timeout=self.timeout)
             self.feed, self.following, url = watch_web(self.w, self.port)
         except ConnectError as e:
