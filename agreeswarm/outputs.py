@@ -296,34 +296,50 @@ class RunRecorder:
                       step_ms=None) -> None:
         """Episodes first, first + 1, ...: ``local_rewards`` and ``rewards`` (B, N), the
         others (B,); for TensorBoard, ``final`` (B, N, 2) the end configurations and, in
-        the swarm, ``step_ms`` (B,). (A row's mean along axis 1 is np.mean of that row,
-        bit for bit.)"""
-        com = np.mean(local_rewards, axis=1).tolist()
-        cols = (com, np.mean(rewards, axis=1).tolist(), [float(a) for a in alpha],
-                [float(b) for b in beta], [int(k) for k in rounds])
+        the swarm, ``step_ms`` (B,). Into the columns, then every file that is written."""
+        end = self.add(first, local_rewards, rewards, alpha, beta, rounds)
+        if self.curve:
+            self.curve.rows(first, *self.rows(first, end))
+        if self.tb:
+            self.write_tensorboard(first, end, final, step_ms)
+        if self.rerun:
+            self.write_rerun(first, end, step_ms)
+        self.advance(first, end)
+
+    def add(self, first, local_rewards, rewards, alpha, beta, rounds) -> int:
+        """Episodes first, first + 1, ... into the columns (a row's mean along axis 1 is
+        np.mean of that row, bit for bit); the episode after the last."""
+        com = np.mean(local_rewards, axis=1)
         end = first + len(com)
         self.cols["episode"][first:end] = np.arange(first, end)
-        for c, v in zip(CURVE_COLUMNS[1:], cols):
+        for c, v in zip(CURVE_COLUMNS[1:], (com, np.mean(rewards, axis=1), alpha, beta, rounds)):
             self.cols[c][first:end] = v
-        if self.curve:
-            self.curve.rows(first, *cols)
-        if self.tb:
-            self.tb.episodes(first, [*cols, *([step_ms] if step_ms is not None else [])],
-                             final)
-        if self.rerun:
-            self._rerun_episodes(first, end, cols, step_ms)
-        self.done = end
-        if self.bar:
-            self.bar.update(len(com), com)
+        return end
 
-    def _rerun_episodes(self, first, end, cols, step_ms) -> None:
+    def rows(self, first: int, end: int) -> tuple[list, ...]:
+        """Columns 1.. of episodes first..end - 1, as plain numbers (curve.csv's)."""
+        return tuple([int(v) for v in self.cols[c][first:end]] if c == "agreement_rounds"
+                     else self.cols[c][first:end].tolist() for c in CURVE_COLUMNS[1:])
+
+    def write_tensorboard(self, first: int, end: int, final=None, step_ms=None) -> None:
+        self.tb.episodes(first, [*self.rows(first, end),
+                                 *([step_ms] if step_ms is not None else [])], final)
+
+    def write_rerun(self, first: int, end: int, step_ms=None) -> None:
         """curve.csv's rows first..end - 1 into the Rerun recording, with the 100-episode
         mean (a window's worth of the episodes before gives it) and the step time."""
         lo = max(0, first - 99)
         more = {"com_mean100": smooth(self.cols["com_displacement"][lo:end])[first - lo:]}
         if step_ms is not None:
             more["step_ms"] = step_ms
-        self.rerun.episodes(first, {**dict(zip(CURVE_COLUMNS[1:], cols)), **more})
+        self.rerun.episodes(first, {**dict(zip(CURVE_COLUMNS[1:], self.rows(first, end))),
+                                    **more})
+
+    def advance(self, first: int, end: int) -> None:
+        """Episodes first..end - 1 are recorded: the progress bar moves."""
+        self.done = end
+        if self.bar:
+            self.bar.update(end - first, self.cols["com_displacement"][first:end].tolist())
 
     def offsets(self) -> dict:
         """The output files' sizes now (every finished episode is in them)."""

@@ -28,7 +28,9 @@ def test_every_subpackage_is_installed():
     import tomllib
     listed = set(tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
                  ["packages"])
-    found = {"agreeswarm.world_server", "agreeswarm.module_node"}  # installed under agreeswarm
-    found |= {".".join(init.parent.relative_to(ROOT).parts)
-              for init in (ROOT / "agreeswarm").rglob("__init__.py")}
+    found = {".".join(init.parent.relative_to(ROOT).parts)
+             for init in (ROOT / "agreeswarm").rglob("__init__.py")}
+    found |= {"agreeswarm." + ".".join(init.parent.relative_to(ROOT).parts)  # installed under
+              for d in ("world_server", "module_node")  # agreeswarm
+              for init in (ROOT / d).rglob("__init__.py")}
     assert found <= listed, f"not in pyproject.toml's packages: {sorted(found - listed)}"

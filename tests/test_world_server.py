@@ -266,3 +266,30 @@ def test_the_world_sends_frames_and_episodes_only_while_someone_watches(tmp_path
     episodes = bus.messages("episode")
     assert [m.com for m in episodes] == curve["com_displacement"].tolist()
     assert [m.restarts for m in episodes] == [[0] * N] * E
+
+
+def test_an_observer_added_by_one_line_hears_every_step_and_every_episode(tmp_path,
+                                                                          monkeypatch):
+    """A new recorder is one file and one line in observers.MAKERS: this one, a test's,
+    hears each step of each episode in order, each episode once, then close."""
+    from agreeswarm.world_server import observers
+
+    class Heard:
+        def __init__(self):
+            self.steps, self.episodes, self.closed = [], [], False
+
+        def step(self, s):
+            self.steps.append((s.e, s.t))
+
+        def episode(self, d):
+            self.episodes.append(d.e)
+            assert len(d.local) == len(d.used) == len(d.module_rounds) == N
+
+        def close(self):
+            self.closed = True
+    heard = Heard()
+    monkeypatch.setattr(observers, "MAKERS", (*observers.MAKERS, lambda world: heard))
+    w, bus, phases = world(tmp_path)
+    assert w.run()["status"] == "complete"
+    assert heard.steps == [(e, t) for e in range(E) for t in range(T)]
+    assert heard.episodes == list(range(E)) and heard.closed

@@ -36,7 +36,7 @@ import numpy as np
 
 from agreeswarm import checkpoint as ck
 from agreeswarm import streams
-from agreeswarm.bus import PROTOCOL, BadMessage, Bus, encode, floats, frame_fields, new_run_id
+from agreeswarm.bus import PROTOCOL, BadMessage, Bus, encode, floats, new_run_id
 from agreeswarm.bus.kinds import sent_by_world
 from agreeswarm.conditions import condition
 from agreeswarm.config import RunConfig
@@ -51,6 +51,7 @@ from agreeswarm.tblog import SWARM_TAGS
 
 from .books import Books, traffic
 from .episode import Episode, warm_up
+from .observers import Ended, Step, observers
 
 HELLO_EVERY, HELLO_MAX = 0.1, 2.0  # seconds between hellos, backing off by 1.5
 MAX_REPLAYS = 3  # of one episode; a stall that comes back each time is not transient
@@ -140,6 +141,7 @@ class WorldServer(Endpoint):
                                tensorboard=None if self.files.tensorboard is None
                                else SWARM_TAGS, rerun=self.files.rerun, steps=cfg.steps,
                                swarm=True)
+        self.observers = observers(self)
         write_config(self.out, cfg.to_dict(), engine="swarm", swarm=k.name,
                      endpoint=self.endpoint, protocol=PROTOCOL)
         # the datagram kinds' publishers before the first is needed (bus/transport.py)
@@ -308,8 +310,6 @@ class WorldServer(Endpoint):
         world's stream goes back to where it was when e began."""
         self.log.warning(f"world: {why}")
         self.world_rng.bit_generator.state = self.start[1]
-        if self.rec.trace and self.where.phase is not Phase.POLICIES:
-            self.rec.trace.drop()
         self.lost.clear()
         for timer in self.timers.values():
             timer.clear()
@@ -374,12 +374,9 @@ class WorldServer(Endpoint):
                              f"where they are")
         before, obs = ep.before, ep.obs
         moved = ep.step(w.t, acts)
-        if self.rec.trace is not None:
-            self.rec.trace.step(w.e, w.t, before, obs, acts, ep.orders[w.t], moved)
-        if self.rec.rerun:
-            self.rec.rerun.step(w.e, w.t, before, ep.lat.pos, acts, moved)
-        self.show("frame", lambda: dict(e=w.e, g=w.g, t=w.t + 1,
-                                        **frame_fields(ep.lat.pos, moved, acts)))
+        step = Step(w.e, w.g, w.t, before, ep.lat.pos, obs, acts, ep.orders[w.t], moved)
+        for o in self.observers:
+            o.step(step)
         self.books.phases[2] += time.perf_counter() - t1
         if w.t + 1 < self.cfg.steps:
             self.to(Phase.STEP, t=w.t + 1)
@@ -403,31 +400,17 @@ class WorldServer(Endpoint):
         self.resend.start(self.everyone, time.monotonic())
 
     def _record_episode(self) -> None:
-        ep = self.ep
+        ep, w = self.ep, self.where
         used = np.array([self.dones[i].R for i in range(self.n)])
         rounds = max(d.rounds for d in self.dones.values())  # the last to finish's
         self.books.end_time += time.perf_counter() - self.clock[0]
         self.books.end_rounds += rounds - self.cond.step_exchanges * self.cfg.steps
-        if self.rec.trace is not None:
-            self.rec.trace.end(self.where.e, ep.lat.pos, ep.local, used)
-        step_ms = 1e3 * ep.step_s / self.cfg.steps
-        if self.rec.rerun:  # before the episode's row: it may send what it holds
-            self.rec.rerun.modules(self.where.e, rounds=[self.dones[i].rounds
-                                                         for i in range(self.n)],
-                                   restarts=self._restarts())
-        self.rec.episode(self.where.e, ep.local, used, ep.alpha, ep.beta, rounds,
-                         final=ep.lat.pos, step_ms=step_ms)
-        self.show("episode", lambda: self._episode_shown(rounds, step_ms))
-
-    def _episode_shown(self, rounds: int, step_ms: float) -> dict:
-        """The episode just recorded, for watchers: its row of curve.csv, and more."""
-        w, c = self.where, self.rec.cols
-        restarts = self._restarts()
-        return dict(e=w.e, g=w.g, com=float(c["com_displacement"][w.e]),
-                    used=float(c["reward_used"][w.e]), alpha=float(c["alpha"][w.e]),
-                    beta=float(c["beta"][w.e]), rounds=int(rounds), step_ms=float(step_ms),
-                    episodes=self.cfg.episodes, restarts=restarts,
-                    wall=float(self.wall0 + time.perf_counter() - self.t0))
+        ended = Ended(w.e, w.g, ep.lat.pos, ep.local, used, ep.alpha, ep.beta, rounds,
+                      [self.dones[i].rounds for i in range(self.n)], self._restarts(),
+                      1e3 * ep.step_s / self.cfg.steps,
+                      self.wall0 + time.perf_counter() - self.t0)
+        for o in self.observers:
+            o.episode(ended)
 
     def _restarts(self) -> list[int]:
         """Each module's restarts so far, by id."""
@@ -453,6 +436,8 @@ class WorldServer(Endpoint):
     def _write(self, status: str) -> dict:
         wall = self.wall0 + time.perf_counter() - self.t0
         self._checkpoint(wall)
+        for o in self.observers:
+            o.close()
         self.rec.close()
         theta = self._thetas() if self.thetas else None
         modules = {j: t.books for j, t in self.thetas.items()}
