@@ -3,14 +3,14 @@
 It starts the world server, whose session is the swarm's Zenoh router (one hop from
 the world to each module), and N module processes, all in one process group of its
 own; with ``--hosts K``, on a network bed of K hosts, each with a router of its own
-(``hosts.py``). It
-shows the world's progress (or, with ``--watch``, the live view of ``swarm watch``) and
-leaves the world's outputs. A module that dies is
-started again (``--restarts`` times at most), from its own state folder; the world
-sends everyone back to the start of the episode under way, and the run goes on as if
-nothing had happened. When the world dies, or on Ctrl-C, it names the child and why,
-stops the group and leaves the outputs and the checkpoints: ``swarm run --resume DIR``
-goes on.
+(``hosts.py``). Each child's command line is written from its launch record
+(``launch_record.py``), made from swarm run's own. It shows the world's progress (or,
+with ``--watch``, the live view of ``swarm watch``) and leaves the world's outputs. A
+module that dies is started again (``--restarts`` times at most), from its own state
+folder; the world sends everyone back to the start of the episode under way, and the
+run goes on as if nothing had happened. When the world dies, or on Ctrl-C, it names
+the child and why, stops the group and leaves the outputs and the checkpoints:
+``swarm run --resume DIR`` goes on.
 """
 from __future__ import annotations
 
@@ -249,8 +249,9 @@ def _launch(launch: Launch, module_entry: str, plan: Plan) -> int:
     log = open(out / LOG, "a") if watch else None  # the view shows its last lines
     swarm = Swarm(log)
     try:
-        swarm.start(WORLD, [sys.executable, "-m", "agreeswarm.world_server",
-                            *to_argv(world_launch(launch, plan.listen, plan.credentials))], plan.world_ns)
+        world = world_launch(launch, plan.listen, plan.credentials)
+        swarm.start(WORLD, [sys.executable, "-m", "agreeswarm.world_server", *to_argv(world)],
+                    plan.world_ns)
         for name, (argv, ns) in plan.routers.items():
             swarm.start(name, argv, ns)
         swarm.start_zygote(s.name, module_entry)

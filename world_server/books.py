@@ -3,7 +3,16 @@ goes, restarts, replays, the dropped messages), kept across a resume in its chec
 and reported in ``summary.json``."""
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
+
+
+@dataclass
+class StepPhases:
+    """Seconds of the timesteps: observing and sending, waiting for the actions,
+    arbitrating (summary.json's step_phases_ms, in this order)."""
+    observe_and_send: float = 0.0
+    wait_for_actions: float = 0.0
+    arbitrate: float = 0.0
 
 
 @dataclass
@@ -12,8 +21,7 @@ class Books:
     step_time: float = 0.0  # seconds in the timesteps
     end_time: float = 0.0  # seconds from an episode's end to every module's done
     end_rounds: int = 0  # agreement rounds at the episodes' ends
-    # of the timesteps: observing and sending, waiting for the actions, arbitrating
-    phases: list = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    phases: StepPhases = field(default_factory=StepPhases)
     restarts: list = field(default_factory=list)  # {module, episode, generation, cause}
     replays: list = field(default_factory=list)  # {episode, generation, cause}
     forgeries: list = field(default_factory=list)  # {forger, origin, seen_by, episode}
@@ -78,8 +86,7 @@ class Books:
             "mean_step_ms": round(1e3 * self.step_time / steps, 4),
             # where a timestep's time goes, as the world sees it
             "step_phases_ms": {k: round(1e3 * v / steps, 4) for k, v in
-                               zip(("observe_and_send", "wait_for_actions", "arbitrate"),
-                                   self.phases)},
+                               asdict(self.phases).items()},
             # from the episode's end to every module's update: agreement, and the update
             "mean_end_ms": round(1e3 * self.end_time / max(episodes, 1), 4),
             "mean_round_ms": round(1e3 * self.end_time / self.end_rounds, 4)

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import enum
 import time
+from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
@@ -72,6 +73,29 @@ def ids(ids) -> str:
     return ("module " if len(ids) == 1 else "modules ") + ", ".join(map(str, ids))
 
 
+@dataclass
+class Clock:
+    """The episode under way's clock: ``since``, when its steps began (after them, when its
+    end went out; perf_counter); ``asked``, when obs(t) went out (monotonic)."""
+    since: float = 0.0
+    asked: float = 0.0
+
+
+@dataclass(frozen=True)
+class Start:
+    """Where the episode under way began: episode e, and the world's stream then (a new
+    generation goes back to it)."""
+    e: int
+    stream: dict
+
+
+@dataclass(frozen=True)
+class Assembly:
+    """While assembling: how long the missing get, and what they are said to have done."""
+    timeout: float
+    missing: str
+
+
 class WorldError(EndpointError):
     """The run cannot go on; the message says why (and names the modules)."""
 
@@ -110,8 +134,7 @@ class WorldServer(Endpoint):
         self.dones: dict[int, dict] = {}
         self.thetas: dict[int, dict] = {}
         self.theta_bytes: dict[int, int] = {}
-        # while assembling: how long the missing get, and what they are said to have done
-        self.assembly = (self.timeout, "did not appear")
+        self.assembly = Assembly(self.timeout, "did not appear")
         self.hello_at, self.hello_every = 0.0, HELLO_EVERY
         self.there: set[int] = set()  # ABORTING: the modules whose policies are awaited
         self.linger_for = self.linger_until = 0.0
@@ -123,7 +146,7 @@ class WorldServer(Endpoint):
         self.timers = {kind: bus.timer(kind) for kind in ("obs", "end")}
         self.asked: dict[int, tuple[str, bytes]] = {}
         self.taken: dict[tuple, set[int]] = {}  # (e, t) -> modules whose action was taken
-        self.clock = [0.0, 0.0]  # of the episode under way: its steps began, obs(t) went out
+        self.clock = Clock()
 
     # --- the run ------------------------------------------------------------------------
 
@@ -156,7 +179,7 @@ class WorldServer(Endpoint):
         self.world_rng = streams.world(cfg.seed)
         if resume:
             self.world_rng.bit_generator.state = resume.meta["world"]
-        self.start = (self.where.e, self.world_rng.bit_generator.state)
+        self.start = Start(self.where.e, self.world_rng.bit_generator.state)
         self.wall0 = resume.meta["wall_time"] if resume else 0.0
         self.t0 = time.perf_counter()
         self.where.since = time.monotonic()
@@ -190,10 +213,10 @@ class WorldServer(Endpoint):
             else:
                 self._check_assembly(now)
                 if now >= self.hello_at and (self.alive >= self.everyone or
-                                             now >= w.since + self.assembly[0] / 2):
+                                             now >= w.since + self.assembly.timeout / 2):
                     self._hello(now)
         elif phase is Phase.STEP:
-            if len(self.acts) == self.n or now >= self.clock[1] + self.deadline:
+            if len(self.acts) == self.n or now >= self.clock.asked + self.deadline:
                 self._arbitrate()
             else:
                 self._ask_again(now, "obs")
@@ -225,10 +248,10 @@ class WorldServer(Endpoint):
             return None
         if w.phase is Phase.ASSEMBLING:  # the next hello (with tokens missing, from half
             # the assembly's timeout on: the modules there say ready, the silent ones not)
-            return max(self.hello_at, w.since + self.assembly[0] / 2) \
+            return max(self.hello_at, w.since + self.assembly.timeout / 2) \
                 if self.alive < self.everyone else self.hello_at
         if w.phase is Phase.STEP:
-            return min(self.clock[1] + self.deadline, self.resend.next_at())
+            return min(self.clock.asked + self.deadline, self.resend.next_at())
         if w.phase is Phase.LINGERING:
             return self.linger_until
         if w.phase is Phase.ABORTING:
@@ -271,7 +294,7 @@ class WorldServer(Endpoint):
         those, and those whose ready never came (behind a cut link, Zenoh closes one
         session after another, each a lease apart: their tokens are there, but silent).
         Modules all there but not ready a --timeout later end it too."""
-        timeout, missing = self.assembly
+        timeout, missing = self.assembly.timeout, self.assembly.missing
         since = self.where.since
         gone = self.everyone - self.alive
         if gone and now >= since + timeout:
@@ -309,14 +332,14 @@ class WorldServer(Endpoint):
         """A new generation: the attempt at e is dropped, and everyone goes back to e; the
         world's stream goes back to where it was when e began."""
         self.log.warning(f"world: {why}")
-        self.world_rng.bit_generator.state = self.start[1]
+        self.world_rng.bit_generator.state = self.start.stream
         self.lost.clear()
         for timer in self.timers.values():
             timer.clear()
         self.thetas.clear()  # any sent belong to the attempt dropped
         self.theta_bytes.clear()
         self.ready, self.reached = set(), set()
-        self.assembly = (self.rejoin_timeout, "did not come back")
+        self.assembly = Assembly(self.rejoin_timeout, "did not come back")
         self.to(Phase.ASSEMBLING, g=self.where.g + 1)
         self.hello_at, self.hello_every = 0.0, HELLO_EVERY
 
@@ -327,7 +350,7 @@ class WorldServer(Endpoint):
         if self.rec.bar is None:  # the swarm is there: the run's clock starts
             self.rec.start(not self.files.quiet)
             self.t0 = time.perf_counter()
-        self.start = (e, self.world_rng.bit_generator.state)
+        self.start = Start(e, self.world_rng.bit_generator.state)
         if e == self.cfg.episodes:
             self.to(Phase.POLICIES, e=e)
             return
@@ -337,7 +360,7 @@ class WorldServer(Endpoint):
         self.ep = Episode(cfg, self.cond, self.scheme,
                           streams.orders(self.world_rng, self.n, cfg.steps), *rates(cfg, e))
         self.taken = {k: v for k, v in self.taken.items() if k[0] == e - 1}
-        self.clock = [time.perf_counter(), 0.0]  # the steps began; obs(t) went out
+        self.clock = Clock(since=time.perf_counter())  # the steps begin
         self.to(Phase.STEP, e=e, t=0)
         self._observe()
 
@@ -351,16 +374,16 @@ class WorldServer(Endpoint):
             self.asked[i] = self.send("obs", dst=i, e=w.e, g=w.g, t=w.t, o=int(obs[i]),
                                       dx=int(ep.dx[i]), missed=bool(ep.missed[i]),
                                       links=ep.links[i])
-        self.books.phases[0] += time.perf_counter() - t0
-        self.clock[1] = time.monotonic()
-        self.resend.start(self.everyone, self.clock[1])
+        self.books.phases.observe_and_send += time.perf_counter() - t0
+        self.clock.asked = time.monotonic()
+        self.resend.start(self.everyone, self.clock.asked)
 
     def _arbitrate(self) -> None:
         """Every action of step t is in, or its deadline passed: the moves; then obs(t + 1),
         or after the last step, end."""
         ep, w = self.ep, self.where
         t1 = time.perf_counter()
-        self.books.phases[1] += time.monotonic() - self.clock[1]
+        self.books.phases.wait_for_actions += time.monotonic() - self.clock.asked
         self.resend.clear()
         self.taken[(w.e, w.t)] = set(self.acts)
         acts = np.full(self.n, -1, dtype=np.int64)
@@ -377,7 +400,7 @@ class WorldServer(Endpoint):
         step = Step(w.e, w.g, w.t, before, ep.lat.pos, obs, acts, ep.orders[w.t], moved)
         for o in self.observers:
             o.step(step)
-        self.books.phases[2] += time.perf_counter() - t1
+        self.books.phases.arbitrate += time.perf_counter() - t1
         if w.t + 1 < self.cfg.steps:
             self.to(Phase.STEP, t=w.t + 1)
             self._observe()
@@ -387,11 +410,11 @@ class WorldServer(Endpoint):
     def _end(self) -> None:
         """end to every module: its local reward, its last outcome, its final links."""
         ep, w = self.ep, self.where
-        ep.step_s = time.perf_counter() - self.clock[0]
+        ep.step_s = time.perf_counter() - self.clock.since
         self.books.step_time += ep.step_s
         local, mean, links = ep.end()
         self.dones = {}
-        self.clock[0] = time.perf_counter()
+        self.clock.since = time.perf_counter()  # the end goes out
         for i in range(self.n):
             self.asked[i] = self.send("end", dst=i, e=w.e, g=w.g, R=float(local[i]), mean=mean,
                                       dx=int(ep.dx[i]), missed=bool(ep.missed[i]),
@@ -403,7 +426,7 @@ class WorldServer(Endpoint):
         ep, w = self.ep, self.where
         used = np.array([self.dones[i].R for i in range(self.n)])
         rounds = max(d.rounds for d in self.dones.values())  # the last to finish's
-        self.books.end_time += time.perf_counter() - self.clock[0]
+        self.books.end_time += time.perf_counter() - self.clock.since
         self.books.end_rounds += rounds - self.cond.step_exchanges * self.cfg.steps
         ended = Ended(w.e, w.g, ep.lat.pos, ep.local, used, ep.alpha, ep.beta, rounds,
                       [self.dones[i].rounds for i in range(self.n)], self._restarts(),
@@ -449,7 +472,7 @@ class WorldServer(Endpoint):
 
     def _checkpoint(self, wall: float | None = None) -> None:
         """Everything the world needs to go on from the start of the episode under way."""
-        e, state = self.start
+        e, state = self.start.e, self.start.stream
         if wall is None:
             wall = self.wall0 + time.perf_counter() - self.t0
         ck.Checkpoint(e, self.cfg.to_dict(), {
