@@ -30,20 +30,27 @@ from .swarm_settings import add_options
 from .zygote import die_with_parent, set_title
 
 
+def _interrupted(signum, frame):
+    """Stop as Ctrl-C does, once: a second signal while the process stops (swarm run's
+    SIGTERM to its group, then the one a child gets as its parent goes) would be raised
+    in the middle of handling the first, as a traceback."""
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    raise KeyboardInterrupt
+
+
 def _sigterm_is_interrupt() -> None:
     """SIGTERM and SIGINT stop the process as Ctrl-C does, even where SIGINT came in
     ignored (a job started in the background by a script inherits that)."""
-    def handler(signum, frame):
-        raise KeyboardInterrupt
-    signal.signal(signal.SIGTERM, handler)
-    signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGTERM, _interrupted)
+    signal.signal(signal.SIGINT, _interrupted)
 
 
 @contextmanager
 def signals_held() -> Iterator[None]:
     """SIGTERM and SIGINT wait while the compiled rules load, and stop the process as
-    Ctrl-C does after: raised in Numba's callbacks (through ctypes), a KeyboardInterrupt
-    is printed as a traceback and lost, and the process goes on."""
+    Ctrl-C does after (``_interrupted``): raised in Numba's callbacks (through ctypes), a
+    KeyboardInterrupt is printed as a traceback and lost, and the process goes on."""
     held: list[int] = []
     old = {s: signal.signal(s, lambda signum, frame: held.append(signum))
            for s in (signal.SIGTERM, signal.SIGINT)}
@@ -53,7 +60,7 @@ def signals_held() -> Iterator[None]:
         for s, h in old.items():
             signal.signal(s, h)
         if held:
-            raise KeyboardInterrupt
+            _interrupted(held[0], None)
 
 
 def cmd_run(args) -> int:

@@ -204,7 +204,8 @@ def test_ctrl_c_is_said_by_a_part_alone_and_left_to_swarm_run_by_its_children(
 
 def test_a_signal_while_the_compiled_rules_load_comes_after_they_have_loaded():
     """Raised inside Numba's callbacks (ctypes), a KeyboardInterrupt is printed and lost:
-    a process of the swarm holds SIGTERM while it loads them, and takes it after."""
+    a process of the swarm holds SIGTERM while it loads them, and takes it after, once (a
+    second, while it stops, would be raised in the middle of handling the first)."""
     import os
     import signal
 
@@ -218,6 +219,7 @@ def test_a_signal_while_the_compiled_rules_load_comes_after_they_have_loaded():
                 os.kill(os.getpid(), signal.SIGTERM)
                 loaded = True  # not interrupted in the middle
         assert loaded
+        os.kill(os.getpid(), signal.SIGTERM)  # a second, while it stops: nothing raised
     finally:
         for s, h in old.items():
             signal.signal(s, h)
