@@ -15,14 +15,14 @@ import sys
 import time
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Iterator
+from typing import Callable, Iterator
 
 from . import exits, security
 from .bus import DEFAULT_NAME, ConnectError, Join, connect
 from .bus.session import role_name
 from .endpoint import setup_logging
 from .exits import StartError, UsageError
-from .launch_record import Launch, Process
+from .launch_record import Files, Launch, Process
 from .run_options import add_run_options, from_args
 from .outputs import prepare_out, result_line
 from .sim import resumable
@@ -69,15 +69,19 @@ def cmd_run(args) -> int:
     return run(from_args(args, "run"), MODULE_ENTRY)
 
 
-def _started(args, command: str) -> Launch:
+def _started(args, command: str, warm_up: Callable[[], None]) -> Launch:
     """What every process of a swarm does first: its launch, read; it ends with its parent
-    (--parent), takes SIGTERM as Ctrl-C, logs at --log-level, and says who it is in ps."""
+    (--parent), takes SIGTERM as Ctrl-C, logs at --log-level, says who it is in ps, and
+    loads its compiled rules (``warm_up``) before its session opens, not while it is
+    asked."""
     launch = from_args(args, command)
     p = launch.process
     die_with_parent(p.parent)
     _sigterm_is_interrupt()
     setup_logging(p.log_level)
     set_title(f"swarm {command}{'' if p.id is None else f' {p.id}'} [{launch.swarm.name}]")
+    with signals_held():
+        warm_up()
     return launch
 
 
@@ -110,13 +114,9 @@ def cmd_world(args) -> int:
     of --connect), and the world server in it."""
     from .world_server.episode import warm_up
     from .world_server.server import WorldError, WorldServer
-    launch = _started(args, "world")
-    cfg, files = launch.run, launch.files
-    saved = resumable(cfg, files.out) if files.resume else None
-    if not (files.resume or files.prepared):
-        prepare_out(files.out, files.force)
-    with signals_held():
-        warm_up()  # the compiled rules loaded before the session opens, not while modules ask
+    launch = _started(args, "world", warm_up)
+    cfg, files, out = launch.run, launch.files, launch.files.out
+    saved = _world_folder(cfg, files)
     try:
         creds = _credentials(launch.process, "world")
         with connect("world", _join(launch, creds.zenoh, modules=cfg.modules),
@@ -124,33 +124,42 @@ def cmd_world(args) -> int:
             summary = WorldServer(bus, cfg, files, launch.swarm, resume=saved,
                                   verify_keys=creds.verify_keys).run()
     except (ConnectError, WorldError) as e:
-        print(f"swarm world: {e}; outputs so far in {files.out}; go on with --resume "
-              f"{files.out}", file=sys.stderr)
+        print(f"swarm world: {e}; outputs so far in {out}; go on with --resume {out}",
+              file=sys.stderr)
         return _exit(launch, exits.FAILED)
+    return _exit(launch, exits.OK, result_line(cfg.condition, summary, out))
+
+
+def _world_folder(cfg, files: Files):
+    """The checkpoint the world goes on from (--resume), or None: its folder made ready
+    (but swarm run's world's, which swarm run has made ready)."""
+    if files.resume:
+        return resumable(cfg, files.out)
+    if not files.prepared:
+        prepare_out(files.out, files.force)
+    return None
+
+
+def _exit(launch: Launch, code: int, line: str | None = None) -> int:
+    """The world's exit code, and its result ``line`` but under swarm run (--parent),
+    which says its own; under swarm run at once, its outputs written and its session
+    closed: the interpreter's teardown took seconds of the run's stop."""
     if not launch.process.parent:
-        print(result_line(cfg.condition, summary, files.out))
-    return _exit(launch, exits.OK)
-
-
-def _exit(launch: Launch, code: int) -> int:
-    """The world's exit code; under swarm run (--parent) at once, its outputs written and
-    its session closed: the interpreter's teardown took seconds of the run's stop."""
-    if launch.process.parent:
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(code)
-    return code
+        if line:
+            print(line)
+        return code
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
 
 
 def cmd_module(args) -> int:
     """``swarm module``: module --id's session, and the module node in it."""
     from .module_node.learner import warm_up
     from .module_node.node import ModuleNode, NodeError, Stopped, Unusable
-    launch = _started(args, "module")
+    launch = _started(args, "module", warm_up)
     p, i, timeout = launch.process, launch.process.id, launch.swarm.timeout
-    states = _own_state(p)
-    with signals_held():
-        warm_up()
+    states, log = _own_state(p), logging.getLogger("agreeswarm")
     try:  # the router or world may come up after the module: it tries for --timeout
         creds = _credentials(p, f"module-{i}")
         with connect(f"module-{i}", _join(launch, creds.zenoh, retry_for=timeout),
@@ -159,10 +168,10 @@ def cmd_module(args) -> int:
         return exits.OK
     except ConnectError as e:
         who = "" if str(e).startswith(f"module {i}:") else f"module {i}: "
-        logging.getLogger("agreeswarm").error(f"swarm module: {who}{e}")
+        log.error(f"swarm module: {who}{e}")
         return exits.FAILED
     except NodeError as e:
-        logging.getLogger("agreeswarm").error(f"swarm module: {e}")
+        log.error(f"swarm module: {e}")
         return {Stopped: exits.STOPPED, Unusable: exits.UNUSABLE}.get(type(e), exits.FAILED)
 
 
@@ -183,7 +192,7 @@ def cmd_router(args) -> int:
     """``swarm router``: a host's Zenoh router. Its modules join it as clients (--listen)
     and it joins the world's router (--connect); its credentials hold the access list of
     its modules and of its link to the world's router (security.hosts_access_lists)."""
-    launch = _started(args, "router")
+    launch = _started(args, "router", lambda: None)
     p, k = launch.process, launch.process.id
     role = security.role_of_router(k)
     creds = security.read(p.credentials, role) if p.credentials else \
