@@ -97,9 +97,14 @@ try:
     from agreeswarm.cli.watch.command import Watcher
 except ImportError:  # a build from before the layers (issue 38)
     from agreeswarm.watch.command import Watcher
+try:
+    from agreeswarm.bus import observer
+except ImportError:  # a build from before the launch record (issue 38)
+    observer = None
 ep, name, config = sys.argv[1:4]
-with connect("observer", name, connect=ep, mode="client", user_config=config,
-             retry_for=60) as bus:
+session = connect("observer", observer(name, ep, config, 60)) if observer else \
+    connect("observer", name, connect=ep, mode="client", user_config=config, retry_for=60)
+with session as bus:
     w = Watcher(bus, name, timeout=60)
     w.unfollow("frame")
     w.unfollow("status")
@@ -195,6 +200,11 @@ import test_world_server as T
 from scripted import ScriptedBus, alive
 from agreeswarm.bus import Keys
 from agreeswarm import RunConfig
+try:
+    from agreeswarm.files.run_files import Files
+    from agreeswarm.swarm.swarm_settings import defaults
+except ImportError:  # a build from before the launch record (issue 38): keywords
+    Files = None
 from agreeswarm.world_server.server import WorldServer
 episodes, rerun = int(sys.argv[1]), None if sys.argv[2] == "none" else int(sys.argv[2])
 T.N, T.E = 15, episodes
@@ -211,7 +221,9 @@ if rerun is not None:  # a second or so, once, while a swarm assembles: not a st
         importlib.import_module(m)
 with tempfile.TemporaryDirectory() as d:
     c0 = cpu()
-    s = WorldServer(bus, cfg, Path(d), progress=False, timeout=30, rerun=rerun).run()
+    s = WorldServer(bus, cfg, Files(Path(d), quiet=True, rerun=rerun),
+                    defaults("world", timeout=30)).run() if Files else \
+        WorldServer(bus, cfg, Path(d), progress=False, timeout=30, rerun=rerun).run()
     c = cpu() - c0
 print(json.dumps({"cpu_step_us": 1e6 * c / (episodes * 50),
                   "arbitrate_us": 1e3 * s["step_phases_ms"]["arbitrate"]}))

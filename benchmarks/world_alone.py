@@ -36,6 +36,11 @@ import test_world_server as T
 from scripted import ScriptedBus, alive
 from agreeswarm.bus import Keys
 from agreeswarm import RunConfig
+try:
+    from agreeswarm.files.run_files import Files
+    from agreeswarm.swarm.swarm_settings import defaults
+except ImportError:  # a build from before the launch record (issue 38): keywords
+    Files = None
 from agreeswarm.world_server.server import WorldServer
 episodes, watched = int(sys.argv[1]), sys.argv[2] == "1"
 T.N, T.E = 15, episodes
@@ -45,7 +50,8 @@ bus.watchers = watched
 bus.inbox = [alive(keys, i) for i in range(15)]
 cfg = RunConfig(modules=15, shape=(5, 3), steps=50, episodes=episodes, condition="dgaps")
 with tempfile.TemporaryDirectory() as d:
-    s = WorldServer(bus, cfg, Path(d), progress=False, timeout=30).run()
+    s = WorldServer(bus, cfg, Files(Path(d), quiet=True), defaults("world", timeout=30)).run() \
+        if Files else WorldServer(bus, cfg, Path(d), progress=False, timeout=30).run()
 print(json.dumps({k: 1e3 * v for k, v in s["step_phases_ms"].items()}))
 """
 

@@ -7,7 +7,9 @@ from dataclasses import replace
 import pytest
 
 from agreeswarm.bus import Keys, decode
+from agreeswarm.files.run_files import Files
 from agreeswarm.rules.config import RunConfig
+from agreeswarm.swarm.swarm_settings import defaults
 from agreeswarm.world_server.server import Phase, WorldError, WorldServer
 from agreeswarm.bus.resend import RELIABLE
 from scripted import PATIENT, ScriptedBus, alive, item
@@ -66,8 +68,8 @@ def world(tmp_path, modules=None, timeout=30.0, delivery=PATIENT, rejoin_timeout
     bus.inbox = [alive(keys, i) for i in range(N)]
     c = RunConfig(**{**dict(modules=N, shape=(3, 1), steps=T, episodes=E, condition="dgaps"),
                      **cfg})
-    w = WorldServer(bus, c, tmp_path, progress=False, timeout=timeout,
-                    rejoin_timeout=rejoin_timeout)
+    w = WorldServer(bus, c, Files(tmp_path, quiet=True),
+                    defaults("world", timeout=timeout, rejoin_timeout=rejoin_timeout))
     phases = []
     to = w.to
 
@@ -287,3 +289,30 @@ def test_an_end_carries_the_lattice_neighbours_for_the_consensus_step(condition,
     want = {"neighbours": [lat.neighbours(i) for i in range(6)],
             "partners": [lat.partners(i) for i in range(6)], "none": [[]] * 6}[links]
     assert ep.end()[2] == want
+
+
+def test_an_observer_added_by_one_line_hears_every_step_and_every_episode(tmp_path,
+                                                                          monkeypatch):
+    """A new recorder is one file and one line in observers.MAKERS: this one, a test's,
+    hears each step of each episode in order, each episode once, then close."""
+    from agreeswarm.world_server import observers
+
+    class Heard:
+        def __init__(self):
+            self.steps, self.episodes, self.closed = [], [], False
+
+        def step(self, s):
+            self.steps.append((s.e, s.t))
+
+        def episode(self, d):
+            self.episodes.append(d.e)
+            assert len(d.local) == len(d.used) == len(d.module_rounds) == N
+
+        def close(self):
+            self.closed = True
+    heard = Heard()
+    monkeypatch.setattr(observers, "MAKERS", (*observers.MAKERS, lambda world: heard))
+    w, bus, phases = world(tmp_path)
+    assert w.run()["status"] == "complete"
+    assert heard.steps == [(e, t) for e in range(E) for t in range(T)]
+    assert heard.episodes == list(range(E)) and heard.closed

@@ -30,25 +30,28 @@ from __future__ import annotations
 
 import enum
 import time
-from pathlib import Path
+from dataclasses import dataclass
+from typing import Protocol, Sequence
 
 import numpy as np
 
 from agreeswarm.files import checkpoint as ck
 from agreeswarm.rules import streams
-from agreeswarm.bus import PROTOCOL, BadMessage, Bus, encode, floats, frame_fields, new_run_id
+from agreeswarm.bus import PROTOCOL, BadMessage, Bus, encode, floats, new_run_id
 from agreeswarm.bus.kinds import sent_by_world
 from agreeswarm.rules.conditions import condition
 from agreeswarm.rules.config import RunConfig
 from agreeswarm.bus.endpoint import Endpoint, EndpointError, Where
 from agreeswarm.rules.gaps import rates
 from agreeswarm.files.outputs import RunRecorder, write_config
+from agreeswarm.files.run_files import Files
 from agreeswarm.bus.resend import Resend
 from agreeswarm.rules.schemes import scheme
 from agreeswarm.files.tblog import SWARM_TAGS
 
 from .books import Books, traffic
 from .episode import Episode, warm_up
+from .observers import Ended, Step, observers
 
 HELLO_EVERY, HELLO_MAX = 0.1, 2.0  # seconds between hellos, backing off by 1.5
 MAX_REPLAYS = 3  # of one episode; a stall that comes back each time is not transient
@@ -69,6 +72,41 @@ def ids(ids) -> str:
     return ("module " if len(ids) == 1 else "modules ") + ", ".join(map(str, ids))
 
 
+@dataclass
+class Clock:
+    """The episode under way's clock: ``since``, when its steps began (after them, when its
+    end went out; perf_counter); ``asked``, when obs(t) went out (monotonic)."""
+    since: float = 0.0
+    asked: float = 0.0
+
+
+@dataclass(frozen=True)
+class Start:
+    """Where the episode under way began: episode e, and the world's stream then (a new
+    generation goes back to it)."""
+    e: int
+    stream: dict
+
+
+@dataclass(frozen=True)
+class Assembly:
+    """While assembling: how long the missing get, and what they are said to have done."""
+    timeout: float
+    missing: str
+
+
+class WorldSettings(Protocol):
+    """What the world reads of the swarm's settings (``swarm/swarm_settings.py``'s
+    ``SwarmSettings``, which the CLI above reads and checks): its endpoint, its timeouts,
+    how often it writes a checkpoint."""
+    listen: str | None
+    connect: str | None
+    deadline: float
+    timeout: float
+    rejoin_timeout: float
+    checkpoint_every: int
+
+
 class WorldError(EndpointError):
     """The run cannot go on; the message says why (and names the modules)."""
 
@@ -78,19 +116,18 @@ class WorldServer(Endpoint):
                 "theta": "_on_theta", "report": "_on_report", "status": "_on_status"}
     ACCEPTS = ("world", None)  # None: the watchers' keys, of which it hears status (--rerun)
 
-    def __init__(self, bus: Bus, cfg: RunConfig, out: Path, *, trace: bool = False,
-                 progress: bool = True, deadline: float = 5.0, timeout: float = 60.0,
-                 endpoint: str = "", rejoin_timeout: float = 60.0, checkpoint_every: int = 10,
-                 resume: ck.Checkpoint | None = None, verify_keys: list[bytes] = (),
-                 tensorboard: int | None = None, rerun: int | None = None):
-        super().__init__(bus, "world", timeout)
+    def __init__(self, bus: Bus, cfg: RunConfig, files: Files, swarm: WorldSettings, *,
+                 resume: ck.Checkpoint | None = None, verify_keys: Sequence[bytes] = ()):
+        """The run ``cfg`` into ``files`` (a resumed run keeps the trace it had), with the
+        world's ``swarm`` settings; ``resume``: the checkpoint to go on from."""
+        super().__init__(bus, "world", swarm.timeout)
         self.cfg = cfg.resolved()
         self.cond, self.scheme = condition(self.cfg.condition), scheme(self.cfg.agreement)
-        self.out, self.trace, self.progress = Path(out), trace, progress
-        self.deadline, self.endpoint = deadline, endpoint
-        self.rejoin_timeout, self.every, self.resumed = rejoin_timeout, checkpoint_every, resume
-        self.tensorboard = tensorboard  # event files too, an image every that many episodes
-        self.rerun = rerun  # a Rerun recording too, the lattice drawn every that many episodes
+        self.files, self.out = files, files.out
+        self.trace = resume.meta["trace"] if resume else files.trace
+        self.deadline, self.endpoint = swarm.deadline, swarm.listen or swarm.connect or ""
+        self.rejoin_timeout, self.every = swarm.rejoin_timeout, swarm.checkpoint_every
+        self.resumed = resume
         self.n = self.cfg.modules
         self.everyone = set(range(self.n))
         self.verify_keys = list(verify_keys)  # handed to the modules: signed records
@@ -107,8 +144,7 @@ class WorldServer(Endpoint):
         self.dones: dict[int, dict] = {}
         self.thetas: dict[int, dict] = {}
         self.theta_bytes: dict[int, int] = {}
-        # while assembling: how long the missing get, and what they are said to have done
-        self.assembly = (timeout, "did not appear")
+        self.assembly = Assembly(self.timeout, "did not appear")
         self.hello_at, self.hello_every = 0.0, HELLO_EVERY
         self.there: set[int] = set()  # ABORTING: the modules whose policies are awaited
         self.linger_for = self.linger_until = 0.0
@@ -120,7 +156,7 @@ class WorldServer(Endpoint):
         self.timers = {kind: bus.timer(kind) for kind in ("obs", "end")}
         self.asked: dict[int, tuple[str, bytes]] = {}
         self.taken: dict[tuple, set[int]] = {}  # (e, t) -> modules whose action was taken
-        self.clock = [0.0, 0.0]  # of the episode under way: its steps began, obs(t) went out
+        self.clock = Clock()
 
     # --- the run ------------------------------------------------------------------------
 
@@ -134,9 +170,11 @@ class WorldServer(Endpoint):
                                title=f"{cfg.condition}, {cfg.modules} modules, T={cfg.steps} "
                                      f"(swarm)",
                                resume=(resume.episode, resume.meta["outputs"]) if resume
-                               else None, shape=cfg.shape, images=self.tensorboard or 0,
-                               tensorboard=None if self.tensorboard is None else SWARM_TAGS,
-                               rerun=self.rerun, steps=cfg.steps, swarm=True)
+                               else None, shape=cfg.shape, images=self.files.tensorboard or 0,
+                               tensorboard=None if self.files.tensorboard is None
+                               else SWARM_TAGS, rerun=self.files.rerun, steps=cfg.steps,
+                               swarm=True)
+        self.observers = observers(self)
         write_config(self.out, cfg.to_dict(), engine="swarm", swarm=k.name,
                      endpoint=self.endpoint, protocol=PROTOCOL)
         # the datagram kinds' publishers before the first is needed (bus/transport.py)
@@ -151,7 +189,7 @@ class WorldServer(Endpoint):
         self.world_rng = streams.world(cfg.seed)
         if resume:
             self.world_rng.bit_generator.state = resume.meta["world"]
-        self.start = (self.where.e, self.world_rng.bit_generator.state)
+        self.start = Start(self.where.e, self.world_rng.bit_generator.state)
         self.wall0 = resume.meta["wall_time"] if resume else 0.0
         self.t0 = time.perf_counter()
         self.where.since = time.monotonic()
@@ -185,10 +223,10 @@ class WorldServer(Endpoint):
             else:
                 self._check_assembly(now)
                 if now >= self.hello_at and (self.alive >= self.everyone or
-                                             now >= w.since + self.assembly[0] / 2):
+                                             now >= w.since + self.assembly.timeout / 2):
                     self._hello(now)
         elif phase is Phase.STEP:
-            if len(self.acts) == self.n or now >= self.clock[1] + self.deadline:
+            if len(self.acts) == self.n or now >= self.clock.asked + self.deadline:
                 self._arbitrate()
             else:
                 self._ask_again(now, "obs")
@@ -220,10 +258,10 @@ class WorldServer(Endpoint):
             return None
         if w.phase is Phase.ASSEMBLING:  # the next hello (with tokens missing, from half
             # the assembly's timeout on: the modules there say ready, the silent ones not)
-            return max(self.hello_at, w.since + self.assembly[0] / 2) \
+            return max(self.hello_at, w.since + self.assembly.timeout / 2) \
                 if self.alive < self.everyone else self.hello_at
         if w.phase is Phase.STEP:
-            return min(self.clock[1] + self.deadline, self.resend.next_at())
+            return min(self.clock.asked + self.deadline, self.resend.next_at())
         if w.phase is Phase.LINGERING:
             return self.linger_until
         if w.phase is Phase.ABORTING:
@@ -266,7 +304,7 @@ class WorldServer(Endpoint):
         those, and those whose ready never came (behind a cut link, Zenoh closes one
         session after another, each a lease apart: their tokens are there, but silent).
         Modules all there but not ready a --timeout later end it too."""
-        timeout, missing = self.assembly
+        timeout, missing = self.assembly.timeout, self.assembly.missing
         since = self.where.since
         gone = self.everyone - self.alive
         if gone and now >= since + timeout:
@@ -304,16 +342,14 @@ class WorldServer(Endpoint):
         """A new generation: the attempt at e is dropped, and everyone goes back to e; the
         world's stream goes back to where it was when e began."""
         self.log.warning(f"world: {why}")
-        self.world_rng.bit_generator.state = self.start[1]
-        if self.rec.trace and self.where.phase is not Phase.POLICIES:
-            self.rec.trace.drop()
+        self.world_rng.bit_generator.state = self.start.stream
         self.lost.clear()
         for timer in self.timers.values():
             timer.clear()
         self.thetas.clear()  # any sent belong to the attempt dropped
         self.theta_bytes.clear()
         self.ready, self.reached = set(), set()
-        self.assembly = (self.rejoin_timeout, "did not come back")
+        self.assembly = Assembly(self.rejoin_timeout, "did not come back")
         self.to(Phase.ASSEMBLING, g=self.where.g + 1)
         self.hello_at, self.hello_every = 0.0, HELLO_EVERY
 
@@ -322,9 +358,9 @@ class WorldServer(Endpoint):
     def _begin(self, e: int) -> None:
         """Episode e's first step (or, at e = E, the policies)."""
         if self.rec.bar is None:  # the swarm is there: the run's clock starts
-            self.rec.start(self.progress)
+            self.rec.start(not self.files.quiet)
             self.t0 = time.perf_counter()
-        self.start = (e, self.world_rng.bit_generator.state)
+        self.start = Start(e, self.world_rng.bit_generator.state)
         if e == self.cfg.episodes:
             self.to(Phase.POLICIES, e=e)
             return
@@ -334,7 +370,7 @@ class WorldServer(Endpoint):
         self.ep = Episode(cfg, self.cond, self.scheme,
                           streams.orders(self.world_rng, self.n, cfg.steps), *rates(cfg, e))
         self.taken = {k: v for k, v in self.taken.items() if k[0] == e - 1}
-        self.clock = [time.perf_counter(), 0.0]  # the steps began; obs(t) went out
+        self.clock = Clock(since=time.perf_counter())  # the steps begin
         self.to(Phase.STEP, e=e, t=0)
         self._observe()
 
@@ -348,16 +384,16 @@ class WorldServer(Endpoint):
             self.asked[i] = self.send("obs", dst=i, e=w.e, g=w.g, t=w.t, o=int(obs[i]),
                                       dx=int(ep.dx[i]), missed=bool(ep.missed[i]),
                                       links=ep.links[i])
-        self.books.phases[0] += time.perf_counter() - t0
-        self.clock[1] = time.monotonic()
-        self.resend.start(self.everyone, self.clock[1])
+        self.books.phases.observe_and_send += time.perf_counter() - t0
+        self.clock.asked = time.monotonic()
+        self.resend.start(self.everyone, self.clock.asked)
 
     def _arbitrate(self) -> None:
         """Every action of step t is in, or its deadline passed: the moves; then obs(t + 1),
         or after the last step, end."""
         ep, w = self.ep, self.where
         t1 = time.perf_counter()
-        self.books.phases[1] += time.monotonic() - self.clock[1]
+        self.books.phases.wait_for_actions += time.monotonic() - self.clock.asked
         self.resend.clear()
         self.taken[(w.e, w.t)] = set(self.acts)
         acts = np.full(self.n, -1, dtype=np.int64)
@@ -371,13 +407,10 @@ class WorldServer(Endpoint):
                              f"where they are")
         before, obs = ep.before, ep.obs
         moved = ep.step(w.t, acts)
-        if self.rec.trace is not None:
-            self.rec.trace.step(w.e, w.t, before, obs, acts, ep.orders[w.t], moved)
-        if self.rec.rerun:
-            self.rec.rerun.step(w.e, w.t, before, ep.lat.pos, acts, moved)
-        self.show("frame", lambda: dict(e=w.e, g=w.g, t=w.t + 1,
-                                        **frame_fields(ep.lat.pos, moved, acts)))
-        self.books.phases[2] += time.perf_counter() - t1
+        step = Step(w.e, w.g, w.t, before, ep.lat.pos, obs, acts, ep.orders[w.t], moved)
+        for o in self.observers:
+            o.step(step)
+        self.books.phases.arbitrate += time.perf_counter() - t1
         if w.t + 1 < self.cfg.steps:
             self.to(Phase.STEP, t=w.t + 1)
             self._observe()
@@ -387,11 +420,11 @@ class WorldServer(Endpoint):
     def _end(self) -> None:
         """end to every module: its local reward, its last outcome, its final links."""
         ep, w = self.ep, self.where
-        ep.step_s = time.perf_counter() - self.clock[0]
+        ep.step_s = time.perf_counter() - self.clock.since
         self.books.step_time += ep.step_s
         local, mean, links = ep.end()
         self.dones = {}
-        self.clock[0] = time.perf_counter()
+        self.clock.since = time.perf_counter()  # the end goes out
         for i in range(self.n):
             self.asked[i] = self.send("end", dst=i, e=w.e, g=w.g, R=float(local[i]), mean=mean,
                                       dx=int(ep.dx[i]), missed=bool(ep.missed[i]),
@@ -400,31 +433,17 @@ class WorldServer(Endpoint):
         self.resend.start(self.everyone, time.monotonic())
 
     def _record_episode(self) -> None:
-        ep = self.ep
+        ep, w = self.ep, self.where
         used = np.array([self.dones[i].R for i in range(self.n)])
         rounds = max(d.rounds for d in self.dones.values())  # the last to finish's
-        self.books.end_time += time.perf_counter() - self.clock[0]
+        self.books.end_time += time.perf_counter() - self.clock.since
         self.books.end_rounds += rounds - self.cond.step_exchanges * self.cfg.steps
-        if self.rec.trace is not None:
-            self.rec.trace.end(self.where.e, ep.lat.pos, ep.local, used)
-        step_ms = 1e3 * ep.step_s / self.cfg.steps
-        if self.rec.rerun:  # before the episode's row: it may send what it holds
-            self.rec.rerun.modules(self.where.e, rounds=[self.dones[i].rounds
-                                                         for i in range(self.n)],
-                                   restarts=self._restarts())
-        self.rec.episode(self.where.e, ep.local, used, ep.alpha, ep.beta, rounds,
-                         final=ep.lat.pos, step_ms=step_ms)
-        self.show("episode", lambda: self._episode_shown(rounds, step_ms))
-
-    def _episode_shown(self, rounds: int, step_ms: float) -> dict:
-        """The episode just recorded, for watchers: its row of curve.csv, and more."""
-        w, c = self.where, self.rec.cols
-        restarts = self._restarts()
-        return dict(e=w.e, g=w.g, com=float(c["com_displacement"][w.e]),
-                    used=float(c["reward_used"][w.e]), alpha=float(c["alpha"][w.e]),
-                    beta=float(c["beta"][w.e]), rounds=int(rounds), step_ms=float(step_ms),
-                    episodes=self.cfg.episodes, restarts=restarts,
-                    wall=float(self.wall0 + time.perf_counter() - self.t0))
+        ended = Ended(w.e, w.g, ep.lat.pos, ep.local, used, ep.alpha, ep.beta, rounds,
+                      [self.dones[i].rounds for i in range(self.n)], self._restarts(),
+                      1e3 * ep.step_s / self.cfg.steps,
+                      self.wall0 + time.perf_counter() - self.t0)
+        for o in self.observers:
+            o.episode(ended)
 
     def _restarts(self) -> list[int]:
         """Each module's restarts so far, by id."""
@@ -450,6 +469,8 @@ class WorldServer(Endpoint):
     def _write(self, status: str) -> dict:
         wall = self.wall0 + time.perf_counter() - self.t0
         self._checkpoint(wall)
+        for o in self.observers:
+            o.close()
         self.rec.close()
         theta = self._thetas() if self.thetas else None
         modules = {j: t.books for j, t in self.thetas.items()}
@@ -461,7 +482,7 @@ class WorldServer(Endpoint):
 
     def _checkpoint(self, wall: float | None = None) -> None:
         """Everything the world needs to go on from the start of the episode under way."""
-        e, state = self.start
+        e, state = self.start.e, self.start.stream
         if wall is None:
             wall = self.wall0 + time.perf_counter() - self.t0
         ck.Checkpoint(e, self.cfg.to_dict(), {

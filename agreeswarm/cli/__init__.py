@@ -5,7 +5,7 @@
 |---|---|
 | ``__init__.py`` | ``swarm``: the subcommands' modules, the parser of them all, ``main`` |
 | ``runner.py`` | one command run, its errors as exit codes; a group of commands alone |
-| ``options.py`` | a learning run's options (RunConfig's fields, the run's files); ``swarm sim`` |
+| ``options.py`` | a run's options; each command's launch record (``from_args``); ``swarm sim`` |
 | ``run.py`` | ``swarm run``: the whole swarm on this machine |
 | ``launcher.py`` | what ``swarm run`` starts and looks after: the world, the zygote, the routers |
 | ``hosts.py`` | ``swarm run --hosts K``: a router per host on a network bed |

@@ -7,14 +7,14 @@
 from __future__ import annotations
 
 from ..swarm.swarm_settings import add_options
-from .options import add_run_options
+from .options import add_run_options, from_args
 from .parts import MODULE_ENTRY, sigterm_is_interrupt
 
 
 def cmd_run(args) -> int:
     from .launcher import cmd_run as run
     sigterm_is_interrupt()  # stopped from outside: stop the swarm as on Ctrl-C
-    return run(args, MODULE_ENTRY)
+    return run(from_args(args, "run"), MODULE_ENTRY)
 
 
 def register(sub) -> None:

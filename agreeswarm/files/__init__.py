@@ -4,6 +4,7 @@ processes; above the rules.
 
 | file | holds |
 |---|---|
+| ``run_files.py`` | the record of a run's files: its folder, and what goes into it |
 | ``outputs.py`` | config.json, summary.json, curve.csv/png, policies.npz, trace.jsonl |
 | ``checkpoint.py`` | checkpoints: all a run needs to go on bit for bit, written atomically |
 | ``tblog.py`` | TensorBoard event files (``--tensorboard``) |

@@ -22,6 +22,8 @@ import signal
 import subprocess
 import uuid
 
+from ..exits import UsageError
+
 CLONE_NEWNET = 0x40000000
 
 
@@ -45,6 +47,15 @@ def tools_missing(tools=("ip", "nft")) -> str | None:
         if shutil.which(tool) is None:
             return f"no `{tool}` command (.ci/run installs iproute2 and nftables)"
     return None
+
+
+def check_machine() -> None:
+    """Refuse ``swarm run --hosts``, in one line, on a machine where a bed cannot make
+    its namespaces (before the run's settings are read, or anything written)."""
+    if os.geteuid() != 0:
+        raise UsageError("--hosts makes network namespaces: run it as root")
+    if shutil.which("ip") is None:
+        raise UsageError("--hosts needs the `ip` command (iproute2) to make network namespaces")
 
 
 def netns_path(ns: str) -> str:
