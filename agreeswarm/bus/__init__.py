@@ -23,9 +23,10 @@ from .kinds import PROTOCOL, ROW_WIDTH, BadMessage
 from .schema import (decode, encode, floats, frame_arrays, frame_fields, new_run_id,
                      zenoh_cli_decoder)
 from .session import (DEFAULT_ENDPOINT, MODES, Bus, ConnectError, Item, Join, check_endpoint,
-                      connect, observer, session_config, use_lean_runtime)
+                      connect, credentials, observer, session_config, use_lean_runtime)
 
 __all__ = ["DEFAULT_ENDPOINT", "DEFAULT_NAME", "MODES", "PROTOCOL", "ROW_WIDTH", "BadMessage",
            "Bus", "ConnectError", "Item", "Join", "Keys", "check_endpoint", "check_name",
-           "connect", "decode", "encode", "floats", "frame_arrays", "frame_fields", "new_run_id",
-           "observer", "session_config", "use_lean_runtime", "zenoh_cli_decoder"]
+           "connect", "credentials", "decode", "encode", "floats", "frame_arrays",
+           "frame_fields", "new_run_id", "observer", "session_config", "use_lean_runtime",
+           "zenoh_cli_decoder"]

@@ -18,8 +18,10 @@ import threading
 import time
 from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Callable, Iterator
 
+from . import security
 from .resend import Resend
 from .keys import Keys
 from .kinds import TABLE
@@ -204,6 +206,17 @@ class Join:
 def role_name(role: str) -> str:
     """A role as a message names it: the world, module 3."""
     return {"router": "the router", "world": "the world"}.get(role, role.replace("-", " "))
+
+
+def credentials(path: Path | None, role: str) -> security.Credentials:
+    """``role``'s credentials, read once (none: an open bus); a file it cannot use is a
+    failure to join, as the router's refusal is."""
+    if path is None:
+        return security.Credentials({}, role)
+    try:
+        return security.read(path, role)
+    except security.SecurityError as e:
+        raise ConnectError(f"{role_name(role)}: {e}") from None
 
 
 def observer(name: str, endpoint: str, user_config: str | None = None,

@@ -28,10 +28,10 @@ from typing import Callable
 from .. import exits
 from ..bus import security
 from ..bus.transport import listening
-from ..engine.sim import resumable
+from ..engine.sim import ready
 from ..exits import StartError, UsageError
 from ..files import checkpoint as ck
-from ..files.outputs import prepare_out, result_line
+from ..files.outputs import result_line
 from ..swarm.launch_record import Launch, module_launch, to_argv, world_launch
 from ..swarm.netbed import netns_path
 from ..swarm.zygote import Zygote
@@ -194,10 +194,9 @@ def _prepare(launch: Launch) -> None:
     if s.hosts:
         from .hosts import check
         check(launch)
-    if f.resume:
-        _check_states(f.out, cfg.modules, resumable(cfg, f.out))
-    else:
-        prepare_out(f.out, f.force)
+    saved = ready(cfg, f)
+    if saved:
+        _check_states(f.out, cfg.modules, saved)
 
 
 def _security(launch: Launch, connect_to: str) -> tuple[str | None, str]:

@@ -18,13 +18,11 @@ from pathlib import Path
 from typing import Callable, Iterator
 
 from .. import exits
-from ..bus import DEFAULT_NAME, ConnectError, Join, connect, security
+from ..bus import DEFAULT_NAME, ConnectError, Join, connect, credentials, security
 from ..bus.endpoint import setup_logging
-from ..bus.session import role_name
-from ..engine.sim import resumable
+from ..engine.sim import ready
 from ..exits import StartError, UsageError
-from ..files.outputs import prepare_out, result_line
-from ..files.run_files import Files
+from ..files.outputs import result_line
 from ..swarm.launch_record import Launch, Process
 from ..swarm.swarm_settings import add_options
 from ..swarm.zygote import die_with_parent, set_title
@@ -80,17 +78,6 @@ def _started(args, command: str, warm_up: Callable[[], None]) -> Launch:
     return launch
 
 
-def _credentials(p: Process, role: str) -> security.Credentials:
-    """``role``'s credentials, read once (none: an open bus); a file it cannot use is a
-    failure to join, as the router's refusal is."""
-    if p.credentials is None:
-        return security.Credentials({}, role)
-    try:
-        return security.read(p.credentials, role)
-    except security.SecurityError as e:
-        raise ConnectError(f"{role_name(role)}: {e}") from None
-
-
 def _join(launch: Launch, keys: dict, **more) -> Join:
     """How this process joins the swarm: its settings and ``keys``."""
     s, p = launch.swarm, launch.process
@@ -111,9 +98,9 @@ def cmd_world(args) -> int:
     from ..world_server.server import WorldError, WorldServer
     launch = _started(args, "world", warm_up)
     cfg, files, out = launch.run, launch.files, launch.files.out
-    saved = _world_folder(cfg, files)
+    saved = ready(cfg, files)
     try:
-        creds = _credentials(launch.process, "world")
+        creds = credentials(launch.process.credentials, "world")
         with connect("world", _join(launch, creds.zenoh, modules=cfg.modules),
                      _warn("swarm world")) as bus:
             summary = WorldServer(bus, cfg, files, launch.swarm, resume=saved,
@@ -123,16 +110,6 @@ def cmd_world(args) -> int:
               file=sys.stderr)
         return _exit(launch, exits.FAILED)
     return _exit(launch, exits.OK, result_line(cfg.condition, summary, out))
-
-
-def _world_folder(cfg, files: Files):
-    """The checkpoint the world goes on from (--resume), or None: its folder made ready
-    (but swarm run's world's, which swarm run has made ready)."""
-    if files.resume:
-        return resumable(cfg, files.out)
-    if not files.prepared:
-        prepare_out(files.out, files.force)
-    return None
 
 
 def _exit(launch: Launch, code: int, line: str | None = None) -> int:
@@ -156,7 +133,7 @@ def cmd_module(args) -> int:
     p, i, timeout = launch.process, launch.process.id, launch.swarm.timeout
     states, log = _own_state(p), logging.getLogger("agreeswarm")
     try:  # the router or world may come up after the module: it tries for --timeout
-        creds = _credentials(p, f"module-{i}")
+        creds = credentials(p.credentials, f"module-{i}")
         with connect(f"module-{i}", _join(launch, creds.zenoh, retry_for=timeout),
                      _warn(f"swarm module: module {i}")) as bus:
             ModuleNode(bus, i, timeout, states, p.cause or "", creds.signing_key).run()

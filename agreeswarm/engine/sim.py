@@ -24,6 +24,7 @@ from ..files import checkpoint as ck
 from ..rules.config import ConfigError, RunConfig
 from .engine import Engine
 from ..files.outputs import OutputError, RunRecorder, prepare_out, read_curve, write_config
+from ..files.run_files import Files
 from ..files.tblog import TAGS
 from .traffic import Traffic
 
@@ -64,6 +65,16 @@ def resumable(cfg: RunConfig, out: Path) -> ck.Checkpoint:
         raise ConfigError(f"cannot resume {out} with --episodes {cfg.episodes}: its checkpoint "
                           f"is at episode {saved.episode}")
     return saved
+
+
+def ready(cfg: RunConfig, files: Files) -> ck.Checkpoint | None:
+    """The checkpoint a swarm's run goes on from (``files.resume``), or None: its folder
+    made ready (but one that swarm run has made ready, ``files.prepared``)."""
+    if files.resume:
+        return resumable(cfg, files.out)
+    if not files.prepared:
+        prepare_out(files.out, files.force)
+    return None
 
 
 def simulate(cfg: RunConfig, out: str | Path | None = None, *, trace: bool = False,
