@@ -11,12 +11,13 @@
 | ``hosts.py`` | ``swarm run --hosts K``: a router per host on a network bed |
 | ``parts.py`` | the swarm's parts one by one: ``swarm world``, ``module``, ``router``, ``keys`` |
 | ``world.py``, ``module.py``, ``router.py`` | ``python -m agreeswarm.cli.world`` ...: one alone |
+| ``evaluate.py`` | ``swarm eval``: a learned run's test episodes, each a gait or stuck |
 | ``render.py`` | ``swarm render``: an episode as text, pictures or a Rerun recording |
 | ``watch/`` | ``swarm watch``: the live view of a running swarm (terminal and web) |
 | ``experiments/`` | ``swarm reproduce``: the paper's experiments, their analysis and report |
 
-``swarm eval`` is ``engine/evaluate.py``'s. The processes below the CLI (the world server,
-the modules) never import it: a part's entry here starts them.
+The processes below the CLI (the world server, the modules) never import it: a part's
+entry here starts them.
 """
 from __future__ import annotations
 
@@ -31,7 +32,7 @@ from .runner import run_command
 
 # modules with a register(subparsers) function, one per group of subcommands
 SUBCOMMAND_MODULES = ["agreeswarm.cli.options", "agreeswarm.cli.run", "agreeswarm.cli.parts",
-                      "agreeswarm.cli.experiments", "agreeswarm.engine.evaluate",
+                      "agreeswarm.cli.experiments", "agreeswarm.cli.evaluate",
                       "agreeswarm.cli.render", "agreeswarm.cli.watch.command"]
 
 
