@@ -53,9 +53,14 @@ try:
     from agreeswarm.cli.watch.command import Watcher
 except ImportError:  # a build from before the layers (issue 38)
     from agreeswarm.watch.command import Watcher
+try:
+    from agreeswarm.bus import observer
+except ImportError:  # a build from before the launch record (issue 38)
+    observer = None
 ep, name, config = sys.argv[1:4]
-with connect("observer", name, connect=ep, mode="client", user_config=config,
-             retry_for=60) as bus:
+session = connect("observer", observer(name, ep, config, 60)) if observer else \
+    connect("observer", name, connect=ep, mode="client", user_config=config, retry_for=60)
+with session as bus:
     w = Watcher(bus, name, timeout=60)
     heard = 0
     while w.seen.world_alive:

@@ -1,6 +1,8 @@
 """The options of a learning run, which ``swarm sim``, ``swarm run`` and ``swarm world``
-share (one per RunConfig field, and the run's files), read back into a RunConfig; and
-``swarm sim``, the whole run in one process."""
+share (one per RunConfig field, as the swarm's are in ``swarm_settings.py``, and the run's
+files); ``from_args``, which reads a command's parsed flags once into its launch record
+(``swarm/launch_record.py``): no function below the CLI takes a Namespace; and ``swarm
+sim``, the whole run in one process."""
 from __future__ import annotations
 
 import argparse
@@ -10,18 +12,69 @@ import sys
 import time
 from pathlib import Path
 
+from .. import exits
 from ..args import finite_float, int_at_least, int_value
 from ..exits import UsageError
 from ..files.outputs import result_line
-from ..rules.config import RunConfig, field_types, load_toml, parse_shape
-from ..swarm.swarm_settings import LAUNCH_KEYS
+from ..files.run_files import Files
+from ..rules.config import RunConfig, field_types, flag, load_toml, parse_shape
+from ..swarm.launch_record import PROCESS, RUNS, SWARM, Launch, Process, View, names
+from ..swarm.swarm_settings import LAUNCH_KEYS, SwarmSettings, settings, user_config_readable
 
+
+# --- from the command line ----------------------------------------------------------------
+
+def from_args(args: argparse.Namespace, command: str) -> Launch:
+    """``command``'s launch from its parsed flags (and the --config file's keys): the one
+    place a Namespace is read."""
+    given = vars(args)
+    swarm = settings(given, command, given.get("config")) if command in SWARM else None
+    if command == "run" and swarm.hosts:  # before the run's settings: one cannot run here
+        from ..swarm.netbed import check_machine
+        check_machine()
+    run, files = _run(args) if command in RUNS else (None, None)
+    process = _process(given, command, swarm) if command in SWARM else None
+    view = View(args.watch, args.web, args.open) if command == "run" else None
+    if view and view.web is not None:
+        if view.watch:
+            raise UsageError("give --watch (the terminal's view) or --web (a browser's), "
+                             "not both")
+        rerun_ready("--web")
+    return Launch(command, swarm, process, run, files, view)
+
+
+def _run(args) -> tuple[RunConfig, Files]:
+    if args.resume:
+        cfg, out = resume_config(args)
+    else:
+        cfg = config_from_args(args)
+        out = Path(args.out) if args.out else default_out(cfg)
+    return cfg, Files(out, args.force, args.trace, args.quiet, tensorboard_from(args),
+                      rerun_from(args), bool(args.resume), getattr(args, "prepared", False))
+
+
+def _process(given: dict, command: str, s: SwarmSettings) -> Process:
+    p = Process(**{n: given[n] for n in PROCESS[command] if given.get(n) is not None})
+    paths = {n: Path(getattr(p, n)) for n in ("zenoh_config", "credentials", "state")
+             if getattr(p, n) is not None}
+    if command == "module" and p.state is None:
+        paths["state"] = Path("swarm-state") / s.name / f"module-{p.id}"
+    what = {"module": "a module id", "router": "a host router's number"}
+    if p.id is not None and p.id < 0:
+        raise UsageError(f"--id must be {what[command]} >= 0, got {p.id}")
+    if p.modules is not None and p.modules < 0:
+        raise UsageError(f"--modules must be a whole number >= 0, got {p.modules}")
+    user_config_readable(str(p.zenoh_config) if p.zenoh_config else None)
+    return dataclasses.replace(p, **paths)
+
+
+# --- the run options ----------------------------------------------------------------------
 
 def _option_type(name: str, base: type):
     if base is int:
-        return int_value(_flag(name))
+        return int_value(flag(name))
     if base is float:
-        return finite_float(_flag(name))
+        return finite_float(flag(name))
     return None  # str, and the shape (parsed by config)
 
 
@@ -39,12 +92,12 @@ def add_run_options(p: argparse.ArgumentParser, episodes_default: int | None = N
         if meta["choices"] is not None:
             help_ += f": {', '.join(meta['choices']())}"
         if types[f.name] is bool:
-            g.add_argument(_flag(f.name), action="store_true", default=None, help=help_)
+            g.add_argument(flag(f.name), action="store_true", default=None, help=help_)
             continue
         if default is not None:
             help_ += f" (default {default:g})" if isinstance(default, float) else \
                 f" (default {default})"
-        g.add_argument(_flag(f.name), type=_option_type(f.name, types[f.name]),
+        g.add_argument(flag(f.name), type=_option_type(f.name, types[f.name]),
                        metavar=meta["metavar"], help=help_)
     g = p.add_argument_group("files")
     g.add_argument("--config", metavar="FILE.toml",
@@ -109,48 +162,38 @@ def rerun_ready(option: str) -> None:
         raise UsageError(str(e)) from None
 
 
-def run_fields() -> tuple[str, ...]:
-    return tuple(f.name for f in dataclasses.fields(RunConfig))
-
-
-def _flag(name: str) -> str:
-    return "--" + name.replace("_", "-")
-
-
-def run_flags(cfg: RunConfig) -> list[str]:
-    """The resolved settings as the flags that ``add_run_options`` reads back."""
-    flags = []
-    types = field_types()
-    for name, v in cfg.to_dict().items():
-        if types[name] is bool:
-            flags += [_flag(name)] if v else []
-        elif v is not None:
-            text = f"{v[0]}x{v[1]}" if types[name] is tuple else (
-                repr(v) if isinstance(v, float) else str(v))
-            flags += [_flag(name), text]
-    return flags
-
-
 def config_from_args(args: argparse.Namespace, episodes_default: int | None = None,
                      ignore_keys: tuple[str, ...] = LAUNCH_KEYS,
                      base: dict | None = None) -> RunConfig:
     """Defaults (or ``base``, a resumed run's settings), then the --config file (but its
     launch keys), then the flags; resolved and checked."""
-    settings: dict = dict(base or {})
+    settings_: dict = dict(base or {})
     if episodes_default is not None and base is None:
-        settings["episodes"] = episodes_default
+        settings_["episodes"] = episodes_default
     if args.config:
         data = load_toml(args.config)
-        settings.update({k: v for k, v in data.items() if k not in ignore_keys})
-    for name in run_fields():
+        settings_.update({k: v for k, v in data.items() if k not in ignore_keys})
+    for name in names(RunConfig):
         v = getattr(args, name, None)
         if v is not None:
-            settings[name] = parse_shape(v) if name == "shape" else v
-    return RunConfig.from_dict(settings, args.config or "options").resolved()
+            settings_[name] = parse_shape(v) if name == "shape" else v
+    return RunConfig.from_dict(settings_, args.config or "options").resolved()
 
 
-def default_out(cfg: RunConfig, kind: str = "") -> Path:
-    return Path("runs") / f"{kind}{cfg.condition}-s{cfg.seed}-{time.strftime('%Y%m%d-%H%M%S')}"
+def default_out(cfg: RunConfig) -> Path:
+    return Path("runs") / f"{cfg.condition}-s{cfg.seed}-{time.strftime('%Y%m%d-%H%M%S')}"
+
+
+def resume_config(args, episodes_default: int | None = None,
+                  ignore_keys: tuple[str, ...] = LAUNCH_KEYS) -> tuple[RunConfig, Path]:
+    """For --resume DIR: the run's own settings, with only what the flags change."""
+    from ..engine.sim import saved_config
+    if args.out or args.force:
+        raise UsageError("--resume goes on in its own folder: give no --out and no --force")
+    out = Path(args.resume)
+    if not out.is_dir():
+        raise UsageError(f"--resume {out} is not a folder")
+    return config_from_args(args, episodes_default, ignore_keys, base=saved_config(out)), out
 
 
 class StopOnSignals:
@@ -179,35 +222,20 @@ class StopOnSignals:
             signal.signal(s, h)
 
 
-def resume_config(args, episodes_default: int | None = None,
-                  ignore_keys: tuple[str, ...] = LAUNCH_KEYS) -> tuple[RunConfig, Path]:
-    """For --resume DIR: the run's own settings, with only what the flags change."""
-    from ..engine.sim import saved_config
-    if args.out or args.force:
-        raise UsageError("--resume goes on in its own folder: give no --out and no --force")
-    out = Path(args.resume)
-    if not out.is_dir():
-        raise UsageError(f"--resume {out} is not a folder")
-    return config_from_args(args, episodes_default, ignore_keys, base=saved_config(out)), out
-
-
 def cmd_sim(args: argparse.Namespace) -> int:
     from ..engine.sim import simulate
-    if args.resume:
-        cfg, out = resume_config(args)
-    else:
-        cfg = config_from_args(args)
-        out = Path(args.out) if args.out else default_out(cfg)
-    tensorboard, rerun = tensorboard_from(args), rerun_from(args)
+    launch = from_args(args, "sim")
+    cfg, f = launch.run, launch.files
     with StopOnSignals() as stop:
-        res = simulate(cfg, out, trace=args.trace, force=args.force, progress=not args.quiet,
-                       resume=bool(args.resume), checkpoint_every=args.checkpoint_every,
-                       should_stop=stop, tensorboard=tensorboard, rerun=rerun)
-    print(result_line(cfg.condition, res.summary, out))
+        res = simulate(cfg, f.out, trace=f.trace, force=f.force, progress=not f.quiet,
+                       resume=f.resume, checkpoint_every=args.checkpoint_every,
+                       should_stop=stop, tensorboard=f.tensorboard, rerun=f.rerun)
+    print(result_line(cfg.condition, res.summary, f.out))
     if res.summary["status"] == "interrupted":
-        print(f"swarm sim: interrupted; go on with: swarm sim --resume {out}", file=sys.stderr)
-        return 130
-    return 0
+        print(f"swarm sim: interrupted; go on with: swarm sim --resume {f.out}",
+              file=sys.stderr)
+        return exits.INTERRUPTED
+    return exits.OK
 
 
 def register(sub) -> None:
