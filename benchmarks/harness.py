@@ -37,17 +37,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
 
+from agreeswarm.files.progress import LOOP, python_loop_s  # noqa: F401 (harness.python_loop_s)
+
 ROOT = Path(__file__).resolve().parent.parent
-LOOP = 20_000_000
 A = TypeVar("A")
-
-
-def python_loop_s(n: int = LOOP) -> float:
-    """Seconds of ``for _ in range(n): pass``: how fast the machine is just now."""
-    t = time.perf_counter()
-    for _ in range(n):
-        pass
-    return time.perf_counter() - t
 
 
 # -- processes ------------------------------------------------------------------------

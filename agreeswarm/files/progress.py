@@ -14,6 +14,16 @@ from collections import deque
 
 PLAIN_EVERY = 5.0  # seconds between two plain lines
 RECENT = 100  # episodes in the recent CoM mean
+LOOP = 20_000_000  # iterations of the loop that says how fast the machine is just now
+
+
+def python_loop_s(n: int = LOOP) -> float:
+    """Seconds of ``for _ in range(n): pass``: how fast the machine is just now (the
+    benchmarks' and ``swarm reproduce``'s yardstick on a shared machine)."""
+    t = time.perf_counter()
+    for _ in range(n):
+        pass
+    return time.perf_counter() - t
 
 
 def fmt_time(s: float) -> str:

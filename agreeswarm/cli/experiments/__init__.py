@@ -15,7 +15,7 @@ import textwrap
 import time
 from pathlib import Path
 
-from ...files.progress import fmt_time
+from ...files.progress import LOOP, fmt_time, python_loop_s
 from .analysis import (TESTS_PER_POLICY, analyse_run, gather, random_policy_baseline,
                        shared_level, tables, time_to)
 from . import scaling, sensitivity
@@ -24,7 +24,8 @@ from .claims import Evidence, judge
 from .cluster import ClusterError, check_address, runner
 from .report import Report, example_fig3a, write
 from .cluster import pool
-from .sweep import SweepError, check_marker, clean_partial, plan, run_tasks, take_lock
+from .sweep import (SweepError, check_marker, clean_partial, plan, record_runs, run_tasks,
+                    runs_made, take_lock)
 
 __all__ = ["ARMS", "PROFILES", "plan", "reproduce", "shared_level", "time_to"]
 
@@ -83,6 +84,7 @@ def reproduce(profile: str | Profile, out: str | Path, jobs: int | None = None,
             return report_again(out, prof, n_seeds, tasks, jobs, progress, t0)
         done = [t for t in tasks if t.done()]
         todo = [t for t in tasks if not t.done()]
+        loop0 = _loop(progress)
         with runner(scheduler, jobs) as where:
             if progress:
                 print(f"reproduce: profile {prof.name}, {len(tasks)} runs "
@@ -92,15 +94,21 @@ def reproduce(profile: str | Profile, out: str | Path, jobs: int | None = None,
                       file=sys.stderr)
             failures = run_tasks(todo, where, progress, len(done), tensorboard, rerun)
         t_runs = time.perf_counter() - t0
+        loops = [round(loop0, 2), round(_loop(progress), 2)]
         result = {"runs": len(tasks), "skipped": len(done), "ran": len(todo) - len(failures),
                   "failed": [(str(t.final), msg) for t, msg in failures],
                   "run_seconds": round(t_runs, 1), "jobs": jobs, "out": str(out),
                   "scheduler": scheduler}
         if failures:
             return result
+        if todo:
+            record_runs(out, {"finished": time.strftime("%Y-%m-%d %H:%M:%S"),
+                              "run_seconds": round(t_runs, 1), "jobs": jobs, "ran": len(todo),
+                              "skipped": len(done), "loop_s": loops, "nice": os.nice(0)})
         if report:
             timing = {"total_seconds": None, "run_seconds": round(t_runs, 1), "jobs": jobs,
-                      "ran": len(todo), "skipped": len(done)}
+                      "ran": len(todo), "skipped": len(done), "loop_s": loops,
+                      "runs_made": runs_made(out)}
             D = analyse(out, prof, n_seeds, jobs, progress)
             # the report records this invocation's whole time: writing it takes no more
             timing["total_seconds"] = round(time.perf_counter() - t0, 1)
@@ -117,7 +125,7 @@ def report_again(out: Path, prof: Profile, seeds: int, tasks, jobs: int, progres
     folders, from its committed learning.csv and traffic.csv."""
     done = sum(t.done() for t in tasks)
     timing = {"total_seconds": None, "run_seconds": 0.0, "jobs": jobs, "ran": 0,
-              "skipped": done}
+              "skipped": done, "runs_made": runs_made(out)}
     if done == len(tasks):
         D = analyse(out, prof, seeds, jobs, progress)
         timing["total_seconds"] = round(time.perf_counter() - t0, 1)
@@ -130,6 +138,15 @@ def report_again(out: Path, prof: Profile, seeds: int, tasks, jobs: int, progres
     return {"runs": len(tasks), "skipped": done, "ran": 0, "failed": [], "run_seconds": 0.0,
             "jobs": jobs, "out": str(out), "scheduler": None,
             "total_seconds": round(time.perf_counter() - t0, 1)}
+
+
+def _loop(progress: bool) -> float:
+    """The machine's speed just now (a shared machine's drifts): the loop's seconds."""
+    s = python_loop_s()
+    if progress:
+        print(f"reproduce: a {LOOP / 1e6:g}M-iteration Python loop takes {s:.2f} s",
+              file=sys.stderr)
+    return s
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:

@@ -157,6 +157,24 @@ def markdown(r: Report, h: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def timing_text(t: dict) -> str:
+    """How long the runs took (the invocation that made them, kept in the marker) and this
+    report's invocation."""
+    parts = []
+    made = t.get("runs_made")
+    if made:
+        loop = made.get("loop_s") or [math.nan, math.nan]
+        parts.append(f"the runs: {made['ran']} made in {fmt_time(made['run_seconds'])} wall on "
+                     f"{made['jobs']} processes (nice {made.get('nice', 0)}, finished "
+                     f"{made['finished']}; a 20M-iteration Python loop took {loop[0]:.2f} s "
+                     f"before them and {loop[1]:.2f} s after)")
+    if t.get("total_seconds") is not None:
+        parts.append(f"wall time of this invocation: {fmt_time(t['total_seconds'])} on "
+                     f"{t['jobs']} processes ({t['ran']} runs made, {t['skipped']} already "
+                     f"done)")
+    return "; ".join(parts)
+
+
 def _title(r: Report, h: dict) -> list[str]:
     p, t, prov = r.profile, r.timing, h["provenance"]
     out = ["# Reproduction: Efficient Distributed Reinforcement Learning Through Agreement\n",
@@ -167,9 +185,7 @@ def _title(r: Report, h: dict) -> list[str]:
            f"Code: agreeswarm {prov['version']}, commit `{prov['git_commit']}`; "
            f"{time.strftime('%Y-%m-%d %H:%M')}. Learning compute: "
            f"{h['compute_seconds'] / 60:.1f} core-minutes"
-           + (f"; wall time of this invocation: {fmt_time(t['total_seconds'])} on "
-              f"{t['jobs']} processes ({t['ran']} runs made, {t['skipped']} already done)"
-              if t.get("total_seconds") is not None else "") + ".\n"]
+           + (f"; {timing_text(t)}" if timing_text(t) else "") + ".\n"]
     if p.name != "paper":
         out.append(f"> This is the `{p.name}` profile: fewer episodes than the paper "
                    f"(100,000 for Fig. 2, 10,000 for Fig. 4). Verdicts about late learning and "

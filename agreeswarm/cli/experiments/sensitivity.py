@@ -16,14 +16,13 @@ from pathlib import Path
 import numpy as np
 
 from ...files.outputs import provenance, write_json
-from ...files.progress import fmt_time
 from .stats import mean_se, welch
 from .analysis import ArmData, num, random_policy_baseline, sig
 from .arms import SECT42, Arm, Profile, fig4_schedule
 from .claims import (NOT, REPRODUCED, Claim, Evidence, agreement_above_common,
                      agreement_matches_central, agreement_matches_common, better, diff_text,
                      dgaps_near_random, judged, ms, p_text)
-from .report import md_table, plot, write_csv
+from .report import md_table, plot, timing_text, write_csv
 
 # setting -> the RunConfig fields it changes from the defaults
 SETTINGS = {
@@ -199,9 +198,7 @@ def markdown(profile, seeds, D, rows, verdicts, rnd, timing, picture, h) -> str:
          f"at the Fig. 4a rates (centralized, dgaps, agree-all) under the three arbitration "
          f"rules. Code: agreeswarm {h['provenance']['version']}, commit "
          f"`{h['provenance']['git_commit']}`; {time.strftime('%Y-%m-%d %H:%M')}"
-         + (f"; wall time of this invocation: {fmt_time(timing['total_seconds'])} on "
-            f"{timing['jobs']} processes" if timing.get("total_seconds") is not None else "")
-         + ".\n",
+         + (f"; {timing_text(timing)}" if timing_text(timing) else "") + ".\n",
          "Each setting changes one choice from the defaults (MODEL.md, 'The open choices as "
          "settings'):\n",
          md_table(["setting", "changes"], [[s, ", ".join(f"{k} = {v}" for k, v in o.items())

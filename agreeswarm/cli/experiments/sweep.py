@@ -226,6 +226,19 @@ def check_marker(out: Path, profile: Profile, seeds: int) -> None:
         write_json(m, {**want, "started": time.strftime("%Y-%m-%d %H:%M:%S")})
 
 
+def record_runs(out: Path, timing: dict) -> None:
+    """Keep in the marker the timing of the invocation that made the runs, so that a
+    report written again (``--report-only``) still says how long they took."""
+    m = out / MARKER
+    write_json(m, {**json.loads(m.read_text()), "runs_made": timing})
+
+
+def runs_made(out: Path) -> dict | None:
+    """The timing ``record_runs`` kept (None if no invocation has finished its runs)."""
+    m = out / MARKER
+    return json.loads(m.read_text()).get("runs_made") if m.exists() else None
+
+
 def clean_partial(out: Path) -> int:
     n = 0
     runs = out / "runs"
