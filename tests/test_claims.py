@@ -128,6 +128,62 @@ def test_modified_reward_flips_at_three_quarters_and_a_ratio_of_0_9(n_below, rat
     assert verdict(C.modified_reward, **arms) == want
 
 
+def test_the_most_face_contacts_of_n_cells():
+    from agreeswarm.cli.experiments.analysis import max_face_contacts
+    # 1 cell, a domino, an L or line of 3, the 2x2 square, 2x3, 3x3, 5x3 (the Fig. 3a robot)
+    assert [max_face_contacts(n) for n in (1, 2, 3, 4, 6, 9, 15)] == [0, 1, 2, 4, 7, 12, 22]
+
+
+def test_neighbour_average_limit_is_at_least_its_floor_and_the_paper_example_below():
+    from agreeswarm.cli.experiments.analysis import agreement_floor, paper_floor
+    rng = np.random.default_rng(0)
+    pos = np.array([(x, y) for y in range(3) for x in range(5)] + [(5, 0), (6, 0), (7, 0)])
+    n = (np.abs(pos[:, None] - pos[None]).sum(-1) == 1).sum(1)  # face neighbours
+    for _ in range(200):
+        R = rng.exponential(1.0, len(pos)) * (rng.random(len(pos)) < 0.4)
+        limit = np.sum((n + 1) * R) / np.sum(n + 1)
+        assert limit >= agreement_floor(R.mean(), n.mean()) - 1e-12
+    R = np.where(n == n.min(), 1.0, 0.0)  # all reward on the one-neighbour modules: the floor
+    assert np.sum((n + 1) * R) / np.sum(n + 1) == pytest.approx(agreement_floor(R.mean(),
+                                                                                n.mean()))
+    assert paper_floor() == pytest.approx(72 / 59) and paper_floor() > 0.63
+
+
+def test_modified_reward_checks_each_configuration_against_the_floor():
+    def tests(agreed):  # R = 2, mean face neighbours 2: floor 4 / 3
+        return [{"reward_T": 2.0, "agreed_T": agreed, "stuck": False, "min_reward_T": 0.0,
+                 "neighbours_T": 2.0, "neighbours_last_window": 2.0, "width_final": 5}]
+    arms = {k: runs(3.0, tests=tests(1.4)) for k in ("fig2_common_reward", "fig2_agree_reward",
+                                                   "fig2_agree_reward_step", "fig2_dgaps")}
+    c = C.judged([C.modified_reward], evidence(**arms))[0]
+    assert "met in every one" in c.evidence and "NOT" not in c.evidence
+    assert "72 / 59 = 1.22, not 0.63" in c.evidence
+    arms["fig2_dgaps"] = runs(3.0, tests=tests(1.2))  # below 4 / 3: not a limit of Alg. 2
+    assert "NOT met" in C.judged([C.modified_reward], evidence(**arms))[0].evidence
+
+
+def test_fig4a_at_3000_episodes_reads_the_first_3000_of_the_runs():
+    def long(final_early, final_late):  # 10,000 episodes: one value up to 3,000, another after
+        r = runs(TIGHT)
+        com = np.concatenate([np.tile(final_early + SPREAD[:, None] * 0.01, 3000),
+                              np.tile(final_late + SPREAD[:, None] * 0.01, 7000)], axis=1)
+        return r, com
+    D = evidence().D
+    for key, (early, late) in (("fig4a/agree-all", (3.0, 9.0)), ("fig4a/centralized",
+                                                                 (3.0, 3.0))):
+        (finals, _, used, evals), com = long(early, late)
+        sm = np.stack([np.convolve(c, np.ones(100) / 100)[:len(c)] for c in com])
+        D[key] = ArmData(ARMS[key], list(range(5)), sm, com[:, -1000:].mean(axis=1), used,
+                         np.zeros(5), evals, com=com)
+    ev = C.Evidence(D, {15: (0.0, 0.0), 20: (0.0, 0.0)})
+    late, early = C.judged([C.agreement_matches_central, C.agreement_matches_central_early],
+                           ev)
+    assert late.verdict == C.PARTLY  # finals 9 vs 3 after 10,000 (learning times alike)
+    assert early.verdict == C.REPRODUCED  # 3 vs 3 in the first 3,000
+    assert "first 3,000 episodes" in early.evidence
+    assert verdict(C.agreement_matches_central_early) == C.NA  # runs of 400 episodes
+
+
 @pytest.mark.parametrize("case, want", [("all-equivalent", C.REPRODUCED),
                                         ("one-equivalent", C.PARTLY),
                                         ("two-different", C.NOT),

@@ -57,6 +57,19 @@ def test_eq6_agree_all_with_flood_mean_is_the_central_learner_to_the_last_bit():
     assert np.array_equal(agree.theta[3], central.theta[0])  # in fact bit for bit
 
 
+def test_agree_reward_with_flood_mean_is_common_reward_to_the_last_bit():
+    """The plain-mean alternative to neighbour-average (the Fig. 3a report's): agree-reward
+    with flood-mean learns from the true mean reward, as common-reward does, bit for bit."""
+    base = dict(SMALL, episodes=30, seed=4)
+    agree = Engine(RunConfig(**base, condition="agree-reward", agreement="flood-mean"))
+    common = Engine(RunConfig(**base, condition="common-reward"))
+    for a, c in zip(agree.episodes(), common.episodes()):
+        assert np.array_equal(a.rewards, c.rewards) and np.array_equal(a.actions, c.actions)
+    assert np.array_equal(agree.theta, common.theta)
+    assert np.abs(agree.theta - Engine(RunConfig(**base, condition="common-reward"))
+                  .theta).max() > 0  # learned: theta moved from its start
+
+
 @pytest.mark.parametrize("condition", ["agree-reward", "agree-all"])
 def test_flood_ends_where_neighbour_average_converges(condition):
     """flood's value is the (n_i + 1)-weighted mean, neighbour-average's limit, in a

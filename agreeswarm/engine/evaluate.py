@@ -157,6 +157,8 @@ class EvalResult:
     reward_T: float  # true mean of R^i = x_T^i - x_0^i after T steps (Fig. 3a)
     agreed_T: float  # what neighbour-average agreement converges to on that configuration
     agreement_rounds_T: int
+    neighbours_T: float  # mean face neighbours per module at T (2E / N: the Fig. 3a bound)
+    min_reward_T: float  # the least R^i at T (the bound holds when none is negative)
     neighbours_last_window: float  # mean face neighbours per module over the last window
     width_final: int  # x-extent of the final configuration (cells)
     height_final: int
@@ -186,6 +188,8 @@ def evaluate_policies(theta: np.ndarray, cfg: RunConfig, tests: int = DEFAULT_TE
             k=k, stuck=stuck, com_final=float(com[-1]),
             advance_last_window=float(com[-1] - com[-1 - w]),
             reward_T=float(R.mean()), agreed_T=agreed, agreement_rounds_T=rounds,
+            neighbours_T=float(mean_face_neighbours(ep.positions[tT:tT + 1])[0]),
+            min_reward_T=float(R.min()),
             neighbours_last_window=float(mean_face_neighbours(ep.positions[-1 - w:]).mean()),
             width_final=int(np.ptp(last[:, 0]) + 1), height_final=int(last[:, 1].max() + 1)))
     n_stuck = sum(r.stuck for r in results)

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -60,6 +60,7 @@ class ArmData:
     rounds_final: np.ndarray  # (runs,): mean agreement rounds of the final episodes
     evals: list[dict]  # swarm eval's result for each run's policies
     wall: float = 0.0  # summed run wall time (s)
+    com: np.ndarray | None = None  # (runs, episodes): the CoM displacement, unsmoothed
 
     @classmethod
     def from_runs(cls, arm: Arm, seeds: list[int], runs: list[dict]) -> "ArmData":
@@ -70,7 +71,18 @@ class ArmData:
                    np.stack([r["used"] for r in runs])[:, -w:].mean(axis=1),
                    np.stack([r["rounds"] for r in runs])[:, -w:].mean(axis=1),
                    [r["eval"] for r in runs],
-                   sum(r["summary"].get("wall_time_s", 0.0) for r in runs))
+                   sum(r["summary"].get("wall_time_s", 0.0) for r in runs), com)
+
+    def prefix(self, n: int) -> "ArmData | None":
+        """These runs as if they had stopped after ``n`` episodes: a run's first n episodes
+        are a run of n (the schedules count from the first episode, not back from the
+        last). Curves and finals only: the test episodes stay the full runs'. None when
+        a run is shorter or its curve is not kept."""
+        if self.com is None or self.episodes < n:
+            return None
+        w = final_window(n)
+        return replace(self, smoothed=self.smoothed[:, :n], com=self.com[:, :n],
+                       finals=self.com[:, n - w:n].mean(axis=1))
 
     @property
     def episodes(self) -> int:
@@ -100,6 +112,56 @@ class ArmData:
 
     def widths(self) -> np.ndarray:
         return self._per_policy_gaits("width_final")
+
+
+# --- Fig. 3a: how low neighbour-average's limit can be ------------------------------------
+
+PAPER_FIG3A = {"modules": 15, "R": 2.4, "agreed": 0.63}  # the paper's example (Sect. 4.3)
+
+
+def max_face_contacts(n: int) -> int:
+    """The most face contacts (lattice edges) among n cells: 2n - ceil(2 sqrt n) (Harary
+    and Harborth 1976); 22 for 15, the 5x3 rectangle's."""
+    return 2 * n - (math.isqrt(4 * n - 1) + 1)  # isqrt(4n - 1) + 1 = ceil(2 sqrt n)
+
+
+def agreement_floor(reward_mean: float, neighbours_mean: float) -> float:
+    """The least value neighbour-average's limit sum (n_i + 1) R_i / sum (n_i + 1) takes on a
+    face-connected robot whose local rewards are all >= 0: every n_i >= 1 and
+    sum (n_i + 1) = N + 2E, so it is >= 2 sum R_i / (N + 2E) = 2 R / (1 + n), with R the
+    mean reward and n = 2E / N the mean number of face neighbours."""
+    return 2.0 * reward_mean / (1.0 + neighbours_mean)
+
+
+def paper_floor() -> float:
+    """The floor for the paper's example at the most contacts 15 modules can have:
+    2 * 2.4 / (1 + 44 / 15) = 72 / 59."""
+    n = PAPER_FIG3A["modules"]
+    return agreement_floor(PAPER_FIG3A["R"], 2 * max_face_contacts(n) / n)
+
+
+def floor_tests(tests: list[dict]) -> list[dict]:
+    """The test end configurations the floor applies to: R > 0, no local reward below 0,
+    and the neighbour count recorded."""
+    return [t for t in tests if t["reward_T"] > 1e-9 and t.get("min_reward_T", -1.0) >= 0
+            and t.get("neighbours_T") is not None]
+
+
+FLOOR_SLACK = 1e-3  # agreement stops at a tolerance, a little short of its limit
+
+
+def floor_summary(tests: list[dict]) -> dict:
+    """Over the configurations the floor applies to: how many, their mean floor and mean
+    R, the least R^/R, and whether every R^ is at least its floor (to FLOOR_SLACK)."""
+    fl = floor_tests(tests)
+    if not fl:
+        return {"floor_configurations": 0, "floor_mean": None, "floor_R_mean": None,
+                "ratio_min": None, "floor_holds": None}
+    floors = [agreement_floor(t["reward_T"], t["neighbours_T"]) for t in fl]
+    return {"floor_configurations": len(fl), "floor_mean": num(np.mean(floors), 3),
+            "floor_R_mean": num(np.mean([t["reward_T"] for t in fl]), 3),
+            "ratio_min": num(min(t["agreed_T"] / t["reward_T"] for t in fl), 3),
+            "floor_holds": all(t["agreed_T"] >= f - FLOOR_SLACK for t, f in zip(fl, floors))}
 
 
 def random_policy_baseline(modules: int, tests: int = 200,
@@ -294,6 +356,7 @@ def fig3a(D: dict[str, ArmData]) -> list[dict]:
             "share_agreed_below_true": num(np.mean([t["agreed_T"] < t["reward_T"] - 1e-9
                                                     for t in pos]), 3) if pos else None,
             "ratio_mean": ratio(pos), "ratio_mean_stuck": ratio(st),
+            **floor_summary(ts),
             "learning_R_true": num(float(np.mean(D[key].finals)), 3),
             "learning_R_used": num(float(np.mean(D[key].finals_used)), 3)})
     return rows

@@ -14,10 +14,11 @@ import math
 import numpy as np
 
 from .stats import welch
-from .analysis import LEARNED_FRACTION
+from .analysis import (LEARNED_FRACTION, PAPER_FIG3A, floor_summary, max_face_contacts,
+                       paper_floor)
 from .verdicts import (ALPHA, INCONCLUSIVE, NA, NOT, PARTLY, REPRODUCED,  # noqa: F401
                        SUPPORTED, THRESHOLDS, Claim, Evidence, better, both, claim,
-                       diff_text, judged, ms, p_text, same)
+                       diff_text, judged, ms, p_text, raw_diff_text, same)
 
 # --- Sect. 4.3, Fig. 2a ---------------------------------------------------------------------
 
@@ -146,10 +147,42 @@ def modified_reward(ev: Evidence) -> Claim:
         "3a-modified-reward", "Sect. 4.3, Fig. 3a",
         "In configurations that form an arm, the modules with the greatest rewards have the "
         "fewest neighbours, so neighbour-average agreement converges below the true mean "
-        "reward (the paper's example: R = 2.4, R^ = 0.63).", v, evidence,
-        why_not="In the end configurations our policies reach, rewards are not concentrated "
-                "on weakly connected modules; MODEL.md's neighbour-average limit weights each "
-                "reward by n_i + 1.")
+        "reward (the paper's example: R = 2.4, R^ = 0.63).", v,
+        evidence + "; " + floor_text(tests), why_not=FIG3A_WHY, why_yes=FIG3A_WHY)
+
+
+def floor_text(tests: list[dict]) -> str:
+    """The floor of neighbour-average's limit (``analysis.agreement_floor``), for the
+    paper's example and checked on these configurations."""
+    n = PAPER_FIG3A["modules"]
+    e = max_face_contacts(n)
+    out = (f"the paper's example is below what Alg. 2 can reach: with every R_i >= 0 on a "
+           f"face-connected robot, R^ >= 2 sum R / (N + 2E) (E face contacts, at most "
+           f"{e} for {n} modules), so R = {PAPER_FIG3A['R']:g} gives R^ >= "
+           f"{2 * n * PAPER_FIG3A['R']:g} / {n + 2 * e} = {paper_floor():.2f}, not "
+           f"{PAPER_FIG3A['agreed']:g}")
+    f = floor_summary(tests)
+    if f["floor_configurations"]:
+        out += (f"; in our {f['floor_configurations']} end configurations with R > 0 and no "
+                f"R_i < 0 the floor 2R / (1 + mean face neighbours) is "
+                f"{'met in every one' if f['floor_holds'] else 'NOT met in every one'}, least "
+                f"R^/R = {f['ratio_min']:.2f} (the example's: "
+                f"{PAPER_FIG3A['agreed'] / PAPER_FIG3A['R']:.2f})")
+    return out
+
+
+FIG3A_WHY = (
+    "Our Alg. 2 differs from the paper's here, though it is Alg. 2 as printed: each module "
+    "replaces R by (R + sum of its n neighbours' R) / (n + 1), whose limit (MODEL.md) is "
+    "sum (n_i + 1) R_i / sum (n_i + 1). Every module of a face-connected robot has n_i >= 1, "
+    "so with no negative reward (the example's modules 1-10 at 0, the rest >= 0) that limit "
+    "is at least 2 sum R / (N + 2E) >= 2N R / (N + 2 (2N - ceil(2 sqrt N))), half the mean "
+    "reward or more for 15 modules: 1.22 for the example's R = 2.4. The other limit we have, "
+    "the plain mean (pairwise and flood-mean; common-reward is agree-reward with flood-mean "
+    "bit for bit), gives R^ = R = 2.4. No setting of ours reaches 0.63: that needs the "
+    "zero-reward modules to weigh on average at least 3.8 times a one-neighbour module "
+    "(sum of weights >= 36 / 0.63 = 57 such weights), where n_i + 1 gives at most 1.97 "
+    "(59 / 30). The paper's simulator must have agreed in a way it does not describe.")
 
 
 STUCK_MARGIN = 1.0  # "similar" stuck counts: within one test of 10
@@ -224,33 +257,53 @@ def scale_matters(ev: Evidence) -> Claim:
 
 # --- Sect. 4.4, Fig. 4 and Table 1 ------------------------------------------------------------
 
-def agreement_matches_central(ev: Evidence) -> Claim:
+FIG4A_CLAIM = ("With 15 modules, DGAPS with agreement on reward and experience learns just "
+               "as fast and just as well as centralized GAPS (no significant difference).")
+FIG4A_WHY = ("MODEL.md reads Fig. 4's rates as already scaled (alpha_scale = 1) and uses the "
+             "mean form of the centralized update, so both take steps of one size; the "
+             "remaining differences are neighbour-average's weighted reward and counts.")
+EARLY = 3000  # the sensitivity (and quick) profiles' Fig. 4 length
+
+
+def _matches_central(ev: Evidence) -> tuple[str, str]:
     fa, fc = ev.finals("fig4a/agree-all"), ev.finals("fig4a/centralized")
     la, lc = ev.lt("fig4a/agree-all", "fig4a/centralized")
     va, wa = same(ev, fa, fc)
     vb, wb = same(ev, la, lc)
-    return claim(
-        "4a-agree-eq-central", "Sect. 4.4, Fig. 4a",
-        "With 15 modules, DGAPS with agreement on reward and experience learns just as fast "
-        "and just as well as centralized GAPS (no significant difference).", both(va, vb),
-        f"final agree-all {ms(fa)} vs centralized {ms(fc)} ({diff_text(wa)}); learning time "
-        f"{ms(la, 0)} vs {ms(lc, 0)} ({diff_text(wb, 0)})",
-        why_not="MODEL.md reads Fig. 4's rates as already scaled (alpha_scale = 1) and uses the "
-                "mean form of the centralized update, so both take steps of one size; the "
-                "remaining differences are neighbour-average's weighted reward and counts.")
+    return both(va, vb), (f"final agree-all {ms(fa)} vs centralized {ms(fc)} ({diff_text(wa)}); "
+                          f"learning time {ms(la, 0)} vs {ms(lc, 0)} ({diff_text(wb, 0)})")
+
+
+def agreement_matches_central(ev: Evidence) -> Claim:
+    v, evidence = _matches_central(ev)
+    return claim("4a-agree-eq-central", "Sect. 4.4, Fig. 4a", FIG4A_CLAIM, v,
+                 f"after {ev.D['fig4a/agree-all'].episodes:,} episodes: {evidence}",
+                 why_not=FIG4A_WHY)
+
+
+def agreement_matches_central_early(ev: Evidence) -> Claim:
+    """Fig. 4a's claim on the first 3,000 episodes of the same runs, where the
+    sensitivity profile judges it."""
+    cut = ev.early(EARLY, ("fig4a/agree-all", "fig4a/centralized"))
+    v, evidence = (NA, f"the runs are shorter than {EARLY:,} episodes") if cut is None else (
+        _matches_central(cut))
+    return claim("4a-agree-eq-central-3000", f"Sect. 4.4, Fig. 4a, at {EARLY:,} episodes",
+                 FIG4A_CLAIM, v, f"the first {EARLY:,} episodes of the same runs (the "
+                 f"sensitivity profile's length; finals: their last {EARLY // 10:,}): "
+                 + evidence, why_not=FIG4A_WHY)
 
 
 def agreement_below_central_20(ev: Evidence) -> Claim:
     fc, fa = ev.finals("fig4b/centralized"), ev.finals("fig4b/agree-all")
     v, c = better(ev, fc, fa)
     w = c.welch
-    wd = welch(fc, ev.finals("fig4b/dgaps"))
+    wd = welch(ev.finals("fig4b/dgaps"), fc)
     return claim(
         "4b-agree-below-central", "Sect. 4.4, Fig. 4b",
         "With 20 modules (T=100), agreement-based distributed learning gets significantly "
         "less reward than centralized GAPS.", v,
         f"final centralized {ms(fc)} vs agree-all {ms(fa)} ({diff_text(c)}); dgaps "
-        f"{ms(ev.finals('fig4b/dgaps'))} (vs centralized p = {p_text(wd)})",
+        f"{ms(ev.finals('fig4b/dgaps'))} (vs centralized: {raw_diff_text(wd)})",
         why_not="With MODEL.md's reading of the Fig. 4 rates (alpha_scale = 1, centralized in "
                 "the mean form), neighbour-average agree-all differs from centralized only "
                 "by its weighted reward and count averages. "
@@ -383,7 +436,7 @@ def flood_matches_neighbour_average(ev: Evidence) -> Claim:
 CLAIMS = [step_beats_dgaps, step_reward_lower, agreement_matches_common, step_learns_later,
           dgaps_near_random, agreement_above_common, modified_reward, similar_stuck,
           experience_earlier, scale_matters, agreement_matches_central,
-          agreement_below_central_20, table1_nongait, compact_gaits, pairwise_closes_the_gap,
+          agreement_matches_central_early, agreement_below_central_20, table1_nongait, compact_gaits, pairwise_closes_the_gap,
           flood_matches_neighbour_average]
 
 

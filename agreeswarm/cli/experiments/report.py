@@ -16,8 +16,9 @@ import numpy as np
 
 from ...files.outputs import final_window, provenance, write_json
 from ...files.progress import fmt_time
-from .analysis import (COMPARISON_HEADER, FINAL_HEADER, SMOOTH_WINDOW, ArmData, Tables,
-                       group_levels, num)
+from .analysis import (COMPARISON_HEADER, FINAL_HEADER, FLOOR_SLACK, PAPER_FIG3A,
+                       SMOOTH_WINDOW, ArmData, Tables, group_levels, max_face_contacts, num,
+                       paper_floor)
 from .arms import ARMS, FIGURES, TABLE1_NAMES, Profile
 from .stats import Spread, p_text
 from .claims import REPRODUCED, THRESHOLDS, Claim
@@ -307,11 +308,15 @@ def _fig3a(r: Report, h: dict) -> list[str]:
            "(for agree-reward this is R^).\n",
            md_table(["arm", "configurations", "true R (mean)", "agreed R^ (mean)",
                      "with R > 0", "share R^ < R", "R^/R (R > 0)", "R^/R (stuck)",
+                     "no R_i < 0", "floor 2R/(1+n) (mean)", "least R^/R", "R^ >= floor",
                      "learning: true R", "learning: R used"],
                     [[x["arm"], x["configurations"], x["true_R_mean"], x["agreed_R_mean"],
                       x["positive_R"], x["share_agreed_below_true"], x["ratio_mean"],
-                      x["ratio_mean_stuck"], x["learning_R_true"], x["learning_R_used"]]
-                     for x in r.tables.fig3a])]
+                      x["ratio_mean_stuck"], x["floor_configurations"],
+                      _or_dash(x["floor_mean"]), _or_dash(x["ratio_min"]),
+                      {True: "all", False: "NOT all", None: "-"}[
+                          x["floor_holds"]], x["learning_R_true"], x["learning_R_used"]]
+                     for x in r.tables.fig3a]), ""] + _fig3a_floor()
     if r.example:
         text, ex = r.example
         out += [f"\nThe Fig. 2a test configuration with R > 0 and the largest gap R - R^ (run "
@@ -324,13 +329,48 @@ def _fig3a(r: Report, h: dict) -> list[str]:
     return out
 
 
+def _or_dash(v) -> str:
+    return "-" if v is None else str(v)
+
+
+def _fig3a_floor() -> list[str]:
+    """How low neighbour-average's limit can be, and the paper's example against it."""
+    n, R, agreed = PAPER_FIG3A["modules"], PAPER_FIG3A["R"], PAPER_FIG3A["agreed"]
+    e = max_face_contacts(n)
+    return [
+        "**The paper's example cannot happen under Alg. 2 as printed (MODEL.md's "
+        "neighbour-average).** Its limit is R^ = sum (n_i + 1) R_i / sum (n_i + 1), n_i the "
+        "face neighbours of module i. On a face-connected robot every n_i >= 1, and "
+        "sum (n_i + 1) = N + 2E, E the face contacts. So when no local reward is negative "
+        "(the example: modules 1-10 at 0, the rest >= 0):\n",
+        "`R^ >= 2 sum R_i / (N + 2E) = 2R / (1 + n)`, with n = 2E / N the mean number of face "
+        "neighbours,\n",
+        f"and E <= 2N - ceil(2 sqrt N) = {e} for N = {n} (the most contacts {n} lattice "
+        f"cells can have, the 5x3 rectangle's; Harary and Harborth 1976). The example has "
+        f"R = {R:g}, sum R = {n * R:g}: R^ >= {2 * n * R:g} / {n + 2 * e} = "
+        f"{paper_floor():.2f}, against the paper's {agreed:g} (R^/R >= {2 * n / (n + 2 * e):.2f}"
+        f" for every such configuration; the example's is {agreed / R:.2f}). The columns "
+        f"'no R_i < 0' to 'R^ >= floor' check the floor on this run's own configurations "
+        f"(to {FLOOR_SLACK:g}, the agreement's stopping short of its limit).\n",
+        f"The alternative limit we have, the plain mean (`--agreement pairwise`, and "
+        f"`flood-mean` exactly), gives R^ = R = {R:g}, further from {agreed:g}; it is what "
+        f"common-reward learns from (agree-reward with flood-mean is common-reward bit for "
+        f"bit), so that arm is already here beside agree-reward. Reaching {agreed:g} needs "
+        f"the zero-reward modules to weigh on average at least "
+        f"{R / agreed:.1f} times a one-neighbour module (for any weight w_i = w(n_i) that does "
+        f"not fall with n_i, R^ >= w(1) sum R / sum w_i), where n_i + 1 gives at most "
+        f"{(n + 2 * e) / (2 * n):.2f}. So our Alg. 2 differs from the paper's here: ours is "
+        f"the algorithm the paper prints, and no setting of ours makes {agreed:g}; the paper "
+        f"does not say how its simulator agreed.\n"]
+
+
 def _fig3b(r: Report, h: dict) -> list[str]:
     return ["## Fig. 3b: stuck test runs of the Fig. 2a policies\n",
             f"Mean number of stuck (non-gait) test runs out of 10, ± standard error (SE) over "
             f"the {r.seeds} learned policies. The paper's numbers are not in our copy; its "
             f"finding is that all three conditions give similar numbers. Rows marked * are not "
             f"in the paper.\n",
-            md_table(["condition", "stuck of 10", "per policy"],
+            md_table(["condition", "stuck of 10, mean ± SE", "per policy"],
                      [[x["condition"] + ("" if x["in_paper"] else " *"),
                        f"{x['stuck_mean']:.1f} ± {x['stuck_se']:.1f}",
                        " ".join(map(str, x["per_policy"]))] for x in r.tables.fig3b]),
@@ -343,7 +383,8 @@ def _table1(r: Report, h: dict) -> list[str]:
             f"Mean number of non-gait test runs out of 10, ± standard error (SE) over the "
             f"learned policies (ours: n = {r.seeds}; the paper's: n = 10), as the paper gives "
             f"them; ours beside the paper's.\n",
-            md_table(["", "15 mods, T=50: ours", "paper", "20 mods, T=100: ours", "paper"],
+            md_table(["", "15 mods, T=50: ours, mean ± SE", "paper, mean ± SE",
+                      "20 mods, T=100: ours, mean ± SE", "paper, mean ± SE"],
                      [[TABLE1_NAMES[x["condition"]],
                        f"{x['ours_15']:.1f} ± {x['ours_15_se']:.1f}",
                        f"{x['paper_15']:g} ± {x['paper_15_se']:g}",

@@ -160,9 +160,10 @@ def write(out: Path, profile: Profile, seeds: int, D: dict[str, ArmData], timing
         w = welch(f["dgaps"], f["common-reward"])
         rows.append([s] + [num(mean_se(f[c])[0]) if c in f else None for c in FIG2]
                     + [num(mean_se(f[c])[1]) if c in f else None for c in FIG2]
-                    + [sig(w.p, 4), num(rnd[s][0])])
+                    + [sig(w.p, 4), num(rnd[s][0]), num(w.diff)] + [num(x) for x in w.ci()])
     header = (["setting"] + [f"{c}_final" for c in FIG2] + [f"{c}_se" for c in FIG2]
-              + ["p_dgaps_vs_common_reward", "random_policy"])
+              + ["p_dgaps_vs_common_reward", "random_policy", "dgaps_minus_common_reward",
+                 "ci95_low", "ci95_high"])
     write_csv(out / "sensitivity.csv", header, rows)
     write_csv(out / "verdicts.csv", ["setting", "claim", "verdict", "evidence"],
               [[s, k, v, e] for s, vs in verdicts.items() for k, (v, e) in vs.items()])
@@ -210,15 +211,21 @@ def markdown(profile, seeds, D, rows, verdicts, rnd, timing, picture, h) -> str:
          f"common-reward (uncorrected; the verdicts below use Holm over each setting's "
          f"tests); and a uniform random policy's displacement under the same setting (200 "
          f"episodes).\n",
-         md_table(["setting", "dgaps", "common-reward", "agree-reward", "p (dgaps vs common)",
-                   "random policy"],
+         md_table(["setting", "dgaps", "common-reward", "agree-reward",
+                   "dgaps - common-reward [95% CI]", "p (dgaps vs common)", "random policy"],
                   [[r[0]] + [f"{r[1 + i]:.2f} ± {r[4 + i]:.2f} (SE)" if r[1 + i] is not None
-                             else "-" for i in range(3)] + [p_text(r[7]), r[8]] for r in rows]),
+                             else "-" for i in range(3)]
+                   + [f"{r[9]:+.2f} [{r[10]:+.2f}, {r[11]:+.2f}]", p_text(r[7]), r[8]]
+                   for r in rows]),
          "\n## Verdicts per setting\n",
          md_table(["claim"] + list(SETTINGS),
                   [[name] + [verdicts[s][cid][0] if cid in verdicts[s] else "-"
                              for s in SETTINGS] for cid, name in CLAIM_NAMES.items()]),
-         "\n## Which claims depend on which choice\n"]
+         "\nFig. 4a is judged here after 3,000 episodes; the `paper` profile judges it "
+         "after 10,000 and on the first 3,000 of those runs "
+         "([`docs/results/paper/`](../paper/report.md), `4a-agree-eq-central` and "
+         "`4a-agree-eq-central-3000`).\n",
+         "## Which claims depend on which choice\n"]
     L += depends(verdicts)
     L += ["", _dgaps_story(D, verdicts, rnd, picture), "\n## Evidence\n"]
     for s, vs in verdicts.items():

@@ -52,6 +52,15 @@ class Evidence:
         t = learning_times(self.D, keys)
         return [t[k] for k in keys]
 
+    def early(self, n: int, keys) -> "Evidence | None":
+        """This table's evidence with the arms ``keys`` cut to their first ``n`` episodes
+        (``ArmData.prefix``), its tests counted with this table's; None when a run is
+        shorter or its curve is not kept."""
+        cut = {k: self.D[k].prefix(n) for k in keys}
+        if any(a is None for a in cut.values()):
+            return None
+        return Evidence({**self.D, **cut}, self.random, self.holm_p, self.tested)
+
     def compare(self, a, b, margin: float | None = None) -> Comparison:
         """A against B (the reference): Welch, and the equivalence test against ``margin``
         (MARGIN times B's mean if None); two p-values of the table."""
@@ -98,6 +107,15 @@ def diff_text(c: Comparison, digits=2) -> str:
     return (f"difference {w.diff:{f}} [95% CI {lo:{f}}, {hi:{f}}], margin ±{c.margin:.{digits}f}"
             f"; Welch p = {p_text(w)} (Holm {p_text(c.p_difference)}), equivalence p = "
             f"{p_text(tost_p(w, c.margin))} (Holm {p_text(c.p_equivalence)})")
+
+
+def raw_diff_text(w, digits=2) -> str:
+    """A - B with its 95% Welch CI and the raw p, for a number beside a verdict that is no
+    test of it (and so not in the table's correction)."""
+    lo, hi = w.ci()
+    f = f"+.{digits}f"
+    return (f"difference {w.diff:{f}} [95% CI {lo:{f}}, {hi:{f}}], Welch p = {p_text(w)}, "
+            f"uncorrected: not part of the verdict")
 
 
 def better(ev: Evidence, a, b, higher=True, margin: float | None = None):
