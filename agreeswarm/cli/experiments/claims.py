@@ -265,17 +265,29 @@ FIG4A_WHY = ("MODEL.md reads Fig. 4's rates as already scaled (alpha_scale = 1) 
 EARLY = 3000  # the sensitivity (and quick) profiles' Fig. 4 length
 
 
-def _matches_central(ev: Evidence) -> tuple[str, str]:
+def _matches_central(ev: Evidence):
+    """(verdict, evidence, the finals' comparison) of Fig. 4a's claim."""
     fa, fc = ev.finals("fig4a/agree-all"), ev.finals("fig4a/centralized")
     la, lc = ev.lt("fig4a/agree-all", "fig4a/centralized")
     va, wa = same(ev, fa, fc)
     vb, wb = same(ev, la, lc)
     return both(va, vb), (f"final agree-all {ms(fa)} vs centralized {ms(fc)} ({diff_text(wa)}); "
-                          f"learning time {ms(la, 0)} vs {ms(lc, 0)} ({diff_text(wb, 0)})")
+                          f"learning time {ms(la, 0)} vs {ms(lc, 0)} ({diff_text(wb, 0)})"), wa
+
+
+def _family_note(c) -> str:
+    """When the finals differ before the table's correction but not after it: which other
+    family may decide them."""
+    lo, hi = c.welch.ci()
+    if not (c.measurable and (lo > 0 or hi < 0)) or c.above or c.below:
+        return ""
+    return (" The 95% CI of the finals' difference excludes 0 before the correction, not "
+            "after Holm over this table's tests; the sensitivity report's default setting, "
+            "the same episodes with Holm over that setting's fewer tests, may decide it.")
 
 
 def agreement_matches_central(ev: Evidence) -> Claim:
-    v, evidence = _matches_central(ev)
+    v, evidence, _ = _matches_central(ev)
     return claim("4a-agree-eq-central", "Sect. 4.4, Fig. 4a", FIG4A_CLAIM, v,
                  f"after {ev.D['fig4a/agree-all'].episodes:,} episodes: {evidence}",
                  why_not=FIG4A_WHY)
@@ -285,12 +297,12 @@ def agreement_matches_central_early(ev: Evidence) -> Claim:
     """Fig. 4a's claim on the first 3,000 episodes of the same runs, where the
     sensitivity profile judges it."""
     cut = ev.early(EARLY, ("fig4a/agree-all", "fig4a/centralized"))
-    v, evidence = (NA, f"the runs are shorter than {EARLY:,} episodes") if cut is None else (
-        _matches_central(cut))
+    v, evidence, c = (NA, f"the runs are shorter than {EARLY:,} episodes", None) \
+        if cut is None else _matches_central(cut)
     return claim("4a-agree-eq-central-3000", f"Sect. 4.4, Fig. 4a, at {EARLY:,} episodes",
                  FIG4A_CLAIM, v, f"the first {EARLY:,} episodes of the same runs (the "
                  f"sensitivity profile's length; finals: their last {EARLY // 10:,}): "
-                 + evidence, why_not=FIG4A_WHY)
+                 + evidence, why_not=FIG4A_WHY + (_family_note(c) if c else ""))
 
 
 def agreement_below_central_20(ev: Evidence) -> Claim:

@@ -224,7 +224,10 @@ def markdown(profile, seeds, D, rows, verdicts, rnd, timing, picture, h) -> str:
          "\nFig. 4a is judged here after 3,000 episodes; the `paper` profile judges it "
          "after 10,000 and on the first 3,000 of those runs "
          "([`docs/results/paper/`](../paper/report.md), `4a-agree-eq-central` and "
-         "`4a-agree-eq-central-3000`).\n",
+         "`4a-agree-eq-central-3000`). The default's runs and those first 3,000 episodes "
+         "are the same episodes (a run's first n episodes are a run of n), but Holm "
+         "corrects here over one setting's tests and there over the whole verdict table, "
+         "so a difference can be significant here and undecided there.\n",
          "## Which claims depend on which choice\n"]
     L += depends(verdicts)
     L += ["", _dgaps_story(D, verdicts, rnd, picture), "\n## Evidence\n"]
