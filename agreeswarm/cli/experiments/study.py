@@ -259,15 +259,6 @@ def plan_text(rows: list[list], jobs: int) -> str:
     return "\n".join(lines)
 
 
-def python_loop_s(n: int = 20_000_000) -> float:
-    """Seconds of ``for _ in range(n): pass``: how fast the machine is just now (the
-    benchmarks' yardstick, benchmarks/harness.py)."""
-    t = time.perf_counter()
-    for _ in range(n):
-        pass
-    return time.perf_counter() - t
-
-
 def dry_run(out: Path, prof: Profile, seeds: int, jobs: int, progress: bool) -> dict:
     """No runs: the engine's speed at each arm measured (``probe``), the plan printed."""
     S = SETUPS[prof.name]

@@ -9,12 +9,12 @@ import time
 from pathlib import Path
 
 from ...files.outputs import provenance, write_json
+from ...files.progress import python_loop_s
 from .analysis import num
 from .arms import Profile
 from .report import write_csv
 from .scaling import MARGIN
-from .study import (SETUPS, SIZES, Setup, choose_alpha, planned, python_loop_s, steps_for,
-                    sweep_rows)
+from .study import SETUPS, SIZES, Setup, choose_alpha, planned, steps_for, sweep_rows
 from .study_report import (CURVE_HEADER, RUN_HEADER, VERDICT_HEADER, _csv, budget_rows,
                            check_rows, curve_rows, hist_rows, read_all, run_row, swarm_checks,
                            traffic_rows, verdict_rows, verdict_tables, with_times)
