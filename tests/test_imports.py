@@ -240,3 +240,13 @@ def test_every_import_of_the_package_is_there():
                 stale += [f"{p.relative_to(ROOT)}: {n}" for n in names
                           if n.split(".")[0] == "agreeswarm" and n not in known]
     assert not stale, f"imports of modules that are not there: {stale}"
+
+
+def test_every_file_the_docs_name_is_there():
+    """The README, MODEL.md and docs/ name source files by their paths (a move that left
+    one behind would send a reader nowhere)."""
+    texts = [ROOT / "README.md", ROOT / "MODEL.md", *(ROOT / "docs").glob("*.md")]
+    path = re.compile(r"(?:agreeswarm|world_server|module_node|benchmarks|tests)/[\w/]+\.py")
+    missing = sorted({f"{t.relative_to(ROOT)}: {m}" for t in texts
+                      for m in path.findall(t.read_text()) if not (ROOT / m).exists()})
+    assert not missing, f"named in the docs, not there: {missing}"
