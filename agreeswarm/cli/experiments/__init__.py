@@ -91,41 +91,49 @@ def reproduce(profile: str | Profile, out: str | Path, jobs: int | None = None,
         tasks = plan(out, prof, n_seeds, arms_of(prof))
         if report_only:
             return report_again(out, prof, n_seeds, tasks, jobs, progress, t0)
-        done = [t for t in tasks if t.done()]
-        todo = [t for t in tasks if not t.done()]
-        loop0 = _loop(progress)
-        with runner(scheduler, jobs) as where:
-            if progress:
-                print(f"reproduce: profile {prof.name}, {len(tasks)} runs "
-                      f"({len(arms_of(prof))} arms x {n_seeds} seeds): {len(done)} done "
-                      f"already, {len(todo)} to run on {where.label}"
-                      + (f" ({cleaned} unfinished removed)" if cleaned else ""),
-                      file=sys.stderr)
-            failures = run_tasks(todo, where, progress, len(done), tensorboard, rerun)
-        t_runs = time.perf_counter() - t0
-        loops = [round(loop0, 2), round(_loop(progress), 2)]
-        result = {"runs": len(tasks), "skipped": len(done), "ran": len(todo) - len(failures),
-                  "failed": [(str(t.final), msg) for t, msg in failures],
-                  "run_seconds": round(t_runs, 1), "jobs": jobs, "out": str(out),
-                  "scheduler": scheduler}
-        if failures:
-            return result
-        if todo:
-            record_runs(out, {"finished": time.strftime("%Y-%m-%d %H:%M:%S"),
-                              "run_seconds": round(t_runs, 1), "jobs": jobs, "ran": len(todo),
-                              "skipped": len(done), "loop_s": loops, "nice": os.nice(0)})
-        if report:
-            timing = {"total_seconds": None, "run_seconds": round(t_runs, 1), "jobs": jobs,
-                      "ran": len(todo), "skipped": len(done), "loop_s": loops,
-                      "runs_made": runs_made(out)}
-            D = analyse(out, prof, n_seeds, jobs, progress)
-            # the report records this invocation's whole time: writing it takes no more
-            timing["total_seconds"] = round(time.perf_counter() - t0, 1)
-            write_report(out, prof, n_seeds, D, timing)
-        result["total_seconds"] = round(time.perf_counter() - t0, 1)
-        return result
+        return _run_and_report(out, prof, n_seeds, tasks, jobs, progress, scheduler,
+                               tensorboard, rerun, report, cleaned, t0)
     finally:
         lock.unlink(missing_ok=True)
+
+
+def _run_and_report(out: Path, prof: Profile, n_seeds: int, tasks, jobs: int, progress: bool,
+                    scheduler: str | None, tensorboard: int | None, rerun: int | None,
+                    report: bool, cleaned: int, t0: float) -> dict:
+    """The runs not made yet, on the pool or the cluster; then, all made, the report."""
+    done = [t for t in tasks if t.done()]
+    todo = [t for t in tasks if not t.done()]
+    loop0 = _loop(progress)
+    with runner(scheduler, jobs) as where:
+        if progress:
+            print(f"reproduce: profile {prof.name}, {len(tasks)} runs "
+                  f"({len(arms_of(prof))} arms x {n_seeds} seeds): {len(done)} done "
+                  f"already, {len(todo)} to run on {where.label}"
+                  + (f" ({cleaned} unfinished removed)" if cleaned else ""),
+                  file=sys.stderr)
+        failures = run_tasks(todo, where, progress, len(done), tensorboard, rerun)
+    t_runs = time.perf_counter() - t0
+    loops = [round(loop0, 2), round(_loop(progress), 2)]
+    result = {"runs": len(tasks), "skipped": len(done), "ran": len(todo) - len(failures),
+              "failed": [(str(t.final), msg) for t, msg in failures],
+              "run_seconds": round(t_runs, 1), "jobs": jobs, "out": str(out),
+              "scheduler": scheduler}
+    if failures:
+        return result
+    if todo:
+        record_runs(out, {"finished": time.strftime("%Y-%m-%d %H:%M:%S"),
+                          "run_seconds": round(t_runs, 1), "jobs": jobs, "ran": len(todo),
+                          "skipped": len(done), "loop_s": loops, "nice": os.nice(0)})
+    if report:
+        timing = {"total_seconds": None, "run_seconds": round(t_runs, 1), "jobs": jobs,
+                  "ran": len(todo), "skipped": len(done), "loop_s": loops,
+                  "runs_made": runs_made(out)}
+        D = analyse(out, prof, n_seeds, jobs, progress)
+        # the report records this invocation's whole time: writing it takes no more
+        timing["total_seconds"] = round(time.perf_counter() - t0, 1)
+        write_report(out, prof, n_seeds, D, timing)
+    result["total_seconds"] = round(time.perf_counter() - t0, 1)
+    return result
 
 
 def report_again(out: Path, prof: Profile, seeds: int, tasks, jobs: int, progress: bool,
