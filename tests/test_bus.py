@@ -296,14 +296,14 @@ def _rows():
             __import__("struct").pack("<10d", *d[o]) for o in sorted(d))))
 
 
-def _messages():
-    """(kind, fields, the tallies' counts or None) of every kind in the table."""
+def _messages(name: str):
+    """(kind, fields, the tallies' counts or None) of kind ``name``."""
     from hypothesis import strategies as st
     by_type = _strategies()
 
     @st.composite
     def message(draw):
-        k = draw(st.sampled_from(list(kinds.TABLE.values())))
+        k = kinds.kind(name)
         names = {f.name for f in k.fields}
         fields = {f.name: draw(by_type[f.type]) for f in k.fields
                   if f.type in by_type and f.name not in {"ids", "Rs", "ws", "sigs"}}
@@ -326,21 +326,20 @@ def _messages():
     return message()
 
 
-def test_every_kind_round_trips_through_the_schema_and_the_decoder():
-    """Any payload that the checks pass, of every kind and with tallies of every width,
+@pytest.mark.parametrize("name", list(kinds.TABLE))
+def test_every_kind_round_trips_through_the_schema_and_the_decoder(name):
+    """Any payload that the checks pass, of each kind and with tallies of every width,
     decodes to what was encoded, and the zenoh-cli decoder shows it with no error and
     its tallies as the counts sent."""
     from hypothesis import HealthCheck, given, settings
 
     keys = Keys("x")
-    seen = set()
 
-    @settings(max_examples=400, deadline=None, database=None,
+    @settings(max_examples=40, deadline=None, database=None,
               suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
-    @given(_messages())
+    @given(_messages(name))
     def check(sample):
         kind, fields, counts = sample
-        seen.add(kind)
         payload = encode(kind, RUN, **fields)
         msg = decode(kind, payload, RUN, N, fields.get("src"))
         assert {k: getattr(msg, k) for k in fields} == fields
@@ -354,4 +353,3 @@ def test_every_kind_round_trips_through_the_schema_and_the_decoder():
             assert shown["tallies"] == counts
 
     check()
-    assert seen == set(kinds.TABLE), sorted(set(kinds.TABLE) - seen)
