@@ -167,15 +167,24 @@ class Inbox:
         queued.append((src, fields))
         return Filed.NEW
 
+    def _of_my_episode(self, m, e: int, wanted: bool, what: str, verb: str) -> Filed | None:
+        """None for a module's message of my episode ``e`` that my condition takes
+        (``wanted``); else how it is filed: late (another generation), or a copy from a
+        module that still waits for mine of an episode over. Any other is refused."""
+        if not self._current(m, what):
+            return Filed.LATE
+        if wanted and m.e < e:
+            return Filed.COPY
+        if not wanted or m.e != e:
+            raise BadMessage(f"{what} of episode {m.e} {verb} not expected now")
+        return None
+
     def file_counts(self, m, src: int, e: int, gathers: bool) -> Filed:
         """Another module's own counts during my episode ``e`` (``gathers``: my condition
         uses them)."""
-        if not self._current(m, "counts"):
-            return Filed.LATE
-        if gathers and m.e < e:
-            return Filed.COPY  # a module that still waits for mine of an episode over
-        if not gathers or m.e != e:
-            raise BadMessage(f"counts of episode {m.e} are not expected now")
+        early = self._of_my_episode(m, e, gathers, "counts", "are")
+        if early is not None:
+            return early
         got = Values.from_tallies(0.0, m.cells, m.tallies, True)
         if src in self.counts:
             if np.array_equal(self.counts[src].x, got.x):
@@ -187,12 +196,9 @@ class Inbox:
     def file_theta(self, m, src: int, e: int, averages: bool) -> Filed:
         """A neighbour's theta after its update of episode ``m.e``, during my episode ``e``
         (``averages``: my condition averages theta). It may come before my own update."""
-        if not self._current(m, "a theta"):
-            return Filed.LATE
-        if averages and m.e < e:
-            return Filed.COPY  # a neighbour that still waits for mine of an episode over
-        if not averages or m.e != e:
-            raise BadMessage(f"a theta of episode {m.e} is not expected now")
+        early = self._of_my_episode(m, e, averages, "a theta", "is")
+        if early is not None:
+            return early
         got = (m.theta, m.degree)
         if src in self.thetas:
             if self.thetas[src] == got:
