@@ -251,8 +251,8 @@ def _strategies():
         K.OBSERVATION: st.integers(0, 255), K.PHASE: st.integers(0, 7), K.FLOAT: floats,
         K.OPT_FLOAT: st.none() | floats, K.BOOL: st.booleans(), K.STR: st.text(max_size=20),
         K.STAGE: st.sampled_from(K.STAGES),
-        K.MAP: st.dictionaries(st.text(max_size=8), st.integers() | floats | st.text(),
-                               max_size=4),
+        K.MAP: st.dictionaries(st.text(max_size=8),  # msgpack's ints: 64 bits at most
+                               st.integers(-2**63, 2**63 - 1) | floats | st.text(), max_size=4),
         K.LINKS: st.lists(st.integers(-1, N - 1), max_size=8),
         K.IDS: st.sets(ids).map(sorted), K.FLOATS: st.lists(floats, max_size=6),
         K.WEIGHTS: st.lists(st.floats(1e-300, 1e300), max_size=6),

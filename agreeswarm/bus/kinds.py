@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 from typing import Callable, NamedTuple
 
 # the layouts of counts on the wire, and their one codec (re-exported for the table)
-from ..rules.tallies import CELLS, ROW_WIDTH, TALLY_TYPES, tallies_layout, tally_width  # noqa: F401
+from ..rules.tallies import CELLS, ROW_WIDTH, tallies_layout
 
 PROTOCOL = 6  # the wire's version: every payload's first element
 
