@@ -94,20 +94,48 @@ def test_later_learning_uses_the_learning_times():
                    fig2_agree_reward=slow) == C.NOT
 
 
-@pytest.mark.parametrize("dgaps, want", [(1.0, C.REPRODUCED), (1.1, C.PARTLY), (2.0, C.PARTLY),
-                                         (2.1, C.NOT)])
-def test_dgaps_near_random_flips_at_a_quarter_and_a_half_of_the_way(dgaps, want):
-    # random 0, common-reward 4: a quarter of the way is 1, half is 2
-    assert verdict(C.dgaps_near_random, fig2_dgaps=runs(dgaps),
+@pytest.mark.parametrize("dgaps, want", [(tight(0.5), C.REPRODUCED), (tight(0.95), C.REPRODUCED),
+                                         (tight(1.05), C.NOT), (tight(2.0), C.NOT),
+                                         (runs(0.5), C.INCONCLUSIVE)])
+def test_dgaps_near_random_is_equivalence_within_a_quarter_of_the_way(dgaps, want):
+    # random 0 (n = 200, no spread here), common-reward 4: the margin is a quarter, 1.
+    # Runs 0.02 apart decide it on either side of 1; runs 1.6 apart (SD) at 0.5 cannot
+    assert verdict(C.dgaps_near_random, fig2_dgaps=dgaps,
                    fig2_common_reward=runs(4.0)) == want
 
 
-@pytest.mark.parametrize("share, want", [(0.5, C.REPRODUCED), (0.49, C.PARTLY),
-                                         (0.25, C.PARTLY), (0.24, C.NOT)])
-def test_agreement_above_common_flips_at_half_and_a_quarter_of_the_curve(share, want):
-    above = np.where(np.arange(EPISODES) < share * EPISODES, 2.0, 0.0)
-    assert verdict(C.agreement_above_common, fig2_agree_reward=runs(3.0, curve=above),
+def test_dgaps_near_random_reads_the_random_policy_as_a_sample():
+    ev = evidence(fig2_dgaps=tight(0.5), fig2_common_reward=runs(4.0))
+    ev.random[15] = (0.5, 0.2)  # SE 0.2 over 200 tests: SD 2.8
+    c = C.judged([C.dgaps_near_random], ev)[0]
+    assert c.verdict == C.REPRODUCED and "0.50 ± 0.20 (SE, n = 200)" in c.evidence
+    ev.random[15] = (0.5, 2.0)  # SD 28: the baseline too spread to show equivalence
+    assert C.judged([C.dgaps_near_random], ev)[0].verdict == C.INCONCLUSIVE
+
+
+def _per_run(values):
+    """Each run's smoothed curve flat at its value: the runs' areas are ``values``."""
+    return np.asarray(values, float)[:, None] * np.ones((5, EPISODES))
+
+
+@pytest.mark.parametrize("areas, want", [([1.2] * 5, C.REPRODUCED), ([1.0] * 5, C.NOT),
+                                         ([0.8] * 5, C.NOT),
+                                         ([-0.9, 3.1, 1.1, 2.1, 0.1], C.INCONCLUSIVE)])
+def test_agreement_above_common_compares_the_areas_under_the_runs_curves(areas, want):
+    # common-reward's runs at 1 every episode; agree-reward's per run as given: above,
+    # equal (equivalent within 10%: not better), below, and too spread to tell
+    assert verdict(C.agreement_above_common, fig2_agree_reward=runs(3.0, curve=_per_run(areas)),
                    fig2_common_reward=runs(3.0, curve=np.ones(EPISODES))) == want
+
+
+def test_agreement_above_common_ranks_its_runs_by_area_not_by_share_of_episodes():
+    # above common-reward in the first 60% of the episodes, far below after: a larger share,
+    # a smaller area
+    curve = np.where(np.arange(EPISODES) < 0.6 * EPISODES, 1.1, 0.0)
+    c = C.judged([C.agreement_above_common], evidence(
+        fig2_agree_reward=runs(3.0, curve=curve),
+        fig2_common_reward=runs(3.0, curve=np.ones(EPISODES))))[0]
+    assert c.verdict == C.NOT and "in 60% of the episodes" in c.evidence
 
 
 def _configs(n_below, n_above, ratio_below=0.5):
@@ -241,17 +269,43 @@ def test_agreement_below_central_at_20_modules():
                    fig4b_agree_all=runs(6.5)) == C.NOT
 
 
-@pytest.mark.parametrize("checks, want", [(4, C.REPRODUCED), (2, C.PARTLY), (1, C.NOT)])
-def test_table1_counts_its_four_checks(checks, want):
-    # all four hold: dgaps 10/10, centralized 1 -> 3, agreement 2 -> 4
-    s = {"fig4a_dgaps": 10, "fig4b_dgaps": 10, "fig4a_centralized": 1, "fig4b_centralized": 3,
-         "fig4a_agree_all": 2, "fig4b_agree_all": 4}
-    if checks <= 2:  # break "DGAPS >= 9" and "centralized <= agreement"
-        s.update(fig4a_dgaps=5, fig4a_centralized=3, fig4b_centralized=3.5)
-    if checks == 1:  # and "more at 20 than 15"
-        s.update(fig4b_agree_all=1, fig4b_centralized=2)
-    ev = evidence(**{k: runs(3.0, stuck=v) for k, v in s.items()})
-    assert C.table1_nongait(ev).verdict == want
+HOLDS = {"fig4a_dgaps": 10, "fig4b_dgaps": 10, "fig4a_centralized": 1, "fig4b_centralized": 3,
+         "fig4a_agree_all": 2, "fig4b_agree_all": 4}  # every part of Table 1 holds
+WIDE = [2.0, 9.0, 5.0, 8.0, 3.0]  # SD 3: no part decided
+
+
+@pytest.mark.parametrize("change, want", [
+    ({}, C.REPRODUCED),
+    ({"fig4a_dgaps": 5}, C.PARTLY),  # DGAPS not always stuck at 15
+    ({"fig4a_dgaps": 9.5}, C.REPRODUCED),  # within one test of 10
+    ({"fig4a_dgaps": 5, "fig4b_dgaps": 5, "fig4a_agree_all": 1, "fig4b_agree_all": 0.5,
+      "fig4a_centralized": 6, "fig4b_centralized": 4}, C.NOT),  # every part fails
+    ({k: WIDE for k in HOLDS}, C.INCONCLUSIVE)])
+def test_table1_tests_each_part_and_needs_them_all(change, want):
+    ev = evidence(**{k: runs(3.0, stuck=v) for k, v in {**HOLDS, **change}.items()})
+    assert C.judged([C.table1_nongait], ev)[0].verdict == want
+
+
+def test_table1_at_15_modules_tests_the_parts_without_20():
+    parts = C.table1_parts(evidence(**{k: runs(3.0, stuck=v) for k, v in HOLDS.items()}),
+                           sizes=("fig4a",))
+    assert [name for name, _, _ in parts] == ["DGAPS stuck in 10 of 10 at 15",
+                                              "agreement above centralized at 15",
+                                              "centralized below 5 of 10 at 15"]
+    assert all(v == C.REPRODUCED for _, v, _ in parts)
+
+
+def test_the_family_note_names_a_difference_that_holm_takes_away():
+    from agreeswarm.cli.experiments.stats import compare, welch
+    a, b = np.array([3.0, 3.1, 3.2, 3.3, 3.4]), np.array([2.0, 2.1, 2.2, 2.3, 2.4])
+    w = welch(a, b)
+    assert w.p < 0.05  # the 95% CI excludes 0 before any correction
+    lost = compare(w, 0.1 * w.mean_b, adjusted=(1.0, 0.2))  # not significant after Holm
+    kept = compare(w, 0.1 * w.mean_b, adjusted=(1.0, 0.01))
+    assert "excludes 0 before the correction" in C._family_note(lost)
+    assert C._family_note(kept) == ""
+    same = compare(welch(a, a + 0.01), 0.3, adjusted=(0.01, 1.0))  # CI spans 0: no note
+    assert C._family_note(same) == ""
 
 
 def test_compact_gaits_compares_the_neighbours_of_gait_tests():

@@ -164,7 +164,10 @@ def floor_summary(tests: list[dict]) -> dict:
             "floor_holds": all(t["agreed_T"] >= f - FLOOR_SLACK for t, f in zip(fl, floors))}
 
 
-def random_policy_baseline(modules: int, tests: int = 200,
+RANDOM_TESTS = 200  # test episodes of the uniform random policy, for its baseline
+
+
+def random_policy_baseline(modules: int, tests: int = RANDOM_TESTS,
                            physics: dict | None = None) -> tuple[float, float]:
     """(mean, s.e.) CoM displacement after T steps of the uniform random policy, under
     the world's choices ``physics`` (RunConfig fields; MODEL.md's defaults if None)."""

@@ -14,11 +14,13 @@ import math
 import numpy as np
 
 from .stats import welch
-from .analysis import (LEARNED_FRACTION, PAPER_FIG3A, floor_summary, max_face_contacts,
-                       paper_floor)
+from .analysis import (LEARNED_FRACTION, PAPER_FIG3A, RANDOM_TESTS, floor_summary,
+                       max_face_contacts, paper_floor)
+from .stats import Spread
 from .verdicts import (ALPHA, INCONCLUSIVE, NA, NOT, PARTLY, REPRODUCED,  # noqa: F401
-                       SUPPORTED, THRESHOLDS, Claim, Evidence, better, both, claim,
-                       diff_text, judged, ms, p_text, raw_diff_text, same)
+                       SUPPORTED, TABLE1_MARGIN, THRESHOLDS, Claim, Evidence, all_of, better,
+                       both, claim, constant, diff_text, judged, ms, p_text, raw_diff_text,
+                       same)
 
 # --- Sect. 4.3, Fig. 2a ---------------------------------------------------------------------
 
@@ -85,19 +87,25 @@ def step_learns_later(ev: Evidence) -> Claim:
                 "per step, agree-reward-step's reward is close to the converged one.")
 
 
+def random_spread(ev: Evidence, modules: int = 15) -> Spread:
+    """The uniform random policy's baseline as a sample: its mean, SD and number of tests."""
+    mean, se = ev.random[modules]
+    return Spread(mean, se * math.sqrt(RANDOM_TESTS), RANDOM_TESTS)
+
+
 def dgaps_near_random(ev: Evidence) -> Claim:
     f_dg, f_cr = ev.finals("fig2/dgaps"), ev.finals("fig2/common-reward")
-    dg, cr = float(np.mean(f_dg)), float(np.mean(f_cr))
-    r15, r15_se = ev.random[15]
-    span = cr - r15
-    frac = (dg - r15) / span if span > 0 else math.nan
-    v = NA if not math.isfinite(frac) else (
-        REPRODUCED if frac <= 0.25 else PARTLY if frac <= 0.5 else NOT)
-    evidence = (f"dgaps final {ms(f_dg)}; uniform random policy {r15:.2f} ± {r15_se:.2f} "
-                f"(SE, n = 200); "
-                f"common-reward {ms(f_cr)}; dgaps covers {frac:.0%} of the way from random to "
-                f"common-reward" if math.isfinite(frac) else
-                f"dgaps final {ms(f_dg)}; common-reward does not beat the random policy")
+    rnd = random_spread(ev)
+    span = float(np.mean(f_cr)) - rnd.mean
+    if span > 0:  # equivalent to random within a quarter of the way to common-reward
+        v, c = same(ev, f_dg, rnd, margin=0.25 * span)
+        frac = (float(np.mean(f_dg)) - rnd.mean) / span
+        evidence = (f"dgaps final {ms(f_dg)}; uniform random policy {rnd.mean:.2f} ± "
+                    f"{rnd.se:.2f} (SE, n = {rnd.n}); common-reward {ms(f_cr)}; dgaps covers "
+                    f"{frac:.0%} of the way from random to common-reward; against random: "
+                    f"{diff_text(c)}")
+    else:
+        v, evidence = NA, f"dgaps final {ms(f_dg)}; common-reward does not beat the random policy"
     return claim(
         "2a-dgaps-random", "Sect. 4.3, Fig. 2a",
         "Basic DGAPS with no agreement fails to learn anything beyond essentially a random "
@@ -111,16 +119,17 @@ def dgaps_near_random(ev: Evidence) -> Claim:
 
 
 def agreement_above_common(ev: Evidence) -> Claim:
-    sa = ev.D["fig2/agree-reward"].smoothed.mean(axis=0)
-    sc = ev.D["fig2/common-reward"].smoothed.mean(axis=0)
-    above = float(np.mean(sa > sc))
-    v = REPRODUCED if above >= 0.5 else PARTLY if above >= 0.25 else NOT
+    a, c = ev.D["fig2/agree-reward"].smoothed, ev.D["fig2/common-reward"].smoothed
+    area_a, area_c = np.nanmean(a, axis=1), np.nanmean(c, axis=1)  # per run, per episode
+    v, w = better(ev, area_a, area_c)
+    above = float(np.mean(np.nanmean(a, axis=0) > np.nanmean(c, axis=0)))
     return claim(
         "2a-agree-above-common", "Sect. 4.3, Fig. 2a",
         "Agreement at the end of each episode seems to learn better than the given common "
         "average R for much of the learning curve.", v,
-        f"the mean smoothed agree-reward curve is above common-reward's in {above:.0%} of "
-        f"{ev.D['fig2/dgaps'].episodes} episodes",
+        f"each run's smoothed curve averaged over its {ev.D['fig2/dgaps'].episodes} "
+        f"episodes: agree-reward {ms(area_a)} vs common-reward {ms(area_c)} ({diff_text(w)}); "
+        f"the mean curves in that order in {above:.0%} of the episodes (shown, not tested)",
         why_not="The paper itself gives this as an impression ('seems'), without a test.")
 
 
@@ -328,27 +337,46 @@ def agreement_below_central_20(ev: Evidence) -> Claim:
                   "two, which MODEL.md's reading rules out.")
 
 
-TABLE1_CHECKS = ["DGAPS >= 9/10 at both sizes", "centralized <= agreement at both sizes",
-                 "more non-gait runs at 20 than 15 modules", "centralized < 5/10 at 15 modules"]
+def table1_parts(ev: Evidence, sizes=("fig4a", "fig4b")) -> list[tuple[str, str, str]]:
+    """Table 1's parts as tests, (part, verdict, evidence), at the sizes given: fig4a is
+    15 modules, fig4b 20 (verdicts.THRESHOLDS states the rule)."""
+    stuck = {(s, k): ev.D[f"{s}/{k}"].stuck for s in sizes
+             for k in ("dgaps", "centralized", "agree-all")}
+    n_of = {"fig4a": 15, "fig4b": 20}
+    parts = []
+    for s in sizes:
+        v, c = same(ev, stuck[s, "dgaps"], constant(10), margin=TABLE1_MARGIN)
+        parts.append((f"DGAPS stuck in 10 of 10 at {n_of[s]}", v,
+                      f"{ms(stuck[s, 'dgaps'], 1)}; against 10: {diff_text(c, 1)}"))
+    for s in sizes:
+        v, c = better(ev, stuck[s, "agree-all"], stuck[s, "centralized"])
+        parts.append((f"agreement above centralized at {n_of[s]}", v,
+                      f"{ms(stuck[s, 'agree-all'], 1)} vs {ms(stuck[s, 'centralized'], 1)}; "
+                      f"{diff_text(c, 1)}"))
+    if len(sizes) == 2:
+        for k in ("centralized", "agree-all"):
+            v, c = better(ev, stuck["fig4b", k], stuck["fig4a", k])
+            parts.append((f"{k} above at 20 than at 15", v,
+                          f"{ms(stuck['fig4b', k], 1)} vs {ms(stuck['fig4a', k], 1)}; "
+                          f"{diff_text(c, 1)}"))
+    v, c = better(ev, stuck["fig4a", "centralized"], constant(5), higher=False)
+    parts.append(("centralized below 5 of 10 at 15", v,
+                  f"{ms(stuck['fig4a', 'centralized'], 1)}; against 5: {diff_text(c, 1)}"))
+    return parts
+
+
+def parts_text(parts) -> str:
+    return "; ".join(f"{name}: {v} ({evidence})" for name, v, evidence in parts)
 
 
 def table1_nongait(ev: Evidence) -> Claim:
-    m = {k: (float(np.mean(ev.D[f"fig4a/{k}"].stuck)), float(np.mean(ev.D[f"fig4b/{k}"].stuck)))
-         for k in ("dgaps", "centralized", "agree-all")}
-    checks = [m["dgaps"][0] >= 9 and m["dgaps"][1] >= 9,
-              m["centralized"][0] <= m["agree-all"][0] and m["centralized"][1] <= m["agree-all"][1],
-              m["centralized"][1] > m["centralized"][0] and m["agree-all"][1] > m["agree-all"][0],
-              m["centralized"][0] < 5]
-    k_ok = sum(checks)
-    v = REPRODUCED if k_ok == 4 else PARTLY if k_ok >= 2 else NOT
+    parts = table1_parts(ev)
     return claim(
         "t1-nongait", "Sect. 4.4, Table 1",
         "DGAPS always ends in non-gait local optima (10/10); agreement on reward and experience "
         "is slightly more likely to find non-gait optima than centralized GAPS; both more so "
-        "at 20 modules.", v,
-        "; ".join(f"{k}: {m[k][0]:.1f} / {m[k][1]:.1f}" for k in m) + " (15 / 20 modules). "
-        "Checks: " + ", ".join(f"{n} {'yes' if c else 'no'}"
-                               for n, c in zip(TABLE1_CHECKS, checks)),
+        "at 20 modules.", all_of(*(v for _, v, _ in parts)),
+        "stuck tests of 10 per policy, " + parts_text(parts),
         why_not=f"Our Fig. 4 policies learned {ev.D['fig4a/dgaps'].episodes:,} episodes (the "
                 f"paper's Fig. 4 shows 10,000), and our eval criterion (3T steps at the final "
                 f"beta, stuck when the CoM advances < 1 cell over the last T) may differ from "

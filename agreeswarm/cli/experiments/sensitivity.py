@@ -19,9 +19,10 @@ from ...files.outputs import provenance, write_json
 from .stats import mean_se, welch
 from .analysis import ArmData, num, random_policy_baseline, sig
 from .arms import SECT42, Arm, Profile, fig4_schedule
-from .claims import (NOT, REPRODUCED, Claim, Evidence, agreement_above_common,
-                     agreement_matches_central, agreement_matches_common, better, diff_text,
-                     dgaps_near_random, judged, ms, p_text)
+from .claims import (REPRODUCED, Claim, Evidence, agreement_above_common,
+                     agreement_matches_central, agreement_matches_common, all_of, better,
+                     diff_text, dgaps_near_random, judged, ms, p_text, parts_text,
+                     table1_parts)
 from .report import md_table, plot, timing_text, write_csv
 
 # setting -> the RunConfig fields it changes from the defaults
@@ -77,16 +78,10 @@ def _ordering(ev: Evidence) -> Claim:
 
 
 def _table1_15(ev: Evidence) -> Claim:
-    """Table 1's checks that a 15-module study can make."""
-    m = {c: float(np.mean(ev.D[f"fig4a/{c}"].stuck)) for c in FIG4}
-    checks = {"DGAPS >= 9/10": m["dgaps"] >= 9,
-              "centralized <= agreement": m["centralized"] <= m["agree-all"],
-              "centralized < 5/10": m["centralized"] < 5}
-    k = sum(checks.values())
-    v = REPRODUCED if k == 3 else ("partly reproduced" if k >= 1 else NOT)
-    return Claim("t1-nongait-15", "", "", v, "; ".join(f"{c} {m[c]:.1f}" for c in FIG4)
-                 + " stuck of 10 (means); " + ", ".join(f"{n} {'yes' if ok else 'no'}"
-                                                        for n, ok in checks.items()))
+    """Table 1's parts that a 15-module study can test (``claims.table1_parts``)."""
+    parts = table1_parts(ev, sizes=("fig4a",))
+    return Claim("t1-nongait-15", "", "", all_of(*(v for _, v, _ in parts)),
+                 "stuck tests of 10 per policy, " + parts_text(parts))
 
 
 def judge(D: dict[str, ArmData], rnd: dict[str, tuple[float, float]]) -> dict[str, dict]:
@@ -108,8 +103,8 @@ CLAIM_NAMES = {
     "2a-agree-eq-common": "agreement at the end of episodes = common reward",
     "2a-agree-above-common": "agreement above common reward for much of the curve",
     "4a-agree-eq-central": "Fig. 4a: agreement on R and C = centralized",
-    "t1-nongait-15": "Table 1, 15 modules: DGAPS stuck; centralized <= agreement; "
-                     "centralized < 5 of 10",
+    "t1-nongait-15": "Table 1, 15 modules: DGAPS stuck; agreement above centralized; "
+                     "centralized below 5 of 10",
 }
 
 

@@ -5,16 +5,16 @@ The thresholds are stated in ``THRESHOLDS``, which the report prints.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from .stats import ALPHA, Comparison, Spread, compare, holm, tost_p, welch
+from .stats import ALPHA, Comparison, Spread, compare, holm, tost_p, welch_spreads
 from .stats import p_text as _p
 from .analysis import LEARNED_FRACTION, SMOOTH_WINDOW, ArmData, learning_times
 
 MARGIN = 0.10  # equivalence margin: 10% of the reference's mean, fixed before the runs
+TABLE1_MARGIN = 1.0  # Table 1's "always stuck" (10 of 10): within one test of 10
 REPRODUCED, PARTLY, NOT, NA, INCONCLUSIVE = (
     "reproduced", "partly reproduced", "not reproduced", "not measurable", "inconclusive")
 SUPPORTED = {REPRODUCED: "supported", PARTLY: "partly supported", NOT: "not supported",
@@ -63,8 +63,9 @@ class Evidence:
 
     def compare(self, a, b, margin: float | None = None) -> Comparison:
         """A against B (the reference): Welch, and the equivalence test against ``margin``
-        (MARGIN times B's mean if None); two p-values of the table."""
-        w = welch(a, b)
+        (MARGIN times B's mean if None); two p-values of the table. Each of A and B is the
+        runs' values or a ``Spread`` (a baseline's summary, or a ``constant``)."""
+        w = welch_spreads(*(x if isinstance(x, Spread) else Spread.of(x) for x in (a, b)))
         m = MARGIN * abs(w.mean_b) if margin is None else margin
         i = len(self.tested)
         self.tested += [tost_p(w, m), w.p]
@@ -143,16 +144,28 @@ def same(ev: Evidence, a, b, margin: float | None = None):
     return (NOT if (c.above or c.below) else INCONCLUSIVE), c
 
 
-def both(v1: str, v2: str) -> str:
-    """Two verdicts that must both hold: reproduced when both are; partly when one is;
-    not when one is not and neither is; inconclusive when both are."""
-    if NA in (v1, v2):
+def constant(value: float) -> Spread:
+    """A fixed value (a threshold of a claim) as a sample with no spread: a test of runs
+    against it reads only the runs' spread (Welch's df is then theirs, n - 1)."""
+    return Spread(float(value), 0.0, 2)
+
+
+def all_of(*verdicts: str) -> str:
+    """Parts that must all hold: reproduced when every one is; partly when one at least
+    is (or is partly); not when one is not and none is; inconclusive when none is
+    decided."""
+    if NA in verdicts:
         return NA
-    if v1 == v2 == REPRODUCED:
+    if all(v == REPRODUCED for v in verdicts):
         return REPRODUCED
-    if REPRODUCED in (v1, v2) or PARTLY in (v1, v2):
+    if REPRODUCED in verdicts or PARTLY in verdicts:
         return PARTLY
-    return NOT if NOT in (v1, v2) else INCONCLUSIVE
+    return NOT if NOT in verdicts else INCONCLUSIVE
+
+
+def both(v1: str, v2: str) -> str:
+    """Two verdicts that must both hold (``all_of``)."""
+    return all_of(v1, v2)
 
 
 THRESHOLDS = [
@@ -184,12 +197,15 @@ THRESHOLDS = [
     f"Time to a good policy (Fig. 2b): first episode at which the smoothed curve reaches "
     f"{LEARNED_FRACTION:.0%} of the mean final value of common-reward (the paper's "
     f"reference); a run that never does counts as its full length.",
-    "'DGAPS learns nothing beyond a random policy': reproduced when DGAPS's final value is "
-    "within 25% of the way from the uniform random policy's CoM displacement to "
-    "common-reward's final value; partly within 50%; not reproduced beyond that.",
-    "'Agreement learns better than common reward for much of the curve': reproduced when "
-    "the mean smoothed agree-reward curve is above common-reward's in at least 50% of the "
-    "episodes; partly at least 25%.",
+    "'DGAPS learns nothing beyond a random policy': DGAPS's finals against the uniform "
+    "random policy's CoM displacement (its mean, SE and n as a sample), as 'no difference', "
+    "with the margin a quarter of the way from that policy to common-reward's mean final: "
+    "reproduced when shown equivalent within it, not reproduced when significantly "
+    "different, inconclusive otherwise.",
+    "'Agreement learns better than common reward for much of the curve': each run's "
+    "smoothed curve averaged over all its episodes (the area under its learning curve, per "
+    "episode), agree-reward against common-reward, as 'A better than B'. (The share of "
+    "episodes where the mean curves are in that order is shown, not tested.)",
     "Fig. 3a effect: over the configurations that the Fig. 2a policies reach after T test "
     "steps with a positive mean reward R, reproduced when the neighbour-average value "
     "R^ < R in at least 75% of them and mean R^/R < 0.9; partly when R^ < R in more than 50%.",
@@ -197,10 +213,13 @@ THRESHOLDS = [
     "tested for equivalence within ±1 stuck test of 10; reproduced when all three are "
     "equivalent; not reproduced when two or more differ significantly; partly when at "
     "least one is equivalent; inconclusive otherwise.",
-    "Table 1: four checks - DGAPS mean >= 9 of 10 at both sizes; centralized <= agreement at "
-    "both sizes; both centralized and agreement have more non-gait runs at 20 than at 15 "
-    "modules; centralized has fewer than 5 of 10 at 15 modules. Reproduced when all four "
-    "hold, partly when at least two do.",
+    f"Table 1 (stuck tests of 10 per policy): DGAPS against the constant 10 as 'no "
+    f"difference' within ±{TABLE1_MARGIN:g} test, at each size; agreement (agree-all) "
+    f"above centralized at each size; each of centralized and agreement above at 20 modules "
+    f"than at 15; centralized below the constant 5 at 15 modules (these as 'A better than "
+    f"B'). All parts must hold (reproduced when all are, partly when one is, not when one "
+    f"is not and none is, inconclusive when none is decided); the 15-module table "
+    f"(sensitivity) tests the parts that have no 20-module arm.",
     "Compactness: mean number of face neighbours per module over the last T steps of gait "
     "test episodes; 'agreement gaits are more compact' tested as 'agree-all higher than "
     "centralized' at 20 modules.",
