@@ -369,6 +369,9 @@ def parts_text(parts) -> str:
     return "; ".join(f"{name}: {v} ({evidence})" for name, v, evidence in parts)
 
 
+PAPER_FIG4_EPISODES = 10_000  # the length of the paper's Fig. 4 curves
+
+
 def table1_nongait(ev: Evidence) -> Claim:
     parts = table1_parts(ev)
     return claim(
@@ -377,8 +380,10 @@ def table1_nongait(ev: Evidence) -> Claim:
         "is slightly more likely to find non-gait optima than centralized GAPS; both more so "
         "at 20 modules.", all_of(*(v for _, v, _ in parts)),
         "stuck tests of 10 per policy, " + parts_text(parts),
-        why_not=f"Our Fig. 4 policies learned {ev.D['fig4a/dgaps'].episodes:,} episodes (the "
-                f"paper's Fig. 4 shows 10,000), and our eval criterion (3T steps at the final "
+        why_not=f"Our Fig. 4 policies learned {ev.D['fig4a/dgaps'].episodes:,} episodes"
+                + ("" if ev.D['fig4a/dgaps'].episodes == PAPER_FIG4_EPISODES else
+                   f" (the paper's Fig. 4 shows {PAPER_FIG4_EPISODES:,})")
+                + ", and our eval criterion (3T steps at the final "
                 f"beta, stuck when the CoM advances < 1 cell over the last T) may differ from "
                 f"the paper's unstated one. MODEL.md's reading of the Fig. 4 rates "
                 f"(alpha_scale = 1) sets how far each learner gets in that time.")
