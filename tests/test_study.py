@@ -92,6 +92,10 @@ def test_study_tiny_writes_every_section_and_file(tmp_path):
     arms = sum(len(study.schemes_at(S, n)) for n in S.sizes)
     assert len(runs) == arms * 2
     assert all(int(r["episodes"]) <= int(r["cap"]) for r in runs)
+    # a scheme and a cap of rounds only where the condition agrees
+    for r in runs:
+        agrees = r["condition"] == "agree-all"
+        assert (r["agreement"] != "") == agrees and (r["agree_max_rounds"] != "") == agrees, r
     verdicts = _csv(out / "verdicts.csv")
     head = [v for v in verdicts if v["table"] == "central" and v["a"] == study.HEADLINE]
     assert sorted(int(v["modules"]) for v in head) == list(S.sizes)

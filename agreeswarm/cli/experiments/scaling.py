@@ -53,7 +53,9 @@ SCHEMES = {"centralized": dict(condition="centralized"),
 AGREEING = ("agree-all-flood", "agree-all-na")
 COMPARED = ("centralized",) + AGREEING  # the arms the old rule took the level from
 MARGIN = 0.10  # equivalence: +-10% of centralized's mean final at that size, fixed before
-AGREEMENT_KINDS = ("agree", "relay", "counts")  # what agreement (or the centre) sends
+# what the learners send each other beyond the world's step messages: agreement's rounds
+# and relays, the central learner's counts, average-theta's thetas
+COORDINATION = ("agree", "relay", "counts", "consensus")
 LINKS = {"115.2 kbit/s": 115_200, "1 Mbit/s": 1_000_000}
 SWARM_TIMEOUT = 1800.0  # s for one checking swarm run
 # an arm is checked against a swarm only when an episode's traffic is below this: at 40 and
@@ -100,7 +102,7 @@ def engine_traffic(out: Path, profile: Profile, seeds: int) -> dict[str, dict]:
 def link_seconds(traffic: dict, modules: int, rate: float) -> float:
     """Seconds a module's link is busy with agreement per episode: the mean module's share
     of the agreement's bytes, sent one after the other at ``rate`` bits a second."""
-    b = sum(traffic["bytes"].get(k, 0.0) for k in AGREEMENT_KINDS)
+    b = sum(traffic["bytes"].get(k, 0.0) for k in COORDINATION)
     return 8.0 * b / modules / rate
 
 
@@ -211,7 +213,7 @@ def traffic_rows(T: dict[str, dict], checks: dict[str, dict]) -> list[dict]:
                                                 if k not in c["engine"]["messages"]), 1)]
             else:
                 row += [None] * 8
-            row += [num(sum(t["bytes"].get(kind, 0.0) for kind in AGREEMENT_KINDS), 1)]
+            row += [num(sum(t["bytes"].get(kind, 0.0) for kind in COORDINATION), 1)]
             row += [num(link_seconds(t, n, r), 4) for r in LINKS.values()]
             rows.append(dict(zip(TRAFFIC_HEADER, row)))
     return rows

@@ -16,17 +16,16 @@ from pathlib import Path
 import numpy as np
 
 from ...files.outputs import read_curve, write_json
+from ...rules.conditions import condition
 from .analysis import LEARNED_FRACTION, num
 from .cluster import pool
 from .report import write_csv
-from .scaling import LINKS, MARGIN, _checked, _swarm_run, per_episode, same_counts
+from .scaling import (COORDINATION, LINKS, MARGIN, _checked, _swarm_run, per_episode,
+                      same_counts)
 from .stats import Spread, judged, kaplan_meier, tost_p, welch
 from .study import (COMPARED, HEADLINE, UNCAPPED, Setup, budget_label, final_of,
                     schemes_at)
 
-# what the learners send each other beyond the world's step messages: agreement's rounds
-# and relays, the central learner's counts, average-theta's thetas
-COORDINATION = ("agree", "relay", "counts", "consensus")
 ROUND_EDGES = np.unique(np.round(np.geomspace(1, 2 * UNCAPPED, 31))).astype(int)
 SWARM_BYTES_MAX = 2e8  # as the scaling study: a check above this takes hours on one host
 
@@ -283,9 +282,14 @@ VERDICT_HEADER = ["table", "modules", "a", "b", "n_a", "n_b", "mean_a", "sd_a", 
 
 
 def run_row(r: dict) -> list:
+    """A run's row; its agreement scheme and cap only when its condition agrees (a run's
+    config holds the defaults of both whatever its condition)."""
     c, p = r["config"], r["plateau"] or {}
+    cond = condition(c["condition"])
+    agrees = cond.agrees_at_end or cond.step_exchanges > 0
     return [r["modules"], c["shape"][0], c["shape"][1], c["steps"], c["alpha_start"],
-            r["scheme"], c["condition"], c["agreement"], c["agree_max_rounds"], r["seed"],
+            r["scheme"], c["condition"], c["agreement"] if agrees else "",
+            c["agree_max_rounds"] if agrees else "", r["seed"],
             r["episodes"], r["cap"], p.get("at_plateau"), num(p.get("rise")),
             num(p.get("low")), num(p.get("high")), num(p.get("margin")), num(r["final"], 4),
             num(r["learning_time"], 0), r["reached"], num(r["level"], 4),
