@@ -117,7 +117,10 @@ class Answers:
             self.until_heard.start(["world"], time.monotonic())
 
     def heard(self) -> None:
-        """The world went on: it has my done."""
+        """The world went on: it has my done. How long it took is the round trip the timer
+        learns (the world goes on when the last module is done), so that it waits as long
+        as the world does, not its first guess, before it sends my done again."""
+        self.until_heard.answered("world", time.monotonic())
         self.until_heard.clear()
 
     def due(self, now: float, *kinds: str) -> None:

@@ -361,3 +361,30 @@ def test_a_theta_lost_goes_again_and_a_neighbours_copy_is_answered(tmp_path):
     assert len(mine) == 3 and len({m.theta for m in mine}) == 1
     assert n.tally.resent == {"consensus": 2} and n.tally.duplicates == {"consensus": 1}
     assert len(bus.messages("done", src=0)) == 1 and phases[-1][0] is Phase.DONE
+
+
+def test_my_done_waits_as_long_as_the_world_took_to_go_on():
+    """The done timer learns the round trip of each episode's done (until the world goes
+    on): after a wait of 0.2 s its RTO covers 0.2 s, where its first guess (a datagram's
+    50 ms) would send the done again within the world's wait."""
+    from agreeswarm.bus.resend import DATAGRAM
+    from agreeswarm.module_node.outbox import Answers
+
+    class Out:
+        class bus:
+            @staticmethod
+            def timer(kind):
+                return DATAGRAM.timer()
+        sent: list = []
+
+        def send(self, kind, **fields):
+            self.sent.append(kind)
+            return ("key", b"")
+
+    answers = Answers(Out())
+    assert answers.until_heard.rto == DATAGRAM.initial
+    answers.send("done", 0, e=0)
+    time.sleep(0.2)
+    answers.heard()
+    assert answers.until_heard.srtt >= 0.2 and answers.until_heard.rto >= 0.2
+    assert answers.until_heard.timers == {}  # nothing armed once heard
