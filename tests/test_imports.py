@@ -250,3 +250,21 @@ def test_every_file_the_docs_name_is_there():
     missing = sorted({f"{t.relative_to(ROOT)}: {m}" for t in texts
                       for m in path.findall(t.read_text()) if not (ROOT / m).exists()})
     assert not missing, f"named in the docs, not there: {missing}"
+
+
+def test_the_wire_loads_without_numba_or_the_engine():
+    """zenoh-cli's decoder (the entry point agreeswarm.bus:zenoh_cli_decoder) and every
+    process that needs only the wire load no Numba: the package's face imports its
+    names when first asked for."""
+    import subprocess
+    import sys
+    code = ("import sys, agreeswarm.bus; "
+            "print(sorted(m for m in ('numba', 'agreeswarm.engine', 'agreeswarm.rules.config') "
+            "if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.strip()
+    assert out == "[]", out
+    face = subprocess.run([sys.executable, "-c", "from agreeswarm import CONDITIONS, RunConfig, "
+                           "simulate, load_run, RunResult, ConfigError; print(CONDITIONS[0])"],
+                          capture_output=True, text=True, check=True).stdout.strip()
+    assert face == "dgaps"

@@ -103,6 +103,7 @@ for _c in (
                     "of theta is kept (--theta-weights mean: the plain mean, which does not)"),
 ):
     register(_c)
+BUILTIN = tuple(TABLE)  # the conditions above, the paper's and ours; plugins come after
 
 
 _plugins: list[str] = []  # the AGREESWARM_PLUGINS imported so far
