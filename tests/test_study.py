@@ -74,11 +74,25 @@ def _csv(path):
         return list(csv.DictReader(f))
 
 
+def _hold_default_endpoint():
+    """A listener on swarm run's default endpoint, as a user's swarm would be, if the port
+    is free (else something holds it already)."""
+    import socket
+    s = socket.socket()
+    try:
+        s.bind(("127.0.0.1", 7447))
+        s.listen()
+    except OSError:
+        pass
+    return s
+
+
 @pytest.mark.swarm  # swarm runs check the traffic: the slow tier
 def test_study_tiny_writes_every_section_and_file(tmp_path):
     out = tmp_path / "study"
-    assert main(["reproduce", "--profile", "study-tiny", "--out", str(out), "--jobs", "2",
-                 "--quiet"]) == 0
+    with _hold_default_endpoint():  # the swarm checks take ports of their own
+        assert main(["reproduce", "--profile", "study-tiny", "--out", str(out), "--jobs",
+                     "2", "--quiet"]) == 0
     S = study.SETUPS["study-tiny"]
     report = (out / "report.md").read_text()
     for title in SECTIONS:
@@ -110,3 +124,18 @@ def test_study_tiny_writes_every_section_and_file(tmp_path):
     assert abs(np.mean(mine[-S.final_blocks:]) - float(r["final"])) < 1e-3
     h = json.loads((out / "headline.json").read_text())
     assert h["timing"]["loop_before_s"] > 0 and h["timing"]["wall_seconds"] > 0
+    assert len(h["timing"]["invocations"]) == 1 and "in 1 invocation: " in report
+    # resumed: a run made again by a second invocation, which the report adds
+    import shutil
+    shutil.rmtree(next((out / "runs").glob("*/*/seed1")))
+    assert main(["reproduce", "--profile", "study-tiny", "--out", str(out), "--jobs", "1",
+                 "--quiet"]) == 0
+    h = json.loads((out / "headline.json").read_text())
+    first, second = h["timing"]["invocations"]
+    assert first["ran"] >= arms * 2 and second["ran"] == 1
+    assert "in 2 invocations: " in (out / "report.md").read_text()
+    # and rendered again: the runs' timing kept, the render said to be one
+    assert main(["reproduce", "--profile", "study-tiny", "--out", str(out), "--report-only",
+                 "--quiet"]) == 0
+    again = (out / "report.md").read_text()
+    assert "in 2 invocations: " in again and "rendered again from them" in again

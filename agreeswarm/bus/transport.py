@@ -81,6 +81,13 @@ def host_port(endpoint: str) -> tuple[str, int] | None:
     return (host.strip("[]"), int(port)) if port.isdigit() else None
 
 
+def free_port(host: str = "127.0.0.1") -> int:
+    """A TCP port nobody listens on at ``host`` just now (the kernel's choice)."""
+    with socket.socket() as s:
+        s.bind((host, 0))
+        return s.getsockname()[1]
+
+
 def listening(endpoint: str) -> bool:
     """Does something hold this endpoint already: accept TCP connections (tcp/, tls/), or
     hold its UDP port, on this machine (udp/, quic/)?"""

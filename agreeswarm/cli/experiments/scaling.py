@@ -32,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ...bus.transport import free_port
 from ...rules.config import RunConfig
 from ...files.outputs import provenance, write_json
 from ...files.progress import fmt_time
@@ -125,8 +126,11 @@ def _swarm_run(cfg: RunConfig, where: Path) -> dict:
     every outcome); its summary."""
     where.mkdir(parents=True, exist_ok=True)
     (where / "config.toml").write_text(_toml(cfg))
+    # a port and a name of its own: a swarm of the user's (swarm run's default endpoint)
+    # or another check may be running beside it
     cmd = [sys.executable, "-m", "agreeswarm.cli.run", "--config", str(where / "config.toml"),
-           "--out", str(where / "swarm"), "--force", "--quiet"]
+           "--out", str(where / "swarm"), "--force", "--quiet",
+           "--listen", f"tcp/127.0.0.1:{free_port()}", "--name", f"check{os.getpid()}"]
     with open(where / "swarm.log", "w") as log:
         p = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
         try:

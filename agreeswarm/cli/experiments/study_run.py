@@ -4,6 +4,8 @@ arms and rules: study.py; the rows: study_report.py; the text and figures: study
 """
 from __future__ import annotations
 
+import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -18,7 +20,7 @@ from .study import SETUPS, SIZES, Setup, choose_alpha, planned, steps_for, sweep
 from .study_report import (CURVE_HEADER, RUN_HEADER, VERDICT_HEADER, _csv, budget_rows,
                            check_rows, curve_rows, hist_rows, read_all, run_row, swarm_checks,
                            traffic_rows, verdict_rows, verdict_tables, with_times)
-from .sweep import SweepError, Task, run_tasks
+from .sweep import SweepError, Task, invocations, record_invocation, run_tasks
 
 
 def _run(tasks: list[Task], where, progress: bool) -> tuple[list, int]:
@@ -54,13 +56,32 @@ def reproduce(out: Path, prof: Profile, seeds: int, jobs: int, progress: bool,
               "ran": ran - len(failures), "failed": [(str(t.final), m) for t, m in failures],
               "run_seconds": round(time.perf_counter() - t0, 1), "jobs": jobs,
               "out": str(out), "scheduler": scheduler}
+    if ran:  # this invocation's share of the runs, kept for every report after it
+        record_invocation(out, {"finished": time.strftime("%Y-%m-%d %H:%M:%S"),
+                                "run_seconds": result["run_seconds"], "ran": ran,
+                                "jobs": jobs, "nice": os.nice(0),
+                                "loop_before_s": round(loop[0], 3),
+                                "loop_after_s": round(python_loop_s(), 3)})
     if failures or not report:
         return result
     _need_done(main)
-    timing = {"run_seconds": result["run_seconds"], "jobs": jobs, "t0": t0, "loop": loop}
+    timing = {"run_seconds": result["run_seconds"], "jobs": jobs, "t0": t0, "loop": loop,
+              "invocations": invocations(out), "report_only": report_only}
     write(out, prof, seeds, S, sweep, main, alphas, timing, progress)
     result["total_seconds"] = round(time.perf_counter() - t0, 1)
     return result
+
+
+def _earlier(out: Path) -> list[dict]:
+    """The runs' invocation as the report before this one gave it, when the runs were
+    made by a build that kept no ledger in the marker: its headline's timing."""
+    h = out / "headline.json"
+    t = json.loads(h.read_text()).get("timing", {}) if h.exists() else {}
+    if t.get("report_only", False) or "run_seconds" not in t:
+        return t.get("invocations", [])
+    return [{"finished": None, "run_seconds": t["run_seconds"], "ran": None,
+             "jobs": t.get("jobs"), "nice": None, "loop_before_s": t.get("loop_before_s"),
+             "loop_after_s": t.get("loop_after_s")}]
 
 
 def _need_done(tasks: list[Task]) -> None:
@@ -97,7 +118,9 @@ def write(out: Path, prof, seeds: int, S: Setup, sweep, main, alphas: dict, timi
     timing = {"wall_seconds": round(time.perf_counter() - timing["t0"], 1),
               "run_seconds": timing["run_seconds"], "jobs": timing["jobs"],
               "loop_before_s": round(timing["loop"][0], 3), "loop_after_s": round(loop_after, 3),
-              "run_cpu_seconds": round(sum(r["wall"] for r in runs), 1)}
+              "run_cpu_seconds": round(sum(r["wall"] for r in runs), 1),
+              "report_only": timing["report_only"],
+              "invocations": timing["invocations"] or _earlier(out)}
     h = {"profile": prof.name, "seeds": seeds, "timing": timing, "margin": MARGIN,
          "correction": "Holm", "levels": d["levels"], "alphas": alphas,
          "steps": {n: steps_for(*SIZES[n]) for n in S.sizes},

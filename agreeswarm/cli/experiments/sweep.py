@@ -247,6 +247,20 @@ def record_runs(out: Path, timing: dict) -> None:
     write_json(m, {**json.loads(m.read_text()), "runs_made": timing})
 
 
+def record_invocation(out: Path, record: dict) -> None:
+    """Add to the marker the timing of one invocation that made runs: a reproduction
+    resumed over several invocations keeps each one's (``invocations``)."""
+    m = out / MARKER
+    d = json.loads(m.read_text())
+    write_json(m, {**d, "invocations": [*d.get("invocations", []), record]})
+
+
+def invocations(out: Path) -> list[dict]:
+    """The invocations ``record_invocation`` kept, oldest first."""
+    m = out / MARKER
+    return json.loads(m.read_text()).get("invocations", []) if m.exists() else []
+
+
 def runs_made(out: Path) -> dict | None:
     """The timing ``record_runs`` kept (None if no invocation has finished its runs)."""
     m = out / MARKER

@@ -15,7 +15,6 @@ curve whole for the next viewer. Nothing is sent at all while nobody runs a watc
 """
 from __future__ import annotations
 
-import socket
 import sys
 import time
 from pathlib import Path
@@ -26,6 +25,7 @@ import numpy as np
 from ... import exits
 from ...args import int_at_least
 from ...bus import ConnectError, connect, frame_arrays, observer
+from ...bus.transport import free_port
 from ...rules.lattice import start_positions
 from ...files.outputs import CURVE_COLUMNS, read_curve, smooth
 from .seen import WORLD_GONE, Gone
@@ -35,12 +35,6 @@ LIVE_FLUSH = 0.25  # seconds: the viewer lags this much behind the swarm
 BOOKS_FLUSH = 2.0  # seconds: the modules' books, N entities each, go less often
 LOOK_EVERY = 0.5  # seconds between looks for a connected viewer
 FOLLOWED = ("frame", "status")  # the kinds heard only while a viewer is connected
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def viewers(port: int) -> int | None:
