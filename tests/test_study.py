@@ -54,6 +54,8 @@ def test_gap_finding_follows_its_rule():
     assert "does not explain" in gap_finding(worse, worse, 0.9)
     assert gap_finding(eq, worse, 0.0).startswith("no gap")
     assert gap_finding(worse, None, 0.9).startswith("not tested")
+    # an inconclusive comparison is no gap to explain, whatever the cap does
+    assert gap_finding({"verdict": INCONCLUSIVE}, eq, 0.0).startswith("no gap shown")
 
 
 def test_dry_run_lists_every_run_and_writes_nothing(tmp_path, capsys, monkeypatch):

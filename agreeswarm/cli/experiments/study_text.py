@@ -213,6 +213,11 @@ def gap_finding(capped: dict, uncapped: dict | None, share: float | None) -> str
     (the two have the same limit, MODEL.md)."""
     if capped["verdict"] == "equivalent":
         return "no gap: neighbour-average at the default cap is equivalent to flood"
+    if capped["verdict"] == "inconclusive":
+        return ("no gap shown: at the default cap neighbour-average is neither equivalent "
+                "to flood nor different from it, so there is no gap here for the cap to "
+                f"explain (stopped by the cap in {_f(100 * (share or 0.0), '.1f')}% of "
+                "episodes)")
     if uncapped is None:
         return "not tested: this profile has no uncapped neighbour-average"
     if uncapped["verdict"] == "equivalent":
