@@ -17,7 +17,7 @@ import numpy as np
 
 from ...files.outputs import read_curve, write_json
 from ...rules.conditions import condition
-from .analysis import LEARNED_FRACTION, num
+from .analysis import LEARNED_FRACTION, num, sig
 from .cluster import pool
 from .report import write_csv
 from .scaling import (COORDINATION, LINKS, MARGIN, _checked, _swarm_run, per_episode,
@@ -327,8 +327,8 @@ def verdict_rows(tables: dict, runs: list[dict]) -> list[dict]:
             rows.append(dict(zip(VERDICT_HEADER, [
                 table, n, a, b, sa.n, sb.n, num(sa.mean), num(sa.sd), num(sb.mean),
                 num(sb.sd), num(w.diff), num(lo), num(hi), num(lo90), num(hi90),
-                num(c.margin), num(tost_p(w, c.margin), 5), num(c.p_equivalence, 5),
-                num(w.p, 5), num(c.p_difference, 5), c.verdict,
+                num(c.margin), sig(tost_p(w, c.margin)), sig(c.p_equivalence),
+                sig(w.p), sig(c.p_difference), c.verdict,
                 sum(not (r["plateau"] or {}).get("at_plateau") for r in cell(runs, n, a)),
                 sum(not (r["plateau"] or {}).get("at_plateau") for r in cell(runs, n, b))])))
     return rows
