@@ -16,15 +16,10 @@ import time
 import uuid
 from pathlib import Path
 
+from agreeswarm.bus.transport import free_port  # noqa: F401 (the tests' import)
 from agreeswarm.files.compare import differences
 
 SMALL = ["--modules", "6", "--shape", "3x2", "--steps", "8"]
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def unique_name(prefix: str = "t") -> str:

@@ -4,7 +4,6 @@ arms and rules: study.py; the rows: study_report.py; the text and figures: study
 """
 from __future__ import annotations
 
-import json
 import os
 import sys
 import time
@@ -72,18 +71,6 @@ def reproduce(out: Path, prof: Profile, seeds: int, jobs: int, progress: bool,
     return result
 
 
-def _earlier(out: Path) -> list[dict]:
-    """The runs' invocation as the report before this one gave it, when the runs were
-    made by a build that kept no ledger in the marker: its headline's timing."""
-    h = out / "headline.json"
-    t = json.loads(h.read_text()).get("timing", {}) if h.exists() else {}
-    if t.get("report_only", False) or "run_seconds" not in t:
-        return t.get("invocations", [])
-    return [{"finished": None, "run_seconds": t["run_seconds"], "ran": None,
-             "jobs": t.get("jobs"), "nice": None, "loop_before_s": t.get("loop_before_s"),
-             "loop_after_s": t.get("loop_after_s")}]
-
-
 def _need_done(tasks: list[Task]) -> None:
     missing = [t for t in tasks if not t.done()]
     if missing:
@@ -120,7 +107,7 @@ def write(out: Path, prof, seeds: int, S: Setup, sweep, main, alphas: dict, timi
               "loop_before_s": round(timing["loop"][0], 3), "loop_after_s": round(loop_after, 3),
               "run_cpu_seconds": round(sum(r["wall"] for r in runs), 1),
               "report_only": timing["report_only"],
-              "invocations": timing["invocations"] or _earlier(out)}
+              "invocations": timing["invocations"]}
     h = {"profile": prof.name, "seeds": seeds, "timing": timing, "margin": MARGIN,
          "correction": "Holm", "levels": d["levels"], "alphas": alphas,
          "steps": {n: steps_for(*SIZES[n]) for n in S.sizes},
