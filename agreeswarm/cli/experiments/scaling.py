@@ -38,7 +38,7 @@ from ...files.outputs import provenance, write_json
 from ...files.progress import fmt_time
 from .stats import (BETTER, EQUIVALENT, INCONCLUSIVE, WORSE, Spread, judged, kaplan_meier,
                     p_text, tost_p, welch)
-from .analysis import LEARNED_FRACTION, TESTS_PER_POLICY, ArmData, num, shared_level
+from .analysis import LEARNED_FRACTION, TESTS_PER_POLICY, ArmData, num, shared_level, sig
 from .arms import Arm, Profile, fig4_schedule
 from .report import md_table, plot, write_csv
 from .sweep import plan
@@ -432,9 +432,9 @@ def _verdict_json(rows, n, s, c, budget) -> dict:
            for x in (s, "centralized")}
     return {"verdict": c.verdict, "words": VERDICT_WORDS[c.verdict], "difference": num(w.diff),
             "ci95": [num(v) for v in w.ci()], "ci90": [num(v) for v in w.ci(0.90)],
-            "margin": num(c.margin), "p_tost": num(tost_p(w, c.margin), 4),
-            "p_tost_holm": num(c.p_equivalence, 4), "p_welch": num(w.p, 4),
-            "p_welch_holm": num(c.p_difference, 4), "df": num(w.df, 2),
+            "margin": num(c.margin), "p_tost": sig(tost_p(w, c.margin)),
+            "p_tost_holm": sig(c.p_equivalence), "p_welch": sig(w.p),
+            "p_welch_holm": sig(c.p_difference), "df": num(w.df, 2),
             "learning_time_median": med, "budget": budget}
 
 

@@ -178,7 +178,7 @@ def budget_rows(runs: list[dict], S: Setup) -> list[dict]:
                          s == "agree-all-na" else None,
                          "coordination_bytes": num(b, 1), "final_mean": num(f),
                          "final_sd": num(Spread.of(finals(runs, n, s)).sd), "runs": len(c),
-                         "cap_share": num(cap_share(c), 4), "rounds_mean": num(
+                         "cap_share": num(cap_share(c), 6), "rounds_mean": num(
                              np.mean([r["rounds"]["mean"] for r in c]), 1),
                          "on_front": s in front})
     return rows
