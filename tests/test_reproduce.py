@@ -33,7 +33,8 @@ def test_tiny_profile_writes_the_report_and_every_figure(tiny):
     report = (tiny / "report.md").read_text()
     for part in ("## Verdicts", "Fig. 2a", "Fig. 2b", "Fig. 3a", "Fig. 3b", "Fig. 4a",
                  "Fig. 4b", "Table 1", "Beyond the paper", "Welch", "How verdicts are decided",
-                 "0.1 ± 0.1", "5 ± 1.7", "1.1 ± 1", "6 ± 1.6", "wall time of this invocation"):
+                 "0.1 ± 0.1", "5 ± 1.7", "1.1 ± 1", "6 ± 1.6", "in 1 invocation: ",
+                 "This invocation took"):
         assert part in report, part
     for name in FIGURES:
         assert f"]({name})" in report
@@ -121,6 +122,9 @@ def test_rerun_resumes_without_redoing_finished_runs(tiny, capsys):
     assert f"{TINY_RUNS} done already, 0 to run" in captured.err
     assert "0 runs made" in captured.out and "total time" in captured.out
     assert _done(tiny) == before
+    # the runs' timing is the invocation that made them, not this one, which made none
+    report = (tiny / "report.md").read_text()
+    assert "in 1 invocation: " in report and f"(0 runs made, {TINY_RUNS} already done)" in report
 
 
 @pytest.mark.swarm  # a whole run in a process of its own: the slow tier
@@ -152,7 +156,10 @@ def test_killed_midway_then_rerun_completes(tmp_path):
     assert len(after) == TINY_RUNS
     assert all(after[d] == m for d, m in before.items())  # finished runs were not redone
     assert not list((out / "runs").glob("*/*/.seed*.tmp"))
-    assert (out / "report.md").exists()
+    # the killed invocation kept no timing; the one that finished the runs keeps its share
+    made = json.loads((out / "headline.json").read_text())["timing"]["invocations"]
+    assert [m["ran"] for m in made] == [TINY_RUNS - len(before)]
+    assert "in 1 invocation: " in (out / "report.md").read_text()
 
 
 def test_plan_shares_runs_between_figures():

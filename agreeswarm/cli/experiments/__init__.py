@@ -24,8 +24,8 @@ from .claims import Evidence, judge
 from .cluster import ClusterError, check_address, runner
 from .report import Report, example_fig3a, write
 from .cluster import pool
-from .sweep import (SweepError, check_marker, clean_partial, plan, record_runs, run_tasks,
-                    runs_made, take_lock)
+from .sweep import (SweepError, check_marker, clean_partial, invocations, plan,
+                    record_invocation, run_tasks, take_lock)
 
 __all__ = ["ARMS", "PROFILES", "plan", "reproduce", "shared_level", "time_to"]
 
@@ -121,13 +121,15 @@ def _run_and_report(out: Path, prof: Profile, n_seeds: int, tasks, jobs: int, pr
     if failures:
         return result
     if todo:
-        record_runs(out, {"finished": time.strftime("%Y-%m-%d %H:%M:%S"),
-                          "run_seconds": round(t_runs, 1), "jobs": jobs, "ran": len(todo),
-                          "skipped": len(done), "loop_s": loops, "nice": os.nice(0)})
+        # this invocation's share of the runs, kept for every report after it
+        record_invocation(out, {"finished": time.strftime("%Y-%m-%d %H:%M:%S"),
+                                "run_seconds": round(t_runs, 1), "ran": len(todo),
+                                "skipped": len(done), "jobs": jobs, "nice": os.nice(0),
+                                "loop_before_s": loops[0], "loop_after_s": loops[1]})
     if report:
         timing = {"total_seconds": None, "run_seconds": round(t_runs, 1), "jobs": jobs,
                   "ran": len(todo), "skipped": len(done), "loop_s": loops,
-                  "runs_made": runs_made(out)}
+                  "invocations": invocations(out)}
         D = analyse(out, prof, n_seeds, jobs, progress)
         # the report records this invocation's whole time: writing it takes no more
         timing["total_seconds"] = round(time.perf_counter() - t0, 1)
@@ -142,7 +144,7 @@ def report_again(out: Path, prof: Profile, seeds: int, tasks, jobs: int, progres
     folders, from its committed learning.csv and traffic.csv."""
     done = sum(t.done() for t in tasks)
     timing = {"total_seconds": None, "run_seconds": 0.0, "jobs": jobs, "ran": 0,
-              "skipped": done, "runs_made": runs_made(out)}
+              "skipped": done, "invocations": invocations(out)}
     if done == len(tasks):
         D = analyse(out, prof, seeds, jobs, progress)
         timing["total_seconds"] = round(time.perf_counter() - t0, 1)

@@ -158,22 +158,32 @@ def markdown(r: Report, h: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def made_text(parts: list[dict]) -> str:
+    """How the runs were made, from the marker's ledger (``sweep.invocations``): each
+    invocation that made some, its wall time, processes, niceness and the loop's time
+    before and after its runs. A reproduction resumed over several invocations adds each."""
+    if not parts:
+        return "No invocation's timing of the runs is kept."
+    def one(p):
+        loop = "" if p.get("loop_before_s") is None else (
+            f", the 20M-iteration loop {p['loop_before_s']:.2f} s before and "
+            f"{p['loop_after_s']:.2f} s after")
+        nice = "" if p.get("nice") is None else f", nice {p['nice']}"
+        when = "" if not p.get("finished") else f" (finished {p['finished']})"
+        return (f"{fmt_time(p['run_seconds'])} on {p['jobs']} processes{nice}{loop}{when}")
+    total = sum(p["run_seconds"] for p in parts)
+    return (f"The runs took {fmt_time(total)} of wall time in {len(parts)} invocation"
+            f"{'s' if len(parts) > 1 else ''}: " + "; ".join(one(p) for p in parts) + ".")
+
+
 def timing_text(t: dict) -> str:
-    """How long the runs took (the invocation that made them, kept in the marker) and this
+    """How long the runs took (every invocation that made some, kept in the marker) and this
     report's invocation."""
-    parts = []
-    made = t.get("runs_made")
-    if made:
-        loop = made.get("loop_s") or [math.nan, math.nan]
-        parts.append(f"the runs: {made['ran']} made in {fmt_time(made['run_seconds'])} wall on "
-                     f"{made['jobs']} processes (nice {made.get('nice', 0)}, finished "
-                     f"{made['finished']}; a 20M-iteration Python loop took {loop[0]:.2f} s "
-                     f"before them and {loop[1]:.2f} s after)")
+    text = made_text(t.get("invocations", []))
     if t.get("total_seconds") is not None:
-        parts.append(f"wall time of this invocation: {fmt_time(t['total_seconds'])} on "
-                     f"{t['jobs']} processes ({t['ran']} runs made, {t['skipped']} already "
-                     f"done)")
-    return "; ".join(parts)
+        text += (f" This invocation took {fmt_time(t['total_seconds'])} of wall time on "
+                 f"{t['jobs']} processes ({t['ran']} runs made, {t['skipped']} already done).")
+    return text
 
 
 def _title(r: Report, h: dict) -> list[str]:
@@ -185,8 +195,7 @@ def _title(r: Report, h: dict) -> list[str]:
            f"Fig. 4 and Table 1, on the in-process engine (the same learner as the swarm).",
            f"Code: agreeswarm {prov['version']}, commit `{prov['git_commit']}`; "
            f"{time.strftime('%Y-%m-%d %H:%M')}. Learning compute: "
-           f"{h['compute_seconds'] / 60:.1f} core-minutes"
-           + (f"; {timing_text(t)}" if timing_text(t) else "") + ".\n"]
+           f"{h['compute_seconds'] / 60:.1f} core-minutes. {timing_text(t)}\n"]
     if p.name != "paper":
         out.append(f"> This is the `{p.name}` profile: fewer episodes than the paper "
                    f"(100,000 for Fig. 2, 10,000 for Fig. 4). Verdicts about late learning and "

@@ -193,8 +193,8 @@ def markdown(profile, seeds, D, rows, verdicts, rnd, timing, picture, h) -> str:
          f"agree-reward; under `tether` only the first two), and {profile.fig4_episodes:,} "
          f"at the Fig. 4a rates (centralized, dgaps, agree-all) under the three arbitration "
          f"rules. Code: agreeswarm {h['provenance']['version']}, commit "
-         f"`{h['provenance']['git_commit']}`; {time.strftime('%Y-%m-%d %H:%M')}"
-         + (f"; {timing_text(timing)}" if timing_text(timing) else "") + ".\n",
+         f"`{h['provenance']['git_commit']}`; {time.strftime('%Y-%m-%d %H:%M')}. "
+         f"{timing_text(timing)}\n",
          "Each setting changes one choice from the defaults (MODEL.md, 'The open choices as "
          "settings'):\n",
          md_table(["setting", "changes"], [[s, ", ".join(f"{k} = {v}" for k, v in o.items())

@@ -11,7 +11,7 @@ import numpy as np
 from ...files.progress import fmt_time
 from .analysis import LEARNED_FRACTION
 from .plateau import PER
-from .report import md_table
+from .report import made_text, md_table
 from .scaling import LINKS, MARGIN
 from .stats import Spread, p_text
 from .study import (HEADLINE, SCHEMES, SIZES, T_PER_BOUND, UNCAPPED, budget_label,
@@ -37,7 +37,7 @@ def _title(prof, seeds, S, h) -> list[str]:
             f"`swarm reproduce --profile {prof.name}`: {seeds} seeds per arm and size. Sizes "
             f"(start shape, T, alpha chosen): {sizes}. agreeswarm {prov['version']}, commit "
             f"`{prov['git_commit']}`, {time.strftime('%Y-%m-%d %H:%M')}. "
-            + _made(t.get("invocations", []))
+            + made_text(t.get("invocations", []))
             + f" The runs' own times summed, one process each: "
             f"{fmt_time(t['run_cpu_seconds'])}. "
             + ("This report was rendered again from them (`--report-only`), in "
@@ -46,23 +46,6 @@ def _title(prof, seeds, S, h) -> list[str]:
                f"{t['jobs']} processes, the report and the swarm checks included; a "
                f"20-million-iteration Python loop took {t['loop_before_s']:.2f} s before "
                f"and {t['loop_after_s']:.2f} s after (how fast the machine was).") + "\n"]
-
-
-def _made(parts: list[dict]) -> str:
-    """How the runs were made: each invocation that made some, its wall time, processes,
-    niceness and the loop's time before and after its runs."""
-    if not parts:
-        return "No invocation's timing of the runs is kept."
-    def one(p):
-        loop = "" if p.get("loop_before_s") is None else (
-            f", the 20M-iteration loop {p['loop_before_s']:.2f} s before and "
-            f"{p['loop_after_s']:.2f} s after")
-        nice = "" if p.get("nice") is None else f", nice {p['nice']}"
-        when = "" if not p.get("finished") else f" (finished {p['finished']})"
-        return (f"{fmt_time(p['run_seconds'])} on {p['jobs']} processes{nice}{loop}{when}")
-    total = sum(p["run_seconds"] for p in parts)
-    return (f"The runs took {fmt_time(total)} of wall time in {len(parts)} invocation"
-            f"{'s' if len(parts) > 1 else ''}: " + "; ".join(one(p) for p in parts) + ".")
 
 
 def _rules(S, h) -> list[str]:

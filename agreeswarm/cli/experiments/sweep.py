@@ -240,13 +240,6 @@ def check_marker(out: Path, profile: Profile, seeds: int) -> None:
         write_json(m, {**want, "started": time.strftime("%Y-%m-%d %H:%M:%S")})
 
 
-def record_runs(out: Path, timing: dict) -> None:
-    """Keep in the marker the timing of the invocation that made the runs, so that a
-    report written again (``--report-only``) still says how long they took."""
-    m = out / MARKER
-    write_json(m, {**json.loads(m.read_text()), "runs_made": timing})
-
-
 def record_invocation(out: Path, record: dict) -> None:
     """Add to the marker the timing of one invocation that made runs: a reproduction
     resumed over several invocations keeps each one's (``invocations``)."""
@@ -259,12 +252,6 @@ def invocations(out: Path) -> list[dict]:
     """The invocations ``record_invocation`` kept, oldest first."""
     m = out / MARKER
     return json.loads(m.read_text()).get("invocations", []) if m.exists() else []
-
-
-def runs_made(out: Path) -> dict | None:
-    """The timing ``record_runs`` kept (None if no invocation has finished its runs)."""
-    m = out / MARKER
-    return json.loads(m.read_text()).get("runs_made") if m.exists() else None
 
 
 def clean_partial(out: Path) -> int:
