@@ -158,6 +158,10 @@ def markdown(r: Report, h: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def processes(n: int) -> str:
+    return f"{n} process" + ("" if n == 1 else "es")
+
+
 def made_text(parts: list[dict]) -> str:
     """How the runs were made, from the marker's ledger (``sweep.invocations``): each
     invocation that made some, its wall time, processes, niceness and the loop's time
@@ -170,7 +174,7 @@ def made_text(parts: list[dict]) -> str:
             f"{p['loop_after_s']:.2f} s after")
         nice = "" if p.get("nice") is None else f", nice {p['nice']}"
         when = "" if not p.get("finished") else f" (finished {p['finished']})"
-        return (f"{fmt_time(p['run_seconds'])} on {p['jobs']} processes{nice}{loop}{when}")
+        return f"{fmt_time(p['run_seconds'])} on {processes(p['jobs'])}{nice}{loop}{when}"
     total = sum(p["run_seconds"] for p in parts)
     return (f"The runs took {fmt_time(total)} of wall time in {len(parts)} invocation"
             f"{'s' if len(parts) > 1 else ''}: " + "; ".join(one(p) for p in parts) + ".")
@@ -182,7 +186,7 @@ def timing_text(t: dict) -> str:
     text = made_text(t.get("invocations", []))
     if t.get("total_seconds") is not None:
         text += (f" This invocation took {fmt_time(t['total_seconds'])} of wall time on "
-                 f"{t['jobs']} processes ({t['ran']} runs made, {t['skipped']} already done).")
+                 f"{processes(t['jobs'])} ({t['ran']} runs made, {t['skipped']} already done).")
     return text
 
 
