@@ -100,7 +100,7 @@ def test_study_tiny_writes_every_section_and_file(tmp_path):
     for title in SECTIONS:
         assert f"## {title}\n" in report, title
     for name in ("runs", "curves", "rounds_hist", "alpha", "verdicts", "budget", "traffic",
-                 "swarm_checks"):
+                 "gaits", "swarm_checks"):
         assert (out / f"{name}.csv").exists(), name
     for fig in ["finals", "budget-front", "rounds"] + [f"curves-n{n}" for n in S.sizes]:
         assert (out / f"{fig}.png").exists(), fig
@@ -108,6 +108,17 @@ def test_study_tiny_writes_every_section_and_file(tmp_path):
     arms = sum(len(study.schemes_at(S, n)) for n in S.sizes)
     assert len(runs) == arms * 2
     assert all(int(r["episodes"]) <= int(r["cap"]) for r in runs)
+    # every run's policies tested as the paper's Table 1 tests them, each test kept once
+    assert all(r["tests"] == "10" and 0 <= int(r["stuck"]) <= 10 for r in runs)
+    evals = sorted((out / "runs").glob("n*/*/seed*/eval.json"))
+    assert len(evals) == arms * 2
+    gaits = _csv(out / "gaits.csv")
+    assert len(gaits) == arms
+    for g in gaits:  # the table is the runs' own counts
+        mine = [int(r["stuck"]) for r in runs if (r["modules"], r["scheme"]) ==
+                (g["modules"], g["arm"])]
+        assert abs(float(g["stuck_mean"]) - np.mean(mine)) < 1e-3
+        assert int(g["all_stuck"]) == sum(k == 10 for k in mine)
     # a scheme and a cap of rounds only where the condition agrees
     for r in runs:
         agrees = r["condition"] == "agree-all"
@@ -137,7 +148,10 @@ def test_study_tiny_writes_every_section_and_file(tmp_path):
     assert first["ran"] >= arms * 2 and second["ran"] == 1
     assert "in 2 invocations: " in (out / "report.md").read_text()
     # and rendered again: the runs' timing kept, the render said to be one
+    tested = {e: e.stat().st_mtime_ns for e in (out / "runs").glob("n*/*/seed*/eval.json")}
     assert main(["reproduce", "--profile", "study-tiny", "--out", str(out), "--report-only",
                  "--quiet"]) == 0
     again = (out / "report.md").read_text()
     assert "in 2 invocations: " in again and "rendered again from them" in again
+    # the test episodes are made once: a render reads each run's eval.json back
+    assert all(e.stat().st_mtime_ns == tested[e] for e in tested)

@@ -17,7 +17,7 @@ import numpy as np
 
 from ...files.outputs import read_curve, write_json
 from ...rules.conditions import condition
-from .analysis import LEARNED_FRACTION, num, sig
+from .analysis import LEARNED_FRACTION, TESTS_PER_POLICY, num, sig
 from .cluster import pool
 from .report import write_csv
 from .scaling import (COORDINATION, LINKS, MARGIN, _checked, _swarm_run, per_episode,
@@ -32,10 +32,11 @@ SWARM_BYTES_MAX = 2e8  # as the scaling study: a check above this takes hours on
 
 # --- a run, read back ------------------------------------------------------------------
 
-def read_run(path: str, block: int) -> dict:
+def read_run(path: str, block: int, tests: int = TESTS_PER_POLICY) -> dict:
     """Worker: a finished run's curve in blocks of ``block`` episodes (CoM mean, rounds
     mean and max, episodes stopped by the round cap), its rounds' histogram, its traffic
-    per episode, its plateau test."""
+    per episode, its plateau test, and its learned policies' test episodes (``swarm eval``:
+    a gait or stuck, each of ``tests``)."""
     d = Path(path)
     curve = read_curve(d / "curve.csv")
     cfg = json.loads((d / "config.json").read_text())
@@ -55,7 +56,21 @@ def read_run(path: str, block: int) -> dict:
                        "cap_hits": int(hits.sum()) if capped else None},
             "traffic": _per_episode(summary["traffic"], len(com)),
             "plateau": json.loads(plateau.read_text()) if plateau.exists() else None,
-            "wall": summary.get("wall_time_s", 0.0)}
+            "eval": eval_of(d, tests), "wall": summary.get("wall_time_s", 0.0)}
+
+
+def eval_of(d: Path, tests: int) -> dict:
+    """The run's test episodes (its eval.json, made once: the test streams are fixed), as
+    the paper's Table 1 counts a policy stuck or a gait."""
+    from ...engine.evaluate import evaluate_run
+    f = d / "eval.json"
+    if f.exists():
+        ev = json.loads(f.read_text())
+        if ev.get("tests") == tests:
+            return ev
+    ev = evaluate_run(d, tests=tests)
+    write_json(f, ev)
+    return ev
 
 
 def _rounds_capped(cfg: dict) -> bool:
@@ -270,7 +285,8 @@ def traffic_rows(runs: list[dict], sizes) -> list[dict]:
 RUN_HEADER = ["modules", "W", "H", "T", "alpha", "scheme", "condition", "agreement",
               "agree_max_rounds", "seed", "episodes", "cap", "at_plateau", "rise_per_1000",
               "rise_low", "rise_high", "plateau_margin", "final", "learning_time", "reached",
-              "level", "rounds_mean", "rounds_p50", "rounds_p95", "rounds_max", "cap_hits",
+              "level", "tests", "stuck", "test_com", "rounds_mean", "rounds_p50",
+              "rounds_p95", "rounds_max", "cap_hits",
               "messages", "bytes", "coordination_bytes", "compressed_coordination_bytes",
               "wall_s"]
 CURVE_HEADER = ["modules", "scheme", "seed", "first_episode", "com_mean", "rounds_mean",
@@ -293,10 +309,34 @@ def run_row(r: dict) -> list:
             r["episodes"], r["cap"], p.get("at_plateau"), num(p.get("rise")),
             num(p.get("low")), num(p.get("high")), num(p.get("margin")), num(r["final"], 4),
             num(r["learning_time"], 0), r["reached"], num(r["level"], 4),
+            r["eval"]["tests"], r["eval"]["stuck"], num(r["eval"]["mean_com_final"], 4),
             num(r["rounds"]["mean"], 2), r["rounds"]["p50"], r["rounds"]["p95"],
             r["rounds"]["max"], r["rounds"]["cap_hits"], num(r["traffic"]["messages"], 1),
             num(r["traffic"]["bytes"], 1), num(r["traffic"]["coordination"], 1),
             num(r["traffic"]["compressed"], 1), r["wall"]]
+
+
+GAIT_HEADER = ["modules", "arm", "runs", "tests", "stuck_mean", "stuck_sd", "all_stuck",
+               "test_com_mean", "test_com_sd", "final_mean"]
+
+
+def gait_rows(runs: list[dict], S: Setup) -> list[dict]:
+    """At each size, each arm's test episodes: how many of a run's are stuck (mean and SD
+    over its runs), the runs whose every test is stuck, the CoM at a test's end (3T steps),
+    beside the final (T steps, learning's own measure)."""
+    rows = []
+    for n in S.sizes:
+        for s in schemes_at(S, n):
+            c = cell(runs, n, s)
+            stuck = Spread.of([r["eval"]["stuck"] for r in c])
+            com = Spread.of([r["eval"]["mean_com_final"] for r in c])
+            tests = c[0]["eval"]["tests"]
+            rows.append({"modules": n, "arm": s, "runs": len(c), "tests": tests,
+                         "stuck_mean": num(stuck.mean), "stuck_sd": num(stuck.sd),
+                         "all_stuck": sum(r["eval"]["stuck"] == tests for r in c),
+                         "test_com_mean": num(com.mean), "test_com_sd": num(com.sd),
+                         "final_mean": num(float(np.mean(finals(runs, n, s))))})
+    return rows
 
 
 def curve_rows(runs: list[dict], block: int) -> list[list]:

@@ -16,9 +16,10 @@ from .arms import Profile
 from .report import write_csv
 from .scaling import MARGIN
 from .study import SETUPS, SIZES, Setup, choose_alpha, planned, steps_for, sweep_rows
-from .study_report import (CURVE_HEADER, RUN_HEADER, VERDICT_HEADER, _csv, budget_rows,
-                           check_rows, curve_rows, hist_rows, read_all, run_row, swarm_checks,
-                           traffic_rows, verdict_rows, verdict_tables, with_times)
+from .study_report import (CURVE_HEADER, GAIT_HEADER, RUN_HEADER, VERDICT_HEADER, _csv,
+                           budget_rows, check_rows, curve_rows, gait_rows, hist_rows, read_all,
+                           run_row, swarm_checks, traffic_rows, verdict_rows, verdict_tables,
+                           with_times)
 from .sweep import SweepError, Task, invocations, record_invocation, run_tasks
 
 
@@ -89,14 +90,16 @@ def write(out: Path, prof, seeds: int, S: Setup, sweep, main, alphas: dict, timi
     d = {"alpha": [dict(r, chosen=alphas[r["modules"]] == r["alpha"])
                    for r in sweep_rows(sweep, S)],
          "verdicts": verdict_rows(tables, runs), "budget": budget_rows(runs, S),
-         "traffic": traffic_rows(runs, S.sizes), "checks": checks,
+         "traffic": traffic_rows(runs, S.sizes), "gaits": gait_rows(runs, S),
+         "checks": checks,
          "levels": {n: num(v, 4) for n, v in lv.items()}, "alphas": alphas}
     write_csv(out / "runs.csv", RUN_HEADER, [run_row(r) for r in runs])
     write_csv(out / "curves.csv", CURVE_HEADER, curve_rows(runs, S.block))
     write_csv(out / "rounds_hist.csv", ["modules", "scheme", "rounds_low", "rounds_high",
                                         "episodes"], hist_rows(runs))
-    for name in ("alpha", "verdicts", "budget", "traffic"):
-        _csv(out / f"{name}.csv", d[name], VERDICT_HEADER if name == "verdicts" else None)
+    for name, header in (("alpha", None), ("verdicts", VERDICT_HEADER), ("budget", None),
+                         ("traffic", None), ("gaits", GAIT_HEADER)):
+        _csv(out / f"{name}.csv", d[name], header)
     _csv(out / "swarm_checks.csv", checks, ["modules", "arm", "episodes", "messages_engine",
                                             "bytes_engine", "messages_swarm", "bytes_swarm",
                                             "equal", "missed_actions", "seconds"])

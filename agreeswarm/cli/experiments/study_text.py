@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from ...files.progress import fmt_time
-from .analysis import LEARNED_FRACTION
+from .analysis import LEARNED_FRACTION, TESTS_PER_POLICY
 from .plateau import PER
 from .report import made_text, md_table
 from .scaling import LINKS, MARGIN
@@ -21,7 +21,8 @@ from .study_report import ROUND_EDGES, cap_share, cell, finals, survival
 SECTIONS = ("Rules", "The alpha sweep", "Plateaus", "Does agree-all keep up with central GAPS?",
             "Learning times", "Agreement rounds and the round cap",
             "The 40-module gap: neighbour-average against flood",
-            "A decentralized baseline of today: average-theta", "What it costs on the wire",
+            "A decentralized baseline of today: average-theta",
+            "Gaits or stuck: the learned policies' test episodes", "What it costs on the wire",
             "Agreement on a budget", "The swarm checks", "Files")
 
 
@@ -248,6 +249,33 @@ def _theta(S, runs, d) -> list[str]:
                       "ratio"], bytes_rows), ""]
 
 
+def _gaits(S, d) -> list[str]:
+    rows = [[r["modules"], r["arm"], r["runs"],
+             f"{_f(r['stuck_mean'])} ± {_f(r['stuck_sd'])} of {r['tests']}",
+             r["all_stuck"], f"{_f(r['test_com_mean'])} ± {_f(r['test_com_sd'])}",
+             _f(r["final_mean"])] for r in d["gaits"]]
+    by = {(r["modules"], r["arm"]): r for r in d["gaits"]}
+    notes = [f"- {n} modules: average-theta's runs are stuck in "
+             f"{_f(by[n, 'average-theta']['stuck_mean'], '.1f')} of {by[n, 'average-theta']['tests']} "
+             f"tests on average ({by[n, 'average-theta']['all_stuck']} of "
+             f"{by[n, 'average-theta']['runs']} runs in every one), centralized's in "
+             f"{_f(by[n, 'centralized']['stuck_mean'], '.1f')}, agree-all (flood)'s in "
+             f"{_f(by[n, HEADLINE]['stuck_mean'], '.1f')}."
+             for n in S.sizes if (n, "average-theta") in by and (n, "centralized") in by
+             and (n, HEADLINE) in by]
+    return ["## Gaits or stuck: the learned policies' test episodes\n",
+            "Each run's final policies, run from the start configuration for 3T steps in "
+            f"{TESTS_PER_POLICY} test episodes (`swarm eval`: MODEL.md's test streams, the "
+            "run's final beta), counted as the paper's Table 1 counts them: a test is "
+            "**stuck** (a non-gait local optimum) when the centre of mass advances less than "
+            "1 cell over its last T steps, and a gait otherwise. The final, learning's "
+            "measure (the CoM displacement in T steps), does not tell a gait from a robot "
+            "that spreads forward once and stops. Each ± is an SD over the runs (their number "
+            "in the table); these counts are described, not tested.\n",
+            md_table(["modules", "arm", "runs", "stuck (mean ± SD)", "runs stuck in every test",
+                      "CoM after 3T (mean ± SD)", "final (T steps)"], rows), ""] + notes + [""]
+
+
 def _traffic(S, d) -> list[str]:
     links = [f"s on {k} (busiest)" for k in LINKS]
     rows = [[r["modules"], r["scheme"], _f(r["messages"], ",.0f"), _f(r["bytes"], ",.0f"),
@@ -306,8 +334,10 @@ def _checks(d) -> list[str]:
 FILES = [
     "- `runs.csv`: a row per run: size, T, alpha, arm, seed, episodes and cap, the plateau "
     "test (rise per 1,000 episodes, its 90% CI, the margin), final, learning time and "
-    "whether reached, the threshold, rounds (mean, median, p95, max, stopped by the cap), "
-    "traffic per episode.",
+    "whether reached, the threshold, the test episodes (how many, how many stuck, the CoM at "
+    "their end), rounds (mean, median, p95, max, stopped by the cap), traffic per episode.",
+    "- `gaits.csv`: per size and arm, the test episodes stuck and the CoM after 3T steps "
+    "(the table above).",
     "- `curves.csv`: per run, per block of episodes: the CoM mean, rounds mean and max, "
     "episodes stopped by the cap.",
     "- `rounds_hist.csv`: per size and arm, episodes by rounds.",
@@ -322,7 +352,7 @@ FILES = [
 def markdown(prof, seeds, S, runs, d, h) -> str:
     L = _title(prof, seeds, S, h) + _rules(S, h) + _alpha(S, d) + _plateaus(S, runs)
     L += _keeps_up(S, d) + _learning(S, runs, d) + _rounds(S, runs) + _gap(S, runs, d)
-    L += _theta(S, runs, d) + _traffic(S, d) + _budget(S, d) + _checks(d)
+    L += _theta(S, runs, d) + _gaits(S, d) + _traffic(S, d) + _budget(S, d) + _checks(d)
     L += ["## Files\n"] + FILES
     return "\n".join(L) + "\n"
 
