@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import math
 
+LOG_LEVELS = ("debug", "info", "warning", "error")  # --log-level: what a process logs
+
 
 class OneLineParser(argparse.ArgumentParser):
     """argparse, but a usage error is one line that names the problem (exit code 2)."""

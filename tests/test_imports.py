@@ -268,3 +268,39 @@ def test_the_wire_loads_without_numba_or_the_engine():
                            "simulate, load_run, RunResult, ConfigError; print(CONDITIONS[0])"],
                           capture_output=True, text=True, check=True).stdout.strip()
     assert face == "dgaps"
+
+
+def test_the_command_line_parses_and_refuses_without_numba_or_the_engine():
+    """Every parser of the command line, RunConfig, the scheme table, and a bad argument's
+    refusal load no Numba (nor the engine, a process's code, Zenoh or matplotlib): a
+    process started for a usage error or --help exits in a fraction of a second."""
+    import subprocess
+    import sys
+    heavy = ("numba", "agreeswarm.engine.engine", "agreeswarm.rules.agreement",
+             "agreeswarm.rules.exchange", "agreeswarm.world_server.server",
+             "agreeswarm.module_node.node", "zenoh", "matplotlib")
+    code = ("import contextlib, io, sys\n"
+            "from agreeswarm.rules.config import RunConfig\n"
+            "from agreeswarm.rules import schemes\n"
+            "from agreeswarm.cli import build_parser, main\n"
+            "RunConfig(); schemes.names(); schemes.scheme('flood'); build_parser()\n"
+            "codes = []\n"
+            "for argv in sys.argv[1:]:\n"
+            "    with contextlib.redirect_stdout(io.StringIO()), "
+            "contextlib.redirect_stderr(io.StringIO()):\n"
+            "        try:\n"
+            "            codes.append(main(argv.split()))\n"
+            "        except SystemExit as e:\n"
+            "            codes.append(e.code)\n"
+            f"print(codes, sorted(m for m in {heavy!r} if m in sys.modules))")
+    bad = ["run --bogus", "run --help", "--help", "sim --help", "world --help",
+           "reproduce --help", "eval --help", "render --help", "watch --help",
+           "run --modules 7", "run --listen nowhere", "world --connect tcp/127.0.0.1:1 "
+           "--listen tcp/127.0.0.1:2", "module --id -1", "sim --episodes 0"]
+    out = subprocess.run([sys.executable, "-c", code, *bad], capture_output=True, text=True,
+                         check=True).stdout.strip()
+    assert out == f"{[2, 0, 0, 0, 0, 0, 0, 0, 0, 2, 2, 2, 2, 2]} []", out
+    # the scheme table still hands a module its exchange's class, imported when asked
+    from agreeswarm.rules import exchange, schemes
+    assert schemes.scheme("flood").fam.protocol is exchange.Flood
+    assert schemes.scheme("pairwise").fam.protocol is exchange.Rounds

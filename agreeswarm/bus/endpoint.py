@@ -23,8 +23,6 @@ from .session import ANSWER, POKE
 from . import kinds as K
 from ..rules.exchange import Refused
 
-LOG_LEVELS = ("debug", "info", "warning", "error")
-
 
 class EndpointError(RuntimeError):
     """The process cannot go on; the message says why."""

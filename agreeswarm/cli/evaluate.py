@@ -6,13 +6,13 @@ import argparse
 from pathlib import Path
 
 from ..args import finite_float, int_at_least
-from ..engine.evaluate import (CRITERION, DEFAULT_MIN_ADVANCE, DEFAULT_TESTS, evaluate_run,
-                               summary_lines)
+from ..engine.criterion import CRITERION, DEFAULT_MIN_ADVANCE, DEFAULT_TESTS
 from ..exits import UsageError
 from ..files.outputs import write_json
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
+    from ..engine.evaluate import evaluate_run, summary_lines  # Numba: the command's alone
     run_dir = Path(args.run_dir)
     if not run_dir.is_dir():
         raise UsageError(f"RUN_DIR {run_dir} is not a folder")

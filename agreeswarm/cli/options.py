@@ -114,7 +114,7 @@ def add_run_options(p: argparse.ArgumentParser, episodes_default: int | None = N
 
 
 def add_tensorboard_option(g) -> None:
-    from ..files.tblog import IMAGE_EVERY
+    from ..files.run_files import IMAGE_EVERY
     g.add_argument("--tensorboard", type=int_at_least("--tensorboard", 0), nargs="?",
                    const=IMAGE_EVERY, metavar="K",
                    help=f"also write TensorBoard event files into the run folder: each "
@@ -136,7 +136,7 @@ def tensorboard_from(args) -> int | None:
 
 
 def add_rerun_option(g) -> None:
-    from ..files.rerunlog import LATTICE_EVERY, NAME
+    from ..files.run_files import LATTICE_EVERY, RERUN_NAME as NAME
     g.add_argument("--rerun", type=int_at_least("--rerun", 0), nargs="?", const=LATTICE_EVERY,
                    metavar="K",
                    help=f"also write a Rerun recording, {NAME} in the run folder: every column "
@@ -223,8 +223,8 @@ class StopOnSignals:
 
 
 def cmd_sim(args: argparse.Namespace) -> int:
+    launch = from_args(args, "sim")  # a bad argument is told before Numba loads
     from ..engine.sim import simulate
-    launch = from_args(args, "sim")
     cfg, f = launch.run, launch.files
     with StopOnSignals() as stop:
         res = simulate(cfg, f.out, trace=f.trace, force=f.force, progress=not f.quiet,
@@ -239,7 +239,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
 
 
 def register(sub) -> None:
-    from ..engine.sim import CHECKPOINT_EVERY
+    from ..files.checkpoint import SIM_EVERY as CHECKPOINT_EVERY
     p = sub.add_parser("sim", help="run a whole learning run in one process (fast)",
                        description="Run the learners and the world inside one process. "
                                    "Writes config.json, summary.json, curve.csv, curve.png, "

@@ -8,6 +8,7 @@ are the same commands as ``swarm world``, ``swarm module`` and ``swarm router``.
 from __future__ import annotations
 
 import argparse
+import importlib
 import logging
 import os
 import signal
@@ -19,8 +20,6 @@ from typing import Callable, Iterator
 
 from .. import exits
 from ..bus import DEFAULT_NAME, ConnectError, Join, connect, credentials, security
-from ..bus.endpoint import setup_logging
-from ..engine.sim import ready
 from ..exits import StartError, UsageError
 from ..files.outputs import result_line
 from ..swarm.launch_record import Launch, Process
@@ -62,19 +61,22 @@ def signals_held() -> Iterator[None]:
             _interrupted(held[0], None)
 
 
-def _started(args, command: str, warm_up: Callable[[], None]) -> Launch:
+def _started(args, command: str, warm_up: str | None) -> Launch:
     """What every process of a swarm does first: its launch, read; it ends with its parent
     (--parent), takes SIGTERM as Ctrl-C, logs at --log-level, says who it is in ps, and
-    loads its compiled rules (``warm_up``) before its session opens, not while it is
-    asked."""
+    loads its compiled rules (the ``warm_up`` of module ``warm_up``) before its session
+    opens, not while it is asked. Its arguments are checked first: a bad one is told
+    without loading Numba and the process's code."""
     launch = from_args(args, command)
+    from ..bus.endpoint import setup_logging
     p = launch.process
     die_with_parent(p.parent)
     sigterm_is_interrupt()
     setup_logging(p.log_level)
     set_title(f"swarm {command}{'' if p.id is None else f' {p.id}'} [{launch.swarm.name}]")
     with signals_held():
-        warm_up()
+        if warm_up:
+            importlib.import_module(warm_up).warm_up()
     return launch
 
 
@@ -94,9 +96,9 @@ def _warn(who: str):
 def cmd_world(args) -> int:
     """``swarm world``: the world's session (a router with --listen, else a client or peer
     of --connect), and the world server in it."""
-    from ..world_server.episode import warm_up
+    launch = _started(args, "world", "agreeswarm.world_server.episode")
+    from ..engine.sim import ready
     from ..world_server.server import WorldError, WorldServer
-    launch = _started(args, "world", warm_up)
     cfg, files, out = launch.run, launch.files, launch.files.out
     saved = ready(cfg, files)
     try:
@@ -127,9 +129,8 @@ def _exit(launch: Launch, code: int, line: str | None = None) -> int:
 
 def cmd_module(args) -> int:
     """``swarm module``: module --id's session, and the module node in it."""
-    from ..module_node.learner import warm_up
+    launch = _started(args, "module", "agreeswarm.module_node.learner")
     from ..module_node.node import ModuleNode, NodeError, Stopped, Unusable
-    launch = _started(args, "module", warm_up)
     p, i, timeout = launch.process, launch.process.id, launch.swarm.timeout
     states, log = _own_state(p), logging.getLogger("agreeswarm")
     try:  # the router or world may come up after the module: it tries for --timeout
@@ -164,7 +165,7 @@ def cmd_router(args) -> int:
     """``swarm router``: a host's Zenoh router. Its modules join it as clients (--listen)
     and it joins the world's router (--connect); its credentials hold the access list of
     its modules and of its link to the world's router (security.hosts_access_lists)."""
-    launch = _started(args, "router", lambda: None)
+    launch = _started(args, "router", None)
     p, k = launch.process, launch.process.id
     role = security.role_of_router(k)
     creds = security.read(p.credentials, role) if p.credentials else \

@@ -7,10 +7,8 @@ import json
 from pathlib import Path
 
 from ..args import finite_float, int_at_least
-from ..engine.render import (episode_from_test, episode_from_trace, render_images, text_episode,
-                             trace_episodes)
 from ..exits import UsageError
-from ..rules.lattice import ACTION_NAMES
+from ..rules.codes import ACTION_NAMES
 from .options import rerun_ready
 
 
@@ -23,6 +21,7 @@ def _int_list(text: str) -> list[int]:
 
 
 def cmd_render(args: argparse.Namespace) -> int:
+    from ..engine.render import episode_from_test, episode_from_trace, render_images, text_episode
     from ..files.outputs import read_trace
     path = Path(args.path)
     if not path.exists():
@@ -78,6 +77,7 @@ def cmd_render(args: argparse.Namespace) -> int:
 def write_rrd(args, path: Path, trace: Path | None, test: int | None) -> int:
     """--rrd FILE: every episode of ``trace`` (or --episode E) beside the run's curve.csv,
     or test episode ``test`` of the run in ``path``, as a Rerun recording."""
+    from ..engine.render import episode_from_test, episode_from_trace, trace_episodes
     from ..files.outputs import read_curve, read_trace, smooth
     from ..files.rerunlog import write_episodes
     rerun_ready("--rrd")

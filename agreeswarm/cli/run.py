@@ -12,9 +12,10 @@ from .parts import MODULE_ENTRY, sigterm_is_interrupt
 
 
 def cmd_run(args) -> int:
-    from .launcher import cmd_run as run
     sigterm_is_interrupt()  # stopped from outside: stop the swarm as on Ctrl-C
-    return run(from_args(args, "run"), MODULE_ENTRY)
+    launch = from_args(args, "run")  # a bad argument is told before Numba loads
+    from .launcher import cmd_run as run
+    return run(launch, MODULE_ENTRY)
 
 
 def register(sub) -> None:

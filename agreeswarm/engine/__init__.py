@@ -8,6 +8,7 @@ predicts) and the run's files; below the processes and the CLI.
 | ``traffic.py`` | what a run's episodes would send on the wire, kind by kind (no I/O) |
 | ``sim.py`` | ``simulate``: a run with its outputs and checkpoints; resume; ``load_run`` |
 | ``evaluate.py`` | test episodes of learned policies (Fig. 3a); and ``swarm eval`` |
+| ``criterion.py`` | a test episode's defaults and the stuck/gait criterion (no Numba) |
 | ``render.py`` | an episode drawn: PNG frames, a GIF, text |
 | ``env.py`` | the world as a PettingZoo ``ParallelEnv`` |
 """

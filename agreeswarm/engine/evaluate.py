@@ -34,22 +34,11 @@ from numba import njit
 from ..rules import streams
 from ..rules.agreement import LINK_NEIGHBOURS, agree_rewards, exchange_table
 from ..rules.config import RunConfig
+from .criterion import CRITERION, DEFAULT_MIN_ADVANCE, DEFAULT_TESTS, TEST_LENGTH_FACTOR
 from .engine import policy_step
 from ..rules.gaps import rates
 from ..rules.lattice import grid_for, local_rewards, reset, start_positions
 from ..rules.state import Draws, Learners, Robot, Trace
-
-TEST_LENGTH_FACTOR = 3  # a test lasts 3 T steps
-DEFAULT_TESTS = 10
-DEFAULT_MIN_ADVANCE = 1.0
-
-CRITERION = (
-    "A test episode starts from the start configuration and lasts 3T steps "
-    "(--length); every module samples actions from its learned policy at the run's "
-    "final beta (--beta), with MODEL.md's test streams [S, 3, k] (per step "
-    "permutation(N), then random(N)). It is STUCK (a non-gait local optimum) when the "
-    "centre of mass advances less than 1 cell (--min-advance) over its last T steps "
-    "(--window), and a GAIT otherwise.")
 
 
 @njit(cache=True)

@@ -28,9 +28,7 @@ from ..files.run_files import Files
 from ..files.tblog import TAGS
 from .traffic import Traffic
 
-# episodes: a checkpoint costs little beside the learning between two (docs/benchmarks.md,
-# "a checkpoint")
-CHECKPOINT_EVERY = 2000
+CHECKPOINT_EVERY = ck.SIM_EVERY
 
 
 @dataclass

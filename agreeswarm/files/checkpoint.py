@@ -23,6 +23,9 @@ import numpy as np
 
 FORMAT = 1
 NAME = "checkpoint.npz"
+# swarm sim's episodes between two: a checkpoint costs little beside the learning between
+# two (docs/benchmarks.md, "a checkpoint")
+SIM_EVERY = 2000
 
 
 class CheckpointError(ValueError):

@@ -31,11 +31,11 @@ from pathlib import Path
 import numpy as np
 
 from ..rules.lattice import ACTION_NAMES, start_positions
+from .run_files import LATTICE_EVERY, RERUN_NAME
 
 RERUN = (0, 46)  # the minor version of rerun-sdk this is tested with
 APP = "agreeswarm"
-NAME = "run.rrd"
-LATTICE_EVERY = 100  # episodes
+NAME = RERUN_NAME
 FLUSH_EVERY = 2.0  # seconds: what a viewer of the file sees of a live run lags this much
 # a module's box: Rerun draws a box's outline, this thick, around half this size, so it
 # fills 0.6 of its cell; its label goes in the gap below

@@ -8,6 +8,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+# the defaults of --tensorboard's and --rerun's K, here so that the command line reads
+# them without loading their writers (the compiled event encoder, Numba)
+IMAGE_EVERY = 100  # episodes between two images of the end configuration in the events
+LATTICE_EVERY = 100  # episodes between two whole episodes of the lattice in run.rrd
+RERUN_NAME = "run.rrd"  # the Rerun recording's file in the run folder
+
 
 @dataclass(frozen=True)
 class Files:

@@ -25,10 +25,11 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
+from .run_files import IMAGE_EVERY
+
 TAGS = ("com_displacement", "reward_used", "alpha", "beta", "agreement_rounds")
 SWARM_TAGS = TAGS + ("step_ms",)
 IMAGE_TAG = "end_configuration"
-IMAGE_EVERY = 100  # episodes
 FLUSH_EVERY = 2.0  # seconds: what TensorBoard sees of a live run lags by this much
 CELL = 6  # pixels a cell, in the images
 

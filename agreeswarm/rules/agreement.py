@@ -26,12 +26,10 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from .codes import FLOOD, LINK_NEIGHBOURS, LINK_PAIRS, ROUNDS  # noqa: F401 (and imported from here)
 from .lattice import OFFSETS, neighbours, occupant, pair_partner
 from .state import leaf
 
-# who a module exchanges with: its lattice neighbours (faces; faces and corners with
-# --connectivity 8), or one partner per pairwise phase
-LINK_NEIGHBOURS, LINK_PAIRS = 0, 1
 MAX_LINKS = 8  # neighbours with 8-connectivity; pairwise phases likewise
 
 
@@ -373,8 +371,6 @@ def flood_rounds(grid, ox, pos, diag):
 
 
 # --- the engine's kernel: a whole robot's agreement at the end of an episode --------------
-
-ROUNDS, FLOOD = 0, 1  # the families of schemes.FAMILIES, as agree_end reads them
 
 
 @njit(cache=True)

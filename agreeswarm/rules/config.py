@@ -16,9 +16,12 @@ import types
 import typing
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from . import conditions, schemes
-from .state import Physics
+
+if TYPE_CHECKING:
+    from .state import Physics
 
 CENTRAL_FORMS = ("mean", "sum")
 # average-theta's weights: Metropolis-Hastings (symmetric, doubly stochastic: the mean of
@@ -143,6 +146,7 @@ class RunConfig:
 
     def physics(self) -> Physics:
         """The world's choices as the compiled rules read them."""
+        from .state import Physics  # the compiled code's: a run's, not a parser's
         return Physics(arbitration=ARBITRATIONS.index(self.arbitration),
                        wall_support=bool(self.wall_support),
                        true_corners=self.corners == "true",
@@ -262,7 +266,7 @@ def check_dispatch(cond, sch) -> None:
             ("the engine (agreeswarm/engine/engine.py)", engine["reward"], engine["counts"],
              fam.engine is not None),
             ("the module node (agreeswarm/rules/inputs.py)", inputs.REWARD, inputs.COUNTS,
-             fam.protocol is not None)):
+             fam.exchange is not None)):
         for what, kind, whose, handled in (
                 ("reward", cond.reward, f"condition {cond.name!r}", reward),
                 ("counts", cond.counts, f"condition {cond.name!r}", counts),

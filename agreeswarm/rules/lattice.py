@@ -14,6 +14,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from .codes import ACTION_NAMES  # noqa: F401 (and imported from here)
 from .state import DEFAULT_PHYSICS, Physics, inlined_leaf, leaf
 
 # Neighbourhood cells numbered clockwise from north (MODEL.md table); index 0 is "stay".
@@ -21,7 +22,6 @@ OFFSETS = np.array(
     [[0, 0], [0, 1], [1, 1], [1, 0], [1, -1], [0, -1], [-1, -1], [-1, 0], [-1, 1]],
     dtype=np.int64,
 )
-ACTION_NAMES = ("stay", "N", "NE", "E", "SE", "S", "SW", "W", "NW")
 N_OBS = 256
 N_ACT = 9
 

@@ -17,11 +17,15 @@ record, with its engine kernel, its module protocol and its message kind.
 """
 from __future__ import annotations
 
+import importlib
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-from .agreement import FLOOD, LINK_NEIGHBOURS, LINK_PAIRS, ROUNDS
+from .codes import FLOOD, LINK_NEIGHBOURS, LINK_PAIRS, ROUNDS
 from .conditions import load_plugins  # plugins may add schemes too
-from .exchange import Exchange, Flood, Rounds
+
+if TYPE_CHECKING:
+    from .exchange import Exchange
 
 
 class SchemeError(ValueError):
@@ -33,15 +37,27 @@ class Family:
     name: str
     wire: str  # the message kind its exchanges travel in (bus/kinds.py)
     engine: int | None  # its code in agreement.agree_end (None: the engine has none)
-    protocol: type[Exchange] | None  # a module's share of one exchange (None: none)
+    # a module's share of one exchange: its class, or where it is ("module:Class", imported
+    # when a module first runs it, so the table loads without Numba); None: none
+    exchange: type[Exchange] | str | None
     in_steps: bool  # usable for the exchanges after every step (agree-reward-step)
+
+    @property
+    def protocol(self) -> type[Exchange] | None:
+        """The class of a module's share of one exchange (None: the family has none)."""
+        if not isinstance(self.exchange, str):
+            return self.exchange
+        module, _, name = self.exchange.partition(":")
+        return getattr(importlib.import_module(module), name)
 
 
 FAMILIES: dict[str, Family] = {
     # a round of averaging is one exchange: it can run after a step
-    "rounds": Family("rounds", "agree", ROUNDS, Rounds, in_steps=True),
+    "rounds": Family("rounds", "agree", ROUNDS, "agreeswarm.rules.exchange:Rounds",
+                     in_steps=True),
     # a flood has no such unit
-    "flood": Family("flood", "relay", FLOOD, Flood, in_steps=False),
+    "flood": Family("flood", "relay", FLOOD, "agreeswarm.rules.exchange:Flood",
+                    in_steps=False),
 }
 
 

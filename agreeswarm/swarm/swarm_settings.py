@@ -191,7 +191,7 @@ def add_options(p: argparse.ArgumentParser, command: str) -> None:
                    help="a Zenoh config (JSON5) merged into every session this command opens: "
                         "your transports and limits; the swarm's own keys win where the two "
                         "collide, and each collision is reported")
-    from ..bus.endpoint import LOG_LEVELS
+    from ..args import LOG_LEVELS
     g.add_argument("--log-level", choices=LOG_LEVELS, default="info",
                    help="what the processes log on stderr (default info: dropped messages, "
                         "missed deadlines, restarts, failures)")

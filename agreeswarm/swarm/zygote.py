@@ -95,6 +95,7 @@ def main() -> None:
     die_with_parent(int(sys.argv[2]))
     set_title(f"swarm zygote [{sys.argv[3]}]")
     run = load_entry(sys.argv[4])  # imported once, for every child
+    from ..module_node import node  # noqa: F401 (a child's code: imported once, not in each)
     from ..module_node.learner import warm_up
     warm_up()
     out = os.fdopen(out_fd, "w", buffering=1)

@@ -210,7 +210,7 @@ def _profile_line(p: Profile) -> str:
 
 def register(sub) -> None:
     from ...args import int_at_least
-    from ...engine.evaluate import CRITERION
+    from ...engine.criterion import CRITERION
     lines = [f"  {p.name:16s} " + _profile_line(p) for p in PROFILES.values()]
 
     def para(text):

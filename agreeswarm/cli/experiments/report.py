@@ -238,7 +238,7 @@ SETUP = [
 
 
 def _criterion() -> str:
-    from ...engine.evaluate import CRITERION
+    from ...engine.criterion import CRITERION
     return CRITERION
 
 

@@ -26,7 +26,6 @@ from ... import exits
 from ...args import int_at_least
 from ...bus import ConnectError, connect, frame_arrays, observer
 from ...bus.transport import free_port
-from ...rules.lattice import start_positions
 from ...files.outputs import CURVE_COLUMNS, read_curve, smooth
 from .seen import WORLD_GONE, Gone
 
@@ -59,6 +58,7 @@ class Feed:
     far (``Seen.curve``), for the 100-episode mean."""
 
     def __init__(self, rec, config: dict, curve: dict):
+        from ...rules.lattice import start_positions  # Numba: a watcher's, not a parser's
         self.rec, self.curve = rec, curve
         self.n, self.start = int(config["modules"]), start_positions(*config["shape"])
         self.last: tuple | None = None  # (e, g, t, positions) of the frame before
