@@ -273,7 +273,8 @@ def test_the_wire_loads_without_numba_or_the_engine():
 def test_the_command_line_parses_and_refuses_without_numba_or_the_engine():
     """Every parser of the command line, RunConfig, the scheme table, and a bad argument's
     refusal load no Numba (nor the engine, a process's code, Zenoh or matplotlib): a
-    process started for a usage error or --help exits in a fraction of a second."""
+    process started for a usage error or --help exits in a fraction of a second. Nor
+    does swarm run's launcher, which runs no rule itself."""
     import subprocess
     import sys
     heavy = ("numba", "agreeswarm.engine.engine", "agreeswarm.rules.agreement",
@@ -282,7 +283,7 @@ def test_the_command_line_parses_and_refuses_without_numba_or_the_engine():
     code = ("import contextlib, io, sys\n"
             "from agreeswarm.rules.config import RunConfig\n"
             "from agreeswarm.rules import schemes\n"
-            "from agreeswarm.cli import build_parser, main\n"
+            "from agreeswarm.cli import build_parser, launcher, main\n"
             "RunConfig(); schemes.names(); schemes.scheme('flood'); build_parser()\n"
             "codes = []\n"
             "for argv in sys.argv[1:]:\n"

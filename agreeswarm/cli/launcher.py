@@ -28,9 +28,9 @@ from typing import Callable
 from .. import exits
 from ..bus import security
 from ..bus.transport import listening
-from ..engine.sim import ready
 from ..exits import StartError, UsageError
 from ..files import checkpoint as ck
+from ..files.resume import ready
 from ..files.outputs import result_line
 from ..swarm.launch_record import Launch, module_launch, to_argv, world_launch
 from ..swarm.netbed import netns_path

@@ -187,7 +187,7 @@ def default_out(cfg: RunConfig) -> Path:
 def resume_config(args, episodes_default: int | None = None,
                   ignore_keys: tuple[str, ...] = LAUNCH_KEYS) -> tuple[RunConfig, Path]:
     """For --resume DIR: the run's own settings, with only what the flags change."""
-    from ..engine.sim import saved_config
+    from ..files.resume import saved_config
     if args.out or args.force:
         raise UsageError("--resume goes on in its own folder: give no --out and no --force")
     out = Path(args.resume)

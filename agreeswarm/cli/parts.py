@@ -97,7 +97,7 @@ def cmd_world(args) -> int:
     """``swarm world``: the world's session (a router with --listen, else a client or peer
     of --connect), and the world server in it."""
     launch = _started(args, "world", "agreeswarm.world_server.episode")
-    from ..engine.sim import ready
+    from ..files.resume import ready
     from ..world_server.server import WorldError, WorldServer
     cfg, files, out = launch.run, launch.files, launch.files.out
     saved = ready(cfg, files)

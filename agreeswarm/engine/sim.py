@@ -21,10 +21,10 @@ from pathlib import Path
 import numpy as np
 
 from ..files import checkpoint as ck
-from ..rules.config import ConfigError, RunConfig
+from ..rules.config import RunConfig
 from .engine import Engine
-from ..files.outputs import OutputError, RunRecorder, prepare_out, read_curve, write_config
-from ..files.run_files import Files
+from ..files.resume import resumable, saved_config
+from ..files.outputs import RunRecorder, prepare_out, read_curve, write_config
 from ..files.tblog import TAGS
 from .traffic import Traffic
 
@@ -38,41 +38,6 @@ class RunResult:
     theta: np.ndarray  # (N, 256, 9)
     summary: dict
     out: Path | None = None
-
-
-def saved_config(run_dir: str | Path) -> dict:
-    """The resolved settings a run folder was made with (config.json)."""
-    d = Path(run_dir)
-    try:
-        conf = json.loads((d / "config.json").read_text())
-    except (OSError, ValueError) as e:
-        raise OutputError(f"{d} holds no readable config.json ({e})") from None
-    fields = set(RunConfig.__dataclass_fields__)
-    return {k: v for k, v in conf.items() if k in fields}
-
-
-def resumable(cfg: RunConfig, out: Path) -> ck.Checkpoint:
-    """The checkpoint of ``out``, checked against the settings asked for; nothing is
-    touched when it does not fit."""
-    saved = ck.Checkpoint.load(out / ck.NAME)
-    diff = saved.differences(cfg.to_dict())
-    if diff:
-        raise ConfigError(f"cannot resume {out}: settings differ from the run's: "
-                          f"{'; '.join(diff)} (only --episodes may change)")
-    if saved.episode > cfg.episodes:
-        raise ConfigError(f"cannot resume {out} with --episodes {cfg.episodes}: its checkpoint "
-                          f"is at episode {saved.episode}")
-    return saved
-
-
-def ready(cfg: RunConfig, files: Files) -> ck.Checkpoint | None:
-    """The checkpoint a swarm's run goes on from (``files.resume``), or None: its folder
-    made ready (but one that swarm run has made ready, ``files.prepared``)."""
-    if files.resume:
-        return resumable(cfg, files.out)
-    if not files.prepared:
-        prepare_out(files.out, files.force)
-    return None
 
 
 def simulate(cfg: RunConfig, out: str | Path | None = None, *, trace: bool = False,

@@ -7,6 +7,7 @@ processes; above the rules.
 | ``run_files.py`` | the record of a run's files: its folder, and what goes into it |
 | ``outputs.py`` | config.json, summary.json, curve.csv/png, policies.npz, trace.jsonl |
 | ``checkpoint.py`` | checkpoints: all a run needs to go on bit for bit, written atomically |
+| ``resume.py`` | a run folder to go on with: its saved settings, its checkpoint checked |
 | ``tblog.py`` | TensorBoard event files (``--tensorboard``) |
 | ``rerunlog.py`` | Rerun recordings (``--rerun``, ``swarm render --rrd``, ``watch --web``) |
 | ``progress.py`` | the progress bar on stderr, or plain lines off a terminal |
