@@ -25,9 +25,18 @@ class Learner:
         self.cfg, self.i = cfg, i
         self.theta = initial_theta(cfg, i)
         self.rng = streams.module_actions(cfg.seed, i)
-        self.C = np.zeros((N_OBS, N_ACT))
-        self.N_o = np.zeros(N_OBS)
+        self._C = np.zeros((N_OBS, N_ACT))
+        self._N_o = np.zeros(N_OBS)
+        # the cells o * N_ACT + a counted since the arrays were last brought up to date: a
+        # list append a step, not two numpy increments (whole numbers: the sum is exact in
+        # any order, so the arrays come out as the engine's)
+        self._cells: list[int] = []
         self.last: tuple[int, int] | None = None
+        # the episode's draws, made at its start in one call (``draw``): numpy's Generator
+        # gives the same doubles for random(T) as for T calls of random(), and leaves the
+        # same state
+        self._draws: list[float] = []
+        self._next = 0
         # pi(. | o)'s running sums, by o, for theta and beta as they are (None: none yet):
         # both change only between episodes, so each row is worked out once an episode
         self.sums: dict[int, list[float]] = {}
@@ -42,23 +51,56 @@ class Learner:
         sums = self.sums.get(o)
         if sums is None:
             sums = self.sums[o] = running_sums(self.theta[o], beta)
-        a = min(bisect_right(sums, self.rng.random()), N_ACT - 1)
-        self.C[o, a] += 1.0
-        self.N_o[o] += 1.0
+        k = self._next
+        if k < len(self._draws):
+            u = self._draws[k]
+            self._next = k + 1
+        else:
+            u = self.rng.random()
+        a = min(bisect_right(sums, u), N_ACT - 1)
+        self._cells.append(o * N_ACT + a)
         self.last = (o, a)
         return a
 
+    def draw(self, steps: int) -> None:
+        """The draws of an episode of ``steps`` steps, at its start, in one call."""
+        self._draws, self._next = self.rng.random(steps).tolist(), 0
+
     def uncount_last(self) -> None:
         """The world never took my last action (I missed its deadline): forget it."""
-        o, a = self.last
-        self.C[o, a] -= 1.0
-        self.N_o[o] -= 1.0
+        if self._cells:  # the last choice is the last cell not yet in the arrays
+            self._cells.pop()
+        else:
+            o, a = self.last
+            self._C[o, a] -= 1.0
+            self._N_o[o] -= 1.0
+
+    def _counted(self) -> None:
+        """The arrays brought up to date with the cells counted since."""
+        if self._cells:
+            cells = np.array(self._cells, dtype=np.intp)
+            self._cells = []
+            np.add.at(self._C.reshape(-1), cells, 1.0)
+            np.add.at(self._N_o, cells // N_ACT, 1.0)
+
+    @property
+    def C(self) -> np.ndarray:
+        """C(o, a): how often I chose a in o this episode."""
+        self._counted()
+        return self._C
+
+    @property
+    def N_o(self) -> np.ndarray:
+        """N(o): how often I was in o this episode."""
+        self._counted()
+        return self._N_o
 
     def restore(self, theta: np.ndarray, rng_state: dict) -> None:
         """Go back to a saved start of an episode: theta and my stream's state."""
         self.theta[:] = theta
         self.forget_policy()
         self.rng.bit_generator.state = rng_state
+        self._draws, self._next = [], 0  # drawn from the state before
         self.clear()
 
     def values(self, R: float, counts: bool) -> Values:
@@ -88,8 +130,9 @@ class Learner:
         self.sums_beta = None
 
     def clear(self) -> None:
-        self.C[:] = 0.0
-        self.N_o[:] = 0.0
+        self._C[:] = 0.0
+        self._N_o[:] = 0.0
+        self._cells = []
         self.last = None
 
 

@@ -228,6 +228,7 @@ class ModuleNode(Endpoint):
         T = cfg.steps
         self.pings = {h: p for h, p in self.pings.items() if h > g}
         lr.clear()
+        lr.draw(T)
         ep = inputs.Gathered(*rates(cfg, e), summed=cfg.central_form == "sum")
         for t in range(T):
             obs = yield from self._observation(e, t)

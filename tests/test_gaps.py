@@ -112,3 +112,39 @@ def test_a_modules_cached_policy_chooses_as_choose_action_does():
         twin.update(1.0, 0.5, beta, lr.C, lr.N_o)
         lr.clear()
         assert np.array_equal(lr.theta, twin.theta)
+
+
+def test_a_modules_episode_draws_made_at_once_are_its_step_draws():
+    """A module draws its episode's T numbers in one call at its start: the same actions,
+    counts and stream state as T draws one a step, with a missed action taken out of the
+    counts, and a restore in the middle of an episode going back exactly."""
+    from agreeswarm.module_node.learner import Learner
+    from agreeswarm.rules.config import RunConfig
+    cfg = RunConfig(modules=2, shape=(2, 1), steps=6, episodes=1).resolved()
+    lr, twin = Learner(cfg, 1), Learner(cfg, 1)
+    start = lr.rng.bit_generator.state
+    for episode in range(3):
+        lr.clear()
+        twin.clear()
+        lr.draw(6)
+        for t in range(6):
+            o = (7 * t + episode) % 256
+            assert lr.choose(o, 1.5) == twin.choose(o, 1.5)
+            if t % 4 == 1:  # missed the deadline
+                lr.uncount_last()
+                twin.uncount_last()
+        assert lr.rng.bit_generator.state == twin.rng.bit_generator.state
+        assert np.array_equal(lr.C, twin.C) and np.array_equal(lr.N_o, twin.N_o)
+        assert lr.N_o.sum() == 4
+        lr.update(1.0, 0.5, 1.5)
+        twin.update(1.0, 0.5, 1.5)
+        assert np.array_equal(lr.theta, twin.theta)
+    # half an episode, then back to a saved start: the draws of the start, not the next
+    theta = lr.theta.copy()
+    lr.draw(6)
+    first = [lr.choose(3, 1.5) for _ in range(3)]
+    lr.restore(theta, start)
+    twin.restore(theta, start)
+    lr.draw(6)
+    again = [lr.choose(3, 1.5) for _ in range(3)]
+    assert again == [twin.choose(3, 1.5) for _ in range(3)]
