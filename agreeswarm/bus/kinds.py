@@ -43,20 +43,34 @@ def _finite(v) -> bool:
     return type(v) is float and v - v == 0.0  # not inf, not nan
 
 
+# An int's rule is its bounds (``rule.bounds``: low, and high or None; high ``N`` is N - 1):
+# the decoder checks every int field of a payload against them in one loop, and calls the
+# rule only for the reason of a value outside.
+N = "N"
+
+
+def _bounded(low: int, high, rule):
+    rule.bounds = (low, high)
+    return rule
+
+
 def _at_least(low: int, why: str):
     def rule(f, v, n):
         return None if v >= low else why.format(f=f, v=v, low=low)
-    return rule
+    return _bounded(low, None, rule)
 
 
 def _within(low: int, high: int, what: str):
     def rule(f, v, n):
         return None if low <= v <= high else f"{what} {v} outside {low}..{high}"
-    return rule
+    return _bounded(low, high, rule)
 
 
 def _module_id(f, v, n):
     return None if 0 <= v and (n is None or v < n) else f"{f} {v} is not a module id"
+
+
+_bounded(0, N, _module_id)
 
 
 def _links(f, v, n):

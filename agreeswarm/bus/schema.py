@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import json
 import secrets
+from threading import get_ident
+from typing import NamedTuple
 
 import msgpack
 import numpy as np
@@ -19,20 +21,50 @@ from .kinds import PROTOCOL, ROW_WIDTH, BadMessage
 
 def encode(kind: str, run: str, **fields) -> bytes:
     """A payload of ``kind`` with ``fields`` (every one the kind has, by name)."""
-    return msgpack.packb([PROTOCOL, run, *(fields[f.name] for f in K.kind(kind).fields)],
-                         use_bin_type=True)
+    pack = _packers.get(get_ident())
+    if pack is None:
+        pack = _packers[get_ident()] = msgpack.Packer(use_bin_type=True).pack
+    return pack([PROTOCOL, run, *map(fields.__getitem__, _plan(kind).fields)])
 
 
-def _plan(k: K.Kind):
-    """(names, Python types, deep checks, value rules) of a kind, worked out once."""
-    plan = getattr(k, "_plan", None)
-    if plan is None:
-        names = ("v", "run", *(f.name for f in k.fields))
-        types = (int, str, *(f.type.py for f in k.fields))
-        deep = tuple((i + 2, f) for i, f in enumerate(k.fields) if f.type.ok is not None)
-        rules = tuple(f for f in k.fields if f.type.rule is not None)
-        plan = (names, types, deep, rules)
-        object.__setattr__(k, "_plan", plan)
+# a packer made once a thread, not once a message (a Packer is not to be shared by threads)
+_packers: dict[int, object] = {}
+
+
+class Plan(NamedTuple):
+    """How a kind's payload is made and checked, worked out once a kind (``_plan``)."""
+    kind: K.Kind
+    fields: tuple[str, ...]  # the kind's own fields, in order
+    names: tuple[str, ...]  # v, run, then those
+    types: tuple[type, ...]  # the Python type of each
+    deep: tuple  # (index, field) of those whose type checks more (elements, finite)
+    bounds: tuple  # (index, low, high or None or N) of the int fields with bounds
+    rules: tuple  # the other fields' rules
+    src: int | None  # the index of src, if the kind has it
+
+
+_plans: dict[str, Plan] = {}
+_version = [-1]
+
+
+def _plan(name: str) -> Plan:
+    """A kind's plan, by its name: one dict lookup a message (the table is read again
+    when a kind is registered)."""
+    plan = _plans.get(name)
+    if plan is None or _version[0] != K.version[0]:
+        if _version[0] != K.version[0]:
+            _plans.clear()
+            _version[0] = K.version[0]
+        k = K.kind(name)
+        fields = tuple(f.name for f in k.fields)
+        bounds = tuple((i + 2, *f.type.rule.bounds) for i, f in enumerate(k.fields)
+                       if hasattr(f.type.rule, "bounds"))
+        plan = _plans[name] = Plan(
+            k, fields, ("v", "run", *fields), (int, str, *(f.type.py for f in k.fields)),
+            tuple((i + 2, f) for i, f in enumerate(k.fields) if f.type.ok is not None),
+            bounds, tuple(f for f in k.fields if f.type.rule is not None
+                          and not hasattr(f.type.rule, "bounds")),
+            fields.index("src") + 2 if "src" in fields else None)
     return plan
 
 
@@ -41,9 +73,9 @@ def decode(kind: str, payload: bytes, run: str | None = None, n_modules: int | N
     """Check a payload of ``kind`` and return its typed view (``Kind.view``: ``m.e``,
     ``m.rows``, ...); BadMessage names what is wrong. ``run`` and ``n_modules`` are checked
     when given; ``src``, the sender id of the key, must equal the payload's."""
-    k = K.kind(kind)
+    plan = _plan(kind)
     try:
-        values = msgpack.unpackb(payload)
+        values = unpackb(payload)
     except Exception as e:  # msgpack raises several kinds
         raise BadMessage(f"not msgpack ({type(e).__name__})") from None
     if type(values) is not list:
@@ -51,25 +83,33 @@ def decode(kind: str, payload: bytes, run: str | None = None, n_modules: int | N
     if not values or values[0] != PROTOCOL:
         raise BadMessage(f"protocol version {values[0] if values else None!r}, expected "
                          f"{PROTOCOL}")
-    names, types, deep, rules = _plan(k)
+    k, names, types, deep = plan.kind, plan.names, plan.types, plan.deep
     if len(values) != len(names):
         if len(values) < len(names):
             raise BadMessage(f"missing field {names[len(values)]!r}")
         raise BadMessage(f"unknown field(s): {len(values) - len(names)} more than {kind} has")
     # the fast check first: every field's Python type at once
-    if tuple(map(type, values)) != types or not all(f.type.ok(values[i]) for i, f in deep):
+    if tuple(map(type, values)) != types or (deep and not all(f.type.ok(values[i])
+                                                              for i, f in deep)):
         for name, t, v, f in zip(names, types, values, (None, None, *k.fields)):
             if t is not object and type(v) is not t:
                 raise BadMessage(f"field {name!r} must be {t.__name__}, got {type(v).__name__}")
             if f is not None and f.type.ok is not None and not f.type.ok(v):
                 raise BadMessage(f"field {name!r} must be {f.type.name}, got {type(v).__name__}")
-    msg = k.view._make(values)
-    if run is not None and msg.run != run:
+    if run is not None and values[1] != run:
         raise BadMessage("from another run (run id differs)")
-    if src is not None and getattr(msg, "src", None) != src:
-        raise BadMessage(f"sender id {getattr(msg, 'src', None)!r} does not match the key's "
-                         f"{src}")
-    for f in rules:
+    if src is not None and (plan.src is None or values[plan.src] != src):
+        raise BadMessage(f"sender id {None if plan.src is None else values[plan.src]!r} "
+                         f"does not match the key's {src}")
+    for i, low, high in plan.bounds:
+        v = values[i]
+        if high is K.N:
+            high = None if n_modules is None else n_modules - 1
+        if v < low or (high is not None and v > high):
+            f = k.fields[i - 2]
+            raise BadMessage(f.type.rule(f.name, v, n_modules))
+    msg = k.view._make(values)
+    for f in plan.rules:
         why = f.type.rule(f.name, getattr(msg, f.name), n_modules)
         if why:
             raise BadMessage(why)
@@ -78,6 +118,9 @@ def decode(kind: str, payload: bytes, run: str | None = None, n_modules: int | N
         if why:
             raise BadMessage(why)
     return msg
+
+
+unpackb = msgpack.unpackb
 
 
 def floats(data: bytes) -> np.ndarray:
