@@ -112,6 +112,8 @@ class Endpoint:
         self.tag: bytes | None = None  # the attachment of the message being handled
         self.size = 0  # and its payload's bytes
         self._dispatch = self._bind_handlers()
+        self._routes: dict[str, object] = {}  # key -> _route's answer
+        self._version = K.version[0]
         # key -> (payload, its decoded view): a copy sent again (its answer was lost) is
         # known by its bytes, without decoding and checking it again
         self._last: dict[str, tuple[bytes, object]] = {}
@@ -212,15 +214,33 @@ class Endpoint:
         else:
             self.tag, self.size = item.tag, len(item.payload)
             try:
-                kind, dst, src = self.keys.parse(item.key)
-                if dst not in self.ACCEPTS and dst != self.address:
-                    raise BadMessage(f"not addressed to {self.who}")
-                handler = self._dispatch.get(kind)
-                if handler is None:
-                    raise BadMessage(f"{self.who} takes no {kind} messages")
+                route = self._routes.get(item.key)
+                if route is None or self._version != K.version[0]:
+                    route = self._route(item.key)
+                if type(route) is BadMessage:
+                    raise route
+                kind, handler, src = route
                 handler(self._decoded(kind, item, src), src)
             except (BadMessage, Refused) as e:
                 self.tally.bad(item.key, str(e))
+
+    def _route(self, key: str):
+        """(kind, handler, sender id) of a key, or the BadMessage that refuses it: worked out
+        once a key, as keys repeat (and again when a kind is registered)."""
+        if self._version != K.version[0] or len(self._routes) > 100_000:  # junk keys
+            self._routes, self._version = {}, K.version[0]
+        try:
+            kind, dst, src = self.keys.parse(key)
+            if dst not in self.ACCEPTS and dst != self.address:
+                raise BadMessage(f"not addressed to {self.who}")
+            handler = self._dispatch.get(kind)
+            if handler is None:
+                raise BadMessage(f"{self.who} takes no {kind} messages")
+            route = (kind, handler, src)
+        except BadMessage as e:
+            route = e
+        self._routes[key] = route
+        return route
 
     def _decoded(self, kind: str, item, src: int | None):
         """The message's view: decoded and checked, or, for the same bytes on the same key

@@ -322,6 +322,7 @@ class Bus:
         # sent again, and a datagram's copies, are counted apart: Tally.resent)
         self.traffic: dict[str, list[int]] = {}
         self._matching: dict[str, list[bool]] = {}
+        self._alive = keys.root + "/alive/"  # the liveliness keys' prefix
 
     def _handler(self):
         return self._zenoh.handlers.FifoChannel(CHANNEL)
@@ -381,10 +382,15 @@ class Bus:
             self._publisher(key)
 
     def put(self, key: str, payload: bytes, tag: bytes | None = None) -> None:
-        pub = self._publisher(key)
+        pub = self._pubs.get(key)
+        if pub is None:
+            pub = self._publisher(key)
         pub.put(payload, attachment=tag)
         if tag is None:
-            n = self.traffic.setdefault(self._kinds[key], [0, 0])
+            kind = self._kinds[key]
+            n = self.traffic.get(kind)
+            if n is None:
+                n = self.traffic[kind] = [0, 0]
             n[0] += 1
             n[1] += len(payload)
         for _ in range(self._twins[key]):  # more copies of a datagram, never answered
@@ -433,7 +439,7 @@ class Bus:
         if isinstance(x, z.Query):
             return Item(str(x.key_expr), None, query=x)
         key = str(x.key_expr)
-        if key.startswith(self.keys.root + "/alive/"):
+        if key.startswith(self._alive):
             return Item(key, None, alive=x.kind == z.SampleKind.PUT)
         tag = x.attachment
         return Item(key, x.payload.to_bytes(), tag=None if tag is None else tag.to_bytes())
