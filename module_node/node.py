@@ -96,6 +96,7 @@ class ModuleNode(Endpoint):
         self.verifier: Verifier | None = None  # once the world's config names the keys
         self.where = Where(0, -1, Phase.CONFIG)
         self.cfg: RunConfig | None = None  # the world's settings, and what they make:
+        self.cfg_dict: dict | None = None
         self.cond = self.scheme = self.learner = self.plan = None
         self.inbox: Inbox | None = None  # what came and waits to be taken
         self.nbrs: Neighbours | None = None  # my rounds and counts, sent again when late
@@ -379,10 +380,11 @@ class ModuleNode(Endpoint):
         except ConfigUnusable as e:
             raise Unusable(str(e)) from None
         self.run_id, self.cfg, self.n = msg.run, cfg, cfg.modules
+        self.cfg_dict = cfg.to_dict()  # what each episode's saved state records, made once
         self.timeout = max(self.timeout, float(msg.timeout))
         self.every = msg.checkpoint_every
         try:
-            self.states.check(self.run_id, cfg.to_dict())
+            self.states.check(self.run_id, self.cfg_dict)
         except StateError as e:
             raise Unusable(str(e)) from None
         self.cond, self.scheme = condition(cfg.condition), scheme(cfg.agreement)
@@ -439,7 +441,7 @@ class ModuleNode(Endpoint):
     def _save(self, e: int) -> None:
         """What episode e needs to run again, saved before the world can start it (after
         the last episode: the final policy, to send again if I must)."""
-        self.states.save(e, self.run_id, self.cfg.to_dict(), self.learner.theta,
+        self.states.save(e, self.run_id, self.cfg_dict, self.learner.theta,
                          self.learner.rng.bit_generator.state, self.every)
 
     # --- the handlers: each files what arrived, or refuses it ------------------------
