@@ -380,10 +380,12 @@ class WorldServer(Endpoint):
         t0 = time.perf_counter()
         obs = ep.observe()
         self.acts = {}
-        for i in range(self.n):
-            self.asked[i] = self.send("obs", dst=i, e=w.e, g=w.g, t=w.t, o=int(obs[i]),
-                                      dx=int(ep.dx[i]), missed=bool(ep.missed[i]),
-                                      links=ep.links[i])
+        e, g, t, links = w.e, w.g, w.t, ep.links
+        # as Python's ints and bools at once, not a numpy scalar a field a module
+        for i, (o, dx, missed) in enumerate(zip(obs.tolist(), ep.dx.tolist(),
+                                                ep.missed.tolist())):
+            self.asked[i] = self.send("obs", dst=i, e=e, g=g, t=t, o=o, dx=dx, missed=missed,
+                                      links=links[i])
         self.books.phases.observe_and_send += time.perf_counter() - t0
         self.clock.asked = time.monotonic()
         self.resend.start(self.everyone, self.clock.asked)
@@ -396,9 +398,10 @@ class WorldServer(Endpoint):
         self.books.phases.wait_for_actions += time.monotonic() - self.clock.asked
         self.resend.clear()
         self.taken[(w.e, w.t)] = set(self.acts)
-        acts = np.full(self.n, -1, dtype=np.int64)
+        taken = [-1] * self.n
         for i, a in self.acts.items():
-            acts[i] = a
+            taken[i] = a
+        acts = np.array(taken, dtype=np.int64)
         late = sorted(self.everyone - set(self.acts))
         if late:
             self.books.missed += len(late)
@@ -425,10 +428,10 @@ class WorldServer(Endpoint):
         local, mean, links = ep.end()
         self.dones = {}
         self.clock.since = time.perf_counter()  # the end goes out
-        for i in range(self.n):
-            self.asked[i] = self.send("end", dst=i, e=w.e, g=w.g, R=float(local[i]), mean=mean,
-                                      dx=int(ep.dx[i]), missed=bool(ep.missed[i]),
-                                      links=links[i])
+        for i, (R, dx, missed) in enumerate(zip(local.astype(float).tolist(), ep.dx.tolist(),
+                                                ep.missed.tolist())):
+            self.asked[i] = self.send("end", dst=i, e=w.e, g=w.g, R=R, mean=mean, dx=dx,
+                                      missed=missed, links=links[i])
         self.to(Phase.ENDING)
         self.resend.start(self.everyone, time.monotonic())
 
