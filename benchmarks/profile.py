@@ -8,7 +8,8 @@ It starts `swarm run` (15 modules, closed, as shipped; ``harness.Swarm``), waits
 first episodes, then for ``--seconds`` at once:
 - reads every thread's CPU-seconds of module 0 and of the world from
   ``/proc/PID/task/*/stat`` at the start and the end (Zenoh's threads, our receive
-  threads, the main thread: what py-spy cannot see, the Rust side, is there);
+  threads, the main thread: what py-spy cannot see, the Rust side, is there), and the
+  episodes recorded meanwhile (curve.csv), so that each thread's CPU is also given a step;
 - samples both processes' Python threads with py-spy, only while they hold the GIL (a
   thread waiting in Zenoh's channel or on a queue holds none: it is not Python's CPU), sums
   the samples by the file and the function they were in (self), and by the file of our
@@ -37,6 +38,7 @@ import harness  # noqa: E402
 
 HZ = os.sysconf("SC_CLK_TCK")
 OURS = ("agreeswarm/", "world_server/", "module_node/")
+T = 50  # swarm run's steps an episode: a thread's CPU a step is over the episodes sampled
 
 
 def threads(pid: int) -> dict[str, float]:
@@ -124,6 +126,7 @@ def main() -> None:
         pids = {"module 0": int((run.out / "modules" / "0" / "pid").read_text()),
                 "world": world_pid(run)}
         before = {k: threads(p) for k, p in pids.items()}
+        episodes0 = len(curve.read_text().splitlines())
         spies = {k: record(p, a.seconds, a.out / f"{k.replace(' ', '')}.raw")
                  for k, p in pids.items()}
         t0 = time.perf_counter()
@@ -133,7 +136,9 @@ def main() -> None:
                 sys.exit(f"py-spy on the {k} failed: {err[-1000:]}")
         wall = time.perf_counter() - t0
         after = {k: threads(p) for k, p in pids.items()}
-    result = {"condition": a.condition, "seconds": wall, "python_loop_s": loop, "procs": {}}
+        episodes = len(curve.read_text().splitlines()) - episodes0
+    result = {"condition": a.condition, "seconds": wall, "python_loop_s": loop,
+              "episodes": episodes, "steps": episodes * T, "procs": {}}
     for k in pids:
         cpu = {t: after[k][t] - before[k].get(t, 0.0) for t in after[k]}
         result["procs"][k] = {"threads_cpu_s": cpu, **tables(a.out / f"{k.replace(' ', '')}.raw")}
@@ -147,11 +152,13 @@ def show(result: dict, top: int) -> None:
     for k, r in result["procs"].items():
         cpu = r["threads_cpu_s"]
         total = sum(cpu.values())
-        print(f"\n### {k}: {total:.2f} CPU-seconds in {result['seconds']:.1f} s\n")
-        print("| thread | CPU s | share |\n|---|---|---|")
+        steps = max(result["steps"], 1)
+        print(f"\n### {k}: {total:.2f} CPU-seconds in {result['seconds']:.1f} s, "
+              f"{result['episodes']} episodes ({1e6 * total / steps:.0f} CPU us a step)\n")
+        print("| thread | CPU s | share | CPU us a step |\n|---|---|---|---|")
         for t, s in sorted(cpu.items(), key=lambda x: -x[1]):
             if s > 0:
-                print(f"| {t} | {s:.2f} | {s / total:.0%} |")
+                print(f"| {t} | {s:.2f} | {s / total:.0%} | {1e6 * s / steps:.0f} |")
         for table in ("inclusive by our file", "self by file", "self by function"):
             n = r["samples"]
             print(f"\n| {table} ({n} samples holding the GIL) | share |\n|---|---|")
