@@ -15,11 +15,12 @@ zenoh-cli): it is sent only while someone subscribes to it (``Bus.watched``).
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Callable, NamedTuple
 
 # the layouts of counts on the wire, and their one codec (re-exported for the table)
-from ..rules.tallies import CELLS, ROW_WIDTH, tallies_layout
+from ..rules.tallies import CELLS, ROW_WIDTH, records_layout, tallies_layout
 
 PROTOCOL = 6  # the wire's version: every payload's first element
 
@@ -67,6 +68,8 @@ def _links(f, v, n):
 
 
 def _ids(f, v, n):
+    if not v or (v[0] >= 0 and (n is None or v[-1] < n) and v == sorted(set(v))):
+        return None  # (the usual case, in C: strictly ascending, the ends in range)
     if any(a >= b for a, b in zip(v, v[1:])):
         return f"{f} must be in ascending order"
     bad = [j for j in v if j < 0 or (n is not None and j >= n)]
@@ -74,7 +77,7 @@ def _ids(f, v, n):
 
 
 def _positive(f, v, n):
-    return None if all(w > 0 for w in v) else "a weight that is not positive"
+    return None if min(v, default=1.0) > 0 else "a weight that is not positive"
 
 
 def _length(size: int, what: str):
@@ -93,16 +96,19 @@ def _stage(f, v, n):
     return None if v in STAGES else f"stage {v!r} is not step or end"
 
 
+# a relay's lists hold a field of each record: each list is checked in C, not by element
+
 def _ints(v) -> bool:
-    return all(type(x) is int for x in v)
+    return {*map(type, v)} <= {int}
 
 
 def _floats(v) -> bool:
-    return all(_finite(x) for x in v)
+    # a sum of finite floats is finite unless it overflows: then each is looked at
+    return {*map(type, v)} <= {float} and (math.isfinite(sum(v)) or all(map(_finite, v)))
 
 
 def _bins(v) -> bool:
-    return all(type(x) is bytes for x in v)
+    return {*map(type, v)} <= {bytes}
 
 
 STAGES = ("step", "end")
@@ -134,7 +140,7 @@ TALLIES = Type("tallies", bytes, about="C(o, a) of each cell, each > 0: uint8, u
 CELLS_LIST = Type("list of cells", list, ok=_bins)
 TALLIES_LIST = Type("list of tallies", list, ok=_bins)
 SIGS = Type("signatures", list, ok=_bins,
-            rule=lambda f, v, n: None if all(len(x) in (0, 64) for x in v) else
+            rule=lambda f, v, n: None if {*map(len, v)} <= {0, 64} else
             "a signature that is not 64 bytes", about="Ed25519, 64 bytes each; empty when unsigned")
 PUBLIC_KEYS = Type("public keys", list, ok=_bins,
                    rule=lambda f, v, n: None if all(len(x) == 32 for x in v) else
@@ -196,11 +202,7 @@ def _records(m) -> str | None:
     k = len(m.ids)
     if not len(m.Rs) == len(m.ws) == len(m.cells) == len(m.tallies) == len(m.sigs) == k:
         return "ids, Rs, ws, cells, tallies and sigs must be lists of one length"
-    for cells, tallies in zip(m.cells, m.tallies):
-        why = tallies_layout(cells, tallies)
-        if why:
-            return why
-    return None
+    return records_layout(m.cells, m.tallies)
 
 
 # --- the table -------------------------------------------------------------------------

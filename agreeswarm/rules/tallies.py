@@ -49,6 +49,22 @@ def tally_table(cells: bytes, tallies: bytes) -> np.ndarray:
     return C.reshape(N_OBS, N_ACT)
 
 
+def tally_tables(cells: list[bytes], tallies: list[bytes]) -> np.ndarray:
+    """The (k, N_OBS, N_ACT) counts of k records' tallies (``tally_table`` of each), made
+    in one pass over all of them (a flood's result: N records)."""
+    k = len(cells)
+    C = np.zeros((k, CELLS))
+    n = [len(c) // 2 for c in cells]
+    where = np.frombuffer(b"".join(cells), "<u2").astype(np.intp)
+    where += np.repeat(np.arange(0, k * CELLS, CELLS), n)
+    if all(len(t) == m for t, m in zip(tallies, n)):  # every tally one byte (T < 256)
+        got = np.frombuffer(b"".join(tallies), "u1")
+    else:
+        got = np.concatenate([tally_values(c, t) for c, t in zip(cells, tallies)] or [[]])
+    C.reshape(-1)[where] = got
+    return C.reshape(k, N_OBS, N_ACT)
+
+
 def tallies_layout(cells: bytes, tallies: bytes) -> str | None:
     """Why ``cells`` and ``tallies`` are not a record's tallies, or None: cells ascending
     uint16 below CELLS; one tally > 0 for each, all of 1, 2 or 4 bytes."""
@@ -64,4 +80,34 @@ def tallies_layout(cells: bytes, tallies: bytes) -> str | None:
         return f"cells must be ascending, each below {CELLS}"
     if not tally_values(cells, tallies).all():
         return "a tally of 0"
+    return None
+
+
+def records_layout(cells: list[bytes], tallies: list[bytes]) -> str | None:
+    """``tallies_layout`` of each record of a relay: the first reason, or None. The usual
+    relay, every tally one byte (every count below 256: T < 256), is checked in one pass
+    over all its records' cells; any other, and the reason, as ``tallies_layout`` says."""
+    starts, at = [], 0
+    for c, t in zip(cells, tallies):
+        n = len(c) // 2
+        if len(c) % 2 or len(t) != n or 0 in t or \
+                (n and int.from_bytes(c[-2:], "little") >= CELLS):
+            return _each_layout(cells, tallies)  # not one byte a tally, or not valid
+        starts.append(at)
+        at += n
+    if at > 1:
+        c = np.frombuffer(b"".join(cells), "<u2")
+        # every cell above the one before it, but where a record starts
+        up = c[1:] > c[:-1]
+        up[[s - 1 for s in starts if 0 < s < at]] = True
+        if not up.all():
+            return _each_layout(cells, tallies)
+    return None
+
+
+def _each_layout(cells: list[bytes], tallies: list[bytes]) -> str | None:
+    for c, t in zip(cells, tallies):
+        why = tallies_layout(c, t)
+        if why:
+            return why
     return None
