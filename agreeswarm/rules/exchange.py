@@ -31,7 +31,7 @@ import numpy as np
 from .agreement import (LINK_PAIRS, flood_scale, neighbour_average, pair_average,
                         weighted_counts, weighted_mean)
 from .lattice import N_ACT, N_OBS
-from .tallies import ROW_WIDTH, encode_tallies, tally_table
+from .tallies import ROW_WIDTH, encode_tallies, tally_table, tally_tables
 from .tallies import N_ACT as WIRE_ACT, N_OBS as WIRE_OBS
 
 assert (WIRE_OBS, WIRE_ACT) == (N_OBS, N_ACT)  # the wire's sizes are the lattice's
@@ -346,6 +346,13 @@ class Record(NamedTuple):
         return self[:4]
 
 
+def _covers(rec: Record | None, R: float, w: float, cells: bytes, tallies: bytes) -> bool:
+    """Does ``rec`` say what a record of (R, w, cells, tallies) says (its signature's
+    cover)?"""
+    return rec is not None and rec.R == R and rec.w == w and rec.cells == cells and \
+        rec.tallies == tallies
+
+
 def records(m: dict):
     """(j, Record) of every record a relay carries."""
     return zip(m["ids"], map(Record, m["Rs"], m["ws"], m["cells"], m["tallies"], m["sigs"]))
@@ -378,7 +385,7 @@ class Flood:
         sig = sign(values.R, w, cells, tallies) if sign else b""
         self.known: dict[int, Record] = {i: Record(values.R, w, cells, tallies, sig)}
         self.check = check
-        self.checked: dict[int, tuple] = {}  # origin -> what its good signature covered
+        self.checked: dict[int, Record] = {}  # origin -> its last record whose signature held
         self.forged: list[tuple[int, int]] = []
         self.counts = values.has_counts
         self.has: dict[int, set[int]] = {j: set() for j in self.links}  # what j has, I know
@@ -431,28 +438,33 @@ class Flood:
             raise Refused(f"module {src} is not an open link of mine")
         if len(m["have"]) != (self.n + 7) // 8:
             raise Refused(f"have holds {len(m['have'])} bytes, expected {(self.n + 7) // 8}")
-        if any(k >= self.n for k in m["ids"]):
+        if max(m["ids"], default=-1) >= self.n:
             raise Refused("a record of a module that is not in this run")
         if not self.counts and any(m["cells"]):  # (no cells with counts: nothing counted)
             raise Refused("counts where only a reward is agreed on")
         if (r, src) in self.inbox:
             raise Refused("a second message for the same round")
-        self.inbox[(r, src)] = (m, {k for k, rec in records(m) if not self._genuine(k, rec)})
+        self.inbox[(r, src)] = (m, self._forged_in(m))
         return True
 
-    def _genuine(self, k: int, rec: Record) -> bool:
-        """Is ``rec`` signed by its origin k? Checked once: a record I hold, or checked
-        before, is known by what its signature covers."""
+    def _forged_in(self, m: dict) -> set[int]:
+        """The ids of the records of ``m`` that are not signed by their origin. Each record
+        is checked once: one I hold, or checked before, is known by what its signature
+        covers (R, w and its counts' bytes, compared field by field: no tuple is made)."""
+        bad: set[int] = set()
         if self.check is None:
-            return True
-        signed = rec.signed
-        if self.checked.get(k) == signed or (k in self.known and
-                                             self.known[k].signed == signed):
-            return True
-        if not self.check(k, rec.sig, *signed):
-            return False
-        self.checked[k] = signed
-        return True
+            return bad
+        known, checked = self.known, self.checked
+        for k, R, w, cells, tallies, sig in zip(m["ids"], m["Rs"], m["ws"], m["cells"],
+                                                m["tallies"], m["sigs"]):
+            if _covers(checked.get(k), R, w, cells, tallies) or \
+                    _covers(known.get(k), R, w, cells, tallies):
+                continue
+            if self.check(k, sig, R, w, cells, tallies):
+                checked[k] = Record(R, w, cells, tallies, sig)
+            else:
+                bad.add(k)
+        return bad
 
     def ready(self) -> bool:
         # a flood that has not ended after N + 1 rounds cannot: a record that never comes
@@ -465,18 +477,20 @@ class Flood:
         return [j for j in self.partners() if (self.round, j) not in self.inbox]
 
     def advance(self) -> None:
-        complete = len(self.known) == self.n  # as my messages of this round said
+        known = self.known
+        complete = len(known) == self.n  # as my messages of this round said
         closing = []
         for j in self.partners():
             m, bad = self.inbox.pop((self.round, j))
             self.heard.add((self.round, j))
             sent = set(m["ids"])  # what j holds now, as far as I can believe it
-            for k, rec in records(m):
-                if k in bad:
-                    self.forged.append((j, k))
-                    sent.discard(k)  # j may lack the true one: it gets it from me
-                elif k not in self.known:
-                    self.known[k] = rec
+            if bad or not sent.issubset(known):  # (a Record made only for one I take)
+                for k, rec in records(m):
+                    if k in bad:
+                        self.forged.append((j, k))
+                        sent.discard(k)  # j may lack the true one: it gets it from me
+                    elif k not in known:
+                        known[k] = rec
             self.has[j].update(np.flatnonzero(_unbits(m["have"], self.n)).tolist())
             self.has[j].update(sent)
             if complete and m["complete"]:
@@ -489,19 +503,14 @@ class Flood:
 
     def result(self) -> tuple[Values, int]:
         """(the weighted mean of every record, the rounds I took)."""
-        ids = sorted(self.known)
-        R = np.array([self.known[j].R for j in ids])
-        w = np.array([self.known[j].w for j in ids])
+        recs = [self.known[j] for j in sorted(self.known)]
+        R = np.array([r.R for r in recs])
+        w = np.array([r.w for r in recs])
         if not self.counts:
             return Values.reward(float(weighted_mean(R, w))), self.rounds
-        C = np.zeros((len(ids), N_OBS, N_ACT))
-        N_o = np.zeros((len(ids), N_OBS))
-        for k, j in enumerate(ids):
-            C[k] = tally_table(self.known[j].cells, self.known[j].tallies)
-            N_o[k] = C[k].sum(axis=1)
+        C = tally_tables([r.cells for r in recs], [r.tallies for r in recs])
+        N_o = C.sum(axis=2)  # whole numbers: exact in any order
         rows = np.flatnonzero(N_o.sum(axis=0)).astype(np.int64)
         out_C, out_N = np.zeros((N_OBS, N_ACT)), np.zeros(N_OBS)
         weighted_counts(C, N_o, w, rows, flood_scale(w), out_C, out_N)
         return Values.of_counts(float(weighted_mean(R, w)), out_C, out_N), self.rounds
-
-
