@@ -353,11 +353,6 @@ def _covers(rec: Record | None, R: float, w: float, cells: bytes, tallies: bytes
         rec.tallies == tallies
 
 
-def records(m: dict):
-    """(j, Record) of every record a relay carries."""
-    return zip(m["ids"], map(Record, m["Rs"], m["ws"], m["cells"], m["tallies"], m["sigs"]))
-
-
 class Flood:
     """Module ``i``'s relay of records to its lattice neighbours ``links`` (ascending ids).
 
@@ -413,13 +408,15 @@ class Flood:
         """The messages of the round under way, to be sent now: (destination, fields).
         Each partner is counted as holding, from now on, the records it is sent (``has``):
         the next round sends it only what it still lacks."""
-        complete = len(self.known) == self.n
-        have = _bits([j in self.known for j in range(self.n)])
+        known = self.known
+        complete = len(known) == self.n
+        have = _bits([j in known for j in range(self.n)])
+        held = known.keys()
         out = []
         for j in self.partners():
-            send = sorted(set(self.known) - self.has[j])
+            send = sorted(held - self.has[j])
             self.has[j].update(send)
-            recs = [self.known[k] for k in send]
+            recs = [known[k] for k in send]
             out.append((j, {"round": self.round, "complete": complete, "have": have,
                             "ids": send, "Rs": [r.R for r in recs],
                             "ws": [r.w for r in recs], "cells": [r.cells for r in recs],
@@ -470,8 +467,13 @@ class Flood:
         # a flood that has not ended after N + 1 rounds cannot: a record that never comes
         # (a forger between me and its origin). Waiting, not going round for ever, lets
         # the world see the stall.
-        return self.round <= self.n + 1 and all((self.round, j) in self.inbox
-                                                for j in self.open)
+        if self.round > self.n + 1:
+            return False
+        r, inbox = self.round, self.inbox
+        for j in self.open:
+            if (r, j) not in inbox:
+                return False
+        return True
 
     def missing(self) -> list[int]:
         return [j for j in self.partners() if (self.round, j) not in self.inbox]
@@ -483,16 +485,20 @@ class Flood:
         for j in self.partners():
             m, bad = self.inbox.pop((self.round, j))
             self.heard.add((self.round, j))
-            sent = set(m["ids"])  # what j holds now, as far as I can believe it
-            if bad or not sent.issubset(known):  # (a Record made only for one I take)
-                for k, rec in records(m):
+            ids = m["ids"]
+            sent = set(ids)  # what j holds now, as far as I can believe it
+            if bad or not sent.issubset(known):  # a Record only for each one I take
+                for at, k in enumerate(ids):
                     if k in bad:
                         self.forged.append((j, k))
                         sent.discard(k)  # j may lack the true one: it gets it from me
                     elif k not in known:
-                        known[k] = rec
-            self.has[j].update(np.flatnonzero(_unbits(m["have"], self.n)).tolist())
-            self.has[j].update(sent)
+                        known[k] = Record(m["Rs"][at], m["ws"][at], m["cells"][at],
+                                          m["tallies"][at], m["sigs"][at])
+            has = self.has[j]
+            has.update(np.flatnonzero(np.unpackbits(np.frombuffer(m["have"], np.uint8),
+                                                    count=self.n, bitorder="little")).tolist())
+            has.update(sent)
             if complete and m["complete"]:
                 closing.append(j)
         self.open.difference_update(closing)
