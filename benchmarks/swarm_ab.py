@@ -19,8 +19,9 @@ Each turn measures the plain floor (``floors.py``) and runs `swarm run` once per
 build (15 modules, closed as shipped), each turn starting with the next of them
 (``benchmarks/harness.py``). The summary gives, per build, the median [min, max] over
 the turns of its step and agreement round as ratios to the plain floor of the same
-turn, its episodes per second, and the world's arbitration time a step (which holds a
-watcher's frame), with a 20-million-iteration Python loop's time before and after. A
+turn, its episodes per second, the world's arbitration time a step (which holds a
+watcher's frame), the end of an episode (ms) and its rounds, and the CPU-seconds of
+every process of the run, with a 20-million-iteration Python loop's time before and after. A
 report, not a test: it asserts nothing.
 """
 from __future__ import annotations
@@ -126,9 +127,15 @@ def one_build(report: harness.Report, name: str, s: dict, plain: float) -> None:
         report.add(name, "round/plain", rnd / plain)
     report.add(name, "episodes/s", s["episodes_per_second"])
     report.add(name, "arbitrate us", 1e3 * arb, ".0f")
+    if s.get("mean_end_ms"):
+        report.add(name, "end ms", s["mean_end_ms"], ".0f")
+        report.add(name, "rounds", s["agreement_rounds_mean"], ".1f")
+    report.add(name, "CPU s", s["cpu_s"], ".1f")
     print(f"  {name:12s} step {step:.3f} ms ({step / plain:.2f}x plain), arbitrate "
           f"{1e3 * arb:.0f} us"
-          + (f", round {rnd:.3f} ms ({rnd / plain:.2f}x plain)" if rnd else "")
+          + (f", round {rnd:.3f} ms ({rnd / plain:.2f}x plain), end {s['mean_end_ms']:.0f} ms"
+             f" ({s['agreement_rounds_mean']:.1f} rounds)" if rnd else "")
+          + f", {s['cpu_s']:.1f} CPU-s"
           + f", {s['episodes_per_second']:.2f} ep/s, command {s['command_s']:.1f} s"
           + (f", the watcher heard {s['heard']} messages" if s["heard"] else ""),
           flush=True)
