@@ -514,8 +514,7 @@ class Flood:
         w = np.array([r.w for r in recs])
         if not self.counts:
             return Values.reward(float(weighted_mean(R, w))), self.rounds
-        C = tally_tables([r.cells for r in recs], [r.tallies for r in recs])
-        N_o = C.sum(axis=2)  # whole numbers: exact in any order
+        C, N_o = tally_tables([r.cells for r in recs], [r.tallies for r in recs])
         rows = np.flatnonzero(N_o.sum(axis=0)).astype(np.int64)
         out_C, out_N = np.zeros((N_OBS, N_ACT)), np.zeros(N_OBS)
         weighted_counts(C, N_o, w, rows, flood_scale(w), out_C, out_N)

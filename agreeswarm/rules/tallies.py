@@ -49,11 +49,12 @@ def tally_table(cells: bytes, tallies: bytes) -> np.ndarray:
     return C.reshape(N_OBS, N_ACT)
 
 
-def tally_tables(cells: list[bytes], tallies: list[bytes]) -> np.ndarray:
-    """The (k, N_OBS, N_ACT) counts of k records' tallies (``tally_table`` of each), made
-    in one pass over all of them (a flood's result: N records)."""
+def tally_tables(cells: list[bytes], tallies: list[bytes]) -> tuple[np.ndarray, np.ndarray]:
+    """(C (k, N_OBS, N_ACT), N_o (k, N_OBS)): the counts of k records' tallies (each
+    ``tally_table``) and their rows' sums, made in one pass over all of them (a flood's
+    result: N records). The sums are of whole numbers: exact in any order."""
     k = len(cells)
-    C = np.zeros((k, CELLS))
+    C = np.zeros(k * CELLS)
     n = [len(c) // 2 for c in cells]
     where = np.frombuffer(b"".join(cells), "<u2").astype(np.intp)
     where += np.repeat(np.arange(0, k * CELLS, CELLS), n)
@@ -61,8 +62,9 @@ def tally_tables(cells: list[bytes], tallies: list[bytes]) -> np.ndarray:
         got = np.frombuffer(b"".join(tallies), "u1")
     else:
         got = np.concatenate([tally_values(c, t) for c, t in zip(cells, tallies)] or [[]])
-    C.reshape(-1)[where] = got
-    return C.reshape(k, N_OBS, N_ACT)
+    C[where] = got
+    N_o = np.bincount(where // N_ACT, weights=got, minlength=k * N_OBS)
+    return C.reshape(k, N_OBS, N_ACT), N_o.reshape(k, N_OBS)
 
 
 def tallies_layout(cells: bytes, tallies: bytes) -> str | None:
