@@ -301,17 +301,25 @@ def weighted_mean(values, w):
 
 @njit(cache=True)
 def weighted_counts(C, N_o, w, rows, scale, out_C, out_N):
-    """out = scale * sum over modules j (in id order) of w_j counts_j, on ``rows`` only."""
-    for o in rows:
-        for a in range(C.shape[2]):
-            s = 0.0
-            for j in range(C.shape[0]):
-                s += w[j] * C[j, o, a]
-            out_C[o, a] = s * scale
-        s = 0.0
-        for j in range(C.shape[0]):
-            s += w[j] * N_o[j, o]
-        out_N[o] = s * scale
+    """out = scale * sum over modules j (in id order) of w_j counts_j, on ``rows`` only.
+
+    Each entry's sum runs over ascending j from zero, as ever; the modules are the outer
+    loop, so that module j's counts are read in the order they lie in memory (a loop over
+    j innermost read one value from each module's table in turn)."""
+    n_act = C.shape[2]
+    acc = np.zeros((rows.shape[0], n_act + 1))  # acc[q, a]: row rows[q]; acc[q, n_act]: N_o
+    for j in range(C.shape[0]):
+        wj = w[j]
+        for q in range(rows.shape[0]):
+            o = rows[q]
+            for a in range(n_act):
+                acc[q, a] += wj * C[j, o, a]
+            acc[q, n_act] += wj * N_o[j, o]
+    for q in range(rows.shape[0]):
+        o = rows[q]
+        for a in range(n_act):
+            out_C[o, a] = acc[q, a] * scale
+        out_N[o] = acc[q, n_act] * scale
 
 
 @njit(cache=True)
