@@ -174,7 +174,8 @@ def _bits(flags: list[bool]) -> bytes:
 
 
 def _unbits(data: bytes, n: int) -> np.ndarray:
-    return np.unpackbits(np.frombuffer(data, np.uint8), count=n, bitorder="little").astype(bool)
+    """The first ``n`` bits of ``data``, least significant first, as 0 and 1 (uint8)."""
+    return np.unpackbits(np.frombuffer(data, np.uint8), count=n, bitorder="little")
 
 
 class Rounds:
@@ -496,8 +497,7 @@ class Flood:
                         known[k] = Record(m["Rs"][at], m["ws"][at], m["cells"][at],
                                           m["tallies"][at], m["sigs"][at])
             has = self.has[j]
-            has.update(np.flatnonzero(np.unpackbits(np.frombuffer(m["have"], np.uint8),
-                                                    count=self.n, bitorder="little")).tolist())
+            has.update(np.flatnonzero(_unbits(m["have"], self.n)).tolist())
             has.update(sent)
             if complete and m["complete"]:
                 closing.append(j)
