@@ -76,7 +76,7 @@ def module_step(b: harness.Build, condition: str, e: tuple[int, int]) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--build", type=harness_build, action="append",
+    ap.add_argument("--build", type=harness.named_build, action="append",
                     help="NAME=BUILD, once or more (default: now=this interpreter); BUILD: "
                          + harness.BUILD_HELP)
     ap.add_argument("--condition", default="agree-all", help="the runs' condition "
@@ -114,13 +114,6 @@ def main() -> None:
             rows.append(one_build(report, turn, b.name, got[b.name], floor))
     report.end()
     write(a.out, rows)
-
-
-def harness_build(text: str) -> tuple[str, str]:
-    name, _, spec = text.partition("=")
-    if not name or not spec:
-        raise argparse.ArgumentTypeError(f"--build must be NAME=BUILD, got {text!r}")
-    return name, harness.build_spec(spec)
 
 
 def one_build(report: harness.Report, turn: int, name: str, m: dict, floor: float) -> dict:

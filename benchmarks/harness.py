@@ -145,6 +145,15 @@ def build_spec(text: str) -> str:
     return text
 
 
+def named_build(text: str) -> tuple[str, str]:
+    """``NAME=BUILD`` as (name, build) if BUILD names a build (argparse's type for
+    ``--build``)."""
+    name, _, spec = text.partition("=")
+    if not name or not spec:
+        raise argparse.ArgumentTypeError(f"--build must be NAME=BUILD, got {text!r}")
+    return name, build_spec(spec)
+
+
 def build(name: str, spec: str) -> Build:
     """The build ``spec`` names (see ``BUILD_HELP``)."""
     kind, value = _kind(spec)
@@ -325,4 +334,12 @@ class Swarm:
 
     def __exit__(self, *exc) -> None:
         stop(self.proc)
+        # the world and the modules end with their parent (PR_SET_PDEATHSIG), a moment
+        # after it: one may still write to the folder while it goes
+        for _ in range(50):
+            try:
+                self._tmp.cleanup()
+                return
+            except OSError:
+                time.sleep(0.1)
         self._tmp.cleanup()

@@ -96,16 +96,9 @@ print(json.dumps(1e6 * (c1 - c0) / ((E - 2) * T)))
 '''
 
 
-def named_build(text: str) -> tuple[str, str]:
-    name, _, spec = text.partition("=")
-    if not name or not spec:
-        raise argparse.ArgumentTypeError(f"--build must be NAME=BUILD, got {text!r}")
-    return name, harness.build_spec(spec)
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--build", type=named_build, action="append", metavar="NAME=BUILD",
+    ap.add_argument("--build", type=harness.named_build, action="append", metavar="NAME=BUILD",
                     help="once or more (default: now=this interpreter); BUILD: "
                          + harness.BUILD_HELP)
     ap.add_argument("--episodes", type=int, default=60, help="E, at least 4 (default 60)")

@@ -50,3 +50,13 @@ def test_the_report_prints_the_loop_before_and_after_and_a_table_of_its_figures(
 def test_the_loop_timer_gives_a_positive_time():
     t = harness.python_loop_s(100_000)
     assert isinstance(t, float) and t > 0
+
+
+def test_a_named_build_is_split_at_its_first_equals_and_a_bad_one_is_refused(tmp_path):
+    import argparse
+    import pytest
+    assert harness.named_build(f"base={sys.executable}") == ("base", sys.executable)
+    assert harness.named_build(f"old={tmp_path}") == ("old", str(tmp_path.resolve()))
+    for bad in (sys.executable, f"={sys.executable}", "x=", "x=/no/such/interpreter"):
+        with pytest.raises(argparse.ArgumentTypeError):
+            harness.named_build(bad)
