@@ -36,6 +36,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import harness  # noqa: E402
 
+
 def tree(root: int) -> list[int]:
     """``root`` and every process below it."""
     kids: dict[int, list[int]] = defaultdict(list)
