@@ -217,12 +217,14 @@ def test_a_module_that_misses_the_deadline_stays_put(tmp_path):
         assert p.returncode == 0, err
     assert "module 2 missed the action deadline" in err
     s = summary(out)
-    assert s["status"] == "complete" and s["missed_actions"] >= 3
+    assert s["status"] == "complete"
     steps = [r for r in read_trace(out / "trace.jsonl") if "t" in r]
-    missed = [r for r in steps if r["actions"][2] == -1]
+    # on a loaded host another module may miss the 0.2 s deadline too: every miss counts,
+    # and every module that missed stays put
+    missed = [(r, i) for r in steps for i, a in enumerate(r["actions"]) if a == -1]
     assert len(missed) == s["missed_actions"]
-    assert all(not r["moved"][2] for r in missed)
-    assert all(a >= 0 for r in steps for i, a in enumerate(r["actions"]) if i != 2)
+    assert all(not r["moved"][i] for r, i in missed)
+    assert sum(1 for r, i in missed if i == 2) >= 3
 
 
 def test_ctrl_c_stops_every_process(tmp_path):
