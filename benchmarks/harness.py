@@ -35,7 +35,7 @@ import time
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, NamedTuple, TypeVar
 
 from agreeswarm.files.progress import LOOP, python_loop_s  # noqa: F401 (harness.python_loop_s)
 
@@ -68,6 +68,37 @@ def stop(*procs: subprocess.Popen | None) -> None:
         except ProcessLookupError:
             pass
         p.wait()
+
+
+class Thread(NamedTuple):
+    """One thread as /proc tells it: its name, its context switches so far (voluntary,
+    involuntary) and the nanoseconds it has run (schedstat: exact, where utime and stime
+    are sampled at the clock's ticks)."""
+    name: str
+    voluntary: int
+    involuntary: int
+    ran_ns: int
+
+
+def threads(pid: int) -> dict[int, Thread]:
+    """Every thread of process ``pid`` now, by its id ({} once the process is gone)."""
+    out = {}
+    try:
+        tids = os.listdir(f"/proc/{pid}/task")
+    except OSError:
+        return out
+    for t in tids:
+        base = f"/proc/{pid}/task/{t}"
+        try:
+            status = Path(f"{base}/status").read_text()
+            name = Path(f"{base}/comm").read_text().strip()
+            ran = int(Path(f"{base}/schedstat").read_text().split()[0])
+        except OSError:
+            continue  # it ended meanwhile
+        vol = int(status.split("\nvoluntary_ctxt_switches:")[1].split()[0])
+        invol = int(status.split("nonvoluntary_ctxt_switches:")[1].split()[0])
+        out[int(t)] = Thread(name, vol, invol, ran)
+    return out
 
 
 def children_cpu_s() -> float:

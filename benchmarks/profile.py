@@ -36,23 +36,13 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import harness  # noqa: E402
 
-HZ = os.sysconf("SC_CLK_TCK")
 OURS = ("agreeswarm/", "world_server/", "module_node/")
 T = 50  # swarm run's steps an episode: a thread's CPU a step is over the episodes sampled
 
 
 def threads(pid: int) -> dict[str, float]:
-    """CPU-seconds of each thread of ``pid`` so far, by 'name (tid)'."""
-    out = {}
-    for tid in os.listdir(f"/proc/{pid}/task"):
-        try:
-            stat = Path(f"/proc/{pid}/task/{tid}/stat").read_text()
-        except OSError:
-            continue
-        name = stat[stat.index("(") + 1:stat.rindex(")")]
-        f = stat[stat.rindex(")") + 2:].split()
-        out[f"{name} ({tid})"] = (int(f[11]) + int(f[12])) / HZ
-    return out
+    """CPU-seconds of each thread of ``pid`` so far, by 'name (tid)' (schedstat's: exact)."""
+    return {f"{th.name} ({tid})": th.ran_ns / 1e9 for tid, th in harness.threads(pid).items()}
 
 
 def world_pid(run: harness.Swarm) -> int:

@@ -8,9 +8,8 @@ costs the kernel a switch both ways; so the wake-ups a module-step are a figure 
 own beside its CPU, and they do not drift with the machine's speed as time does. Each
 run is a `swarm run` (15 modules, T = 50, `--condition`, closed) of one build; after
 ``--warm`` seconds, every thread of every process of the run (world and its router,
-zygote, modules) is read from /proc (voluntary and involuntary context switches, and
-the nanoseconds it ran, from schedstat: exact, where utime and stime are sampled at
-the clock's ticks), and again ``--seconds`` later; the episodes finished between the two
+zygote, modules) is read from /proc (``harness.threads``: its context switches and the
+nanoseconds it ran), and again ``--seconds`` later; the episodes finished between the two
 readings (curve.csv) give the module-steps. Threads are grouped by their process's
 role (world, module) and their name: ``main`` (the process's main thread), ``drain``
 (a thread of ours: ``Bus``'s receive thread, a timer), or Zenoh's runtime's name
@@ -72,23 +71,12 @@ def read(root: int) -> dict[tuple[int, int], tuple[tuple[str, str], int, int, in
     for pid in tree(root):
         try:
             comm = Path(f"/proc/{pid}/comm").read_text().strip()
-            tids = os.listdir(f"/proc/{pid}/task")
         except OSError:
             continue
-        for t in tids:
-            base = f"/proc/{pid}/task/{t}"
-            try:
-                status = Path(f"{base}/status").read_text()
-                name = Path(f"{base}/comm").read_text().strip()
-                ran_ns = int(Path(f"{base}/schedstat").read_text().split()[0])
-            except OSError:
-                continue
-            g = group(comm, pid, int(t), name)
-            if g is None:
-                continue
-            vol = int(status.split("\nvoluntary_ctxt_switches:")[1].split()[0])
-            invol = int(status.split("nonvoluntary_ctxt_switches:")[1].split()[0])
-            out[(pid, int(t))] = (g, vol, invol, ran_ns)
+        for tid, th in harness.threads(pid).items():
+            g = group(comm, pid, tid, th.name)
+            if g is not None:
+                out[(pid, tid)] = (g, th.voluntary, th.involuntary, th.ran_ns)
     return out
 
 

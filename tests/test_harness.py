@@ -60,3 +60,25 @@ def test_a_named_build_is_split_at_its_first_equals_and_a_bad_one_is_refused(tmp
     for bad in (sys.executable, f"={sys.executable}", "x=", "x=/no/such/interpreter"):
         with pytest.raises(argparse.ArgumentTypeError):
             harness.named_build(bad)
+
+
+def test_threads_reads_each_thread_of_a_process_with_its_run_time_and_switches():
+    import os
+    import threading
+    import time
+    stop = threading.Event()
+    t = threading.Thread(target=stop.wait)
+    t.start()
+    try:
+        got = harness.threads(os.getpid())
+        assert os.getpid() in got and t.native_id in got
+        main = got[os.getpid()]
+        busy = time.process_time() + 0.05
+        while time.process_time() < busy:  # the main thread runs: its run time grows
+            pass
+        assert harness.threads(os.getpid())[os.getpid()].ran_ns >= main.ran_ns + 40e6
+        assert got[t.native_id].voluntary >= 1  # it waits: it gave its core up
+    finally:
+        stop.set()
+        t.join()
+    assert harness.threads(2 ** 22 + 12345) == {}  # no such process
