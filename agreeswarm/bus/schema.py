@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import json
 import secrets
-from threading import get_ident
+import threading
 from typing import NamedTuple
 
 import msgpack
@@ -21,14 +21,14 @@ from .kinds import PROTOCOL, ROW_WIDTH, BadMessage
 
 def encode(kind: str, run: str, **fields) -> bytes:
     """A payload of ``kind`` with ``fields`` (every one the kind has, by name)."""
-    pack = _packers.get(get_ident())
+    pack = getattr(_thread, "pack", None)
     if pack is None:
-        pack = _packers[get_ident()] = msgpack.Packer(use_bin_type=True).pack
+        pack = _thread.pack = msgpack.Packer(use_bin_type=True).pack
     return pack([PROTOCOL, run, *map(fields.__getitem__, _plan(kind).fields)])
 
 
 # a packer made once a thread, not once a message (a Packer is not to be shared by threads)
-_packers: dict[int, object] = {}
+_thread = threading.local()
 
 
 class Plan(NamedTuple):
@@ -50,11 +50,11 @@ _version = [-1]
 def _plan(name: str) -> Plan:
     """A kind's plan, by its name: one dict lookup a message (the table is read again
     when a kind is registered)."""
+    if _version[0] != K.version[0]:
+        _plans.clear()
+        _version[0] = K.version[0]
     plan = _plans.get(name)
-    if plan is None or _version[0] != K.version[0]:
-        if _version[0] != K.version[0]:
-            _plans.clear()
-            _version[0] = K.version[0]
+    if plan is None:
         k = K.kind(name)
         fields = tuple(f.name for f in k.fields)
         bounds = tuple((i + 2, *f.type.rule.bounds) for i, f in enumerate(k.fields)
