@@ -159,6 +159,28 @@ def test_bad_resumes_are_refused_by_name_and_touch_nothing(tmp_path):
         Checkpoint.load(tmp_path / "nowhere.npz")
 
 
+def test_ctrl_c_while_a_checkpoint_is_written_comes_after_it_whole(tmp_path, monkeypatch):
+    """A SIGINT that lands inside the write (a module saving its state as swarm run
+    stops) is a KeyboardInterrupt once the checkpoint is whole, not a traceback from
+    inside the zip file with no checkpoint."""
+    import agreeswarm.files.checkpoint as ck
+    real = ck.np.savez
+
+    def interrupted_savez(*args, **kw):
+        os.kill(os.getpid(), signal.SIGINT)  # handled at the next bytecode: inside savez
+        return real(*args, **kw)
+
+    monkeypatch.setattr(ck.np, "savez", interrupted_savez)
+    path = tmp_path / NAME
+    with pytest.raises(KeyboardInterrupt):
+        Checkpoint(3, {"a": 1}, {"m": 2}, {"theta": np.arange(6.0)}).save(path)
+    monkeypatch.setattr(ck.np, "savez", real)
+    c = Checkpoint.load(path)
+    assert c.episode == 3 and c.meta == {"m": 2}
+    assert np.array_equal(c.arrays["theta"], np.arange(6.0))
+    assert not path.with_name(path.name + ".tmp").exists()
+
+
 def test_a_checkpoint_is_replaced_atomically(tmp_path):
     path = tmp_path / NAME
     Checkpoint(3, {"seed": 1}, {"x": 1}, {"theta": np.ones(4)}).save(path)

@@ -14,13 +14,12 @@ import os
 import signal
 import sys
 import time
-from contextlib import contextmanager
 from pathlib import Path
-from typing import Callable, Iterator
+from typing import Callable
 
 from .. import exits
 from ..bus import DEFAULT_NAME, ConnectError, Join, connect, credentials, security
-from ..exits import StartError, UsageError
+from ..exits import StartError, UsageError, signals_held
 from ..files.outputs import result_line
 from ..swarm.launch_record import Launch, Process
 from ..swarm.swarm_settings import add_options
@@ -44,23 +43,6 @@ def sigterm_is_interrupt() -> None:
     signal.signal(signal.SIGINT, _interrupted)
 
 
-@contextmanager
-def signals_held() -> Iterator[None]:
-    """SIGTERM and SIGINT wait while the compiled rules load, and stop the process as
-    Ctrl-C does after (``_interrupted``): raised in Numba's callbacks (through ctypes), a
-    KeyboardInterrupt is printed as a traceback and lost, and the process goes on."""
-    held: list[int] = []
-    old = {s: signal.signal(s, lambda signum, frame: held.append(signum))
-           for s in (signal.SIGTERM, signal.SIGINT)}
-    try:
-        yield
-    finally:
-        for s, h in old.items():
-            signal.signal(s, h)
-        if held:
-            _interrupted(held[0], None)
-
-
 def _started(args, command: str, warm_up: str | None) -> Launch:
     """What every process of a swarm does first: its launch, read; it ends with its parent
     (--parent), takes SIGTERM as Ctrl-C, logs at --log-level, says who it is in ps, and
@@ -74,7 +56,7 @@ def _started(args, command: str, warm_up: str | None) -> Launch:
     sigterm_is_interrupt()
     setup_logging(p.log_level)
     set_title(f"swarm {command}{'' if p.id is None else f' {p.id}'} [{launch.swarm.name}]")
-    with signals_held():
+    with signals_held():  # then stop as Ctrl-C does (sigterm_is_interrupt)
         if warm_up:
             importlib.import_module(warm_up).warm_up()
     return launch

@@ -21,6 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..exits import signals_held
+
 FORMAT = 1
 NAME = "checkpoint.npz"
 # swarm sim's episodes between two: a checkpoint costs little beside the learning between
@@ -49,12 +51,13 @@ class Checkpoint:
         arrays = {k: np.ascontiguousarray(v) for k, v in self.arrays.items()}
         digest = _digest(text, arrays)
         tmp = path.with_name(path.name + ".tmp")
-        with open(tmp, "wb") as f:
-            np.savez(f, __meta__=np.array(text), __digest__=np.array(digest), **arrays)
-            f.flush()
-            if durable:
-                os.fsync(f.fileno())
-        os.replace(tmp, path)
+        with signals_held():  # an interrupt comes after the write, not inside it
+            with open(tmp, "wb") as f:
+                np.savez(f, __meta__=np.array(text), __digest__=np.array(digest), **arrays)
+                f.flush()
+                if durable:
+                    os.fsync(f.fileno())
+            os.replace(tmp, path)
 
     @classmethod
     def load(cls, path: str | Path) -> "Checkpoint":
