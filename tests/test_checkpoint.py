@@ -172,8 +172,13 @@ def test_ctrl_c_while_a_checkpoint_is_written_comes_after_it_whole(tmp_path, mon
 
     monkeypatch.setattr(ck.np, "savez", interrupted_savez)
     path = tmp_path / NAME
-    with pytest.raises(KeyboardInterrupt):
-        Checkpoint(3, {"a": 1}, {"m": 2}, {"theta": np.arange(6.0)}).save(path)
+    # Python's own SIGINT handler, whatever an earlier test in this worker left
+    old = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            Checkpoint(3, {"a": 1}, {"m": 2}, {"theta": np.arange(6.0)}).save(path)
+    finally:
+        signal.signal(signal.SIGINT, old)
     monkeypatch.setattr(ck.np, "savez", real)
     c = Checkpoint.load(path)
     assert c.episode == 3 and c.meta == {"m": 2}

@@ -77,7 +77,11 @@ def test_threads_reads_each_thread_of_a_process_with_its_run_time_and_switches()
         while time.process_time() < busy:  # the main thread runs: its run time grows
             pass
         assert harness.threads(os.getpid())[os.getpid()].ran_ns >= main.ran_ns + 40e6
-        assert got[t.native_id].voluntary >= 1  # it waits: it gave its core up
+        # it waits (once it has run as far as its wait): it gave its core up
+        end = time.monotonic() + 10.0
+        while harness.threads(os.getpid())[t.native_id].voluntary < 1:
+            assert time.monotonic() < end, "the waiting thread never gave its core up"
+            time.sleep(0.01)
     finally:
         stop.set()
         t.join()
