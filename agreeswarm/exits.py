@@ -42,7 +42,13 @@ def signals_held() -> Iterator[None]:
     try:
         yield
     finally:
-        for s, h in old.items():
-            signal.signal(s, signal.SIG_DFL if h is None else h)
+        restore_signals(old)
         if held:
             signal.raise_signal(held[0])
+
+
+def restore_signals(old: dict) -> None:
+    """The handlers ``old`` (signal -> handler, as ``signal.signal`` returned them) set
+    again; None (one set outside Python) as the default."""
+    for s, h in old.items():
+        signal.signal(s, signal.SIG_DFL if h is None else h)

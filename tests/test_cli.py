@@ -202,6 +202,22 @@ def test_ctrl_c_is_said_by_a_part_alone_and_left_to_swarm_run_by_its_children(
     assert capsys.readouterr().err == ""
 
 
+def test_swarm_run_in_this_process_gives_back_the_signal_handlers_it_found(tmp_path):
+    """swarm run takes SIGTERM and SIGINT as Ctrl-C while it runs; called in a process
+    that goes on after it (a test, a script's own main), it leaves them as they were."""
+    import signal
+
+    def mine(signum, frame):
+        pass
+    old = {s: signal.signal(s, mine) for s in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        assert main(["run", "--listen", "nowhere", "--out", str(tmp_path / "o")]) == 2
+        assert {s: signal.getsignal(s) for s in old} == {s: mine for s in old}
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
 def test_a_signal_while_the_compiled_rules_load_comes_after_they_have_loaded():
     """Raised inside Numba's callbacks (ctypes), a KeyboardInterrupt is printed and lost:
     a process of the swarm holds SIGTERM while it loads them, and takes it after, once (a

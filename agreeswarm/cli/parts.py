@@ -36,11 +36,11 @@ def _interrupted(signum, frame):
     raise KeyboardInterrupt
 
 
-def sigterm_is_interrupt() -> None:
+def sigterm_is_interrupt() -> dict:
     """SIGTERM and SIGINT stop the process as Ctrl-C does, even where SIGINT came in
-    ignored (a job started in the background by a script inherits that)."""
-    signal.signal(signal.SIGTERM, _interrupted)
-    signal.signal(signal.SIGINT, _interrupted)
+    ignored (a job started in the background by a script inherits that). Returns the
+    handlers before, for ``exits.restore_signals``."""
+    return {s: signal.signal(s, _interrupted) for s in (signal.SIGTERM, signal.SIGINT)}
 
 
 def _started(args, command: str, warm_up: str | None) -> Launch:

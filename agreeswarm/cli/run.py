@@ -6,16 +6,20 @@
 """
 from __future__ import annotations
 
+from ..exits import restore_signals
 from ..swarm.swarm_settings import add_options
 from .options import add_run_options, from_args
 from .parts import MODULE_ENTRY, sigterm_is_interrupt
 
 
 def cmd_run(args) -> int:
-    sigterm_is_interrupt()  # stopped from outside: stop the swarm as on Ctrl-C
-    launch = from_args(args, "run")  # a bad argument is told before Numba loads
-    from .launcher import cmd_run as run
-    return run(launch, MODULE_ENTRY)
+    old = sigterm_is_interrupt()  # stopped from outside: stop the swarm as on Ctrl-C
+    try:
+        launch = from_args(args, "run")  # a bad argument is told before Numba loads
+        from .launcher import cmd_run as run
+        return run(launch, MODULE_ENTRY)
+    finally:  # a caller in this process (a test, a script's main) gets its own back
+        restore_signals(old)
 
 
 def register(sub) -> None:
