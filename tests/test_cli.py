@@ -218,6 +218,34 @@ def test_swarm_run_in_this_process_gives_back_the_signal_handlers_it_found(tmp_p
             signal.signal(s, h)
 
 
+def test_an_interrupted_swarm_run_leaves_a_second_signal_ignored_while_it_exits(
+        tmp_path, monkeypatch):
+    """Interrupted, swarm run is on its way out: a second Ctrl-C or SIGTERM (the one a
+    child's going sends, a user's impatience) stays ignored, not a traceback."""
+    import os
+    import signal
+    import time
+
+    from agreeswarm import exits
+    from agreeswarm.cli import launcher
+
+    def interrupted_run(launch, entry):  # as the launcher does: it stops, and says 130
+        try:
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(5)
+        except KeyboardInterrupt:
+            return exits.INTERRUPTED
+        raise AssertionError("the Ctrl-C did not interrupt the run")
+    monkeypatch.setattr(launcher, "cmd_run", interrupted_run)
+    old = {s: signal.getsignal(s) for s in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        assert main(["run", "--out", str(tmp_path / "o")]) == exits.INTERRUPTED
+        assert {s: signal.getsignal(s) for s in old} == {s: signal.SIG_IGN for s in old}
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
 def test_a_signal_while_the_compiled_rules_load_comes_after_they_have_loaded():
     """Raised inside Numba's callbacks (ctypes), a KeyboardInterrupt is printed and lost:
     a process of the swarm holds SIGTERM while it loads them, and takes it after, once (a

@@ -218,8 +218,7 @@ class StopOnSignals:
         return self
 
     def __exit__(self, *exc):
-        for s, h in self.old.items():
-            signal.signal(s, h)
+        exits.restore_signals(self.old)
 
 
 def cmd_sim(args: argparse.Namespace) -> int:
