@@ -105,3 +105,42 @@ def test_a_module_that_cannot_run_is_not_started_again(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "cannot run with this run's settings or its state folder" in err
     assert "starting it again" not in err
+
+
+def test_a_ctrl_c_while_swarm_run_stops_its_children_comes_after_they_are_stopped(
+        tmp_path, monkeypatch, capsys):
+    """A run that has ended stops its children (SIGTERM, then SIGKILL after a grace, every
+    one reaped). A Ctrl-C in the middle of that waits until it is done, then stops swarm
+    run as a Ctrl-C does; it does not cut the stop short and leave children unkilled."""
+    from agreeswarm.cli import launcher, main
+
+    stops = []
+
+    class Children:  # what _launch starts, without a process
+        def __init__(self, log):
+            self.procs = {}
+
+        def start(self, *a, **kw):
+            pass
+
+        start_zygote = start_modules = start
+
+        def stop(self):
+            stops.append("begun")
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.05)  # a KeyboardInterrupt now would leave the stop cut short
+            stops.append("whole")
+
+    def run(launch, entry):  # the launcher's cmd_run, on a plan of no module
+        return launcher._launch(launch, entry, launcher.Plan(launch.swarm.listen, {}))
+    monkeypatch.setattr(launcher, "Swarm", Children)
+    monkeypatch.setattr(launcher, "_supervise", lambda *a: exits.FAILED)  # the run failed
+    monkeypatch.setattr(launcher, "cmd_run", run)
+    old = {s: signal.getsignal(s) for s in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        assert main(["run", "--out", str(tmp_path / "o")]) == exits.INTERRUPTED
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+    assert stops == ["begun", "whole"]
+    assert capsys.readouterr().err.strip().endswith("interrupted")

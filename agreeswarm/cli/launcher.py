@@ -268,9 +268,10 @@ def _launch(launch: Launch, module_entry: str, plan: Plan) -> int:
               f"go on with: swarm run --resume {out}", file=sys.stderr)  # the children: quiet
         code = exits.INTERRUPTED
     finally:
-        swarm.stop()
-        if log is not None:
-            log.close()
+        with exits.signals_held():  # a Ctrl-C now comes once every child is stopped, reaped
+            swarm.stop()
+            if log is not None:
+                log.close()
     if code == 0:
         summary = json.loads((out / "summary.json").read_text())
         print(result_line(launch.run.condition, summary, out))
