@@ -36,7 +36,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import harness  # noqa: E402
-from floors import BY_NAME, fan_floor  # noqa: E402
+from floors import BY_NAME, fan_cpu_us  # noqa: E402
 
 N, T = 15, 50  # swarm run's default robot: 15 modules, 50 steps
 
@@ -57,13 +57,6 @@ def swarm_cpu(b: harness.Build, condition: str, episodes: int) -> tuple[float, f
     with harness.Swarm(b, ["--condition", condition, "--episodes", str(episodes)]) as run:
         s = run.summary()
     return s["cpu_s"], s["command_s"]
-
-
-def floor_cpu(rounds: int) -> float:
-    """CPU-seconds of the plain floor's processes for ``rounds`` fan-outs to N."""
-    c0 = harness.children_cpu_s()
-    fan_floor(N, BY_NAME["plain"], rounds)
-    return harness.children_cpu_s() - c0
 
 
 def module_step(b: harness.Build, condition: str, e: tuple[int, int]) -> dict:
@@ -101,9 +94,7 @@ def main() -> None:
         got = {}
         for arm in order:
             if arm == "plain":
-                (r1, r2) = a.floor_rounds
-                c1, c2 = floor_cpu(r1), floor_cpu(r2)
-                got["plain"] = 1e6 * (c2 - c1) / ((r2 - r1) * N)
+                got["plain"] = fan_cpu_us(N, BY_NAME["plain"], a.floor_rounds)
             else:
                 got[arm.name] = module_step(arm, a.condition, a.episodes)
                 if a.records:

@@ -2,7 +2,7 @@
 processes and waits for their N replies, with no work (a timestep's observations and
 actions), for each transport setting the swarm supports.
 
-    python benchmarks/floors.py [--modules 15] [--pairs 3] [--rounds 500]
+    python benchmarks/floors.py [--modules 15] [--pairs 3] [--rounds 500] [--cpu]
 
 Settings (``SETTINGS``), each a Zenoh config, a runtime and a link:
 - ``plain``: the plain floor. The sender's session is a router listening on TCP
@@ -18,13 +18,17 @@ Settings (``SETTINGS``), each a Zenoh config, a runtime and a link:
   receive path, a Zenoh channel that a thread moves onto a queue; TCP), and the
   receive path before it: ``swarm-callback`` (a callback that puts on the queue, on
   the lean runtime's one thread) and ``swarm-callback-tx`` (the same, with a
-  transmitting thread of its own).
+  transmitting thread of its own); ``swarm-one-put``: the swarm's, but one put a
+  timestep that all N receive (what one message of every observation would save the
+  sender, were the access list to allow it).
 
 Measured in turns (``benchmarks/harness.py``): every setting once, ``--pairs`` times,
 each turn starting with the next setting; each median of ``--rounds`` timesteps is
 printed beside the plain floor of the same turn, then each setting's median [min, max]
 over the turns, in ms and as a ratio to the plain floor, with a 20-million-iteration
-Python loop's time before and after. A report, not a test: it asserts nothing.
+Python loop's time before and after. With ``--cpu``, each is every process's
+CPU-microseconds a message pair instead (``fan_cpu_us``: runs of 200 and 800 timesteps,
+told apart). A report, not a test: it asserts nothing.
 """
 from __future__ import annotations
 
@@ -47,7 +51,7 @@ from harness import free_port, start, stop  # noqa: E402
 CHILD = r"""
 import json, os, queue, statistics, sys, threading, time
 import zenoh
-role, ep, conf_json, n, rounds, recv, listen = sys.argv[1:8]
+role, ep, conf_json, n, rounds, recv, listen, fanout = sys.argv[1:9]
 n, rounds = int(n), int(rounds)
 conf = zenoh.Config()
 for k, v in json.loads(conf_json).items():
@@ -81,7 +85,7 @@ with zenoh.open(conf) as s:
         sys.stdin.read()
     elif role == "echo":
         i = int(os.environ["ECHO_ID"])
-        sub, get = receiver(s, f"fl/m/{i}")
+        sub, get = receiver(s, "fl/m/all" if fanout == "one" else f"fl/m/{i}")
         pub = s.declare_publisher(f"fl/w/{i}")
         while not pub.matching_status.matching:  # the sender's subscriber is known here
             time.sleep(0.01)
@@ -93,7 +97,8 @@ with zenoh.open(conf) as s:
             pub.put(x.payload)
     else:
         sub, get = receiver(s, "fl/w/*")
-        pubs = [s.declare_publisher(f"fl/m/{i}") for i in range(n)]
+        pubs = [s.declare_publisher("fl/m/all")] if fanout == "one" else \
+            [s.declare_publisher(f"fl/m/{i}") for i in range(n)]
         sys.stdin.readline()  # every echo is there
         while not all(p.matching_status.matching for p in pubs):
             time.sleep(0.01)
@@ -131,6 +136,7 @@ class Setting:
     # (a callback that puts on a queue) or channel (a channel a thread moves to a queue)
     hops: int = 1  # 1: the sender is the router; 2: a router of its own between
     mode: str = "peer"  # how the N join the one-hop sender's router: peer or client
+    fanout: str = "each"  # each: a put to each of the N; one: one put that all N receive
 
 
 SETTINGS = [
@@ -151,6 +157,10 @@ SETTINGS = [
     # that waits for the GIL), and the same with a transmitting thread of its own
     Setting("swarm-callback", runtime=LEAN, recv="callback", mode="client"),
     Setting("swarm-callback-tx", runtime=LEAN_TX, recv="callback", mode="client"),
+    # the swarm's, with one put a timestep to a key every one of the N subscribes to (as
+    # one message of every module's observation would be, which the swarm's access list
+    # does not allow: a module hears only its own): what the sender's N puts cost
+    Setting("swarm-one-put", runtime=LEAN, recv="channel", mode="client", fanout="one"),
 ]
 BY_NAME = {s.name: s for s in SETTINGS}
 
@@ -167,13 +177,14 @@ def fan_floor(n: int, setting: Setting = SETTINGS[0], rounds: int = 500) -> floa
         try:
             if setting.hops == 2:  # a router alone; Zenoh's default runtime, as a router has
                 procs.append(start([sys.executable, "-c", CHILD, "router", ep, conf, "0", "0",
-                                    setting.recv, "1"], env=zenohs, stdout=subprocess.PIPE,
+                                    setting.recv, "1", setting.fanout], env=zenohs,
+                                   stdout=subprocess.PIPE,
                                     stdin=subprocess.PIPE, text=True))
                 procs[-1].stdout.readline()
             # the sender: the router of a one-hop setting (Zenoh's runtime: a router's rx
             # threads carry every link), else a client of the router
             ping = start([sys.executable, "-c", CHILD, "ping", ep, conf, str(n), str(rounds),
-                          setting.recv, "1" if setting.hops == 1 else "0"],
+                          setting.recv, "1" if setting.hops == 1 else "0", setting.fanout],
                          env=env if setting.hops == 2 else zenohs,
                           stdout=subprocess.PIPE, stdin=subprocess.PIPE, text=True)
             procs.append(ping)
@@ -181,7 +192,7 @@ def fan_floor(n: int, setting: Setting = SETTINGS[0], rounds: int = 500) -> floa
             mode = {**setting.config, "mode": setting.mode if setting.hops == 1 else "client"}
             for i in range(n):
                 procs.append(start([sys.executable, "-c", CHILD, "echo", ep, json.dumps(mode),
-                                    str(n), "0", setting.recv, "0"],
+                                    str(n), "0", setting.recv, "0", setting.fanout],
                                    env={**env, "ECHO_ID": str(i)}, stdout=subprocess.PIPE,
                                    text=True))
             limit = time.monotonic() + 60
@@ -198,6 +209,19 @@ def fan_floor(n: int, setting: Setting = SETTINGS[0], rounds: int = 500) -> floa
             stop(*procs)
 
 
+def fan_cpu_us(n: int, setting: Setting = SETTINGS[0], rounds: tuple[int, int] = (200, 800)
+               ) -> float:
+    """CPU-microseconds a message pair of ``setting``, every process's (the sender, the N,
+    a router): runs of rounds[0] and rounds[1] timesteps, their children's CPU told apart
+    (their start and stop cancel)."""
+    cpu = []
+    for r in rounds:
+        c0 = harness.children_cpu_s()
+        fan_floor(n, setting, r)
+        cpu.append(harness.children_cpu_s() - c0)
+    return 1e6 * (cpu[1] - cpu[0]) / ((rounds[1] - rounds[0]) * n)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--modules", type=int, default=15)
@@ -205,22 +229,29 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=500)
     ap.add_argument("--settings", default=",".join(s.name for s in SETTINGS),
                     help="comma-separated, from: " + ", ".join(BY_NAME))
+    ap.add_argument("--cpu", action="store_true",
+                    help="CPU a message pair instead of time a timestep: every process's "
+                         "CPU-microseconds, from runs of 200 and 800 timesteps")
     a = ap.parse_args()
     names = list(dict.fromkeys(["plain", *a.settings.split(",")]))  # plain, first or not
     if unknown := [x for x in names if x not in BY_NAME]:
         ap.error(f"--settings: no setting {', '.join(unknown)}")
     chosen = [BY_NAME[x] for x in names]
-    report = harness.Report(f"{a.modules} modules, {a.rounds} timesteps a measure, "
-                            f"{a.pairs} turns")
+    report = harness.Report(f"{a.modules} modules, " + (
+        "CPU from runs of 200 and 800 timesteps" if a.cpu else f"{a.rounds} timesteps a "
+        "measure") + f", {a.pairs} turns")
+    unit = "CPU us/pair" if a.cpu else "ms"
     for turn, order in harness.turns(chosen, a.pairs):
-        ms = {s.name: fan_floor(a.modules, s, a.rounds) for s in order}
-        plain = report.add("plain", "ms", ms["plain"], ".3f")
-        print(f"turn {turn + 1}: plain {plain:.3f} ms", flush=True)
+        got = {s.name: fan_cpu_us(a.modules, s) if a.cpu else fan_floor(a.modules, s, a.rounds)
+               for s in order}
+        plain = report.add("plain", unit, got["plain"], ".3f")
+        print(f"turn {turn + 1}: plain {plain:.3f} {unit}", flush=True)
         for name in names[1:]:
-            report.add(name, "ms", ms[name], ".3f")
-            ratio = report.add(name, "x plain", ms[name] / plain)  # nan: it hung
-            print(f"  {name:16s} " + (f"{ms[name]:.3f} ms = {ratio:.2f}x plain" if ratio == ratio
-                                       else "hung: no result within its time"), flush=True)
+            report.add(name, unit, got[name], ".3f")
+            ratio = report.add(name, "x plain", got[name] / plain)  # nan: it hung
+            print(f"  {name:16s} " + (f"{got[name]:.3f} {unit} = {ratio:.2f}x plain"
+                                       if ratio == ratio else "hung: no result within its time"),
+                  flush=True)
     report.end()
 
 
