@@ -213,11 +213,13 @@ def fan_cpu_us(n: int, setting: Setting = SETTINGS[0], rounds: tuple[int, int] =
                ) -> float:
     """CPU-microseconds a message pair of ``setting``, every process's (the sender, the N,
     a router): runs of rounds[0] and rounds[1] timesteps, their children's CPU told apart
-    (their start and stop cancel)."""
+    (their start and stop cancel); nan if a run hung."""
     cpu = []
     for r in rounds:
         c0 = harness.children_cpu_s()
-        fan_floor(n, setting, r)
+        ms = fan_floor(n, setting, r)
+        if ms != ms:  # it hung: its CPU is not a timestep's
+            return float("nan")
         cpu.append(harness.children_cpu_s() - c0)
     return 1e6 * (cpu[1] - cpu[0]) / ((rounds[1] - rounds[0]) * n)
 

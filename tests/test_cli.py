@@ -218,10 +218,12 @@ def test_swarm_run_in_this_process_gives_back_the_signal_handlers_it_found(tmp_p
             signal.signal(s, h)
 
 
+@pytest.mark.parametrize("stop", ["says 130", "fails"])
 def test_an_interrupted_swarm_run_leaves_a_second_signal_ignored_while_it_exits(
-        tmp_path, monkeypatch):
+        tmp_path, monkeypatch, stop):
     """Interrupted, swarm run is on its way out: a second Ctrl-C or SIGTERM (the one a
-    child's going sends, a user's impatience) stays ignored, not a traceback."""
+    child's going sends, a user's impatience) stays ignored, not a traceback, however
+    its stop ends."""
     import os
     import signal
     import time
@@ -234,12 +236,15 @@ def test_an_interrupted_swarm_run_leaves_a_second_signal_ignored_while_it_exits(
             os.kill(os.getpid(), signal.SIGINT)
             time.sleep(5)
         except KeyboardInterrupt:
+            if stop == "fails":
+                raise exits.StartError("swarm run: the stop failed")
             return exits.INTERRUPTED
         raise AssertionError("the Ctrl-C did not interrupt the run")
     monkeypatch.setattr(launcher, "cmd_run", interrupted_run)
     old = {s: signal.getsignal(s) for s in (signal.SIGTERM, signal.SIGINT)}
     try:
-        assert main(["run", "--out", str(tmp_path / "o")]) == exits.INTERRUPTED
+        assert main(["run", "--out", str(tmp_path / "o")]) == \
+            (exits.INTERRUPTED if stop == "says 130" else exits.FAILED)
         assert {s: signal.getsignal(s) for s in old} == {s: signal.SIG_IGN for s in old}
     finally:
         for s, h in old.items():

@@ -112,3 +112,29 @@ def test_swarm_run_hosts_is_refused_in_one_line_where_it_cannot_run(monkeypatch,
     err = capsys.readouterr().err
     assert err.strip() == "swarm run: error: --hosts makes network namespaces: run it as root"
     assert not os.path.exists("/nonexistent/never")
+
+
+def test_a_ctrl_c_while_the_bed_is_removed_comes_after_it_is_gone(monkeypatch):
+    """A Ctrl-C in the middle of removing the namespaces and links (swarm run --hosts
+    stopping) waits until every one is gone; it does not leave half of them behind."""
+    import signal
+    import time
+
+    bed = netbed.NetBed(2)
+    bed.made = [bed.router, *bed.hosts]  # as __enter__ leaves them
+    calls = []
+
+    def ip(*args, check=True):  # no namespace is made: each removal is recorded
+        if not calls:
+            os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(0.01)  # a KeyboardInterrupt now would cut the removal short
+        calls.append(args)
+    monkeypatch.setattr(netbed, "ip", ip)
+    old = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            bed.__exit__(None, None, None)
+    finally:
+        signal.signal(signal.SIGINT, old)
+    assert calls == [("netns", "del", ns) for ns in bed.made] + \
+        [("link", "del", a) for a, _ in bed.links]

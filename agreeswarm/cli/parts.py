@@ -36,6 +36,12 @@ def _interrupted(signum, frame):
     raise KeyboardInterrupt
 
 
+def interrupted() -> bool:
+    """Has a signal stopped this process since ``sigterm_is_interrupt``? (``_interrupted``
+    leaves both ignored.)"""
+    return signal.getsignal(signal.SIGTERM) is signal.SIG_IGN
+
+
 def sigterm_is_interrupt() -> dict:
     """SIGTERM and SIGINT stop the process as Ctrl-C does, even where SIGINT came in
     ignored (a job started in the background by a script inherits that). Returns the

@@ -6,29 +6,23 @@
 """
 from __future__ import annotations
 
-from ..exits import INTERRUPTED, restore_signals
+from ..exits import restore_signals
 from ..swarm.swarm_settings import add_options
 from .options import add_run_options, from_args
-from .parts import MODULE_ENTRY, sigterm_is_interrupt
+from .parts import MODULE_ENTRY, interrupted, sigterm_is_interrupt
 
 
 def cmd_run(args) -> int:
     old = sigterm_is_interrupt()  # stopped from outside: stop the swarm as on Ctrl-C
-    interrupted = False
     try:
         launch = from_args(args, "run")  # a bad argument is told before Numba loads
         from .launcher import cmd_run as run
-        code = run(launch, MODULE_ENTRY)
-        interrupted = code == INTERRUPTED
-        return code
-    except KeyboardInterrupt:
-        interrupted = True
-        raise
+        return run(launch, MODULE_ENTRY)
     finally:
-        # a caller in this process (a test, a script's main) gets its own handlers back;
-        # once interrupted, the process is on its way out, and a second signal stays
-        # ignored until it is gone (parts._interrupted)
-        if not interrupted:
+        # a caller in this process (a test, a script's main) gets its own handlers back,
+        # unless a signal came: then the process is on its way out, and a second one
+        # stays ignored until it is gone, however the stop ended
+        if not interrupted():
             restore_signals(old)
 
 

@@ -22,7 +22,7 @@ import signal
 import subprocess
 import uuid
 
-from ..exits import UsageError
+from ..exits import UsageError, signals_held
 
 CLONE_NEWNET = 0x40000000
 
@@ -112,16 +112,17 @@ class NetBed:
         return self
 
     def __exit__(self, *exc) -> None:
-        for p in self.procs:
-            try:
-                os.killpg(p.pid, signal.SIGKILL)
-            except (ProcessLookupError, PermissionError):
-                pass
-            p.wait()
-        for ns in self.made:  # a namespace takes its end of every veth with it
-            ip("netns", "del", ns, check=False)
-        for a, _ in self.links:
-            ip("link", "del", a, check=False)
+        with signals_held():  # a Ctrl-C now comes once the bed is gone, not half of it
+            for p in self.procs:
+                try:
+                    os.killpg(p.pid, signal.SIGKILL)
+                except (ProcessLookupError, PermissionError):
+                    pass
+                p.wait()
+            for ns in self.made:  # a namespace takes its end of every veth with it
+                ip("netns", "del", ns, check=False)
+            for a, _ in self.links:
+                ip("link", "del", a, check=False)
 
     def router_ip(self, k: int) -> str:
         """The router host's address on host k's link."""
