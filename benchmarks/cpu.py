@@ -36,7 +36,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import harness  # noqa: E402
-from floors import BY_NAME, fan_cpu_us  # noqa: E402
+from floors import BY_NAME, CPU_ROUNDS, fan_cpu_us  # noqa: E402
 
 N, T = 15, 50  # swarm run's default robot: 15 modules, 50 steps
 
@@ -76,8 +76,9 @@ def main() -> None:
                     "(default agree-all, swarm run's)")
     ap.add_argument("--episodes", type=pair, default=(40, 120), metavar="E1,E2",
                     help="the two runs' episodes (default 40,120)")
-    ap.add_argument("--floor-rounds", type=pair, default=(200, 800), metavar="R1,R2",
-                    help="the plain floor's two numbers of fan-outs (default 200,800)")
+    ap.add_argument("--floor-rounds", type=pair, default=CPU_ROUNDS, metavar="R1,R2",
+                    help="the plain floor's two numbers of fan-outs (default %d,%d)"
+                    % CPU_ROUNDS)
     ap.add_argument("--records", action="store_true",
                     help="also a dgaps run a turn per build: the flood's CPU a record")
     ap.add_argument("--pairs", type=int, default=3, help="turns (default 3)")

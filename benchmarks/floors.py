@@ -27,8 +27,8 @@ each turn starting with the next setting; each median of ``--rounds`` timesteps 
 printed beside the plain floor of the same turn, then each setting's median [min, max]
 over the turns, in ms and as a ratio to the plain floor, with a 20-million-iteration
 Python loop's time before and after. With ``--cpu``, each is every process's
-CPU-microseconds a message pair instead (``fan_cpu_us``: runs of 200 and 800 timesteps,
-told apart). A report, not a test: it asserts nothing.
+CPU-microseconds a message pair instead (``fan_cpu_us``: runs of ``CPU_ROUNDS``
+timesteps, told apart). A report, not a test: it asserts nothing.
 """
 from __future__ import annotations
 
@@ -178,8 +178,7 @@ def fan_floor(n: int, setting: Setting = SETTINGS[0], rounds: int = 500) -> floa
             if setting.hops == 2:  # a router alone; Zenoh's default runtime, as a router has
                 procs.append(start([sys.executable, "-c", CHILD, "router", ep, conf, "0", "0",
                                     setting.recv, "1", setting.fanout], env=zenohs,
-                                   stdout=subprocess.PIPE,
-                                    stdin=subprocess.PIPE, text=True))
+                                   stdout=subprocess.PIPE, stdin=subprocess.PIPE, text=True))
                 procs[-1].stdout.readline()
             # the sender: the router of a one-hop setting (Zenoh's runtime: a router's rx
             # threads carry every link), else a client of the router
@@ -209,8 +208,12 @@ def fan_floor(n: int, setting: Setting = SETTINGS[0], rounds: int = 500) -> floa
             stop(*procs)
 
 
-def fan_cpu_us(n: int, setting: Setting = SETTINGS[0], rounds: tuple[int, int] = (200, 800)
-               ) -> float:
+# the two runs a CPU figure tells apart, in timesteps
+CPU_ROUNDS = (200, 800)
+
+
+def fan_cpu_us(n: int, setting: Setting = SETTINGS[0],
+               rounds: tuple[int, int] = CPU_ROUNDS) -> float:
     """CPU-microseconds a message pair of ``setting``, every process's (the sender, the N,
     a router): runs of rounds[0] and rounds[1] timesteps, their children's CPU told apart
     (their start and stop cancel); nan if a run hung."""
@@ -233,15 +236,15 @@ def main() -> None:
                     help="comma-separated, from: " + ", ".join(BY_NAME))
     ap.add_argument("--cpu", action="store_true",
                     help="CPU a message pair instead of time a timestep: every process's "
-                         "CPU-microseconds, from runs of 200 and 800 timesteps")
+                         "CPU-microseconds, from runs of %d and %d timesteps" % CPU_ROUNDS)
     a = ap.parse_args()
     names = list(dict.fromkeys(["plain", *a.settings.split(",")]))  # plain, first or not
     if unknown := [x for x in names if x not in BY_NAME]:
         ap.error(f"--settings: no setting {', '.join(unknown)}")
     chosen = [BY_NAME[x] for x in names]
-    report = harness.Report(f"{a.modules} modules, " + (
-        "CPU from runs of 200 and 800 timesteps" if a.cpu else f"{a.rounds} timesteps a "
-        "measure") + f", {a.pairs} turns")
+    measure = ("CPU from runs of %d and %d timesteps" % CPU_ROUNDS if a.cpu
+               else f"{a.rounds} timesteps a measure")
+    report = harness.Report(f"{a.modules} modules, {measure}, {a.pairs} turns")
     unit = "CPU us/pair" if a.cpu else "ms"
     for turn, order in harness.turns(chosen, a.pairs):
         got = {s.name: fan_cpu_us(a.modules, s) if a.cpu else fan_floor(a.modules, s, a.rounds)
